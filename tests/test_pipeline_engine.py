@@ -1,0 +1,167 @@
+"""The stage engine: reuse, resume after SIGKILL, failure isolation, parallel stages."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mlflow import MlflowClient
+
+from tests.conftest import read_trace
+from tests.engine_stages import (
+    DatasetConfig,
+    FitConfig,
+    RendezvousConfig,
+    fit_regressor,
+    make_dataset,
+    rendezvous,
+    two_stage_pipeline,
+)
+from workbench.pipeline import Stage, run_pipeline
+from workbench.tracking import ERROR_TAG, REUSED_FROM_TAG, STAGE_TAG
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def stage_runs(home, experiment: str, parent_run_id: str) -> dict[str, object]:
+    client = MlflowClient(home.tracking_uri)
+    exp = client.get_experiment_by_name(experiment)
+    runs = client.search_runs(
+        [exp.experiment_id], filter_string=f"tags.mlflow.parentRunId = '{parent_run_id}'"
+    )
+    return {run.data.tags[STAGE_TAG]: run for run in runs}
+
+
+def test_second_invocation_reuses_both_stages(home, tmp_path):
+    trace = tmp_path / "trace"
+    first = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    assert first.ok
+    assert [o.status for o in first.outcomes.values()] == ["finished", "finished"]
+    ran = read_trace(trace)
+    assert ran.count("make_dataset") == 1 and ran.count("fit epoch 5") == 1
+
+    second = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    assert [o.status for o in second.outcomes.values()] == ["reused", "reused"]
+    assert read_trace(trace) == ran, "a reused stage must not run again"
+    assert second.outcomes["fit"].metrics == first.outcomes["fit"].metrics
+
+    runs = stage_runs(home, "e", second.run_id)
+    assert set(runs) == {"data", "fit"}
+    assert runs["fit"].data.tags[REUSED_FROM_TAG] == first.outcomes["fit"].run_id
+    weights = json.loads(
+        (home.stages / first.outcomes["fit"].identity / "weights.json").read_text()
+    )
+    assert abs(weights[1] - (-2.0)) < 0.1, "the regressor stage really fits its data"
+
+
+def test_changed_config_recomputes_only_downstream(home, tmp_path):
+    trace = tmp_path / "trace"
+    run_pipeline(two_stage_pipeline(str(trace), epochs=2), home=home, experiment="e", config={})
+    changed = run_pipeline(
+        two_stage_pipeline(str(trace), epochs=3), home=home, experiment="e", config={}
+    )
+    assert changed.outcomes["data"].status == "reused"
+    assert changed.outcomes["fit"].status == "finished"
+    assert read_trace(trace).count("make_dataset") == 1
+
+
+def test_sigkill_mid_stage_resumes_from_checkpoint(home, tmp_path):
+    trace = tmp_path / "trace"
+    command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace), "8", "0.4"]
+    process = subprocess.Popen(
+        command,
+        cwd=REPO,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    while "fit epoch 2" not in read_trace(trace):
+        assert process.poll() is None, "pipeline ended before it could be killed"
+        assert time.monotonic() < deadline, "stage never reached epoch 2"
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)  # the pipeline and its worker processes
+    process.wait()
+    before = read_trace(trace)
+    last_before = max(int(line.split()[-1]) for line in before if line.startswith("fit epoch"))
+    assert last_before < 7, "the kill must land in the middle of the stage"
+    partials = list(home.stages.glob("*.partial"))
+    assert len(partials) == 1 and not (partials[0] / "output" / "weights.json").exists()
+
+    result = run_pipeline(
+        two_stage_pipeline(str(trace), 8, 0.4),
+        home=home,
+        experiment="engine-test",
+        config={"epochs": 8},
+    )
+    assert result.ok
+    assert result.outcomes["data"].status == "reused"
+    assert result.outcomes["fit"].status == "finished" and result.outcomes["fit"].resumed
+    after = read_trace(trace)[len(before) :]
+    resumed_epochs = [int(line.split()[-1]) for line in after]
+    assert resumed_epochs[0] in (last_before + 1, last_before + 2), "resumed, not restarted"
+    assert resumed_epochs[-1] == 7
+    assert read_trace(trace).count("make_dataset") == 1
+    assert not list(home.stages.glob("*.partial"))
+
+    client = MlflowClient(home.tracking_uri)
+    exp = client.get_experiment_by_name("engine-test")
+    statuses = sorted(r.info.status for r in client.search_runs([exp.experiment_id]))
+    assert "RUNNING" not in statuses
+    assert "KILLED" in statuses, "the killed pipeline's parent run is closed as KILLED"
+    fit_run = client.get_run(result.outcomes["fit"].run_id)
+    assert fit_run.info.status == "FINISHED"
+    losses = client.get_metric_history(fit_run.info.run_id, "loss")
+    assert sorted({m.step for m in losses}) == list(range(8)), "one run holds the whole curve"
+
+
+def test_failing_stage_is_marked_failed_and_siblings_finish(home, tmp_path):
+    trace = str(tmp_path / "trace")
+    stages = [
+        Stage("data", make_dataset, DatasetConfig(trace=trace)),
+        Stage("bad", fit_regressor, FitConfig(trace=trace, fail=True), needs=("data",)),
+        Stage("good", fit_regressor, FitConfig(trace=trace, epochs=2), needs=("data",)),
+        Stage("after-bad", fit_regressor, FitConfig(trace=trace, epochs=1), needs=("bad",)),
+    ]
+    result = run_pipeline(stages, home=home, experiment="e", config={}, jobs=2)
+    assert not result.ok
+    status = {name: o.status for name, o in result.outcomes.items()}
+    assert status == {
+        "data": "finished",
+        "bad": "failed",
+        "good": "finished",
+        "after-bad": "skipped",
+    }
+    runs = stage_runs(home, "e", result.run_id)
+    assert runs["bad"].info.status == "FAILED"
+    assert "boom: this stage is configured to fail" in runs["bad"].data.tags[ERROR_TAG]
+    assert runs["good"].info.status == "FINISHED"
+    parent = MlflowClient(home.tracking_uri).get_run(result.run_id)
+    assert parent.info.status == "FAILED"
+
+    retry = run_pipeline(stages[:3], home=home, experiment="e", config={})
+    assert {n: o.status for n, o in retry.outcomes.items()} == {
+        "data": "reused",
+        "bad": "failed",
+        "good": "reused",
+    }
+
+
+def test_independent_stages_run_in_parallel(home, tmp_path):
+    folder = tmp_path / "meet"
+    folder.mkdir()
+    stages = [
+        Stage(
+            name,
+            rendezvous,
+            RendezvousConfig(me=name, folder=str(folder), peers=["a", "b"], timeout=30),
+        )
+        for name in ("a", "b")
+    ]
+    result = run_pipeline(stages, home=home, experiment="e", config={}, jobs=2)
+    assert result.ok, {n: o.error for n, o in result.outcomes.items()}

@@ -1,0 +1,186 @@
+"""Config machinery: profiles, dotted overrides, one-line validation errors, config hashes.
+
+The config models themselves live beside the code they configure (``rl/config.py``, ...);
+``pipeline/profile.py`` composes them into the pipeline config.
+
+A profile is a YAML file (``pipelines/*.yaml``). The command line may override any key with
+``a.b.c=value``; the value is parsed as YAML, so ``epochs=5``, ``lr=1e-3``, ``seeds=[0,1]`` and
+``layer_norm=true`` have the types one expects. The merged document is validated by a pydantic
+model whose every field forbids unknown keys; the first problem becomes a one-line
+:class:`~workbench.errors.WorkbenchInputError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import types
+import typing
+from collections.abc import Iterable, Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from workbench.errors import WorkbenchInputError
+
+ModelT = TypeVar("ModelT", bound=BaseModel)
+
+
+class StrictModel(BaseModel):
+    """Base of every config section: unknown keys are errors, values are checked on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+def profiles_dir() -> Path:
+    """``pipelines/`` of a source checkout, else the copy packaged inside the wheel."""
+    checkout = Path(__file__).resolve().parent.parent / "pipelines"
+    if checkout.is_dir():
+        return checkout
+    return Path(str(resources.files("workbench") / "profiles"))
+
+
+def available_profiles() -> list[str]:
+    return sorted(p.stem for p in profiles_dir().glob("*.yaml"))
+
+
+def find_profile(name: str) -> Path:
+    """A profile by name (``paper``) or by path (``my/profile.yaml``)."""
+    as_path = Path(name)
+    if as_path.suffix in (".yaml", ".yml") or len(as_path.parts) > 1:
+        if not as_path.is_file():
+            raise WorkbenchInputError(f"profile file '{name}' does not exist")
+        return as_path
+    candidate = profiles_dir() / f"{name}.yaml"
+    if not candidate.is_file():
+        allowed = ", ".join(available_profiles()) or "none installed"
+        raise WorkbenchInputError(
+            f"unknown profile '{name}'; available: {allowed} (or a path to a YAML file)"
+        )
+    return candidate
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        document = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark else ""
+        raise WorkbenchInputError(f"profile '{path}'{where} is not valid YAML") from None
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        raise WorkbenchInputError(
+            f"profile '{path}' must be a mapping of keys, not {type(document).__name__}"
+        )
+    return document
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"train.epochs=5"`` -> (``["train", "epochs"]``, ``5``)."""
+    key, sep, raw = text.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(parts):
+        raise WorkbenchInputError(f"override '{text}' must look like key.subkey=value")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        raise WorkbenchInputError(f"override '{text}': value '{raw}' is not valid YAML") from None
+    return parts, value
+
+
+def apply_overrides(document: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """A copy of ``document`` with each ``key.path=value`` set; unknown keys are left for
+    validation to report, so the error can list the allowed ones."""
+    merged: dict[str, Any] = json.loads(json.dumps(document))
+    for text in overrides:
+        parts, value = parse_override(text)
+        node = merged
+        for depth, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                prefix = ".".join(parts[: depth + 1])
+                raise WorkbenchInputError(
+                    f"override '{text}': '{prefix}' is a value ({child!r}), not a section"
+                )
+            node = child
+        node[parts[-1]] = value
+    return merged
+
+
+def validate(model: type[ModelT], document: Mapping[str, Any]) -> ModelT:
+    """Validate ``document`` against ``model``, raising a one-line error for the first problem."""
+    try:
+        return model.model_validate(document)
+    except ValidationError as error:
+        raise WorkbenchInputError(describe_validation_error(model, error)) from None
+
+
+def load_config(model: type[ModelT], profile: str, overrides: Iterable[str] = ()) -> ModelT:
+    """Profile + overrides -> validated config."""
+    document = read_yaml(find_profile(profile))
+    return validate(model, apply_overrides(document, overrides))
+
+
+def describe_validation_error(model: type[BaseModel], error: ValidationError) -> str:
+    problems = error.errors(include_url=False)
+    first = problems[0]
+    loc = tuple(first["loc"])
+    key = ".".join(str(part) for part in loc)
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        allowed = _allowed_keys(model, loc[:-1])
+        message = f"unknown key '{key}'; allowed: {', '.join(allowed)}"
+    elif kind == "missing":
+        message = f"missing required key '{key}'"
+    else:
+        reason = first["msg"]
+        reason = reason[0].lower() + reason[1:]
+        message = f"invalid value for '{key}': {first['input']!r} ({reason})"
+    if len(problems) > 1:
+        message += f" [and {len(problems) - 1} more problem(s)]"
+    return message
+
+
+def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
+    """Field names of the (nested) model found at ``loc``; list indices and dict keys are
+    stepped over."""
+    current: Any = model
+    for part in loc:
+        current = _nested_model(current, part)
+        if current is None:
+            return []
+    return list(current.model_fields) if _is_model(current) else []
+
+
+def _nested_model(current: Any, part: Any) -> Any:
+    if _is_model(current):
+        field = current.model_fields.get(part) if isinstance(part, str) else None
+        return _unwrap(field.annotation) if field else None
+    return current  # inside a list or dict: the element model stays the same
+
+
+def _unwrap(annotation: Any) -> Any:
+    """The model type inside ``X``, ``X | None``, ``list[X]`` or ``dict[str, X]``."""
+    if _is_model(annotation):
+        return annotation
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType, list, tuple, dict):
+        for arg in reversed(typing.get_args(annotation)):
+            found = _unwrap(arg)
+            if found is not None:
+                return found
+    return None
+
+
+def _is_model(obj: Any) -> bool:
+    return isinstance(obj, type) and issubclass(obj, BaseModel)
+
+
+def stable_hash(payload: Any, length: int = 16) -> str:
+    """Hash of a JSON-serialisable payload that does not depend on key order."""
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:length]

@@ -1,0 +1,54 @@
+"""The workbench home: the one directory that holds everything the workbench writes.
+
+Layout::
+
+    HOME/
+      mlflow.db        MLflow tracking database (unless MLFLOW_TRACKING_URI points elsewhere)
+      mlartifacts/     MLflow artifact store for experiments created here
+      stages/          stage cache: one folder per finished stage, keyed by its identity hash
+      optuna/          Optuna study storage
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+HOME_ENV = "WORKBENCH_HOME"
+DEFAULT_HOME = "workbench-home"
+
+
+@dataclass(frozen=True)
+class Home:
+    """Paths under one workbench home directory."""
+
+    root: Path
+
+    @classmethod
+    def resolve(cls, path: str | os.PathLike[str] | None = None) -> Home:
+        """The home given explicitly, else ``$WORKBENCH_HOME``, else ``./workbench-home``."""
+        chosen = path or os.environ.get(HOME_ENV) or DEFAULT_HOME
+        return cls(Path(chosen).expanduser().resolve())
+
+    @property
+    def stages(self) -> Path:
+        return self.root / "stages"
+
+    @property
+    def artifacts(self) -> Path:
+        return self.root / "mlartifacts"
+
+    @property
+    def optuna(self) -> Path:
+        return self.root / "optuna"
+
+    @property
+    def tracking_uri(self) -> str:
+        """``MLFLOW_TRACKING_URI`` when set (a shared server), else the home's sqlite database."""
+        return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{self.root / 'mlflow.db'}"
+
+    def create(self) -> Home:
+        for folder in (self.root, self.stages, self.artifacts, self.optuna):
+            folder.mkdir(parents=True, exist_ok=True)
+        return self

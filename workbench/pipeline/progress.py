@@ -1,0 +1,83 @@
+"""Live progress of a pipeline in the terminal (rich): counts by status, one line per running
+stage with its epoch and latest success rate, and a line for every stage that starts, is
+reused, finishes or fails (those lines also reach logs when the output is not a terminal)."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from typing import Any
+
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+from rich.text import Text
+
+STATUS_STYLE = {
+    "queued": "dim",
+    "running": "cyan",
+    "finished": "green",
+    "reused": "blue",
+    "failed": "bold red",
+    "skipped": "yellow",
+}
+
+
+class PipelineProgress:
+    def __init__(self, stage_names: list[str], console: Console | None = None) -> None:
+        self.console = console or Console(stderr=True)
+        self.status = dict.fromkeys(stage_names, "queued")
+        self.fields: dict[str, dict[str, Any]] = {name: {} for name in stage_names}
+        self.started: dict[str, float] = {}
+        self._live = Live(
+            get_renderable=self.render,
+            console=self.console,
+            refresh_per_second=4,
+            transient=True,
+        )
+
+    def __enter__(self) -> PipelineProgress:
+        self._live.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._live.__exit__(*exc)
+
+    def set_status(self, name: str, status: str, note: str = "") -> None:
+        self.status[name] = status
+        if status == "running":
+            self.started[name] = time.monotonic()
+        line = Text.assemble((f"{status:>8} ", STATUS_STYLE[status]), name)
+        if note:
+            line.append(f"  {note}", style="dim")
+        self.console.print(line)
+
+    def update(self, name: str, fields: dict[str, Any]) -> None:
+        self.fields[name].update(fields)
+
+    def render(self) -> Group:
+        counts = Counter(self.status.values())
+        summary = " · ".join(
+            f"[{STATUS_STYLE[s]}]{counts[s]} {s}[/]" for s in STATUS_STYLE if counts[s]
+        )
+        table = Table(box=None, show_header=True, header_style="bold", pad_edge=False)
+        for column in ("running stage", "epoch", "success", "elapsed"):
+            table.add_column(column)
+        now = time.monotonic()
+        for name, status in self.status.items():
+            if status != "running":
+                continue
+            fields = self.fields[name]
+            epoch = fields.get("epoch")
+            epochs = fields.get("epochs")
+            epoch_text = (
+                "" if epoch is None else f"{int(epoch)}" + (f"/{int(epochs)}" if epochs else "")
+            )
+            success = fields.get("success")
+            table.add_row(
+                name,
+                epoch_text,
+                "" if success is None else f"{success:.2f}",
+                f"{now - self.started.get(name, now):.0f}s",
+            )
+        return Group(Text.from_markup(summary), table)

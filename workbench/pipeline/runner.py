@@ -1,0 +1,229 @@
+"""Schedules a stage graph: reuses finished stages, resumes interrupted ones, runs independent
+stages in parallel worker processes, and tracks it all under one MLflow parent run."""
+
+from __future__ import annotations
+
+import multiprocessing
+import queue
+from collections.abc import Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from graphlib import CycleError, TopologicalSorter
+from typing import Any
+
+from rich.console import Console
+
+from workbench.errors import WorkbenchInputError
+from workbench.home import Home
+from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.progress import PipelineProgress
+from workbench.pipeline.stage import Stage
+from workbench.pipeline.worker import (
+    StageJob,
+    StageOutcome,
+    execute_stage,
+    init_worker,
+    record_reuse,
+)
+from workbench.tracking import KIND_TAG, PIPELINE_KIND, Tracker
+
+
+@dataclass
+class PipelineResult:
+    run_id: str
+    outcomes: dict[str, StageOutcome]
+
+    @property
+    def ok(self) -> bool:
+        return all(o.status in ("finished", "reused") for o in self.outcomes.values())
+
+
+def stage_order(stages: Sequence[Stage]) -> list[Stage]:
+    """Stages in dependency order; a duplicate name, an unknown need or a cycle is an input
+    error, reported before anything runs."""
+    by_name: dict[str, Stage] = {}
+    for stage in stages:
+        if stage.name in by_name:
+            raise WorkbenchInputError(f"two stages are named '{stage.name}'")
+        by_name[stage.name] = stage
+    for stage in stages:
+        for need in stage.needs:
+            if need not in by_name:
+                raise WorkbenchInputError(
+                    f"stage '{stage.name}' needs '{need}', which is not in the pipeline"
+                )
+    try:
+        order = TopologicalSorter({s.name: s.needs for s in stages}).static_order()
+        return [by_name[name] for name in order]
+    except CycleError as error:
+        raise WorkbenchInputError(
+            f"stage graph has a cycle: {' -> '.join(error.args[1])}"
+        ) from None
+
+
+def stage_identities(ordered: Sequence[Stage]) -> dict[str, str]:
+    identities: dict[str, str] = {}
+    for stage in ordered:
+        identities[stage.name] = stage.identity({n: identities[n] for n in stage.needs})
+    return identities
+
+
+def run_pipeline(
+    stages: Sequence[Stage],
+    *,
+    home: Home,
+    experiment: str,
+    config: Mapping[str, Any],
+    jobs: int = 1,
+    console: Console | None = None,
+    tags: Mapping[str, str] | None = None,
+) -> PipelineResult:
+    """Run every stage of the graph that has not already finished under the same identity."""
+    if jobs < 1:
+        raise WorkbenchInputError(f"--jobs must be at least 1, got {jobs}")
+    ordered = stage_order(stages)
+    identities = stage_identities(ordered)
+    home.create()
+    tracker = Tracker(home.tracking_uri, home.artifacts)
+    experiment_id = tracker.experiment(experiment)
+    tracker.close_abandoned_runs(experiment_id)
+    parent = tracker.start_run(
+        experiment_id, experiment, tags={KIND_TAG: PIPELINE_KIND, **(tags or {})}
+    )
+    tracker.log_params(parent, config)
+    tracker.log_dict(parent, dict(config), "config.yaml")
+
+    scheduler = _Scheduler(ordered, identities, home, tracker, experiment_id, parent, jobs)
+    try:
+        with PipelineProgress([s.name for s in ordered], console) as progress:
+            outcomes = scheduler.run(progress)
+    except KeyboardInterrupt:
+        tracker.finish(parent, status="KILLED", error="interrupted")
+        raise
+    failed = [name for name, o in outcomes.items() if o.status not in ("finished", "reused")]
+    if failed:
+        tracker.finish(parent, status="FAILED", error=f"stages not completed: {', '.join(failed)}")
+    else:
+        tracker.finish(parent)
+    return PipelineResult(parent, outcomes)
+
+
+class _Scheduler:
+    """Submits each stage as soon as all it needs has finished; stages downstream of a failure
+    are skipped, their siblings go on."""
+
+    def __init__(
+        self,
+        ordered: list[Stage],
+        identities: dict[str, str],
+        home: Home,
+        tracker: Tracker,
+        experiment_id: str,
+        parent_run_id: str,
+        jobs: int,
+    ) -> None:
+        self.ordered = ordered
+        self.identities = identities
+        self.home = home
+        self.tracker = tracker
+        self.experiment_id = experiment_id
+        self.parent_run_id = parent_run_id
+        self.jobs = jobs
+        self.outcomes: dict[str, StageOutcome] = {}
+
+    def job(self, stage: Stage) -> StageJob:
+        return StageJob(
+            stage=stage,
+            identity=self.identities[stage.name],
+            inputs={n: self.home.stages / self.identities[n] for n in stage.needs},
+            stages_root=self.home.stages,
+            tracking_uri=self.home.tracking_uri,
+            artifact_root=self.home.artifacts,
+            experiment_id=self.experiment_id,
+            parent_run_id=self.parent_run_id,
+        )
+
+    def run(self, progress: PipelineProgress) -> dict[str, StageOutcome]:
+        context = multiprocessing.get_context("spawn")
+        events = context.Queue()
+        pending: dict[Future[StageOutcome], str] = {}
+        waiting = list(self.ordered)
+        with ProcessPoolExecutor(
+            max_workers=self.jobs,
+            mp_context=context,
+            initializer=init_worker,
+            initargs=(events, 1),
+        ) as pool:
+            while waiting or pending:
+                waiting = self._dispatch(waiting, pool, pending, progress)
+                if not pending:
+                    continue
+                done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                self._drain(events, progress)
+                for future in done:
+                    self._finish(pending.pop(future), future, progress)
+            self._drain(events, progress)
+        return self.outcomes
+
+    def _dispatch(
+        self,
+        waiting: list[Stage],
+        pool: ProcessPoolExecutor,
+        pending: dict[Future[StageOutcome], str],
+        progress: PipelineProgress,
+    ) -> list[Stage]:
+        still_waiting = []
+        for stage in waiting:
+            needs = [self.outcomes.get(n) for n in stage.needs]
+            if any(o is not None and o.status not in ("finished", "reused") for o in needs):
+                blocker = next(
+                    n
+                    for n, o in zip(stage.needs, needs, strict=True)
+                    if o is not None and o.status not in ("finished", "reused")
+                )
+                self.outcomes[stage.name] = StageOutcome(
+                    stage.name,
+                    "skipped",
+                    self.identities[stage.name],
+                    error=f"needs '{blocker}', which did not complete",
+                )
+                progress.set_status(stage.name, "skipped", f"needs {blocker}")
+            elif any(o is None for o in needs):
+                still_waiting.append(stage)
+            elif (
+                folder := StageFolder(self.home.stages, self.identities[stage.name])
+            ).is_finished():
+                outcome = record_reuse(self.tracker, self.job(stage), folder)
+                self.outcomes[stage.name] = outcome
+                progress.set_status(stage.name, "reused", f"cached {outcome.identity}")
+            else:
+                pending[pool.submit(execute_stage, self.job(stage))] = stage.name
+        return still_waiting
+
+    def _drain(self, events: Any, progress: PipelineProgress) -> None:
+        while True:
+            try:
+                event = events.get_nowait()
+            except queue.Empty:
+                return
+            name = event.pop("stage")
+            kind = event.pop("event")
+            if kind == "started":
+                note = "resuming from checkpoint" if event.get("resumed") else ""
+                progress.set_status(name, "running", note)
+            else:
+                progress.update(name, event)
+
+    def _finish(self, name: str, future: Future[StageOutcome], progress: PipelineProgress) -> None:
+        try:
+            outcome = future.result()
+        except Exception as error:  # the worker process itself died
+            outcome = StageOutcome(
+                name, "failed", self.identities[name], error=f"worker died: {error!r}"
+            )
+        self.outcomes[name] = outcome
+        if outcome.status == "finished":
+            note = f"{outcome.seconds:.1f}s" + (" (resumed)" if outcome.resumed else "")
+        else:
+            note = outcome.error or ""
+        progress.set_status(name, outcome.status if outcome.status != "killed" else "failed", note)

@@ -1,0 +1,111 @@
+"""A stage: a function of (config, input artifacts) -> output artifacts, and what it may use.
+
+A stage function is a top-level (importable) function ``fn(ctx: StageContext) -> dict | None``.
+It reads ``ctx.config`` and the output folders of the stages it needs (``ctx.inputs``), writes its
+own results under ``ctx.output``, and returns summary metrics. If it saves checkpoints with
+``ctx.save_checkpoint``, an interrupted run resumes from the last one (``ctx.load_checkpoint``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pydantic import BaseModel
+
+from workbench.config import stable_hash
+from workbench.errors import WorkbenchInputError
+from workbench.pipeline.artifacts import atomic_path
+
+if TYPE_CHECKING:
+    from multiprocessing.queues import Queue
+
+    from workbench.tracking import Tracker
+
+StageFunction = Callable[["StageContext"], Mapping[str, float] | None]
+CHECKPOINT_FILE = "state.pt"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One node of the pipeline graph.
+
+    ``version`` is part of the identity: bump it when a change of the stage's code must
+    invalidate results cached under the old code.
+    """
+
+    name: str
+    run: StageFunction
+    config: BaseModel
+    needs: tuple[str, ...] = ()
+    tags: Mapping[str, str] = field(default_factory=dict)
+    version: int = 1
+
+    @property
+    def function_path(self) -> str:
+        return f"{self.run.__module__}:{self.run.__qualname__}"
+
+    def config_dict(self) -> dict[str, Any]:
+        return self.config.model_dump(mode="json")
+
+    def identity(self, input_identities: Mapping[str, str]) -> str:
+        """Hash of what determines the result: code, version, config and inputs."""
+        return stable_hash(
+            {
+                "function": self.function_path,
+                "version": self.version,
+                "config": self.config_dict(),
+                "inputs": dict(input_identities),
+            }
+        )
+
+
+@dataclass
+class StageContext:
+    """What a running stage sees. Created by the worker; stages never build one."""
+
+    name: str
+    config: Any
+    inputs: dict[str, Path]
+    output: Path
+    checkpoint_dir: Path
+    run_id: str
+    tracker: Tracker
+    events: Queue[dict[str, Any]] | None = None
+    started: float = field(default_factory=time.monotonic)
+
+    def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
+        """Log one step's metrics (one batched request) and show them in the live progress."""
+        self.tracker.log_metrics(self.run_id, metrics, step)
+        self.progress(step=step, **{k: float(v) for k, v in metrics.items()})
+
+    def progress(self, **fields: Any) -> None:
+        """Send progress fields (``epoch``, ``epochs``, ``success``, ...) to the pipeline's
+        display; free to call often."""
+        if self.events is not None:
+            self.events.put({"stage": self.name, "event": "progress", **fields})
+
+    def save_checkpoint(self, state: Mapping[str, Any]) -> None:
+        """Atomically replace the stage's checkpoint (tensors, numbers, strings, lists, dicts)."""
+        import torch
+
+        with atomic_path(self.checkpoint_dir / CHECKPOINT_FILE) as temporary:
+            torch.save(dict(state), temporary)
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        """The last saved checkpoint, or None on a fresh start. Loaded without pickle."""
+        import torch
+
+        path = self.checkpoint_dir / CHECKPOINT_FILE
+        if not path.is_file():
+            return None
+        try:
+            return torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as error:
+            raise WorkbenchInputError(
+                f"checkpoint '{path}' cannot be read ({type(error).__name__}); "
+                "delete it to restart the stage from scratch"
+            ) from None

@@ -1,0 +1,166 @@
+"""Runs one stage inside a worker process: lock, reuse or resume, track, publish."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.stage import Stage, StageContext
+from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
+
+if TYPE_CHECKING:
+    from multiprocessing.queues import Queue
+
+_events: Queue[dict[str, Any]] | None = None
+
+
+def init_worker(events: Queue[dict[str, Any]] | None, torch_threads: int) -> None:
+    """Pool initializer. One intra-op thread per worker: small networks run several times
+    faster that way, and parallel stages do not oversubscribe the cores."""
+    global _events
+    _events = events
+    import torch
+
+    torch.set_num_threads(torch_threads)
+
+
+@dataclass(frozen=True)
+class StageJob:
+    stage: Stage
+    identity: str
+    inputs: dict[str, Path]
+    stages_root: Path
+    tracking_uri: str
+    artifact_root: Path | None
+    experiment_id: str
+    parent_run_id: str
+
+
+@dataclass
+class StageOutcome:
+    name: str
+    status: str  # finished | reused | failed | killed
+    identity: str
+    run_id: str | None = None
+    metrics: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+    seconds: float = 0.0
+    resumed: bool = False
+
+
+def _emit(name: str, event: str, **fields: Any) -> None:
+    if _events is not None:
+        _events.put({"stage": name, "event": event, **fields})
+
+
+def execute_stage(job: StageJob) -> StageOutcome:
+    folder = StageFolder(job.stages_root, job.identity)
+    tracker = Tracker(job.tracking_uri, job.artifact_root)
+    with folder.lock():
+        if folder.is_finished():  # another pipeline on the same home finished it meanwhile
+            return record_reuse(tracker, job, folder)
+        return _run_locked(tracker, job, folder)
+
+
+def record_reuse(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOutcome:
+    """A nested run that points at the run which produced the cached result."""
+    manifest = folder.manifest()
+    run_id = tracker.start_run(
+        job.experiment_id,
+        job.stage.name,
+        tags={
+            STAGE_TAG: job.stage.name,
+            HASH_TAG: job.identity,
+            REUSED_FROM_TAG: manifest.get("run_id", ""),
+            **job.stage.tags,
+        },
+        parent_run_id=job.parent_run_id,
+    )
+    metrics = manifest.get("metrics", {})
+    if metrics:
+        tracker.log_metrics(run_id, metrics, step=0)
+    tracker.finish(run_id)
+    return StageOutcome(job.stage.name, "reused", job.identity, run_id, metrics)
+
+
+def _open_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> tuple[str, bool]:
+    """The stage's MLflow run: the interrupted one when resuming, else a new one."""
+    if folder.run_id_file.is_file():
+        run_id = folder.run_id_file.read_text().strip()
+        if tracker.run_exists(run_id):
+            tracker.resume_run(run_id, job.parent_run_id)
+            return run_id, True
+    run_id = tracker.start_run(
+        job.experiment_id,
+        job.stage.name,
+        tags={STAGE_TAG: job.stage.name, HASH_TAG: job.identity, **job.stage.tags},
+        parent_run_id=job.parent_run_id,
+    )
+    folder.run_id_file.write_text(run_id)
+    tracker.log_params(run_id, job.stage.config_dict())
+    tracker.log_dict(run_id, job.stage.config_dict(), "config.yaml")
+    return run_id, False
+
+
+def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOutcome:
+    name = job.stage.name
+    folder.prepare()
+    run_id, resumed = _open_run(tracker, job, folder)
+    context = StageContext(
+        name=name,
+        config=job.stage.config,
+        inputs=job.inputs,
+        output=folder.output,
+        checkpoint_dir=folder.checkpoints,
+        run_id=run_id,
+        tracker=tracker,
+        events=_events,
+    )
+    has_checkpoint = any(folder.checkpoints.iterdir())
+    _emit(name, "started", resumed=resumed and has_checkpoint)
+    start = time.monotonic()
+    try:
+        metrics = dict(job.stage.run(context) or {})
+    except KeyboardInterrupt:
+        tracker.finish(run_id, status="KILLED", error="interrupted")
+        return StageOutcome(name, "killed", job.identity, run_id, error="interrupted")
+    except Exception as error:
+        message = f"{type(error).__name__}: {error}"
+        (folder.partial / "error.log").write_text(traceback.format_exc())
+        tracker.finish(run_id, status="FAILED", error=message)
+        return StageOutcome(name, "failed", job.identity, run_id, error=message)
+    seconds = time.monotonic() - start
+    if metrics:
+        tracker.log_metrics(run_id, metrics, step=0)
+    tracker.log_artifacts(run_id, folder.output, "output")
+    folder.publish(
+        {
+            "stage": name,
+            "identity": job.identity,
+            "function": job.stage.function_path,
+            "version": job.stage.version,
+            "config": job.stage.config_dict(),
+            "inputs": {need: str(path) for need, path in job.inputs.items()},
+            "run_id": run_id,
+            "metrics": metrics,
+            "seconds": seconds,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+        }
+    )
+    tracker.finish(run_id)
+    return StageOutcome(
+        name,
+        "finished",
+        job.identity,
+        run_id,
+        metrics,
+        seconds=seconds,
+        resumed=resumed and has_checkpoint,
+    )

@@ -1,0 +1,175 @@
+"""The one module that talks to MLflow.
+
+Layout a user can browse: one experiment per profile; one parent run per pipeline invocation;
+one nested run per stage, tagged with its stage name, identity hash and, where they apply, task,
+method, seed and skill set, so that MLflow's chart view compares methods directly.
+
+Every call names its run explicitly (no global active run), so the pipeline process and its
+worker processes can log to different runs of the same store at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from mlflow import MlflowClient
+from mlflow.entities import Metric, Param, RunTag
+from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+
+STAGE_TAG = "workbench.stage"
+HASH_TAG = "workbench.hash"
+KIND_TAG = "workbench.kind"
+ERROR_TAG = "workbench.error"
+REUSED_FROM_TAG = "workbench.reused_from"
+HOST_TAG = "workbench.host"
+PID_TAG = "workbench.pid"
+PIPELINE_KIND = "pipeline"
+
+# MLflow's documented per-request limits for log_batch.
+_MAX_PARAMS_PER_BATCH = 100
+_MAX_METRICS_PER_BATCH = 1000
+_MAX_ERROR_LENGTH = 5000
+
+for _noisy in ("mlflow", "alembic"):
+    logging.getLogger(_noisy).setLevel(logging.WARNING)
+
+
+def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"train": {"epochs": 5}}`` -> ``{"train.epochs": 5}``."""
+    flat: dict[str, Any] = {}
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _chunks(items: list[Any], size: int) -> Iterator[list[Any]]:
+    for start in range(0, len(items), size):
+        yield items[start : start + size]
+
+
+def _now_ms() -> int:
+    return int(time.time() * 1000)
+
+
+class Tracker:
+    """Runs, params, metrics, tags and artifacts in one MLflow tracking store."""
+
+    def __init__(self, tracking_uri: str, artifact_root: Path | None = None) -> None:
+        self.tracking_uri = tracking_uri
+        self.artifact_root = artifact_root
+        self.client = MlflowClient(tracking_uri)
+
+    def experiment(self, name: str) -> str:
+        """Id of the experiment ``name``, created on first use (artifacts under the home when
+        the store is local)."""
+        found = self.client.get_experiment_by_name(name)
+        if found is not None:
+            return found.experiment_id
+        location = (self.artifact_root / name).as_uri() if self.artifact_root else None
+        return self.client.create_experiment(name, artifact_location=location)
+
+    def start_run(
+        self,
+        experiment_id: str,
+        name: str,
+        tags: Mapping[str, Any] | None = None,
+        parent_run_id: str | None = None,
+    ) -> str:
+        all_tags = {
+            MLFLOW_RUN_NAME: name,
+            HOST_TAG: socket.gethostname(),
+            PID_TAG: str(os.getpid()),
+            **{k: str(v) for k, v in (tags or {}).items()},
+        }
+        if parent_run_id:
+            all_tags[MLFLOW_PARENT_RUN_ID] = parent_run_id
+        run = self.client.create_run(experiment_id, tags=all_tags, run_name=name)
+        return run.info.run_id
+
+    def resume_run(self, run_id: str, parent_run_id: str | None = None) -> None:
+        """Reopen a run that an interrupted process left behind, under a new parent."""
+        tags = {HOST_TAG: socket.gethostname(), PID_TAG: str(os.getpid())}
+        if parent_run_id:
+            tags[MLFLOW_PARENT_RUN_ID] = parent_run_id
+        self.set_tags(run_id, tags)
+        self.client.update_run(run_id, status="RUNNING")
+
+    def run_exists(self, run_id: str) -> bool:
+        try:
+            self.client.get_run(run_id)
+        except Exception:  # the store says "not found" with backend-specific exceptions
+            return False
+        return True
+
+    def set_tags(self, run_id: str, tags: Mapping[str, Any]) -> None:
+        items = [RunTag(k, str(v)) for k, v in tags.items()]
+        for chunk in _chunks(items, _MAX_PARAMS_PER_BATCH):
+            self.client.log_batch(run_id, tags=chunk)
+
+    def log_params(self, run_id: str, params: Mapping[str, Any]) -> None:
+        """Flattened params; a resumed run re-logs the same values, which MLflow accepts."""
+        existing = self.client.get_run(run_id).data.params
+        items = [Param(k, str(v)) for k, v in flatten(params).items() if existing.get(k) != str(v)]
+        for chunk in _chunks(items, _MAX_PARAMS_PER_BATCH):
+            self.client.log_batch(run_id, params=chunk)
+
+    def log_metrics(self, run_id: str, metrics: Mapping[str, float], step: int) -> None:
+        """All of one step's metrics in one request."""
+        stamp = _now_ms()
+        items = [Metric(k, float(v), stamp, step) for k, v in metrics.items()]
+        for chunk in _chunks(items, _MAX_METRICS_PER_BATCH):
+            self.client.log_batch(run_id, metrics=chunk)
+
+    def log_dict(self, run_id: str, payload: Mapping[str, Any], artifact_file: str) -> None:
+        self.client.log_dict(run_id, dict(payload), artifact_file)
+
+    def log_artifacts(self, run_id: str, local_dir: Path, artifact_path: str | None = None) -> None:
+        self.client.log_artifacts(run_id, str(local_dir), artifact_path)
+
+    def finish(self, run_id: str, status: str = "FINISHED", error: str | None = None) -> None:
+        """Close a run; a failed one carries its error message as a tag."""
+        if error is not None:
+            self.set_tags(run_id, {ERROR_TAG: error[:_MAX_ERROR_LENGTH]})
+        self.client.set_terminated(run_id, status=status)
+
+    def close_abandoned_runs(self, experiment_id: str) -> list[str]:
+        """Mark KILLED the RUNNING runs whose process, on this host, no longer exists (a
+        pipeline killed with SIGKILL cannot close its own runs). Returns their ids."""
+        host = socket.gethostname()
+        closed = []
+        runs = self.client.search_runs(
+            [experiment_id], filter_string="attributes.status = 'RUNNING'", max_results=5000
+        )
+        for run in runs:
+            tags = run.data.tags
+            if tags.get(HOST_TAG) == host and not _pid_alive(int(tags.get(PID_TAG, "0"))):
+                self.client.set_terminated(run.info.run_id, status="KILLED")
+                closed.append(run.info.run_id)
+        return closed
+
+    def runs(self, experiment_id: str, filter_string: str = "") -> list[Any]:
+        return list(
+            self.client.search_runs([experiment_id], filter_string=filter_string, max_results=5000)
+        )
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
