@@ -137,9 +137,13 @@ def describe_validation_error(model: type[BaseModel], error: ValidationError) ->
     elif kind == "missing":
         message = f"missing required key '{key}'"
     else:
-        reason = first["msg"]
+        reason = first["msg"].removeprefix("Value error, ")
         reason = reason[0].lower() + reason[1:]
-        message = f"invalid value for '{key}': {first['input']!r} ({reason})"
+        bad = first["input"]
+        if isinstance(bad, dict):  # a check across several keys of one section
+            message = f"invalid section '{key or '<top level>'}': {reason}"
+        else:
+            message = f"invalid value for '{key}': {bad!r} ({reason})"
     if len(problems) > 1:
         message += f" [and {len(problems) - 1} more problem(s)]"
     return message

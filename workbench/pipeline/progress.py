@@ -53,7 +53,15 @@ class PipelineProgress:
         self.console.print(line)
 
     def update(self, name: str, fields: dict[str, Any]) -> None:
+        """New progress fields; a new epoch also gets a line of its own."""
         self.fields[name].update(fields)
+        if "epoch" in fields:
+            epoch = f"epoch {int(fields['epoch'])}"
+            if fields.get("epochs"):
+                epoch += f"/{int(fields['epochs'])}"
+            success = fields.get("success")
+            tail = "" if success is None else f"  success {success:.2f}"
+            self.console.print(Text.assemble(("   epoch ", "dim"), name, f"  {epoch}{tail}"))
 
     def render(self) -> Group:
         counts = Counter(self.status.values())

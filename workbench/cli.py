@@ -1,0 +1,151 @@
+"""The ``workbench`` command line.
+
+Every command validates all of its input before it starts any work; a problem is reported as one
+line on stderr with exit status 2, and nothing is written to MLflow.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from workbench.errors import WorkbenchInputError
+from workbench.home import HOME_ENV, Home
+
+app = typer.Typer(
+    name="workbench",
+    help="Look-ahead exploration over learned skill dynamics (Agarwal et al., CoRL 2018): "
+    "skills, skill models, task training of every method, figures, all tracked in MLflow.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+OVERRIDES_HELP = "dotted overrides, e.g. train.epochs=5 train.ddpg.actor_lr=1e-3 seeds=[0,1]"
+
+
+@app.callback()
+def _root(
+    ctx: typer.Context,
+    home: Path | None = typer.Option(
+        None,
+        "--home",
+        envvar=HOME_ENV,
+        help="folder holding everything the workbench writes (MLflow store, stage cache, "
+        "Optuna storage); MLFLOW_TRACKING_URI, when set, overrides the MLflow store",
+        show_default="./workbench-home",
+    ),
+) -> None:
+    ctx.obj = Home.resolve(home)
+
+
+@app.command("run-pipeline")
+def run_pipeline_command(
+    ctx: typer.Context,
+    profile: str = typer.Argument(..., help="profile name (pipelines/NAME.yaml) or YAML path"),
+    overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="stages run in parallel"),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="print the resolved config and the stage plan, run nothing"
+    ),
+) -> None:
+    """Run a profile's stage graph: finished stages are reused, interrupted ones resumed."""
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig, build_stages
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    _run_stages(
+        ctx.obj,
+        config.experiment,
+        config.model_dump(mode="json"),
+        build_stages(config),
+        jobs,
+        dry_run,
+    )
+
+
+@app.command("train")
+def train_command(
+    ctx: typer.Context,
+    env: str = typer.Option(..., "--env", help="goal-env id, e.g. FetchReach-v4"),
+    method: str = typer.Option("her", "--method", help="exploration / learning method"),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="training epochs"),
+    seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
+    experiment: str = typer.Option("train", "--experiment", help="MLflow experiment"),
+    overrides: list[str] | None = typer.Argument(
+        None,
+        help="dotted overrides of the training config, e.g. ddpg.actor_lr=1e-3 "
+        "her.strategy=future her.replay_k=4",
+        show_default=False,
+    ),
+) -> None:
+    """Train one method on one env as a single pipeline stage (reused once it finished)."""
+    from workbench.config import apply_overrides, validate
+    from workbench.pipeline.profile import TaskRunConfig, task_run_stage
+
+    train = apply_overrides({} if epochs is None else {"epochs": epochs}, overrides or [])
+    config = validate(TaskRunConfig, {"env": env, "method": method, "seed": seed, "train": train})
+    stage = task_run_stage(config)
+    _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), [stage], 1, False)
+
+
+def _run_stages(
+    home: Home, experiment: str, config: dict[str, Any], stages: list, jobs: int, dry_run: bool
+) -> None:
+    from workbench.pipeline import run_pipeline, stage_identities, stage_order
+
+    console = Console(stderr=True)
+    identities = stage_identities(stage_order(stages))
+    if dry_run:
+        import yaml
+
+        console.print(yaml.safe_dump(config, sort_keys=False))
+        plan = Table("stage", "identity", "cached", title=f"{len(stages)} stage(s)")
+        for stage in stages:
+            cached = (home.stages / identities[stage.name] / "manifest.json").is_file()
+            plan.add_row(stage.name, identities[stage.name], "yes" if cached else "no")
+        console.print(plan)
+        return
+    result = run_pipeline(
+        stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console
+    )
+    summary = Table("stage", "status", "test success", "time", "run id", title="pipeline")
+    for name, outcome in result.outcomes.items():
+        success = outcome.metrics.get("final/test_success_rate")
+        summary.add_row(
+            name,
+            outcome.status,
+            "" if success is None else f"{success:.2f}",
+            f"{outcome.seconds:.0f}s" if outcome.status == "finished" else "",
+            outcome.run_id or "",
+        )
+    console.print(summary)
+    console.print(f"MLflow: {home.tracking_uri}  parent run {result.run_id}")
+    if not result.ok:
+        raise typer.Exit(1)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: usage and input errors become one line and exit status 2."""
+    try:
+        code = app(args=argv, prog_name="workbench", standalone_mode=False)
+    except click.UsageError as error:
+        _fail(error.format_message())
+    except click.ClickException as error:
+        _fail(error.format_message(), error.exit_code)
+    except click.Abort:
+        sys.exit(130)
+    except WorkbenchInputError as error:
+        _fail(str(error))
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    print(f"workbench: error: {' '.join(message.split())}", file=sys.stderr)
+    sys.exit(code)

@@ -1,0 +1,37 @@
+"""The exploration interface: what the trainer asks of every exploration strategy.
+
+The trainer steps several envs together; at each step it hands the explorer the batch of goal
+observations and the current deterministic policy, and executes the actions it returns. The
+trainer never knows which strategy it runs: action noise (HER), parameter noise or look-ahead
+search over skills (HERLASE) plug in here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""Deterministic policy: (observations [n, obs_dim], goals [n, goal_dim]) -> actions in [-1, 1]."""
+
+
+class Explorer(Protocol):
+    def start_episodes(self, env_indices: np.ndarray) -> None:
+        """Episodes begin in these envs (a skill held from a previous episode is dropped)."""
+
+    def act(
+        self, observations: dict[str, np.ndarray], policy: Policy, progress: float
+    ) -> np.ndarray:
+        """Actions [n_envs, action_dim] in [-1, 1] for the batch of goal observations.
+
+        ``progress`` is the fraction of training done, for schedules.
+        """
+
+    def rate(self) -> float:
+        """Fraction of the actions since the last call that were exploratory (for logging)."""
+
+    def state_dict(self) -> dict[str, object]: ...
+
+    def load_state_dict(self, state: dict[str, object]) -> None: ...

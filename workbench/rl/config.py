@@ -1,0 +1,91 @@
+"""Configuration of the DDPG + HER learner. Defaults follow the paper; where the paper is silent
+they follow its authors' code or the HER paper it builds on (see docs/fidelity.md)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from workbench.config import StrictModel
+
+
+class NetworkConfig(StrictModel):
+    hidden: list[int] = Field([64, 64, 64], min_length=1, description="hidden layer widths")
+    layer_norm: bool = Field(False, description="LayerNorm after each hidden layer (authors' code)")
+    critic_action: Literal["input", "first_hidden"] = Field(
+        "input",
+        description="where the critic takes the action: with the state at its input, or after "
+        "the first hidden layer as the authors' code does",
+    )
+
+
+class DDPGConfig(StrictModel):
+    actor_lr: float = Field(1e-3, gt=0, description="Adam learning rate of the actor (paper)")
+    critic_lr: float = Field(
+        1e-3,
+        gt=0,
+        description="Adam learning rate of the critic; the paper prints 1e-4, its code and the "
+        "HER paper use 1e-3",
+    )
+    gamma: float = Field(0.98, gt=0, lt=1, description="discount factor")
+    polyak: float = Field(
+        0.95, ge=0, lt=1, description="target <- polyak * target + (1 - polyak) * online"
+    )
+    batch_size: int = Field(128, ge=1, description="transitions per gradient update")
+    action_l2: float = Field(1.0, ge=0, description="weight of the actor's squared-action penalty")
+    clip_target: bool = Field(True, description="clip target Q to [-1/(1-gamma), 0]")
+    obs_clip: float = Field(5.0, gt=0, description="normalised inputs are clipped to +-obs_clip")
+    buffer_size: int = Field(1_000_000, ge=1, description="replay capacity in transitions")
+
+
+class HERConfig(StrictModel):
+    strategy: Literal["final", "future", "none"] = Field(
+        "final",
+        description="relabelling: 'final' (the episode's last achieved goal, as the paper and "
+        "its code do), 'future' (a later achieved goal of the same episode, the HER paper's "
+        "best), 'none' (plain DDPG)",
+    )
+    replay_k: int = Field(
+        1,
+        ge=1,
+        description="relabelled : original samples in a batch is replay_k : 1 (1 = the authors' "
+        "original + relabelled copy of every transition; the HER paper uses 4 with 'future')",
+    )
+
+
+class NoiseConfig(StrictModel):
+    random_eps: float = Field(0.3, ge=0, le=1, description="probability of a uniform random action")
+    noise_std: float = Field(0.2, ge=0, description="std of Gaussian noise on policy actions")
+
+
+class TrainConfig(StrictModel):
+    """One DDPG + HER training run: epochs x cycles x (env steps, then updates)."""
+
+    epochs: int = Field(
+        50, ge=1, description="epochs of training; test success is logged after each"
+    )
+    episodes_per_epoch: int = Field(
+        16, ge=1, description="environment interaction per epoch, in episodes (paper: 16)"
+    )
+    cycles: int = Field(20, ge=1, description="cycles per epoch (paper: 20)")
+    updates_per_cycle: int = Field(40, ge=0, description="gradient updates per cycle (paper: 40)")
+    n_envs: int = Field(2, ge=1, description="environments stepped together")
+    eval_episodes: int = Field(20, ge=1, description="deterministic test episodes per epoch")
+    episode_length: int | None = Field(
+        None, ge=1, description="steps per episode; default: the env's own time limit"
+    )
+    save_buffer: bool = Field(False, description="include the replay buffer in checkpoints")
+    network: NetworkConfig = NetworkConfig()
+    ddpg: DDPGConfig = DDPGConfig()
+    her: HERConfig = HERConfig()
+    noise: NoiseConfig = NoiseConfig()
+
+    @model_validator(mode="after")
+    def _episodes_fill_envs(self) -> TrainConfig:
+        if self.episodes_per_epoch % self.n_envs:
+            raise ValueError(
+                f"episodes_per_epoch ({self.episodes_per_epoch}) must be a multiple of "
+                f"n_envs ({self.n_envs})"
+            )
+        return self

@@ -1,0 +1,115 @@
+"""DDPG over (observation, goal) inputs, as in the HER baselines the paper builds on."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+from torch import nn
+
+from workbench.rl.config import DDPGConfig, NetworkConfig
+from workbench.rl.her_buffer import Batch
+from workbench.rl.networks import Actor, Critic
+from workbench.rl.normalizer import RunningNormalizer
+
+
+class DDPGAgent:
+    """Actor, critic, their polyak-averaged targets, Adam optimisers and input normalisers."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        network: NetworkConfig,
+        config: DDPGConfig,
+    ) -> None:
+        self.config = config
+        self.obs_norm = RunningNormalizer(obs_dim, clip=config.obs_clip)
+        self.goal_norm = RunningNormalizer(goal_dim, clip=config.obs_clip)
+        input_dim = obs_dim + goal_dim
+        self.actor = Actor(input_dim, action_dim, network)
+        self.critic = Critic(input_dim, action_dim, network)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_optim = torch.optim.Adam(
+            self.actor.parameters(), lr=config.actor_lr, foreach=True
+        )
+        self.critic_optim = torch.optim.Adam(
+            self.critic.parameters(), lr=config.critic_lr, foreach=True
+        )
+        self.q_min = -1.0 / (1.0 - config.gamma) if config.clip_target else -np.inf
+        self.q_max = 0.0 if config.clip_target else np.inf
+
+    def inputs(
+        self, obs: np.ndarray | torch.Tensor, goal: np.ndarray | torch.Tensor
+    ) -> torch.Tensor:
+        obs = torch.as_tensor(obs, dtype=torch.float32)
+        goal = torch.as_tensor(goal, dtype=torch.float32)
+        return torch.cat([self.obs_norm(obs), self.goal_norm(goal)], dim=-1)
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Deterministic actions for a batch of (obs, goal)."""
+        return self.actor(self.inputs(obs, goal)).numpy()
+
+    @torch.inference_mode()
+    def q_value(self, obs: np.ndarray, goal: np.ndarray, action: np.ndarray) -> np.ndarray:
+        inputs = self.inputs(obs, goal)
+        return self.critic(inputs, torch.as_tensor(action, dtype=torch.float32)).numpy()
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        """One gradient step of critic and actor on a relabelled batch."""
+        inputs = self.inputs(batch.obs, batch.goal)
+        next_inputs = self.inputs(batch.next_obs, batch.goal)
+        actions = torch.as_tensor(batch.action)
+        rewards = torch.as_tensor(batch.reward)
+        with torch.no_grad():
+            next_q = self.critic_target(next_inputs, self.actor_target(next_inputs))
+            target = torch.clamp(rewards + self.config.gamma * next_q, self.q_min, self.q_max)
+        q = self.critic(inputs, actions)
+        critic_loss = nn.functional.mse_loss(q, target)
+        self.critic_optim.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optim.step()
+
+        policy_actions = self.actor(inputs)
+        policy_q = self.critic(inputs, policy_actions)
+        actor_loss = -policy_q.mean() + self.config.action_l2 * policy_actions.square().mean()
+        self.actor_optim.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_optim.step()
+        return {
+            "critic_loss": critic_loss.item(),
+            "actor_loss": actor_loss.item(),
+            "q_mean": q.detach().mean().item(),
+        }
+
+    @torch.no_grad()
+    def update_targets(self) -> None:
+        keep = self.config.polyak
+        for online, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+            target_params = list(target.parameters())
+            torch._foreach_mul_(target_params, keep)
+            torch._foreach_add_(target_params, list(online.parameters()), alpha=1.0 - keep)
+
+    def state_dict(self) -> dict[str, object]:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_optim": self.actor_optim.state_dict(),
+            "critic_optim": self.critic_optim.state_dict(),
+            "obs_norm": self.obs_norm.state_dict(),
+            "goal_norm": self.goal_norm.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            getattr(self, name).load_state_dict(state[name])
+        self.actor_optim.load_state_dict(state["actor_optim"])
+        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.obs_norm.load_state_dict(state["obs_norm"])
+        self.goal_norm.load_state_dict(state["goal_norm"])

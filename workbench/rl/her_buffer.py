@@ -1,0 +1,121 @@
+"""Hindsight experience replay: a buffer of whole episodes, relabelled when sampled.
+
+An episode of T steps is stored as observations and achieved goals at t = 0..T, desired goals
+and actions at t = 0..T-1. A sampled transition (episode e, step t) keeps its desired goal
+with probability 1 / (1 + replay_k); otherwise the goal is replaced by an achieved goal of the
+same episode: at a uniformly chosen later step t' in (t, T] for ``future``, at T for ``final``.
+Rewards are recomputed for every sample with the env's vectorised ``compute_reward``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass
+class Batch:
+    obs: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+
+
+class HerReplayBuffer:
+    def __init__(
+        self,
+        capacity_episodes: int,
+        horizon: int,
+        obs_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        reward_fn: RewardFn,
+        strategy: str = "final",
+        replay_k: int = 1,
+    ) -> None:
+        self.capacity = capacity_episodes
+        self.horizon = horizon
+        self.reward_fn = reward_fn
+        self.strategy = strategy
+        self.relabel_p = 0.0 if strategy == "none" else 1.0 - 1.0 / (1.0 + replay_k)
+        self.obs = np.zeros((capacity_episodes, horizon + 1, obs_dim), np.float32)
+        self.achieved = np.zeros((capacity_episodes, horizon + 1, goal_dim), np.float32)
+        self.goal = np.zeros((capacity_episodes, horizon, goal_dim), np.float32)
+        self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
+        self.size = 0
+        self.next_slot = 0
+
+    def add_episodes(
+        self, obs: np.ndarray, achieved: np.ndarray, goal: np.ndarray, action: np.ndarray
+    ) -> None:
+        """Episodes as arrays of shape [n, T+1, .] (obs, achieved) and [n, T, .] (goal, action);
+        the oldest ones are overwritten when full."""
+        slots = (self.next_slot + np.arange(len(obs))) % self.capacity
+        self.obs[slots], self.achieved[slots] = obs, achieved
+        self.goal[slots], self.action[slots] = goal, action
+        self.next_slot = int(slots[-1] + 1) % self.capacity
+        self.size = min(self.size + len(obs), self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        episodes = rng.integers(0, self.size, batch_size)
+        return self.relabel(
+            self.obs[episodes],
+            self.achieved[episodes],
+            self.goal[episodes],
+            self.action[episodes],
+            rng,
+        )
+
+    def relabel(
+        self,
+        obs: np.ndarray,
+        achieved: np.ndarray,
+        goal: np.ndarray,
+        action: np.ndarray,
+        rng: np.random.Generator,
+    ) -> Batch:
+        """One transition per given episode, at a uniform step, with HER relabelling."""
+        rows = np.arange(len(obs))
+        steps = rng.integers(0, self.horizon, len(obs))
+        goals = goal[rows, steps].copy()
+        relabel = rng.random(len(obs)) < self.relabel_p
+        if self.strategy == "future":
+            later = steps + 1 + (rng.random(len(obs)) * (self.horizon - steps)).astype(int)
+        else:
+            later = np.full(len(obs), self.horizon)
+        goals[relabel] = achieved[rows[relabel], later[relabel]]
+        next_achieved = achieved[rows, steps + 1]
+        return Batch(
+            obs=obs[rows, steps],
+            goal=goals,
+            action=action[rows, steps],
+            reward=self.reward_fn(next_achieved, goals).astype(np.float32),
+            next_obs=obs[rows, steps + 1],
+        )
+
+    def state_dict(self) -> dict[str, object]:
+        n = self.size
+        return {
+            "obs": torch.from_numpy(self.obs[:n].copy()),
+            "achieved": torch.from_numpy(self.achieved[:n].copy()),
+            "goal": torch.from_numpy(self.goal[:n].copy()),
+            "action": torch.from_numpy(self.action[:n].copy()),
+            "next_slot": self.next_slot,
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        n = len(state["obs"])
+        if n > self.capacity:
+            raise ValueError(f"checkpointed buffer holds {n} episodes, capacity is {self.capacity}")
+        self.obs[:n] = state["obs"].numpy()
+        self.achieved[:n] = state["achieved"].numpy()
+        self.goal[:n] = state["goal"].numpy()
+        self.action[:n] = state["action"].numpy()
+        self.size = n
+        self.next_slot = int(state["next_slot"])

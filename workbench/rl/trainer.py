@@ -1,0 +1,203 @@
+"""The paper's DDPG + HER training loop, read top to bottom.
+
+An epoch is ``episodes_per_epoch`` episodes of interaction (paper: 16), spread over ``cycles``
+cycles (20); each cycle ends with ``updates_per_cycle`` gradient updates (40) and one polyak
+update of the targets. With the defaults that is one update per environment step. After each
+epoch the deterministic policy is tested on ``eval_episodes`` fresh episodes (20) and a
+checkpoint is saved, from which an interrupted run continues exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+import torch
+
+from workbench.explore import Explorer, make_explorer
+from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.her_buffer import HerReplayBuffer
+from workbench.rl.vec_env import LockstepGoalEnvs
+
+if TYPE_CHECKING:
+    from workbench.pipeline.profile import TaskRunConfig
+
+EVAL_SEED_OFFSET = 100_000
+
+
+class RunContext(Protocol):
+    """Where a training run reports and keeps its state (a pipeline ``StageContext`` is one)."""
+
+    def log_metrics(self, metrics: dict[str, float], step: int) -> None: ...
+
+    def progress(self, **fields: Any) -> None: ...
+
+    def save_checkpoint(self, state: dict[str, Any]) -> None: ...
+
+    def load_checkpoint(self) -> dict[str, Any] | None: ...
+
+
+def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
+    """Train one method on one env with one seed; returns the summary metrics."""
+    cfg = run.train
+    torch.manual_seed(run.seed)
+    rng = np.random.default_rng(run.seed)
+    envs = LockstepGoalEnvs(run.env, cfg.n_envs, run.seed * 1000, cfg.episode_length)
+    eval_envs = LockstepGoalEnvs(
+        run.env, cfg.n_envs, run.seed * 1000 + EVAL_SEED_OFFSET, cfg.episode_length
+    )
+    horizon = envs.horizon
+    agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
+    buffer = HerReplayBuffer(
+        max(1, cfg.ddpg.buffer_size // horizon),
+        horizon,
+        envs.obs_dim,
+        envs.goal_dim,
+        envs.action_dim,
+        envs.compute_reward,
+        cfg.her.strategy,
+        cfg.her.replay_k,
+    )
+    explorer = make_explorer(run.method, cfg, envs.action_dim, rng)
+
+    start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
+    state = ctx.load_checkpoint()
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+        explorer.load_state_dict(state["explorer"])
+        if "buffer" in state:
+            buffer.load_state_dict(state["buffer"])
+        torch.set_rng_state(state["rng"]["torch"])
+        rng.bit_generator.state = state["rng"]["numpy"]
+        envs.set_rng_states(state["rng"]["envs"])
+        eval_envs.set_rng_states(state["rng"]["eval_envs"])
+        start_epoch, env_steps = int(state["epoch"]), int(state["env_steps"])
+        wall_s, history = float(state["wall_s"]), list(state["history"])
+
+    rounds = cfg.episodes_per_epoch // cfg.n_envs
+    steps_per_env = rounds * horizon
+    cycle_ends = set(np.linspace(0, steps_per_env, cfg.cycles + 1).round().astype(int)[1:])
+    metrics: dict[str, float] = {}
+    for epoch in range(start_epoch, cfg.epochs):
+        started = time.perf_counter()
+        losses: list[dict[str, float]] = []
+        train_success = []
+        step_in_epoch = 0
+        for _ in range(rounds):
+            episode = _new_episode_arrays(len(envs), horizon, envs)
+            obs = envs.reset()
+            explorer.start_episodes(np.arange(len(envs)))
+            _record(episode, 0, obs)
+            for t in range(horizon):
+                progress = (epoch + step_in_epoch / steps_per_env) / cfg.epochs
+                actions = explorer.act(obs, agent.act, progress)
+                episode["action"][:, t] = actions
+                obs, success = envs.step(actions)
+                _record(episode, t + 1, obs)
+                step_in_epoch += 1
+                if step_in_epoch in cycle_ends and buffer.size:
+                    losses += [
+                        agent.update(buffer.sample(cfg.ddpg.batch_size, rng))
+                        for _ in range(cfg.updates_per_cycle)
+                    ]
+                    agent.update_targets()
+            train_success.append(success)
+            _store(buffer, agent, episode, rng)
+        env_steps += steps_per_env * len(envs)
+
+        test_success = evaluate(agent, eval_envs, cfg.eval_episodes)
+        history.append(test_success)
+        epoch_s = time.perf_counter() - started
+        wall_s += epoch_s
+        metrics = {
+            "test/success_rate": test_success,
+            "train/success_rate": float(np.mean(train_success)),
+            "explore/rate": explorer.rate(),
+            "env_steps": float(env_steps),
+            "time/epoch_s": epoch_s,
+            "time/wall_s": wall_s,
+            "time/env_steps_per_s": steps_per_env * len(envs) / epoch_s,
+            **{
+                f"train/{k}": float(np.mean([m[k] for m in losses]))
+                for k in (losses[:1] or [{}])[0]
+            },
+        }
+        ctx.log_metrics(metrics, step=epoch)
+        ctx.progress(epoch=epoch + 1, epochs=cfg.epochs, success=test_success)
+        checkpoint = {
+            "epoch": epoch + 1,
+            "env_steps": env_steps,
+            "wall_s": wall_s,
+            "history": history,
+            "agent": agent.state_dict(),
+            "explorer": explorer.state_dict(),
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "numpy": rng.bit_generator.state,
+                "envs": envs.rng_states(),
+                "eval_envs": eval_envs.rng_states(),
+            },
+        }
+        if cfg.save_buffer:
+            checkpoint["buffer"] = buffer.state_dict()
+        ctx.save_checkpoint(checkpoint)
+    envs.close()
+    eval_envs.close()
+    return summarize(history, metrics)
+
+
+def evaluate(agent: DDPGAgent, envs: LockstepGoalEnvs, episodes: int) -> float:
+    """Success rate of the deterministic policy at the last step of fresh episodes."""
+    successes: list[np.ndarray] = []
+    for _ in range(math.ceil(episodes / len(envs))):
+        obs = envs.reset()
+        for _ in range(envs.horizon):
+            obs, success = envs.step(agent.act(obs["observation"], obs["desired_goal"]))
+        successes.append(success)
+    return float(np.concatenate(successes)[:episodes].mean())
+
+
+def summarize(history: list[float], last: dict[str, float]) -> dict[str, float]:
+    return {
+        "final/test_success_rate": history[-1],
+        "final/test_success_best": max(history),
+        "final/test_success_auc": float(np.mean(history)),
+        "final/env_steps": last.get("env_steps", 0.0),
+        "final/wall_s": last.get("time/wall_s", 0.0),
+    }
+
+
+def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[str, np.ndarray]:
+    return {
+        "observation": np.zeros((n, horizon + 1, envs.obs_dim), np.float32),
+        "achieved_goal": np.zeros((n, horizon + 1, envs.goal_dim), np.float32),
+        "desired_goal": np.zeros((n, horizon + 1, envs.goal_dim), np.float32),
+        "action": np.zeros((n, horizon, envs.action_dim), np.float32),
+    }
+
+
+def _record(episode: dict[str, np.ndarray], t: int, obs: dict[str, np.ndarray]) -> None:
+    for key in ("observation", "achieved_goal", "desired_goal"):
+        episode[key][:, t] = obs[key]
+
+
+def _store(
+    buffer: HerReplayBuffer,
+    agent: DDPGAgent,
+    episode: dict[str, np.ndarray],
+    rng: np.random.Generator,
+) -> None:
+    """Add finished episodes to the buffer and update the normalisers with relabelled samples
+    of them (as the HER baselines do, so goal statistics cover the relabelled goals)."""
+    obs, achieved = episode["observation"], episode["achieved_goal"]
+    goal, action = episode["desired_goal"][:, :-1], episode["action"]
+    buffer.add_episodes(obs, achieved, goal, action)
+    rows = np.repeat(np.arange(len(obs)), buffer.horizon)
+    samples = buffer.relabel(obs[rows], achieved[rows], goal[rows], action[rows], rng)
+    agent.obs_norm.update(samples.obs)
+    agent.goal_norm.update(samples.goal)
+
+
+__all__ = ["Explorer", "RunContext", "evaluate", "summarize", "train"]
