@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import click
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -22,7 +21,7 @@ app = typer.Typer(
     name="workbench",
     help="Look-ahead exploration over learned skill dynamics (Agarwal et al., CoRL 2018): "
     "skills, skill models, task training of every method, figures, all tracked in MLflow.",
-    no_args_is_help=True,
+    invoke_without_command=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
@@ -43,6 +42,9 @@ def _root(
     ),
 ) -> None:
     ctx.obj = Home.resolve(home)
+    if ctx.invoked_subcommand is None:
+        typer.echo(ctx.get_help())
+        raise typer.Exit(0)
 
 
 @app.command("run-pipeline")
@@ -135,12 +137,10 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: usage and input errors become one line and exit status 2."""
     try:
         code = app(args=argv, prog_name="workbench", standalone_mode=False)
-    except click.UsageError as error:
-        _fail(error.format_message())
-    except click.ClickException as error:
-        _fail(error.format_message(), error.exit_code)
-    except click.Abort:
+    except typer.Abort:
         sys.exit(130)
+    except typer.TyperException as error:  # usage errors (exit 2) and other CLI errors
+        _fail(error.format_message(), getattr(error, "exit_code", 1))
     except WorkbenchInputError as error:
         _fail(str(error))
     sys.exit(code if isinstance(code, int) else 0)

@@ -1,0 +1,117 @@
+"""Profiles, dotted overrides, and the one-line errors every bad input gets."""
+
+from __future__ import annotations
+
+import pytest
+
+from workbench.cli import main
+from workbench.config import apply_overrides, load_config
+from workbench.errors import WorkbenchInputError
+from workbench.pipeline.profile import PipelineConfig, build_stages
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    captured = capsys.readouterr()
+    return exit_info.value.code, captured.out, captured.err
+
+
+def test_profile_and_overrides_resolve_to_the_expected_config():
+    config = load_config(
+        PipelineConfig,
+        "smoke",
+        ["train.epochs=7", "train.ddpg.actor_lr=3e-4", "seeds=[1, 2]", "train.her.strategy=future"],
+    )
+    assert config.experiment == "smoke"
+    assert config.tasks == ["FetchReach-v4"]
+    assert config.seeds == [1, 2]
+    assert config.train.epochs == 7
+    assert config.train.ddpg.actor_lr == pytest.approx(3e-4)
+    assert config.train.her.strategy == "future"
+    assert config.train.eval_episodes == 10, "a key the override does not touch keeps its value"
+    assert config.train.ddpg.gamma == 0.98, "a key the profile does not set takes the default"
+    stages = build_stages(config)
+    assert [s.name for s in stages] == [
+        "train/FetchReach-v4/her/seed1",
+        "train/FetchReach-v4/her/seed2",
+    ]
+    assert stages[0].tags == {"task": "FetchReach-v4", "method": "her", "seed": "1"}
+
+
+def test_overrides_do_not_change_the_profile_document():
+    document = {"train": {"epochs": 3}}
+    merged = apply_overrides(document, ["train.epochs=4", "train.cycles=5"])
+    assert document == {"train": {"epochs": 3}}
+    assert merged == {"train": {"epochs": 4, "cycles": 5}}
+
+
+def test_identity_follows_the_config():
+    base = build_stages(load_config(PipelineConfig, "smoke"))[0]
+    same = build_stages(load_config(PipelineConfig, "smoke"))[0]
+    other = build_stages(load_config(PipelineConfig, "smoke", ["train.epochs=4"]))[0]
+    assert base.identity({}) == same.identity({})
+    assert base.identity({}) != other.identity({})
+
+
+BAD_INPUTS = [
+    (["run-pipeline", "smoke", "bogus=1"], "unknown key 'bogus'; allowed: experiment, tasks"),
+    (
+        ["run-pipeline", "smoke", "train.ddpg.lr=1"],
+        "unknown key 'train.ddpg.lr'; allowed: actor_lr",
+    ),
+    (["run-pipeline", "smoke", "train.epochs=abc"], "'train.epochs': 'abc'"),
+    (["run-pipeline", "smoke", "train.epochs=0"], "'train.epochs': 0 (input should be greater"),
+    (["run-pipeline", "smoke", "tasks=[FetchFly-v9]"], "'FetchFly-v9' (unknown env id; allowed: "),
+    (["run-pipeline", "smoke", "methods=[sac]"], "'methods.0': 'sac' (input should be 'her')"),
+    (["run-pipeline", "smoke", "train.her.strategy=past"], "'past' (input should be 'final'"),
+    (["run-pipeline", "smoke", "seeds=[0, 0]"], "listed more than once: 0"),
+    (["run-pipeline", "smoke", "seeds=[-1]"], "'seeds.0': -1"),
+    (["run-pipeline", "smoke", "train.n_envs=3"], "must be a multiple of n_envs (3)"),
+    (["run-pipeline", "smoke", "train.epochs"], "override 'train.epochs' must look like"),
+    (["run-pipeline", "smoke", "experiment.name=x"], "'experiment' is a value"),
+    (["run-pipeline", "nope"], "unknown profile 'nope'; available: her-fetch, smoke"),
+    (["run-pipeline", "missing.yaml"], "profile file 'missing.yaml' does not exist"),
+    (["run-pipeline", "smoke", "--jobs", "0"], "'--jobs'"),
+    (["run-pipeline", "smoke", "--frobnicate"], "No such option: --frobnicate"),
+    (["train", "--env", "Nope-v0"], "'env': 'Nope-v0' (unknown env id"),
+    (["train", "--env", "FetchReach-v4", "ddpg.gamma=1.5"], "'train.ddpg.gamma': 1.5"),
+]
+
+
+@pytest.mark.parametrize(("args", "expected"), BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
+def test_bad_input_gives_one_line_and_exit_2(args, expected, tmp_path, capsys):
+    home = tmp_path / "home"
+    code, out, err = run_cli(["--home", str(home), *args], capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("workbench: error: ")
+    assert expected in lines[0]
+    assert "Traceback" not in err + out
+    assert not (home / "mlflow.db").exists(), "nothing may be tracked before input is valid"
+
+
+def test_bad_profile_files(tmp_path, capsys):
+    not_yaml = tmp_path / "broken.yaml"
+    not_yaml.write_text("tasks: [FetchReach-v4\n")
+    code, _, err = run_cli(["--home", str(tmp_path / "h"), "run-pipeline", str(not_yaml)], capsys)
+    assert code == 2 and "is not valid YAML" in err and len(err.strip().splitlines()) == 1
+
+    a_list = tmp_path / "list.yaml"
+    a_list.write_text("- 1\n- 2\n")
+    code, _, err = run_cli(["--home", str(tmp_path / "h"), "run-pipeline", str(a_list)], capsys)
+    assert code == 2 and "must be a mapping of keys, not list" in err
+
+
+def test_missing_required_key(tmp_path):
+    profile = tmp_path / "p.yaml"
+    profile.write_text("experiment: x\n")
+    with pytest.raises(WorkbenchInputError, match="missing required key 'tasks'"):
+        load_config(PipelineConfig, str(profile))
+
+
+def test_help_lists_the_commands(capsys):
+    code, out, _ = run_cli(["--help"], capsys)
+    assert code == 0
+    assert "run-pipeline" in out and "train" in out

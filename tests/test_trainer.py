@@ -1,0 +1,166 @@
+"""The DDPG + HER learner: it learns, HER matters, and a killed run resumes exactly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from mlflow import MlflowClient
+
+from workbench.pipeline.profile import TaskRunConfig
+from workbench.rl.config import TrainConfig
+from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.trainer import train
+from workbench.tracking import STAGE_TAG
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+class MemoryContext:
+    """A run context that keeps metrics and the checkpoint in memory."""
+
+    def __init__(self) -> None:
+        self.metrics: dict[int, dict[str, float]] = {}
+        self.checkpoint = None
+
+    def log_metrics(self, metrics, step):
+        self.metrics[step] = dict(metrics)
+
+    def progress(self, **fields):
+        pass
+
+    def save_checkpoint(self, state):
+        self.checkpoint = state
+
+    def load_checkpoint(self):
+        return self.checkpoint
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:
+    train_config = TrainConfig(epochs=epochs, eval_episodes=20)
+    train_config.her.strategy = strategy
+    return TaskRunConfig(env="FetchReach-v4", seed=seed, train=train_config)
+
+
+def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
+    with_her = train(reach_run("final", epochs=4), MemoryContext())
+    without = train(reach_run("none", epochs=4), MemoryContext())
+    assert with_her["final/test_success_rate"] >= 0.9
+    assert without["final/test_success_auc"] < with_her["final/test_success_auc"] - 0.3
+    assert with_her["final/env_steps"] == 4 * 16 * 50
+
+
+def test_logged_metrics_cover_every_epoch():
+    ctx = MemoryContext()
+    train(reach_run("final", epochs=2), ctx)
+    assert sorted(ctx.metrics) == [0, 1]
+    expected = {
+        "test/success_rate",
+        "train/success_rate",
+        "train/critic_loss",
+        "train/actor_loss",
+        "train/q_mean",
+        "explore/rate",
+        "env_steps",
+        "time/wall_s",
+        "time/env_steps_per_s",
+    }
+    assert expected <= set(ctx.metrics[1])
+    assert 0.2 < ctx.metrics[1]["explore/rate"] < 0.4, "random_eps=0.3 of the actions"
+
+
+def test_agent_checkpoint_round_trip(tmp_path):
+    config = TrainConfig()
+    agent = DDPGAgent(10, 3, 4, config.network, config.ddpg)
+    agent.obs_norm.update(np.random.default_rng(0).normal(size=(30, 10)))
+    path = tmp_path / "agent.pt"
+    torch.save(agent.state_dict(), path)
+    restored = DDPGAgent(10, 3, 4, config.network, config.ddpg)
+    restored.load_state_dict(torch.load(path, weights_only=True))
+    obs, goal = np.random.default_rng(1).normal(size=(5, 10)), np.zeros((5, 3))
+    assert np.array_equal(agent.act(obs, goal), restored.act(obs, goal))
+    actions = agent.act(obs, goal)
+    assert np.array_equal(agent.q_value(obs, goal, actions), restored.q_value(obs, goal, actions))
+
+
+def train_command(home: Path) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "workbench",
+        "--home",
+        str(home),
+        "train",
+        "--env",
+        "FetchReach-v4",
+        "--epochs",
+        "4",
+        "--seed",
+        "3",
+        "episodes_per_epoch=8",
+        "eval_episodes=6",
+        "save_buffer=true",
+    ]
+
+
+def final_state(home: Path):
+    (stage_dir,) = [p for p in (home / "stages").iterdir() if (p / "manifest.json").is_file()]
+    policy = torch.load(stage_dir / "policy.pt", weights_only=True)
+    client = MlflowClient(f"sqlite:///{home / 'mlflow.db'}")
+    (run,) = [
+        r
+        for r in client.search_runs(
+            [client.get_experiment_by_name("train").experiment_id],
+            filter_string="attributes.status = 'FINISHED'",
+        )
+        if STAGE_TAG in r.data.tags
+    ]
+    curve = {
+        m.step: m.value for m in client.get_metric_history(run.info.run_id, "train/critic_loss")
+    }
+    return policy, curve
+
+
+def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
+    uninterrupted = tmp_path / "straight"
+    subprocess.run(train_command(uninterrupted), cwd=REPO, check=True, capture_output=True)
+
+    killed = tmp_path / "killed"
+    process = subprocess.Popen(
+        train_command(killed),
+        cwd=REPO,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 180
+    while not list(killed.glob("stages/*.partial/checkpoint/state.pt")):
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    assert list(killed.glob("stages/*.partial")), "killed before the stage finished"
+    subprocess.run(train_command(killed), cwd=REPO, check=True, capture_output=True)
+
+    policy_a, curve_a = final_state(uninterrupted)
+    policy_b, curve_b = final_state(killed)
+    assert sorted(curve_b) == [0, 1, 2, 3]
+    assert curve_a == curve_b, "the resumed curve continues as if uninterrupted"
+    for key, tensor in policy_a["agent"]["actor"].items():
+        assert torch.equal(tensor, policy_b["agent"]["actor"][key]), key
+    assert policy_a["history"] == policy_b["history"]
