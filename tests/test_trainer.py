@@ -17,30 +17,11 @@ from mlflow import MlflowClient
 from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
 from workbench.tracking import STAGE_TAG
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-class MemoryContext:
-    """A run context that keeps metrics and the checkpoint in memory."""
-
-    def __init__(self) -> None:
-        self.metrics: dict[int, dict[str, float]] = {}
-        self.checkpoint = None
-
-    def log_metrics(self, metrics, step):
-        self.metrics[step] = dict(metrics)
-
-    def progress(self, **fields):
-        pass
-
-    def save_checkpoint(self, state):
-        self.checkpoint = state
-
-    def load_checkpoint(self):
-        return self.checkpoint
 
 
 @pytest.fixture(autouse=True)
@@ -58,15 +39,15 @@ def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:
 
 
 def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
-    with_her = train(reach_run("final", epochs=4), MemoryContext())
-    without = train(reach_run("none", epochs=4), MemoryContext())
+    with_her = train(reach_run("final", epochs=4), InMemoryContext())
+    without = train(reach_run("none", epochs=4), InMemoryContext())
     assert with_her["final/test_success_rate"] >= 0.9
     assert without["final/test_success_auc"] < with_her["final/test_success_auc"] - 0.3
     assert with_her["final/env_steps"] == 4 * 16 * 50
 
 
 def test_logged_metrics_cover_every_epoch():
-    ctx = MemoryContext()
+    ctx = InMemoryContext()
     train(reach_run("final", epochs=2), ctx)
     assert sorted(ctx.metrics) == [0, 1]
     expected = {

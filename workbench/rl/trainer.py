@@ -106,6 +106,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
             train_success.append(success)
             _store(buffer, agent, episode, rng)
         env_steps += steps_per_env * len(envs)
+        train_s = time.perf_counter() - started
 
         test_success = evaluate(agent, eval_envs, cfg.eval_episodes)
         history.append(test_success)
@@ -119,6 +120,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
             "time/epoch_s": epoch_s,
             "time/wall_s": wall_s,
             "time/env_steps_per_s": steps_per_env * len(envs) / epoch_s,
+            "time/train_env_steps_per_s": steps_per_env * len(envs) / train_s,
             **{
                 f"train/{k}": float(np.mean([m[k] for m in losses]))
                 for k in (losses[:1] or [{}])[0]

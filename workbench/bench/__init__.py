@@ -1,0 +1,1 @@
+"""Benchmarks a user can rerun: `workbench bench train`, `workbench bench learn`."""

@@ -1,0 +1,92 @@
+"""Training throughput of our DDPG + HER against Stable-Baselines3's, measured in one process.
+
+Both learners get the same env, one env instance, 3 x 64 networks, batch 128, one gradient
+update per env step, 'future' relabelling with k = 4, one torch thread. Each is warmed up for
+``warmup_steps`` (buffer filling, first updates) before ``steps`` timed env steps.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import torch
+
+from workbench.pipeline.profile import TaskRunConfig
+from workbench.rl.config import TrainConfig
+from workbench.rl.memory_context import InMemoryContext
+from workbench.rl.trainer import train
+
+UPDATES_PER_CYCLE = 40
+
+
+def ours_steps_per_s(env_id: str, steps: int, horizon: int = 50) -> float:
+    """Env steps per second of our trainer's interaction + update loop (evaluation excluded),
+    in the second of two epochs of ``steps`` env steps each."""
+    episodes = max(1, steps // horizon)
+    config = TrainConfig(
+        epochs=2,
+        episodes_per_epoch=episodes,
+        cycles=max(1, episodes * horizon // UPDATES_PER_CYCLE),
+        updates_per_cycle=UPDATES_PER_CYCLE,
+        n_envs=1,
+        eval_episodes=1,
+    )
+    config.her.strategy, config.her.replay_k = "future", 4
+    context = InMemoryContext()
+    train(TaskRunConfig(env=env_id, seed=0, train=config), context)
+    return context.metrics[1]["time/train_env_steps_per_s"]
+
+
+def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int) -> float | None:
+    """The same measurement for SB3's DDPG + HerReplayBuffer; None if SB3 is not installed."""
+    try:
+        from stable_baselines3 import DDPG, HerReplayBuffer
+        from stable_baselines3.common.noise import NormalActionNoise
+    except ImportError:
+        return None
+    import numpy as np
+
+    from workbench.envs import make_env
+
+    env = make_env(env_id)
+    model = DDPG(
+        "MultiInputPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=1_000_000,
+        learning_starts=100,
+        batch_size=128,
+        tau=0.05,
+        gamma=0.98,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(4), 0.2 * np.ones(4)),
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+        policy_kwargs={"net_arch": [64, 64, 64]},
+        device="cpu",
+        seed=0,
+    )
+    model.learn(total_timesteps=warmup_steps)
+    started = time.perf_counter()
+    model.learn(total_timesteps=steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - started)
+
+
+def bench_train(env_ids: list[str], steps: int) -> dict[str, Any]:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        results = {}
+        for env_id in env_ids:
+            ours = ours_steps_per_s(env_id, steps)
+            sb3 = sb3_steps_per_s(env_id, steps, warmup_steps=steps)
+            row: dict[str, Any] = {"env_steps_per_s": round(ours, 1)}
+            if sb3 is not None:
+                row["sb3_env_steps_per_s"] = round(sb3, 1)
+                row["ratio"] = round(ours / sb3, 2)
+            results[env_id] = row
+        return results
+    finally:
+        torch.set_num_threads(threads)
