@@ -165,3 +165,19 @@ def test_independent_stages_run_in_parallel(home, tmp_path):
     ]
     result = run_pipeline(stages, home=home, experiment="e", config={}, jobs=2)
     assert result.ok, {n: o.error for n, o in result.outcomes.items()}
+
+
+def test_mlflow_tracking_uri_overrides_the_home_database(home, tmp_path, monkeypatch):
+    elsewhere = f"sqlite:///{tmp_path / 'server.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", elsewhere)
+    result = run_pipeline(
+        two_stage_pipeline(str(tmp_path / "trace"), epochs=1),
+        home=home,
+        experiment="remote",
+        config={},
+    )
+    assert result.ok
+    assert not (home.root / "mlflow.db").exists()
+    client = MlflowClient(elsewhere)
+    runs = client.search_runs([client.get_experiment_by_name("remote").experiment_id])
+    assert len(runs) == 3, "the parent and both stages are tracked at MLFLOW_TRACKING_URI"

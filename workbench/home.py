@@ -44,6 +44,12 @@ class Home:
         return self.root / "optuna"
 
     @property
+    def artifact_root(self) -> Path | None:
+        """Where new experiments keep artifacts: under the home for the home's own database;
+        a tracking server chooses for itself."""
+        return None if os.environ.get("MLFLOW_TRACKING_URI") else self.artifacts
+
+    @property
     def tracking_uri(self) -> str:
         """``MLFLOW_TRACKING_URI`` when set (a shared server), else the home's sqlite database."""
         return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{self.root / 'mlflow.db'}"

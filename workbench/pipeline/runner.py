@@ -84,7 +84,7 @@ def run_pipeline(
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
     home.create()
-    tracker = Tracker(home.tracking_uri, home.artifacts)
+    tracker = Tracker(home.tracking_uri, home.artifact_root)
     experiment_id = tracker.experiment(experiment)
     tracker.close_abandoned_runs(experiment_id)
     parent = tracker.start_run(
@@ -138,7 +138,7 @@ class _Scheduler:
             inputs={n: self.home.stages / self.identities[n] for n in stage.needs},
             stages_root=self.home.stages,
             tracking_uri=self.home.tracking_uri,
-            artifact_root=self.home.artifacts,
+            artifact_root=self.home.artifact_root,
             experiment_id=self.experiment_id,
             parent_run_id=self.parent_run_id,
         )

@@ -78,7 +78,7 @@ class DDPGAgent:
         policy_q = self.critic(inputs, policy_actions)
         actor_loss = -policy_q.mean() + self.config.action_l2 * policy_actions.square().mean()
         self.actor_optim.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        actor_loss.backward(inputs=list(self.actor.parameters()))  # no critic gradients needed
         self.actor_optim.step()
         return {
             "critic_loss": critic_loss.item(),

@@ -64,13 +64,7 @@ class HerReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         episodes = rng.integers(0, self.size, batch_size)
-        return self.relabel(
-            self.obs[episodes],
-            self.achieved[episodes],
-            self.goal[episodes],
-            self.action[episodes],
-            rng,
-        )
+        return self.relabel(self.obs, self.achieved, self.goal, self.action, episodes, rng)
 
     def relabel(
         self,
@@ -78,25 +72,26 @@ class HerReplayBuffer:
         achieved: np.ndarray,
         goal: np.ndarray,
         action: np.ndarray,
+        episodes: np.ndarray,
         rng: np.random.Generator,
     ) -> Batch:
-        """One transition per given episode, at a uniform step, with HER relabelling."""
-        rows = np.arange(len(obs))
-        steps = rng.integers(0, self.horizon, len(obs))
-        goals = goal[rows, steps].copy()
-        relabel = rng.random(len(obs)) < self.relabel_p
+        """One transition of each listed episode of the given episode arrays, at a uniform step,
+        with HER relabelling. Only the sampled elements are read."""
+        n = len(episodes)
+        steps = rng.integers(0, self.horizon, n)
+        goals = goal[episodes, steps]
+        relabel = rng.random(n) < self.relabel_p
         if self.strategy == "future":
-            later = steps + 1 + (rng.random(len(obs)) * (self.horizon - steps)).astype(int)
+            later = steps + 1 + (rng.random(n) * (self.horizon - steps)).astype(int)
         else:
-            later = np.full(len(obs), self.horizon)
-        goals[relabel] = achieved[rows[relabel], later[relabel]]
-        next_achieved = achieved[rows, steps + 1]
+            later = np.full(n, self.horizon)
+        goals[relabel] = achieved[episodes[relabel], later[relabel]]
         return Batch(
-            obs=obs[rows, steps],
+            obs=obs[episodes, steps],
             goal=goals,
-            action=action[rows, steps],
-            reward=self.reward_fn(next_achieved, goals).astype(np.float32),
-            next_obs=obs[rows, steps + 1],
+            action=action[episodes, steps],
+            reward=self.reward_fn(achieved[episodes, steps + 1], goals).astype(np.float32),
+            next_obs=obs[episodes, steps + 1],
         )
 
     def state_dict(self) -> dict[str, object]:

@@ -196,8 +196,8 @@ def _store(
     obs, achieved = episode["observation"], episode["achieved_goal"]
     goal, action = episode["desired_goal"][:, :-1], episode["action"]
     buffer.add_episodes(obs, achieved, goal, action)
-    rows = np.repeat(np.arange(len(obs)), buffer.horizon)
-    samples = buffer.relabel(obs[rows], achieved[rows], goal[rows], action[rows], rng)
+    episodes = np.repeat(np.arange(len(obs)), buffer.horizon)
+    samples = buffer.relabel(obs, achieved, goal, action, episodes, rng)
     agent.obs_norm.update(samples.obs)
     agent.goal_norm.update(samples.goal)
 
