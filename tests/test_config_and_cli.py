@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from workbench.cli import main
@@ -76,6 +78,8 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "--frobnicate"], "No such option: --frobnicate"),
     (["train", "--env", "Nope-v0"], "'env': 'Nope-v0' (unknown env id"),
     (["train", "--env", "FetchReach-v4", "ddpg.gamma=1.5"], "'train.ddpg.gamma': 1.5"),
+    (["bench", "train", "--env", "Nope-v0"], "invalid value for '--env': 'Nope-v0'"),
+    (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
 ]
 
 
@@ -115,3 +119,23 @@ def test_help_lists_the_commands(capsys):
     code, out, _ = run_cli(["--help"], capsys)
     assert code == 0
     assert "run-pipeline" in out and "train" in out
+
+
+def test_bench_learn_prints_one_json_object_with_the_curve(tmp_path, capsys):
+    args = [
+        "bench",
+        "learn",
+        "--env",
+        "FetchReach-v4",
+        "--epochs",
+        "2",
+        "--json",
+        "episodes_per_epoch=2",
+        "eval_episodes=2",
+    ]
+    code, out, err = run_cli(args, capsys)
+    assert code == 0
+    report = json.loads(out)
+    assert len(report["test_success"]) == 2
+    assert report["machine"]["cores"] >= 1 and "torch" in report["machine"]
+    assert "epoch   2/2" in err

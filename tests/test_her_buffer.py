@@ -11,8 +11,8 @@ from workbench.rl.her_buffer import HerReplayBuffer
 HORIZON = 10
 
 
-def fetch_reward(achieved, goal):
-    return make_env("FetchReach-v4").unwrapped.compute_reward(achieved, goal, {})
+def fetch_reward(achieved, goal, info):
+    return make_env("FetchReach-v4").unwrapped.compute_reward(achieved, goal, info)
 
 
 def buffer_with_tagged_episodes(strategy: str, replay_k: int = 4, reward_fn=None):
@@ -64,7 +64,7 @@ def test_rewards_equal_compute_reward_of_the_next_achieved_goal():
     next_achieved = np.stack(
         [batch.obs[:, 0], batch.obs[:, 1] + 1, np.zeros(len(batch.obs))], axis=1
     )
-    expected = fetch_reward(next_achieved, batch.goal)
+    expected = fetch_reward(next_achieved, batch.goal, {})
     assert np.array_equal(batch.reward, expected)
     assert set(np.unique(batch.reward)) == {-1.0, 0.0}, "relabelled goals one step ahead succeed"
 

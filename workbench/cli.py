@@ -107,6 +107,7 @@ def bench_train_command(
         None, "--env", help="env id (repeatable)", show_default="FetchPickAndPlace-v4"
     ),
     steps: int = typer.Option(2000, "--steps", min=100, help="timed env steps per learner"),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="alternating measurements, median"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Env steps per second with one update per step, ours against SB3 when it is installed."""
@@ -119,7 +120,12 @@ def bench_train_command(
     env_ids = env or ["FetchPickAndPlace-v4"]
     for env_id in env_ids:
         _check(check_env_id, env_id, "--env")
-    report = {"machine": machine_info(), "steps": steps, "envs": bench_train(env_ids, steps)}
+    report = {
+        "machine": machine_info(),
+        "steps": steps,
+        "repeats": repeats,
+        "envs": bench_train(env_ids, steps, repeats),
+    }
     if as_json:
         print(json.dumps(report))
         return
@@ -130,6 +136,51 @@ def bench_train_command(
             str(row["env_steps_per_s"]),
             str(row.get("sb3_env_steps_per_s", "not installed")),
             str(row.get("ratio", "")),
+        )
+    console = Console()
+    console.print(table)
+    console.print(report["machine"])
+
+
+@bench_app.command("envs")
+def bench_envs_command(
+    env: list[str] | None = typer.Option(
+        None, "--env", help="env id (repeatable)", show_default="every workbench/ env"
+    ),
+    steps: int = typer.Option(2000, "--steps", min=50, help="timed env steps per measurement"),
+    episodes: int = typer.Option(200, "--episodes", min=1, help="scripted episodes per env"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Env steps/s (one process and all cores) against the physics limit; scripted success."""
+    import json
+
+    from workbench.bench.env_speed import bench_envs
+    from workbench.bench.machine import machine_info
+    from workbench.envs.registry import WORKBENCH_ENVS, check_env_id
+
+    env_ids = env or list(WORKBENCH_ENVS)
+    for env_id in env_ids:
+        _check(check_env_id, env_id, "--env")
+    report = {
+        "machine": machine_info(),
+        "steps": steps,
+        "episodes": episodes,
+        "envs": bench_envs(env_ids, steps, episodes),
+    }
+    if as_json:
+        print(json.dumps(report))
+        return
+    table = Table(
+        "env", "steps/s", "all cores", "physics limit", "fraction", "scripted", title="bench envs"
+    )
+    for env_id, row in report["envs"].items():
+        table.add_row(
+            row.get("env", env_id),
+            str(row["steps_per_s"]),
+            str(row.get("steps_per_s_parallel", "")),
+            str(row["physics_limit_steps_per_s"]),
+            str(row.get("fraction_of_limit", "")),
+            str(row.get("scripted_success", "")),
         )
     console = Console()
     console.print(table)

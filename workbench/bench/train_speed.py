@@ -7,6 +7,7 @@ update per env step, 'future' relabelling with k = 4, one torch thread. Each is 
 
 from __future__ import annotations
 
+import statistics
 import time
 from typing import Any
 
@@ -74,18 +75,26 @@ def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int) -> float | None:
     return steps / (time.perf_counter() - started)
 
 
-def bench_train(env_ids: list[str], steps: int) -> dict[str, Any]:
+def bench_train(env_ids: list[str], steps: int, repeats: int = 3) -> dict[str, Any]:
+    """Per env: the median over ``repeats`` alternating measurements of each learner (a shared
+    VM's speed drifts by tens of percent within a minute; alternating keeps the ratio fair)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         results = {}
         for env_id in env_ids:
-            ours = ours_steps_per_s(env_id, steps)
-            sb3 = sb3_steps_per_s(env_id, steps, warmup_steps=steps)
-            row: dict[str, Any] = {"env_steps_per_s": round(ours, 1)}
-            if sb3 is not None:
-                row["sb3_env_steps_per_s"] = round(sb3, 1)
-                row["ratio"] = round(ours / sb3, 2)
+            ours, sb3 = [], []
+            for _ in range(repeats):
+                ours.append(ours_steps_per_s(env_id, steps))
+                sb3.append(sb3_steps_per_s(env_id, steps, warmup_steps=steps))
+            row: dict[str, Any] = {
+                "env_steps_per_s": round(statistics.median(ours), 1),
+                "env_steps_per_s_all": [round(x, 1) for x in ours],
+            }
+            if sb3[0] is not None:
+                row["sb3_env_steps_per_s"] = round(statistics.median(sb3), 1)
+                row["sb3_env_steps_per_s_all"] = [round(x, 1) for x in sb3]
+                row["ratio"] = round(statistics.median(ours) / statistics.median(sb3), 2)
             results[env_id] = row
         return results
     finally:

@@ -1,4 +1,9 @@
-"""Which goal-env ids the workbench can train on, and making them."""
+"""Which goal-env ids the workbench trains on, and making them.
+
+The workbench's own scenes are registered as ``workbench/<Name>-v0``; gymnasium-robotics'
+sparse Fetch envs are supported as they are. A task's *test variant* (the start distribution the
+paper evaluates on) is the same id made with ``TEST_VARIANTS[id]`` as keyword arguments.
+"""
 
 from __future__ import annotations
 
@@ -14,21 +19,48 @@ from workbench.errors import WorkbenchInputError
 # need mujoco-py; the Dense ones break the [-1/(1-gamma), 0] target clipping of HER).
 STOCK_GOAL_ENVS = ("FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4")
 
+# id -> (task name, episode steps)
+WORKBENCH_ENVS = {
+    "workbench/Transit-v0": ("transit", 20),
+    "workbench/Grasp-v0": ("grasp", 20),
+    "workbench/Transfer-v0": ("transfer", 10),
+    "workbench/PickAndMove-v0": ("pick_and_move", 50),
+    "workbench/PutAInsideB-v0": ("put_a_inside_b", 50),
+    "workbench/PutAInsideBHighWall-v0": ("put_a_inside_b_high_wall", 50),
+    "workbench/StackAOnB-v0": ("stack_a_on_b", 50),
+    "workbench/TakeAOutOfB-v0": ("take_a_out_of_b", 50),
+}
+
+# Training starts half of the episodes with the object in hand (the authors' code); the test
+# variant does not.
+TEST_VARIANTS: dict[str, dict[str, object]] = {
+    "workbench/PutAInsideB-v0": {"in_hand_probability": 0.0},
+    "workbench/PutAInsideBHighWall-v0": {"in_hand_probability": 0.0},
+}
+
 
 @cache
 def register_envs() -> None:
-    """Register gymnasium-robotics' envs (idempotent)."""
+    """Register gymnasium-robotics' envs and the workbench's (idempotent)."""
     # Its import prints a notice about the Adroit hand envs, which the workbench does not use.
     with contextlib.redirect_stderr(io.StringIO()):
         import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
+    for env_id, (task, steps) in WORKBENCH_ENVS.items():
+        if env_id not in gym.registry:
+            gym.register(
+                env_id,
+                entry_point="workbench.envs.goal_env:TaskEnv",
+                max_episode_steps=steps,
+                kwargs={"task": task},
+            )
 
 
 def goal_env_ids() -> list[str]:
     """Ids of the goal envs the workbench trains on."""
     register_envs()
-    return [env_id for env_id in STOCK_GOAL_ENVS if env_id in gym.registry]
+    return [*WORKBENCH_ENVS, *(e for e in STOCK_GOAL_ENVS if e in gym.registry)]
 
 
 def check_env_id(env_id: str) -> str:
@@ -38,9 +70,12 @@ def check_env_id(env_id: str) -> str:
     return env_id
 
 
-def make_env(env_id: str, **kwargs: object) -> gym.Env:
+def make_env(env_id: str, variant: str = "train", **kwargs: object) -> gym.Env:
+    """An env by id; ``variant='test'`` applies the id's test-variant arguments."""
     try:
         check_env_id(env_id)
     except ValueError as error:
         raise WorkbenchInputError(f"'{env_id}': {error}") from None
+    if variant == "test":
+        kwargs = {**TEST_VARIANTS.get(env_id, {}), **kwargs}
     return gym.make(env_id, **kwargs)

@@ -33,11 +33,14 @@ class DDPGAgent:
         self.critic = Critic(input_dim, action_dim, network)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_optim = torch.optim.Adam(
-            self.actor.parameters(), lr=config.actor_lr, foreach=True
-        )
-        self.critic_optim = torch.optim.Adam(
-            self.critic.parameters(), lr=config.critic_lr, foreach=True
+        # One optimiser, one parameter group each: both gradients come from the same
+        # parameters and are applied together, as in the HER baselines (one fused step).
+        self.optim = torch.optim.Adam(
+            [
+                {"params": self.actor.parameters(), "lr": config.actor_lr},
+                {"params": self.critic.parameters(), "lr": config.critic_lr},
+            ],
+            fused=True,
         )
         self.q_min = -1.0 / (1.0 - config.gamma) if config.clip_target else -np.inf
         self.q_max = 0.0 if config.clip_target else np.inf
@@ -60,26 +63,29 @@ class DDPGAgent:
         return self.critic(inputs, torch.as_tensor(action, dtype=torch.float32)).numpy()
 
     def update(self, batch: Batch) -> dict[str, float]:
-        """One gradient step of critic and actor on a relabelled batch."""
+        """One gradient step of critic and actor on a relabelled batch.
+
+        The actor's loss goes through the critic with detached weights, so one
+        backward pass yields the critic's TD gradient and the actor's policy gradient and no
+        more; one optimiser step applies both.
+        """
         inputs = self.inputs(batch.obs, batch.goal)
         next_inputs = self.inputs(batch.next_obs, batch.goal)
-        actions = torch.as_tensor(batch.action)
-        rewards = torch.as_tensor(batch.reward)
         with torch.no_grad():
             next_q = self.critic_target(next_inputs, self.actor_target(next_inputs))
-            target = torch.clamp(rewards + self.config.gamma * next_q, self.q_min, self.q_max)
-        q = self.critic(inputs, actions)
+            target = torch.clamp(
+                torch.as_tensor(batch.reward) + self.config.gamma * next_q, self.q_min, self.q_max
+            )
+        q = self.critic(inputs, torch.as_tensor(batch.action))
         critic_loss = nn.functional.mse_loss(q, target)
-        self.critic_optim.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optim.step()
 
         policy_actions = self.actor(inputs)
-        policy_q = self.critic(inputs, policy_actions)
+        policy_q = self.critic(inputs, policy_actions, frozen=True)
         actor_loss = -policy_q.mean() + self.config.action_l2 * policy_actions.square().mean()
-        self.actor_optim.zero_grad(set_to_none=True)
-        actor_loss.backward(inputs=list(self.actor.parameters()))  # no critic gradients needed
-        self.actor_optim.step()
+
+        self.optim.zero_grad(set_to_none=True)
+        (critic_loss + actor_loss).backward()
+        self.optim.step()
         return {
             "critic_loss": critic_loss.item(),
             "actor_loss": actor_loss.item(),
@@ -100,8 +106,7 @@ class DDPGAgent:
             "critic": self.critic.state_dict(),
             "actor_target": self.actor_target.state_dict(),
             "critic_target": self.critic_target.state_dict(),
-            "actor_optim": self.actor_optim.state_dict(),
-            "critic_optim": self.critic_optim.state_dict(),
+            "optim": self.optim.state_dict(),
             "obs_norm": self.obs_norm.state_dict(),
             "goal_norm": self.goal_norm.state_dict(),
         }
@@ -109,7 +114,6 @@ class DDPGAgent:
     def load_state_dict(self, state: dict[str, object]) -> None:
         for name in ("actor", "critic", "actor_target", "critic_target"):
             getattr(self, name).load_state_dict(state[name])
-        self.actor_optim.load_state_dict(state["actor_optim"])
-        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.optim.load_state_dict(state["optim"])
         self.obs_norm.load_state_dict(state["obs_norm"])
         self.goal_norm.load_state_dict(state["goal_norm"])

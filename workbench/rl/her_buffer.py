@@ -4,7 +4,9 @@ An episode of T steps is stored as observations and achieved goals at t = 0..T, 
 and actions at t = 0..T-1. A sampled transition (episode e, step t) keeps its desired goal
 with probability 1 / (1 + replay_k); otherwise the goal is replaced by an achieved goal of the
 same episode: at a uniformly chosen later step t' in (t, T] for ``future``, at T for ``final``.
-Rewards are recomputed for every sample with the env's vectorised ``compute_reward``.
+Rewards are recomputed for every sample with the env's vectorised ``compute_reward``; envs
+whose success test needs more than the goal (contact, say) name per-step ``info_keys``, which
+are stored with each step and passed back to it.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+RewardFn = Callable[[np.ndarray, np.ndarray, dict[str, np.ndarray]], np.ndarray]
 
 
 @dataclass
@@ -38,6 +40,7 @@ class HerReplayBuffer:
         reward_fn: RewardFn,
         strategy: str = "final",
         replay_k: int = 1,
+        info_keys: tuple[str, ...] = (),
     ) -> None:
         self.capacity = capacity_episodes
         self.horizon = horizon
@@ -48,23 +51,34 @@ class HerReplayBuffer:
         self.achieved = np.zeros((capacity_episodes, horizon + 1, goal_dim), np.float32)
         self.goal = np.zeros((capacity_episodes, horizon, goal_dim), np.float32)
         self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
+        self.info = {key: np.zeros((capacity_episodes, horizon), np.float32) for key in info_keys}
         self.size = 0
         self.next_slot = 0
 
     def add_episodes(
-        self, obs: np.ndarray, achieved: np.ndarray, goal: np.ndarray, action: np.ndarray
+        self,
+        obs: np.ndarray,
+        achieved: np.ndarray,
+        goal: np.ndarray,
+        action: np.ndarray,
+        info: dict[str, np.ndarray] | None = None,
     ) -> None:
-        """Episodes as arrays of shape [n, T+1, .] (obs, achieved) and [n, T, .] (goal, action);
-        the oldest ones are overwritten when full."""
+        """Episodes as arrays of shape [n, T+1, .] (obs, achieved), [n, T, .] (goal, action)
+        and [n, T] (each info key, as seen after step t); the oldest ones are overwritten when
+        full."""
         slots = (self.next_slot + np.arange(len(obs))) % self.capacity
         self.obs[slots], self.achieved[slots] = obs, achieved
         self.goal[slots], self.action[slots] = goal, action
+        for key, values in self.info.items():
+            values[slots] = (info or {})[key]
         self.next_slot = int(slots[-1] + 1) % self.capacity
         self.size = min(self.size + len(obs), self.capacity)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         episodes = rng.integers(0, self.size, batch_size)
-        return self.relabel(self.obs, self.achieved, self.goal, self.action, episodes, rng)
+        return self.relabel(
+            self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng
+        )
 
     def relabel(
         self,
@@ -72,6 +86,7 @@ class HerReplayBuffer:
         achieved: np.ndarray,
         goal: np.ndarray,
         action: np.ndarray,
+        info: dict[str, np.ndarray],
         episodes: np.ndarray,
         rng: np.random.Generator,
     ) -> Batch:
@@ -90,7 +105,11 @@ class HerReplayBuffer:
             obs=obs[episodes, steps],
             goal=goals,
             action=action[episodes, steps],
-            reward=self.reward_fn(achieved[episodes, steps + 1], goals).astype(np.float32),
+            reward=self.reward_fn(
+                achieved[episodes, steps + 1],
+                goals,
+                {key: values[episodes, steps] for key, values in info.items()},
+            ).astype(np.float32),
             next_obs=obs[episodes, steps + 1],
         )
 
@@ -101,6 +120,7 @@ class HerReplayBuffer:
             "achieved": torch.from_numpy(self.achieved[:n].copy()),
             "goal": torch.from_numpy(self.goal[:n].copy()),
             "action": torch.from_numpy(self.action[:n].copy()),
+            "info": {k: torch.from_numpy(v[:n].copy()) for k, v in self.info.items()},
             "next_slot": self.next_slot,
         }
 
@@ -112,5 +132,7 @@ class HerReplayBuffer:
         self.achieved[:n] = state["achieved"].numpy()
         self.goal[:n] = state["goal"].numpy()
         self.action[:n] = state["action"].numpy()
+        for key, values in self.info.items():
+            values[:n] = state["info"][key].numpy()
         self.size = n
         self.next_slot = int(state["next_slot"])

@@ -1,4 +1,10 @@
-"""Actor and critic MLPs of DDPG over (observation, goal) inputs."""
+"""Actor and critic MLPs of DDPG over (observation, goal) inputs.
+
+The forward passes call ``F.linear`` on the layers' parameters directly rather than going
+through ``Module.__call__`` per layer: at 3 x 64 the per-call overhead of modules is a large part
+of an update. The critic can also run with detached weights (``frozen=True``), which gives the
+actor its policy gradient without computing critic weight gradients.
+"""
 
 from __future__ import annotations
 
@@ -6,19 +12,43 @@ import itertools
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from workbench.rl.config import NetworkConfig
 
 
-def mlp(sizes: list[int], layer_norm: bool) -> nn.Sequential:
-    """Hidden layers ``sizes[0] -> sizes[1] -> ...``, each Linear (+ LayerNorm) + ReLU."""
-    layers: list[nn.Module] = []
-    for fan_in, fan_out in itertools.pairwise(sizes):
-        layers.append(nn.Linear(fan_in, fan_out))
-        if layer_norm:
-            layers.append(nn.LayerNorm(fan_out))
-        layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
+class MLPLayers(nn.Module):
+    """Linear (+ LayerNorm) + ReLU layers ``sizes[0] -> sizes[1] -> ...``."""
+
+    def __init__(self, sizes: list[int], layer_norm: bool) -> None:
+        super().__init__()
+        self.linears = nn.ModuleList(
+            nn.Linear(fan_in, fan_out) for fan_in, fan_out in itertools.pairwise(sizes)
+        )
+        self.norms = nn.ModuleList(nn.LayerNorm(n) for n in sizes[1:]) if layer_norm else None
+
+    def forward(self, x: torch.Tensor, frozen: bool = False) -> torch.Tensor:
+        for index, linear in enumerate(self.linears):
+            weight, bias = linear.weight, linear.bias
+            if frozen:
+                weight, bias = weight.detach(), bias.detach()
+            x = F.linear(x, weight, bias)
+            if self.norms is not None:
+                norm = self.norms[index]
+                w, b = (
+                    (norm.weight.detach(), norm.bias.detach())
+                    if frozen
+                    else (norm.weight, norm.bias)
+                )
+                x = F.layer_norm(x, norm.normalized_shape, w, b, norm.eps)
+            x = F.relu(x)
+        return x
+
+
+def _head(linear: nn.Linear, x: torch.Tensor, frozen: bool) -> torch.Tensor:
+    if frozen:
+        return F.linear(x, linear.weight.detach(), linear.bias.detach())
+    return F.linear(x, linear.weight, linear.bias)
 
 
 class Actor(nn.Module):
@@ -26,11 +56,11 @@ class Actor(nn.Module):
 
     def __init__(self, input_dim: int, action_dim: int, config: NetworkConfig) -> None:
         super().__init__()
-        self.body = mlp([input_dim, *config.hidden], config.layer_norm)
+        self.body = MLPLayers([input_dim, *config.hidden], config.layer_norm)
         self.head = nn.Linear(config.hidden[-1], action_dim)
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.head(self.body(inputs)))
+        return torch.tanh(_head(self.head, self.body(inputs), frozen=False))
 
 
 class Critic(nn.Module):
@@ -42,13 +72,16 @@ class Critic(nn.Module):
         hidden = config.hidden
         self.action_late = config.critic_action == "first_hidden"
         if self.action_late:
-            self.first = mlp([input_dim, hidden[0]], config.layer_norm)
-            self.rest = mlp([hidden[0] + action_dim, *hidden[1:]], config.layer_norm)
+            self.first = MLPLayers([input_dim, hidden[0]], config.layer_norm)
+            self.rest = MLPLayers([hidden[0] + action_dim, *hidden[1:]], config.layer_norm)
         else:
-            self.first = nn.Identity()
-            self.rest = mlp([input_dim + action_dim, *hidden], config.layer_norm)
+            self.first = None
+            self.rest = MLPLayers([input_dim + action_dim, *hidden], config.layer_norm)
         self.head = nn.Linear(hidden[-1], 1)
 
-    def forward(self, inputs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        features = torch.cat([self.first(inputs), actions], dim=-1)
-        return self.head(self.rest(features)).squeeze(-1)
+    def forward(
+        self, inputs: torch.Tensor, actions: torch.Tensor, frozen: bool = False
+    ) -> torch.Tensor:
+        features = inputs if self.first is None else self.first(inputs, frozen)
+        hidden = self.rest(torch.cat([features, actions], dim=-1), frozen)
+        return _head(self.head, hidden, frozen).squeeze(-1)

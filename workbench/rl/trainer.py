@@ -46,7 +46,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
     rng = np.random.default_rng(run.seed)
     envs = LockstepGoalEnvs(run.env, cfg.n_envs, run.seed * 1000, cfg.episode_length)
     eval_envs = LockstepGoalEnvs(
-        run.env, cfg.n_envs, run.seed * 1000 + EVAL_SEED_OFFSET, cfg.episode_length
+        run.env, cfg.n_envs, run.seed * 1000 + EVAL_SEED_OFFSET, cfg.episode_length, "test"
     )
     horizon = envs.horizon
     agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
@@ -94,8 +94,10 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
                 progress = (epoch + step_in_epoch / steps_per_env) / cfg.epochs
                 actions = explorer.act(obs, agent.act, progress)
                 episode["action"][:, t] = actions
-                obs, success = envs.step(actions)
+                obs, success, info = envs.step(actions)
                 _record(episode, t + 1, obs)
+                for key, values in info.items():
+                    episode["info"][key][:, t] = values
                 step_in_epoch += 1
                 if step_in_epoch in cycle_ends and buffer.size:
                     losses += [
@@ -156,7 +158,7 @@ def evaluate(agent: DDPGAgent, envs: LockstepGoalEnvs, episodes: int) -> float:
     for _ in range(math.ceil(episodes / len(envs))):
         obs = envs.reset()
         for _ in range(envs.horizon):
-            obs, success = envs.step(agent.act(obs["observation"], obs["desired_goal"]))
+            obs, success, _ = envs.step(agent.act(obs["observation"], obs["desired_goal"]))
         successes.append(success)
     return float(np.concatenate(successes)[:episodes].mean())
 
@@ -177,6 +179,7 @@ def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[st
         "achieved_goal": np.zeros((n, horizon + 1, envs.goal_dim), np.float32),
         "desired_goal": np.zeros((n, horizon + 1, envs.goal_dim), np.float32),
         "action": np.zeros((n, horizon, envs.action_dim), np.float32),
+        "info": {key: np.zeros((n, horizon), np.float32) for key in envs.info_keys},
     }
 
 
@@ -195,9 +198,9 @@ def _store(
     of them (as the HER baselines do, so goal statistics cover the relabelled goals)."""
     obs, achieved = episode["observation"], episode["achieved_goal"]
     goal, action = episode["desired_goal"][:, :-1], episode["action"]
-    buffer.add_episodes(obs, achieved, goal, action)
+    buffer.add_episodes(obs, achieved, goal, action, episode["info"])
     episodes = np.repeat(np.arange(len(obs)), buffer.horizon)
-    samples = buffer.relabel(obs, achieved, goal, action, episodes, rng)
+    samples = buffer.relabel(obs, achieved, goal, action, episode["info"], episodes, rng)
     agent.obs_norm.update(samples.obs)
     agent.goal_norm.update(samples.goal)
 

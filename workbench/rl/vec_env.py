@@ -14,9 +14,21 @@ from workbench.envs.registry import make_env
 
 
 class LockstepGoalEnvs:
-    def __init__(self, env_id: str, n_envs: int, seed: int, horizon: int | None = None) -> None:
+    def __init__(
+        self,
+        env_id: str,
+        n_envs: int,
+        seed: int,
+        horizon: int | None = None,
+        variant: str = "train",
+    ) -> None:
         kwargs = {"max_episode_steps": horizon} if horizon else {}
-        self.envs: list[gym.Env] = [make_env(env_id, **kwargs) for _ in range(n_envs)]
+        self.envs: list[gym.Env] = [
+            make_env(env_id, variant=variant, **kwargs) for _ in range(n_envs)
+        ]
+        self.info_keys: tuple[str, ...] = tuple(
+            getattr(self.envs[0].unwrapped, "reward_info_keys", ())
+        )
         for index, env in enumerate(self.envs):
             env.reset(seed=seed + index)  # creates each env's generator from the run's seed
             env.action_space.seed(seed + index)
@@ -32,17 +44,24 @@ class LockstepGoalEnvs:
     def reset(self) -> dict[str, np.ndarray]:
         return _stack([env.reset()[0] for env in self.envs])
 
-    def step(self, actions: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Observations and the envs' ``is_success`` flags after one step of each env."""
-        observations, successes = [], []
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, np.ndarray]]:
+        """Observations, the envs' ``is_success`` flags and the reward-info values after one
+        step of each env."""
+        observations, successes, infos = [], [], []
         for env, action in zip(self.envs, actions, strict=True):
             obs, _, _, _, info = env.step(action)
             observations.append(obs)
             successes.append(float(info.get("is_success", 0.0)))
-        return _stack(observations), np.asarray(successes)
+            infos.append(info)
+        reward_info = {k: np.array([i[k] for i in infos], np.float32) for k in self.info_keys}
+        return _stack(observations), np.asarray(successes), reward_info
 
-    def compute_reward(self, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        return self.envs[0].unwrapped.compute_reward(achieved, goal, {})
+    def compute_reward(
+        self, achieved: np.ndarray, goal: np.ndarray, info: dict[str, np.ndarray]
+    ) -> np.ndarray:
+        return self.envs[0].unwrapped.compute_reward(achieved, goal, info)
 
     def rng_states(self) -> list[dict]:
         return [env.unwrapped.np_random.bit_generator.state for env in self.envs]

@@ -1,0 +1,142 @@
+"""The manipulation suite: goal-env contract, determinism, exact state, solvability."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from workbench.envs import make_env
+from workbench.envs.registry import WORKBENCH_ENVS
+from workbench.envs.scene import Container, SceneSpec
+from workbench.envs.scripted import ScriptedController, scripted_controller
+from workbench.envs.tasks import make_task
+from workbench.errors import WorkbenchInputError
+
+ENV_IDS = list(WORKBENCH_ENVS)
+
+
+def scripted_episode(env, controller, seed: int) -> tuple[list, float]:
+    obs, _ = env.reset(seed=seed)
+    record = []
+    info = {"is_success": 0.0}
+    for _ in range(env.spec.max_episode_steps):
+        action = controller(obs)
+        next_obs, reward, _, _, info = env.step(action)
+        record.append((obs, action, reward, next_obs, info))
+        obs = next_obs
+    return record, info["is_success"]
+
+
+def controller_for(env_id: str, env):
+    task_name = WORKBENCH_ENVS[env_id][0]
+    return scripted_controller(task_name, getattr(env.unwrapped.task, "container", None))
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_env_checker_passes(env_id):
+    check_env(make_env(env_id).unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_compute_reward_agrees_with_step_also_batched(env_id):
+    env = make_env(env_id)
+    record, _ = scripted_episode(env, controller_for(env_id, env), seed=3)
+    achieved = np.stack([step[3]["achieved_goal"] for step in record])
+    desired = np.stack([step[3]["desired_goal"] for step in record])
+    rewards = np.array([step[2] for step in record])
+    infos = [step[4] for step in record]
+    keys = env.unwrapped.reward_info_keys
+    info_arrays = {k: np.array([i[k] for i in infos]) for k in keys}
+    assert np.array_equal(env.unwrapped.compute_reward(achieved, desired, info_arrays), rewards)
+    assert np.array_equal(env.unwrapped.compute_reward(achieved, desired, infos), rewards)
+    half = len(rewards) // 2 * 2
+    shaped = env.unwrapped.compute_reward(
+        achieved[:half].reshape(2, -1, 3),
+        desired[:half].reshape(2, -1, 3),
+        {k: v[:half].reshape(2, -1) for k, v in info_arrays.items()},
+    )
+    assert np.array_equal(shaped, rewards[:half].reshape(2, -1))
+    for _, _, reward, next_obs, info in record[:5]:
+        one = env.unwrapped.compute_reward(
+            next_obs["achieved_goal"], next_obs["desired_goal"], info
+        )
+        assert float(one) == reward
+
+
+@pytest.mark.parametrize("env_id", ["workbench/PickAndMove-v0", "workbench/StackAOnB-v0"])
+def test_same_seed_same_trajectory(env_id):
+    def rollout():
+        env = make_env(env_id)
+        env.reset(seed=11)
+        env.action_space.seed(11)
+        return [env.step(env.action_space.sample())[0]["observation"] for _ in range(15)]
+
+    first, second = rollout(), rollout()
+    assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
+
+
+@pytest.mark.parametrize("env_id", ["workbench/PutAInsideB-v0", "workbench/Transit-v0"])
+def test_get_and_set_state_replay_bit_for_bit(env_id):
+    env = make_env(env_id)
+    env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    state = env.unwrapped.get_state()
+    actions = rng.uniform(-1, 1, (10, env.action_space.shape[0])).astype(np.float32)
+    first = [env.step(a)[0] for a in actions]
+    poses_first = env.unwrapped.poses()
+    env.reset(seed=99)  # somewhere else entirely
+    env.unwrapped.set_state(state)
+    second = [env.step(a)[0] for a in actions]
+    for a, b in zip(first, second, strict=True):
+        for key in a:
+            assert np.array_equal(a[key], b[key]), key
+    assert np.array_equal(poses_first, env.unwrapped.poses())
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_scripted_controller_solves_every_task(env_id):
+    env = make_env(env_id, variant="test")
+    controller = controller_for(env_id, env)
+    successes = [scripted_episode(env, controller, seed)[1] for seed in range(6)]
+    assert np.mean(successes) >= 5 / 6, successes
+
+
+def test_high_wall_blocks_the_straight_path_and_not_the_detour():
+    env = make_env("workbench/PutAInsideBHighWall-v0", variant="test")
+    straight = [scripted_episode(env, ScriptedController(), s)[1] for s in range(4)]
+    detour = [
+        scripted_episode(env, controller_for("workbench/PutAInsideBHighWall-v0", env), s)[1]
+        for s in range(4)
+    ]
+    assert sum(straight) == 0
+    assert sum(detour) >= 3
+
+
+def test_stacking_needs_contact_with_b():
+    env = make_env("workbench/StackAOnB-v0")
+    goal = np.array([1.3, 0.95, 0.475])  # top of B
+    near = goal + [0.0, 0.0, 0.01]
+    assert env.unwrapped.compute_reward(near, goal, {"touching_b": 1.0}) == 0.0
+    assert env.unwrapped.compute_reward(near, goal, {"touching_b": 0.0}) == -1.0
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: make_task("pour_water"), "unknown task 'pour_water'; allowed: transit"),
+        (lambda: Container(wall_height=-0.02), "wall_height must be > 0 (above the table)"),
+        (lambda: make_task("pick_and_move", distance_threshold=-0.01), "distance_threshold"),
+        (lambda: make_task("put_a_inside_b", xy_threshold=0.0), "xy_threshold must be > 0"),
+        (lambda: make_task("pick_and_move", in_hand_probability=1.5), "in_hand_probability"),
+        (lambda: make_task("grasp", lift_range=(0.1, 0.02)), "lift_range"),
+        (lambda: SceneSpec(object_half_size=0.2), "object_half_size must be in"),
+        (lambda: Container(wall_height=0.03, high_wall_height=0.01), "high_wall_height"),
+        (lambda: make_task("transit", colour="red"), "unexpected keyword argument 'colour'"),
+    ],
+)
+def test_bad_constructor_arguments_name_the_argument(make, message):
+    with pytest.raises(WorkbenchInputError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make()

@@ -1,0 +1,126 @@
+"""Scripted controllers that use only the goal observation: approach, grasp, carry, place.
+
+They prove every task solvable with this physics and serve as test oracles. Each is a pure
+function of the observation dict (no memory), so it can take over at any step. A controller
+given an obstacle (the raised wall of the high-wall variant) routes every move around its
+footprint; without one it goes straight, which the raised wall blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.envs.robot import POSITION_SCALE
+from workbench.envs.scene import TABLE_TOP_Z, Container
+
+CARRY_Z = TABLE_TOP_Z + 0.12  # clears the container's low walls with an object in hand
+OPEN, CLOSE = 1.0, -1.0
+# The arm's links reach further from the grip site along x (wrist, gripper body) than along y.
+CLEARANCE_X, CLEARANCE_Y = 0.14, 0.05
+
+
+def move_towards(grip: np.ndarray, target: np.ndarray, grip_command: float) -> np.ndarray:
+    step = np.clip((np.asarray(target) - grip) / POSITION_SCALE, -1.0, 1.0)
+    return np.array([*step, grip_command], dtype=np.float32)
+
+
+def holding(obs: np.ndarray) -> bool:
+    """Object between closed fingers: close to the grip site, fingers near the object's width."""
+    relative, fingers = obs[6:9], obs[9:11]
+    return bool(np.linalg.norm(relative) < 0.03 and 0.02 < fingers.sum() < 0.07)
+
+
+def pick_target(obs: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Where to move and how to grip to bring the object into the hand; None once held."""
+    grip, obj = obs[0:3], obs[3:6]
+    if holding(obs):
+        return None
+    above = obj + [0.0, 0.0, 0.06]
+    if np.linalg.norm(grip[:2] - obj[:2]) > 0.012:
+        if grip[2] < obj[2] + 0.03:  # too low to move sideways: rise first
+            return np.array([*grip[:2], above[2]]), OPEN
+        return above, OPEN
+    if grip[2] - obj[2] > 0.008:
+        return obj, OPEN
+    return grip, CLOSE
+
+
+def carry_target(grip: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, float]:
+    """Lift, move above the goal at the carry height, then descend to it, holding on."""
+    if np.linalg.norm(grip[:2] - goal[:2]) > 0.01:
+        height = max(CARRY_Z, goal[2])
+        if grip[2] < height - 0.015:
+            return np.array([*grip[:2], height]), CLOSE
+        return np.array([*goal[:2], height]), CLOSE
+    return goal, CLOSE
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """An obstacle's xy rectangle, grown by the arm's clearance."""
+
+    x_low: float
+    x_high: float
+    y_low: float
+    y_high: float
+
+    @classmethod
+    def of_raised_wall(cls, container: Container) -> Footprint:
+        (centre, half) = container.raised_wall()
+        return cls(
+            centre[0] - half[0] - CLEARANCE_X,
+            centre[0] + half[0] + CLEARANCE_X,
+            centre[1] - half[1] - CLEARANCE_Y,
+            centre[1] + half[1] + CLEARANCE_Y,
+        )
+
+    def crossed_by(self, start: np.ndarray, end: np.ndarray) -> bool:
+        """Whether the xy segment start -> end passes through the rectangle."""
+        for t in np.linspace(0.0, 1.0, 41):
+            x, y = start[:2] + t * (end[:2] - start[:2])
+            if self.x_low < x < self.x_high and self.y_low < y < self.y_high:
+                return True
+        return False
+
+    def detour(self, grip: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The target itself if the way is clear, else a waypoint around the obstacle's low-x
+        end: the arm's links trail the gripper towards the robot (low x), so passing on that
+        side never swings them over the obstacle."""
+        if not self.crossed_by(grip, target):
+            return target
+        end_x = self.x_low
+        height = max(grip[2], target[2])
+        if abs(grip[0] - end_x) > 0.015:
+            return np.array([end_x, grip[1], height])
+        return np.array([end_x, target[1], height])
+
+
+@dataclass(frozen=True)
+class ScriptedController:
+    """Pick the object, carry it to the desired goal, every move routed around ``obstacle``."""
+
+    obstacle: Footprint | None = None
+
+    def __call__(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        obs, goal = observation["observation"], observation["desired_goal"]
+        grip = obs[0:3]
+        target, command = pick_target(obs) or carry_target(grip, goal)
+        if self.obstacle is not None:
+            target = self.obstacle.detour(grip, target)
+        return move_towards(grip, target, command)
+
+
+def transit_controller(observation: dict[str, np.ndarray]) -> np.ndarray:
+    grip, goal = observation["observation"][0:3], observation["desired_goal"]
+    return move_towards(grip, goal, OPEN)[:3]
+
+
+def scripted_controller(task_name: str, container: Container | None = None):
+    """The controller for a task of ``workbench.envs.tasks.TASKS``."""
+    if task_name == "transit":
+        return transit_controller
+    if container is not None and container.high_wall_height is not None:
+        return ScriptedController(Footprint.of_raised_wall(container))
+    return ScriptedController()
