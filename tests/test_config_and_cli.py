@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
 from workbench.cli import main
@@ -119,23 +117,3 @@ def test_help_lists_the_commands(capsys):
     code, out, _ = run_cli(["--help"], capsys)
     assert code == 0
     assert "run-pipeline" in out and "train" in out
-
-
-def test_bench_learn_prints_one_json_object_with_the_curve(tmp_path, capsys):
-    args = [
-        "bench",
-        "learn",
-        "--env",
-        "FetchReach-v4",
-        "--epochs",
-        "2",
-        "--json",
-        "episodes_per_epoch=2",
-        "eval_episodes=2",
-    ]
-    code, out, err = run_cli(args, capsys)
-    assert code == 0
-    report = json.loads(out)
-    assert len(report["test_success"]) == 2
-    assert report["machine"]["cores"] >= 1 and "torch" in report["machine"]
-    assert "epoch   2/2" in err

@@ -26,32 +26,54 @@ def _physics(env: Any) -> tuple[mujoco.MjModel, mujoco.MjData, int]:
     return unwrapped.model, unwrapped.data, unwrapped.n_substeps
 
 
-def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:
-    """Env steps per second of ``env.step`` with random actions (resets not timed)."""
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+CONTROLS = (
+    mujoco.mjtState.mjSTATE_CTRL
+    | mujoco.mjtState.mjSTATE_MOCAP_POS
+    | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+)
+
+
+def _get(model: mujoco.MjModel, data: mujoco.MjData, spec: int) -> np.ndarray:
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state, spec)
+    return state
+
+
+def rates(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
+    """(env steps/s of ``env.step``, physics limit in env steps/s) on the same workload.
+
+    The env is stepped with random actions (resets not timed), recording the physics state
+    before each step and the controls it applied; the physics limit is then the time of bare
+    ``mj_step`` calls (``substeps`` of them) from exactly those states and controls."""
     env = make_env(env_id)
     env.reset(seed=seed)
     env.action_space.seed(seed)
-    actions = [env.action_space.sample() for _ in range(steps)]
+    model, data, substeps = _physics(env)
     horizon = env.spec.max_episode_steps
+    recorded: list[tuple[np.ndarray, np.ndarray]] = []
     elapsed = 0.0
     for start in range(0, steps, horizon):
         env.reset()
-        began = time.perf_counter()
-        for action in actions[start : start + horizon]:
+        for _ in range(min(horizon, steps - start)):
+            action = env.action_space.sample()
+            before = _get(model, data, STATE)
+            began = time.perf_counter()
             env.step(action)
-        elapsed += time.perf_counter() - began
-    return steps / elapsed
+            elapsed += time.perf_counter() - began
+            recorded.append((before, _get(model, data, CONTROLS)))
+    physics = 0.0
+    for before, controls in recorded:
+        mujoco.mj_setState(model, data, before, STATE)
+        mujoco.mj_setState(model, data, controls, CONTROLS)
+        began = time.perf_counter()
+        mujoco.mj_step(model, data, nstep=substeps)
+        physics += time.perf_counter() - began
+    return len(recorded) / elapsed, len(recorded) / physics
 
 
-def physics_limit(env_id: str, physics_steps: int = 20_000) -> float:
-    """``mj_step`` calls per second on the env's own model and state, divided by its
-    substeps: the most env steps per second any wrapper around this physics could reach."""
-    env = make_env(env_id)
-    env.reset(seed=0)
-    model, data, substeps = _physics(env)
-    began = time.perf_counter()
-    mujoco.mj_step(model, data, nstep=physics_steps)
-    return physics_steps / (time.perf_counter() - began) / substeps
+def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:
+    return rates(env_id, steps, seed)[0]
 
 
 def scripted_success(env_id: str, episodes: int, first_seed: int = 0) -> float:
@@ -70,8 +92,8 @@ def scripted_success(env_id: str, episodes: int, first_seed: int = 0) -> float:
 
 def _parallel_rate(env_id: str, steps: int, workers: int) -> float:
     with ProcessPoolExecutor(workers) as pool:
-        rates = list(pool.map(stepping_rate, [env_id] * workers, [steps] * workers, range(workers)))
-    return float(sum(rates))
+        measured = pool.map(stepping_rate, [env_id] * workers, [steps] * workers, range(workers))
+        return float(sum(measured))
 
 
 def _parallel_success(env_id: str, episodes: int, workers: int) -> float:
@@ -92,9 +114,10 @@ def bench_envs(env_ids: list[str], steps: int, episodes: int) -> dict[str, Any]:
     workers = os.cpu_count() or 1
     report: dict[str, Any] = {}
     for env_id in env_ids:
+        env_rate, limit = rates(env_id, steps)
         row = {
-            "steps_per_s": round(stepping_rate(env_id, steps), 1),
-            "physics_limit_steps_per_s": round(physics_limit(env_id), 1),
+            "steps_per_s": round(env_rate, 1),
+            "physics_limit_steps_per_s": round(limit, 1),
             "steps_per_s_parallel": round(_parallel_rate(env_id, steps, workers), 1),
         }
         row["fraction_of_limit"] = round(row["steps_per_s"] / row["physics_limit_steps_per_s"], 3)
@@ -103,11 +126,12 @@ def bench_envs(env_ids: list[str], steps: int, episodes: int) -> dict[str, Any]:
         report[env_id] = row
     substeps = _physics(make_env(REFERENCE_ENV))[2]
     scale = substeps / PAPER_SUBSTEPS
+    reference_rate, reference_limit = rates(REFERENCE_ENV, steps)
     report["reference"] = {
         "env": REFERENCE_ENV,
         "substeps": substeps,
         "normalised_to_substeps": PAPER_SUBSTEPS,
-        "steps_per_s": round(stepping_rate(REFERENCE_ENV, steps) * scale, 1),
-        "physics_limit_steps_per_s": round(physics_limit(REFERENCE_ENV) * scale, 1),
+        "steps_per_s": round(reference_rate * scale, 1),
+        "physics_limit_steps_per_s": round(reference_limit * scale, 1),
     }
     return report

@@ -7,8 +7,6 @@ paper evaluates on) is the same id made with ``TEST_VARIANTS[id]`` as keyword ar
 
 from __future__ import annotations
 
-import contextlib
-import io
 from functools import cache
 
 import gymnasium as gym
@@ -42,9 +40,7 @@ TEST_VARIANTS: dict[str, dict[str, object]] = {
 @cache
 def register_envs() -> None:
     """Register gymnasium-robotics' envs and the workbench's (idempotent)."""
-    # Its import prints a notice about the Adroit hand envs, which the workbench does not use.
-    with contextlib.redirect_stderr(io.StringIO()):
-        import gymnasium_robotics
+    import gymnasium_robotics  # imported quietly by workbench.envs
 
     gym.register_envs(gymnasium_robotics)
     for env_id, (task, steps) in WORKBENCH_ENVS.items():

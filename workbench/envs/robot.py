@@ -143,7 +143,7 @@ class FetchArm:
     def finger_opening(self) -> np.ndarray:
         return self.data.qpos[self.finger_qpos].copy()
 
-    def _site_velocity(self, site: int) -> tuple[np.ndarray, np.ndarray]:
+    def site_velocity(self, site: int) -> tuple[np.ndarray, np.ndarray]:
         velocity = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, site, velocity, 0)
         return velocity[3:], velocity[:3]  # linear, angular (world frame)
@@ -153,11 +153,11 @@ class FetchArm:
         euler, object linear velocity relative to the gripper x dt, object angular velocity x
         dt, gripper velocity x dt, finger velocities x dt."""
         grip = self.grip_pos()
-        grip_vel, _ = self._site_velocity(self.grip_site)
+        grip_vel, _ = self.site_velocity(self.grip_site)
         grip_vel *= self.dt
         site = self.object_sites[name]
         obj = self.data.site_xpos[site].copy()
-        obj_vel, obj_rot_vel = self._site_velocity(site)
+        obj_vel, obj_rot_vel = self.site_velocity(site)
         return np.concatenate(
             [
                 grip,

@@ -17,6 +17,8 @@ from workbench.envs.scene import TABLE_TOP_Z, Container
 
 CARRY_Z = TABLE_TOP_Z + 0.12  # clears the container's low walls with an object in hand
 OPEN, CLOSE = 1.0, -1.0
+PRESS = 0.004
+LOW_GOAL_Z = TABLE_TOP_Z + 0.08  # goals below: placed from above, clearing walls and objects
 # The arm's links reach further from the grip site along x (wrist, gripper body) than along y.
 CLEARANCE_X, CLEARANCE_Y = 0.14, 0.05
 
@@ -47,14 +49,20 @@ def pick_target(obs: np.ndarray) -> tuple[np.ndarray, float] | None:
     return grip, CLOSE
 
 
-def carry_target(grip: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, float]:
-    """Lift, move above the goal at the carry height, then descend to it, holding on."""
-    if np.linalg.norm(grip[:2] - goal[:2]) > 0.01:
-        height = max(CARRY_Z, goal[2])
-        if grip[2] < height - 0.015:
+def carry_target(grip: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, float]:
+    """Goals in the air are approached straight. Goals on the table (in a container, on B) are
+    approached from above at the carry height (straight up first when near the table), then
+    the object (not the gripper: it may sit off-centre in the hand) is lowered onto the goal,
+    pressing a few millimetres so that it touches what it is placed on."""
+    placed = goal + (grip - obj) - [0.0, 0.0, PRESS]
+    if goal[2] > LOW_GOAL_Z:
+        return placed, CLOSE
+    if np.linalg.norm(obj[:2] - goal[:2]) > 0.01:
+        height = max(CARRY_Z, placed[2])
+        if grip[2] < min(height, TABLE_TOP_Z + 0.07) - 0.015:
             return np.array([*grip[:2], height]), CLOSE
-        return np.array([*goal[:2], height]), CLOSE
-    return goal, CLOSE
+        return np.array([*placed[:2], height]), CLOSE
+    return placed, CLOSE
 
 
 @dataclass(frozen=True)
@@ -105,8 +113,8 @@ class ScriptedController:
 
     def __call__(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         obs, goal = observation["observation"], observation["desired_goal"]
-        grip = obs[0:3]
-        target, command = pick_target(obs) or carry_target(grip, goal)
+        grip, obj = obs[0:3], obs[3:6]
+        target, command = pick_target(obs) or carry_target(grip, obj, goal)
         if self.obstacle is not None:
             target = self.obstacle.detour(grip, target)
         return move_towards(grip, target, command)

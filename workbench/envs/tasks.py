@@ -20,8 +20,10 @@ from workbench.envs.robot import FetchArm
 from workbench.envs.scene import TABLE_TOP_Z, Container, SceneSpec
 from workbench.errors import WorkbenchInputError
 
-TABLE_XY_LOW = np.array([1.10, 0.45])
-TABLE_XY_HIGH = np.array([1.50, 1.05])
+TABLE_XY_LOW = np.array([1.10, 0.50])
+TABLE_XY_HIGH = np.array(
+    [1.45, 1.00]
+)  # 10 cm inside the table edge: the arm at full stretch tips objects off
 HALF = 0.025  # object half-size
 CONTAINER = Container()
 
@@ -122,7 +124,7 @@ class Transit(Task):
     action_dim: int = 3
 
     def observe(self, arm: FetchArm) -> np.ndarray:
-        grip_vel = arm._site_velocity(arm.grip_site)[0] * arm.dt
+        grip_vel = arm.site_velocity(arm.grip_site)[0] * arm.dt
         return np.concatenate([arm.grip_pos(), grip_vel])
 
     def achieved_goal(self, arm: FetchArm) -> np.ndarray:
