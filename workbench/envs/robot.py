@@ -174,9 +174,8 @@ class FetchArm:
 
     def in_contact(self, first: str, second: str) -> bool:
         a, b = self.model.geom(first).id, self.model.geom(second).id
-        contacts = self.data.contact
-        geoms = {(int(g1), int(g2)) for g1, g2 in zip(contacts.geom1, contacts.geom2, strict=True)}
-        return (a, b) in geoms or (b, a) in geoms
+        g1, g2 = self.data.contact.geom1, self.data.contact.geom2
+        return bool(np.any(((g1 == a) & (g2 == b)) | ((g1 == b) & (g2 == a))))
 
     def poses(self) -> np.ndarray:
         """Body poses [nbody, 7] (position, quaternion) as float32: the replay record."""

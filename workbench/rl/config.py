@@ -75,7 +75,11 @@ class TrainConfig(StrictModel):
     episode_length: int | None = Field(
         None, ge=1, description="steps per episode; default: the env's own time limit"
     )
-    save_buffer: bool = Field(False, description="include the replay buffer in checkpoints")
+    save_buffer: bool = Field(
+        True,
+        description="include the replay buffer in checkpoints, so that a resumed run continues "
+        "exactly as an uninterrupted one (a few MB for the paper's budgets)",
+    )
     network: NetworkConfig = NetworkConfig()
     ddpg: DDPGConfig = DDPGConfig()
     her: HERConfig = HERConfig()
