@@ -21,6 +21,7 @@ PRESS = 0.004
 LOW_GOAL_Z = TABLE_TOP_Z + 0.08  # goals below: placed from above, clearing walls and objects
 # The arm's links reach further from the grip site along x (wrist, gripper body) than along y.
 CLEARANCE_X, CLEARANCE_Y = 0.14, 0.05
+PLACING_TASKS = ("put_a_inside_b", "put_a_inside_b_high_wall", "stack_a_on_b")
 
 
 def move_towards(grip: np.ndarray, target: np.ndarray, grip_command: float) -> np.ndarray:
@@ -44,8 +45,8 @@ def pick_target(obs: np.ndarray) -> tuple[np.ndarray, float] | None:
         if grip[2] < obj[2] + 0.03:  # too low to move sideways: rise first
             return np.array([*grip[:2], above[2]]), OPEN
         return above, OPEN
-    if grip[2] - obj[2] > 0.008:
-        return obj, OPEN
+    if grip[2] - obj[2] > 0.008 or np.linalg.norm(grip[:2] - obj[:2]) > 0.008:
+        return obj, OPEN  # centred before closing: an off-centre grasp slips when placing
     return grip, CLOSE
 
 
@@ -63,6 +64,13 @@ def carry_target(grip: np.ndarray, obj: np.ndarray, goal: np.ndarray) -> tuple[n
             return np.array([*grip[:2], height]), CLOSE
         return np.array([*placed[:2], height]), CLOSE
     return placed, CLOSE
+
+
+def _resting_on_goal(obj: np.ndarray, goal: np.ndarray) -> bool:
+    """A placed object just above a supported goal (a container's floor, B's top): dropping it
+    the last few millimetres lands it there."""
+    above = obj[2] - goal[2]
+    return bool(np.linalg.norm(obj[:2] - goal[:2]) < 0.008 and -0.002 < above < 0.005)
 
 
 @dataclass(frozen=True)
@@ -107,13 +115,17 @@ class Footprint:
 
 @dataclass(frozen=True)
 class ScriptedController:
-    """Pick the object, carry it to the desired goal, every move routed around ``obstacle``."""
+    """Pick the object, carry it to the desired goal, every move routed around ``obstacle``;
+    with ``release_on_goal`` (goals that rest on something) let go once it is there."""
 
     obstacle: Footprint | None = None
+    release_on_goal: bool = False
 
     def __call__(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         obs, goal = observation["observation"], observation["desired_goal"]
         grip, obj = obs[0:3], obs[3:6]
+        if self.release_on_goal and _resting_on_goal(obj, goal):
+            return np.array([0.0, 0.0, 0.0, OPEN], dtype=np.float32)  # let it settle there
         target, command = pick_target(obs) or carry_target(grip, obj, goal)
         if self.obstacle is not None:
             target = self.obstacle.detour(grip, target)
@@ -129,6 +141,7 @@ def scripted_controller(task_name: str, container: Container | None = None):
     """The controller for a task of ``workbench.envs.tasks.TASKS``."""
     if task_name == "transit":
         return transit_controller
+    release = task_name in PLACING_TASKS
     if container is not None and container.high_wall_height is not None:
-        return ScriptedController(Footprint.of_raised_wall(container))
-    return ScriptedController()
+        return ScriptedController(Footprint.of_raised_wall(container), release_on_goal=release)
+    return ScriptedController(release_on_goal=release)
