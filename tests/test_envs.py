@@ -140,3 +140,15 @@ def test_stacking_needs_contact_with_b():
 def test_bad_constructor_arguments_name_the_argument(make, message):
     with pytest.raises(WorkbenchInputError, match=message.replace("(", r"\(").replace(")", r"\)")):
         make()
+
+
+def test_gymnasium_vector_api_steps_the_scenes_together():
+    import gymnasium as gym
+
+    envs = gym.make_vec("workbench/PickAndMove-v0", num_envs=2, vectorization_mode="sync")
+    obs, _ = envs.reset(seed=0)
+    assert obs["observation"].shape == (2, 25) and obs["desired_goal"].shape == (2, 3)
+    obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
+    assert reward.shape == (2,) and set(np.unique(reward)) <= {-1.0, 0.0}
+    assert not obs["observation"][0].tolist() == obs["observation"][1].tolist()
+    envs.close()

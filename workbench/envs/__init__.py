@@ -1,5 +1,5 @@
 """Goal environments: the workbench's Fetch scenes (``workbench/*-v0``) and gymnasium-robotics'
-sparse Fetch envs, registered for gymnasium."""
+sparse Fetch envs. Importing this package registers them with gymnasium."""
 
 import contextlib
 import io
@@ -8,6 +8,8 @@ import io
 with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics  # noqa: F401
 
-from workbench.envs.registry import goal_env_ids, make_env, register_envs
+from workbench.envs.registry import goal_env_ids, make_env, register_envs  # noqa: E402
+
+register_envs()
 
 __all__ = ["goal_env_ids", "make_env", "register_envs"]
