@@ -148,7 +148,7 @@ def test_gymnasium_vector_api_steps_the_scenes_together():
     envs = gym.make_vec("workbench/PickAndMove-v0", num_envs=2, vectorization_mode="sync")
     obs, _ = envs.reset(seed=0)
     assert obs["observation"].shape == (2, 25) and obs["desired_goal"].shape == (2, 3)
-    obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
+    obs, reward, _, _, _ = envs.step(envs.action_space.sample())
     assert reward.shape == (2,) and set(np.unique(reward)) <= {-1.0, 0.0}
-    assert not obs["observation"][0].tolist() == obs["observation"][1].tolist()
+    assert obs["observation"][0].tolist() != obs["observation"][1].tolist()
     envs.close()

@@ -8,7 +8,7 @@ import io
 with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics  # noqa: F401
 
-from workbench.envs.registry import goal_env_ids, make_env, register_envs  # noqa: E402
+from workbench.envs.registry import goal_env_ids, make_env, register_envs
 
 register_envs()
 
