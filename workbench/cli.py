@@ -14,6 +14,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from workbench.bench.commands import bench_app
 from workbench.errors import WorkbenchInputError
 from workbench.home import HOME_ENV, Home
 
@@ -25,6 +26,8 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+app.add_typer(bench_app, name="bench")
 
 OVERRIDES_HELP = "dotted overrides, e.g. train.epochs=5 train.ddpg.actor_lr=1e-3 seeds=[0,1]"
 
@@ -95,149 +98,6 @@ def train_command(
     config = validate(TaskRunConfig, {"env": env, "method": method, "seed": seed, "train": train})
     stage = task_run_stage(config)
     _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), [stage], 1, False)
-
-
-bench_app = typer.Typer(help="Benchmarks a user can rerun; each prints the machine it ran on.")
-app.add_typer(bench_app, name="bench")
-
-
-@bench_app.command("train")
-def bench_train_command(
-    env: list[str] | None = typer.Option(
-        None, "--env", help="env id (repeatable)", show_default="FetchPickAndPlace-v4"
-    ),
-    steps: int = typer.Option(2000, "--steps", min=100, help="timed env steps per learner"),
-    repeats: int = typer.Option(3, "--repeats", min=1, help="alternating measurements, median"),
-    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
-) -> None:
-    """Env steps per second with one update per step, ours against SB3 when it is installed."""
-    import json
-
-    from workbench.bench.machine import machine_info
-    from workbench.bench.train_speed import bench_train
-    from workbench.envs.registry import check_env_id
-
-    env_ids = env or ["FetchPickAndPlace-v4"]
-    for env_id in env_ids:
-        _check(check_env_id, env_id, "--env")
-    report = {
-        "machine": machine_info(),
-        "steps": steps,
-        "repeats": repeats,
-        "envs": bench_train(env_ids, steps, repeats),
-    }
-    if as_json:
-        print(json.dumps(report))
-        return
-    table = Table("env", "ours (steps/s)", "SB3 (steps/s)", "ratio", title="bench train")
-    for env_id, row in report["envs"].items():
-        table.add_row(
-            env_id,
-            str(row["env_steps_per_s"]),
-            str(row.get("sb3_env_steps_per_s", "not installed")),
-            str(row.get("ratio", "")),
-        )
-    console = Console()
-    console.print(table)
-    console.print(report["machine"])
-
-
-@bench_app.command("envs")
-def bench_envs_command(
-    env: list[str] | None = typer.Option(
-        None, "--env", help="env id (repeatable)", show_default="every workbench/ env"
-    ),
-    steps: int = typer.Option(2000, "--steps", min=50, help="timed env steps per measurement"),
-    episodes: int = typer.Option(200, "--episodes", min=1, help="scripted episodes per env"),
-    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
-) -> None:
-    """Env steps/s (one process and all cores) against the physics limit; scripted success."""
-    import json
-
-    from workbench.bench.env_speed import bench_envs
-    from workbench.bench.machine import machine_info
-    from workbench.envs.registry import WORKBENCH_ENVS, check_env_id
-
-    env_ids = env or list(WORKBENCH_ENVS)
-    for env_id in env_ids:
-        _check(check_env_id, env_id, "--env")
-    report = {
-        "machine": machine_info(),
-        "steps": steps,
-        "episodes": episodes,
-        "envs": bench_envs(env_ids, steps, episodes),
-    }
-    if as_json:
-        print(json.dumps(report))
-        return
-    table = Table(
-        "env", "steps/s", "all cores", "physics limit", "fraction", "scripted", title="bench envs"
-    )
-    for env_id, row in report["envs"].items():
-        table.add_row(
-            row.get("env", env_id),
-            str(row["steps_per_s"]),
-            str(row.get("steps_per_s_parallel", "")),
-            str(row["physics_limit_steps_per_s"]),
-            str(row.get("fraction_of_limit", "")),
-            str(row.get("scripted_success", "")),
-        )
-    console = Console()
-    console.print(table)
-    console.print(report["machine"])
-
-
-@bench_app.command("learn")
-def bench_learn_command(
-    env: str = typer.Option("FetchPush-v4", "--env", help="goal-env id"),
-    epochs: int = typer.Option(20, "--epochs", min=1, help="training epochs"),
-    seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
-    as_json: bool = typer.Option(False, "--json", help="print one JSON object at the end"),
-    overrides: list[str] | None = typer.Argument(
-        None, help="dotted overrides of the training config", show_default=False
-    ),
-) -> None:
-    """Test success per epoch of DDPG + HER (no caching, no tracking)."""
-    import json
-
-    from workbench.bench.learn import bench_learn
-    from workbench.bench.machine import machine_info
-    from workbench.config import apply_overrides, validate
-    from workbench.pipeline.profile import TaskRunConfig
-
-    train = apply_overrides({"epochs": epochs}, overrides or [])
-    run = validate(TaskRunConfig, {"env": env, "seed": seed, "train": train})
-    console = Console(stderr=as_json)
-    curve: list[float] = []
-
-    def on_epoch(epoch: int, metrics: dict[str, float]) -> None:
-        curve.append(metrics["test/success_rate"])
-        console.print(
-            f"epoch {epoch + 1:>3}/{epochs}  test success {metrics['test/success_rate']:.2f}  "
-            f"train success {metrics['train/success_rate']:.2f}  "
-            f"env steps {int(metrics['env_steps'])}  wall {metrics['time/wall_s']:.0f}s"
-        )
-
-    summary = bench_learn(run, on_epoch)
-    report = {
-        "machine": machine_info(),
-        "env": env,
-        "seed": seed,
-        "config": run.train.model_dump(mode="json"),
-        "test_success": curve,
-        **summary,
-    }
-    if as_json:
-        print(json.dumps(report))
-    else:
-        console.print(report["machine"])
-
-
-def _check(check: Any, value: str, option: str) -> None:
-    try:
-        check(value)
-    except ValueError as error:
-        raise WorkbenchInputError(f"invalid value for '{option}': {value!r} ({error})") from None
 
 
 def _run_stages(

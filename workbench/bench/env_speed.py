@@ -43,16 +43,16 @@ def _get(model: mujoco.MjModel, data: mujoco.MjData, spec: int) -> np.ndarray:
 def rates(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
     """(env steps/s of ``env.step``, physics limit in env steps/s) on the same workload.
 
-    The env is stepped with random actions (resets not timed), recording the physics state
-    before each step and the controls it applied; the physics limit is then the time of bare
-    ``mj_step`` calls (``substeps`` of them) from exactly those states and controls."""
+    The env is stepped with random actions (resets not timed). Right after each step, the bare
+    ``mj_step`` calls (``substeps`` of them) are timed again from the physics state before that
+    step with the controls it applied, and the state after it is restored. Alternating the two
+    keeps their ratio fair on a machine whose speed drifts."""
     env = make_env(env_id)
     env.reset(seed=seed)
     env.action_space.seed(seed)
     model, data, substeps = _physics(env)
     horizon = env.spec.max_episode_steps
-    recorded: list[tuple[np.ndarray, np.ndarray]] = []
-    elapsed = 0.0
+    env_time = physics_time = 0.0
     for start in range(0, steps, horizon):
         env.reset()
         for _ in range(min(horizon, steps - start)):
@@ -60,16 +60,16 @@ def rates(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
             before = _get(model, data, STATE)
             began = time.perf_counter()
             env.step(action)
-            elapsed += time.perf_counter() - began
-            recorded.append((before, _get(model, data, CONTROLS)))
-    physics = 0.0
-    for before, controls in recorded:
-        mujoco.mj_setState(model, data, before, STATE)
-        mujoco.mj_setState(model, data, controls, CONTROLS)
-        began = time.perf_counter()
-        mujoco.mj_step(model, data, nstep=substeps)
-        physics += time.perf_counter() - began
-    return len(recorded) / elapsed, len(recorded) / physics
+            env_time += time.perf_counter() - began
+            after, controls = _get(model, data, STATE), _get(model, data, CONTROLS)
+            mujoco.mj_setState(model, data, before, STATE)
+            mujoco.mj_setState(model, data, controls, CONTROLS)
+            began = time.perf_counter()
+            mujoco.mj_step(model, data, nstep=substeps)
+            physics_time += time.perf_counter() - began
+            mujoco.mj_setState(model, data, after, STATE)
+            mujoco.mj_forward(model, data)
+    return steps / env_time, steps / physics_time
 
 
 def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:

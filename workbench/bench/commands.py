@@ -1,0 +1,151 @@
+"""`workbench bench ...`: benchmarks a user can rerun; each prints the machine it ran on."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from workbench.bench.machine import machine_info
+from workbench.errors import WorkbenchInputError
+
+
+def check_option(check: Callable[[str], str], value: str, option: str) -> None:
+    """A ValueError from ``check`` as the one-line input error for ``option``."""
+    try:
+        check(value)
+    except ValueError as error:
+        raise WorkbenchInputError(f"invalid value for '{option}': {value!r} ({error})") from None
+
+
+def emit(report: dict[str, Any], as_json: bool, title: str, columns: dict[str, str]) -> None:
+    """One JSON object, or a table of ``report["envs"]`` (header -> row key) and the machine."""
+    if as_json:
+        print(json.dumps(report))
+        return
+    table = Table("env", *columns, title=title)
+    for env_id, row in report["envs"].items():
+        table.add_row(row.get("env", env_id), *(str(row.get(key, "")) for key in columns.values()))
+    console = Console()
+    console.print(table)
+    console.print(report["machine"])
+
+
+bench_app = typer.Typer(help="Benchmarks a user can rerun; each prints the machine it ran on.")
+
+
+@bench_app.command("train")
+def bench_train_command(
+    env: list[str] | None = typer.Option(
+        None, "--env", help="env id (repeatable)", show_default="FetchPickAndPlace-v4"
+    ),
+    steps: int = typer.Option(2000, "--steps", min=100, help="timed env steps per learner"),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="alternating measurements, median"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Env steps per second with one update per step, ours against SB3 when it is installed."""
+    from workbench.bench.train_speed import bench_train
+    from workbench.envs.registry import check_env_id
+
+    env_ids = env or ["FetchPickAndPlace-v4"]
+    for env_id in env_ids:
+        check_option(check_env_id, env_id, "--env")
+    report = {
+        "machine": machine_info(),
+        "steps": steps,
+        "repeats": repeats,
+        "envs": bench_train(env_ids, steps, repeats),
+    }
+    emit(
+        report,
+        as_json,
+        "bench train",
+        {
+            "ours (steps/s)": "env_steps_per_s",
+            "SB3 (steps/s)": "sb3_env_steps_per_s",
+            "ratio": "ratio",
+        },
+    )
+
+
+@bench_app.command("envs")
+def bench_envs_command(
+    env: list[str] | None = typer.Option(
+        None, "--env", help="env id (repeatable)", show_default="every workbench/ env"
+    ),
+    steps: int = typer.Option(2000, "--steps", min=50, help="timed env steps per measurement"),
+    episodes: int = typer.Option(200, "--episodes", min=1, help="scripted episodes per env"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Env steps/s (one process and all cores) against the physics limit; scripted success."""
+    from workbench.bench.env_speed import bench_envs
+    from workbench.envs.registry import WORKBENCH_ENVS, check_env_id
+
+    env_ids = env or list(WORKBENCH_ENVS)
+    for env_id in env_ids:
+        check_option(check_env_id, env_id, "--env")
+    report = {
+        "machine": machine_info(),
+        "steps": steps,
+        "episodes": episodes,
+        "envs": bench_envs(env_ids, steps, episodes),
+    }
+    emit(
+        report,
+        as_json,
+        "bench envs",
+        {
+            "steps/s": "steps_per_s",
+            "all cores": "steps_per_s_parallel",
+            "physics limit": "physics_limit_steps_per_s",
+            "fraction": "fraction_of_limit",
+            "scripted": "scripted_success",
+        },
+    )
+
+
+@bench_app.command("learn")
+def bench_learn_command(
+    env: str = typer.Option("FetchPush-v4", "--env", help="goal-env id"),
+    epochs: int = typer.Option(20, "--epochs", min=1, help="training epochs"),
+    seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object at the end"),
+    overrides: list[str] | None = typer.Argument(
+        None, help="dotted overrides of the training config", show_default=False
+    ),
+) -> None:
+    """Test success per epoch of DDPG + HER (no caching, no tracking)."""
+    from workbench.bench.learn import bench_learn
+    from workbench.config import apply_overrides, validate
+    from workbench.pipeline.profile import TaskRunConfig
+
+    train = apply_overrides({"epochs": epochs}, overrides or [])
+    run = validate(TaskRunConfig, {"env": env, "seed": seed, "train": train})
+    console = Console(stderr=as_json)
+    curve: list[float] = []
+
+    def on_epoch(epoch: int, metrics: dict[str, float]) -> None:
+        curve.append(metrics["test/success_rate"])
+        console.print(
+            f"epoch {epoch + 1:>3}/{epochs}  test success {metrics['test/success_rate']:.2f}  "
+            f"train success {metrics['train/success_rate']:.2f}  "
+            f"env steps {int(metrics['env_steps'])}  wall {metrics['time/wall_s']:.0f}s"
+        )
+
+    summary = bench_learn(run, on_epoch)
+    report = {
+        "machine": machine_info(),
+        "env": env,
+        "seed": seed,
+        "config": run.train.model_dump(mode="json"),
+        "test_success": curve,
+        **summary,
+    }
+    if as_json:
+        print(json.dumps(report))
+    else:
+        console.print(report["machine"])
