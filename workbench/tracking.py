@@ -157,11 +157,6 @@ class Tracker:
                 closed.append(run.info.run_id)
         return closed
 
-    def runs(self, experiment_id: str, filter_string: str = "") -> list[Any]:
-        return list(
-            self.client.search_runs([experiment_id], filter_string=filter_string, max_results=5000)
-        )
-
 
 def _pid_alive(pid: int) -> bool:
     if pid <= 0:

@@ -27,6 +27,8 @@ from workbench.pipeline.worker import (
 )
 from workbench.tracking import KIND_TAG, PIPELINE_KIND, Tracker
 
+COMPLETED = ("finished", "reused")
+
 
 @dataclass
 class PipelineResult:
@@ -35,7 +37,7 @@ class PipelineResult:
 
     @property
     def ok(self) -> bool:
-        return all(o.status in ("finished", "reused") for o in self.outcomes.values())
+        return all(o.status in COMPLETED for o in self.outcomes.values())
 
 
 def stage_order(stages: Sequence[Stage]) -> list[Stage]:
@@ -100,7 +102,7 @@ def run_pipeline(
     except KeyboardInterrupt:
         tracker.finish(parent, status="KILLED", error="interrupted")
         raise
-    failed = [name for name, o in outcomes.items() if o.status not in ("finished", "reused")]
+    failed = [name for name, o in outcomes.items() if o.status not in COMPLETED]
     if failed:
         tracker.finish(parent, status="FAILED", error=f"stages not completed: {', '.join(failed)}")
     else:
@@ -174,13 +176,9 @@ class _Scheduler:
     ) -> list[Stage]:
         still_waiting = []
         for stage in waiting:
-            needs = [self.outcomes.get(n) for n in stage.needs]
-            if any(o is not None and o.status not in ("finished", "reused") for o in needs):
-                blocker = next(
-                    n
-                    for n, o in zip(stage.needs, needs, strict=True)
-                    if o is not None and o.status not in ("finished", "reused")
-                )
+            blocker = next((n for n in stage.needs if self._did_not_complete(n)), None)
+            folder = StageFolder(self.home.stages, self.identities[stage.name])
+            if blocker is not None:
                 self.outcomes[stage.name] = StageOutcome(
                     stage.name,
                     "skipped",
@@ -188,17 +186,19 @@ class _Scheduler:
                     error=f"needs '{blocker}', which did not complete",
                 )
                 progress.set_status(stage.name, "skipped", f"needs {blocker}")
-            elif any(o is None for o in needs):
+            elif any(n not in self.outcomes for n in stage.needs):
                 still_waiting.append(stage)
-            elif (
-                folder := StageFolder(self.home.stages, self.identities[stage.name])
-            ).is_finished():
+            elif folder.is_finished():
                 outcome = record_reuse(self.tracker, self.job(stage), folder)
                 self.outcomes[stage.name] = outcome
                 progress.set_status(stage.name, "reused", f"cached {outcome.identity}")
             else:
                 pending[pool.submit(execute_stage, self.job(stage))] = stage.name
         return still_waiting
+
+    def _did_not_complete(self, name: str) -> bool:
+        outcome = self.outcomes.get(name)
+        return outcome is not None and outcome.status not in COMPLETED
 
     def _drain(self, events: Any, progress: PipelineProgress) -> None:
         while True:

@@ -8,7 +8,6 @@ own results under ``ctx.output``, and returns summary metrics. If it saves check
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,7 +74,6 @@ class StageContext:
     run_id: str
     tracker: Tracker
     events: Queue[dict[str, Any]] | None = None
-    started: float = field(default_factory=time.monotonic)
 
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
         """Log one step's metrics (one batched request) and show them in the live progress."""

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import torch
 
-from workbench.explore import Explorer, make_explorer
+from workbench.explore import make_explorer
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -205,4 +205,4 @@ def _store(
     agent.goal_norm.update(samples.goal)
 
 
-__all__ = ["Explorer", "RunContext", "evaluate", "summarize", "train"]
+__all__ = ["RunContext", "evaluate", "summarize", "train"]
