@@ -170,6 +170,7 @@ def test_independent_stages_run_in_parallel(home, tmp_path):
 def test_mlflow_tracking_uri_overrides_the_home_database(home, tmp_path, monkeypatch):
     elsewhere = f"sqlite:///{tmp_path / 'server.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", elsewhere)
+    monkeypatch.chdir(tmp_path)  # a bare sqlite store puts its artifacts under ./mlruns
     result = run_pipeline(
         two_stage_pipeline(str(tmp_path / "trace"), epochs=1),
         home=home,
