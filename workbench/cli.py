@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
@@ -17,6 +17,9 @@ from rich.table import Table
 from workbench.bench.commands import bench_app
 from workbench.errors import WorkbenchInputError
 from workbench.home import HOME_ENV, Home
+
+if TYPE_CHECKING:
+    from workbench.pipeline.stage import Stage
 
 app = typer.Typer(
     name="workbench",
@@ -101,7 +104,12 @@ def train_command(
 
 
 def _run_stages(
-    home: Home, experiment: str, config: dict[str, Any], stages: list, jobs: int, dry_run: bool
+    home: Home,
+    experiment: str,
+    config: dict[str, Any],
+    stages: list[Stage],
+    jobs: int,
+    dry_run: bool,
 ) -> None:
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
 

@@ -40,13 +40,14 @@ def _get(model: mujoco.MjModel, data: mujoco.MjData, spec: int) -> np.ndarray:
     return state
 
 
-def rates(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
+def rates(env_id: str, steps: int, seed: int = 0, physics: bool = True) -> tuple[float, float]:
     """(env steps/s of ``env.step``, physics limit in env steps/s) on the same workload.
 
     The env is stepped with random actions (resets not timed). Right after each step, the bare
     ``mj_step`` calls (``substeps`` of them) are timed again from the physics state before that
     step with the controls it applied, and the state after it is restored. Alternating the two
-    keeps their ratio fair on a machine whose speed drifts."""
+    keeps their ratio fair on a machine whose speed drifts. ``physics=False`` times the env
+    alone (the physics limit is then NaN)."""
     env = make_env(env_id)
     env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -61,6 +62,8 @@ def rates(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
             began = time.perf_counter()
             env.step(action)
             env_time += time.perf_counter() - began
+            if not physics:
+                continue
             after, controls = _get(model, data, STATE), _get(model, data, CONTROLS)
             mujoco.mj_setState(model, data, before, STATE)
             mujoco.mj_setState(model, data, controls, CONTROLS)
@@ -69,11 +72,11 @@ def rates(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
             physics_time += time.perf_counter() - began
             mujoco.mj_setState(model, data, after, STATE)
             mujoco.mj_forward(model, data)
-    return steps / env_time, steps / physics_time
+    return steps / env_time, steps / physics_time if physics else float("nan")
 
 
 def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:
-    return rates(env_id, steps, seed)[0]
+    return rates(env_id, steps, seed, physics=False)[0]
 
 
 def scripted_success(env_id: str, episodes: int, first_seed: int = 0) -> float:

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import torch
-
+from workbench.bench.machine import one_torch_thread
 from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
@@ -15,9 +14,5 @@ def bench_learn(
     run: TaskRunConfig, on_epoch: Callable[[int, dict[str, float]], None]
 ) -> dict[str, float]:
     """Train without caching or tracking; ``on_epoch(epoch, metrics)`` after every epoch."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_torch_thread():
         return train(run, InMemoryContext(on_epoch))
-    finally:
-        torch.set_num_threads(threads)

@@ -11,8 +11,7 @@ import statistics
 import time
 from typing import Any
 
-import torch
-
+from workbench.bench.machine import one_torch_thread
 from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.memory_context import InMemoryContext
@@ -78,9 +77,7 @@ def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int) -> float | None:
 def bench_train(env_ids: list[str], steps: int, repeats: int = 3) -> dict[str, Any]:
     """Per env: the median over ``repeats`` alternating measurements of each learner (a shared
     VM's speed drifts by tens of percent within a minute; alternating keeps the ratio fair)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with one_torch_thread():
         results = {}
         for env_id in env_ids:
             ours, sb3 = [], []
@@ -97,5 +94,3 @@ def bench_train(env_ids: list[str], steps: int, repeats: int = 3) -> dict[str, A
                 row["ratio"] = round(statistics.median(ours) / statistics.median(sb3), 2)
             results[env_id] = row
         return results
-    finally:
-        torch.set_num_threads(threads)
