@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -15,6 +16,9 @@ from workbench.envs.registry import WORKBENCH_ENVS
 from workbench.envs.scripted import scripted_controller
 
 REFERENCE_ENV = "FetchPickAndPlace-v4"
+# Fresh worker processes: forking a process that already runs torch's and MLflow's threads can
+# hang or crash the child.
+_SPAWN = multiprocessing.get_context("spawn")
 PAPER_SUBSTEPS = 75
 
 
@@ -94,14 +98,14 @@ def scripted_success(env_id: str, episodes: int, first_seed: int = 0) -> float:
 
 
 def _parallel_rate(env_id: str, steps: int, workers: int) -> float:
-    with ProcessPoolExecutor(workers) as pool:
+    with ProcessPoolExecutor(workers, mp_context=_SPAWN) as pool:
         measured = pool.map(stepping_rate, [env_id] * workers, [steps] * workers, range(workers))
         return float(sum(measured))
 
 
 def _parallel_success(env_id: str, episodes: int, workers: int) -> float:
     shares = np.array_split(np.arange(episodes), workers)
-    with ProcessPoolExecutor(workers) as pool:
+    with ProcessPoolExecutor(workers, mp_context=_SPAWN) as pool:
         results = list(
             pool.map(
                 scripted_success,
