@@ -2,7 +2,16 @@ from __future__ import annotations
 
 import pytest
 
+from workbench.cli import main
 from workbench.home import Home
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    """Exit status, stdout and stderr of ``workbench ARGS``."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    captured = capsys.readouterr()
+    return exit_info.value.code, captured.out, captured.err
 
 
 @pytest.fixture

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from tests.test_config_and_cli import run_cli
+from tests.conftest import run_cli
 
 
 def test_bench_learn_prints_the_curve(capsys):

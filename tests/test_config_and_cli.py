@@ -4,17 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from workbench.cli import main
+from tests.conftest import run_cli
 from workbench.config import apply_overrides, load_config
 from workbench.errors import WorkbenchInputError
 from workbench.pipeline.profile import PipelineConfig, build_stages
-
-
-def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(args)
-    captured = capsys.readouterr()
-    return exit_info.value.code, captured.out, captured.err
 
 
 def test_profile_and_overrides_resolve_to_the_expected_config():
@@ -70,7 +63,17 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "train.n_envs=3"], "must be a multiple of n_envs (3)"),
     (["run-pipeline", "smoke", "train.epochs"], "override 'train.epochs' must look like"),
     (["run-pipeline", "smoke", "experiment.name=x"], "'experiment' is a value"),
-    (["run-pipeline", "nope"], "unknown profile 'nope'; available: her-fetch, smoke"),
+    (["run-pipeline", "nope"], "unknown profile 'nope'; available: her-fetch, paper, smoke"),
+    (
+        ["run-pipeline", "smoke", "skill_sets=[K4]"],
+        "unknown skill set 'K4'; allowed: K1 = {transit, grasp, transfer}, K2 = {grasp, "
+        "transfer}, K3 = {transit, transfer}",
+    ),
+    (
+        ["skills", "fit", "smoke", "skills.collect.start_envs={workbench/Transit-v0: 1}"],
+        "has no object state; allowed: workbench/Grasp-v0",
+    ),
+    (["skills", "report", "smoke"], "skill stages not finished for this config: skills/transit"),
     (["run-pipeline", "missing.yaml"], "profile file 'missing.yaml' does not exist"),
     (["run-pipeline", "smoke", "--jobs", "0"], "'--jobs'"),
     (["run-pipeline", "smoke", "--frobnicate"], "No such option: --frobnicate"),

@@ -31,6 +31,11 @@ app = typer.Typer(
 )
 
 app.add_typer(bench_app, name="bench")
+skills_app = typer.Typer(
+    help="The skill library of a profile: train the skills, record their outcomes, fit their "
+    "successor and success models, report the models' held-out scores."
+)
+app.add_typer(skills_app, name="skills")
 
 OVERRIDES_HELP = "dotted overrides, e.g. train.epochs=5 train.ddpg.actor_lr=1e-3 seeds=[0,1]"
 
@@ -101,6 +106,85 @@ def train_command(
     config = validate(TaskRunConfig, {"env": env, "method": method, "seed": seed, "train": train})
     stage = task_run_stage(config)
     _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), [stage], 1, False)
+
+
+SKILLS_PROFILE_HELP = "profile whose 'skills' section to use (pipelines/NAME.yaml) or YAML path"
+
+
+def _skill_command(ctx: typer.Context, until: str, profile: str, overrides, jobs, dry_run) -> None:
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.pipeline.skill_stages import skill_stages
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    stages = skill_stages(config.skills, until)
+    _run_stages(
+        ctx.obj, config.experiment, config.skills.model_dump(mode="json"), stages, jobs, dry_run
+    )
+
+
+def _skills_options(until: str, summary: str):
+    def command(
+        ctx: typer.Context,
+        profile: str = typer.Argument("paper", help=SKILLS_PROFILE_HELP),
+        overrides: list[str] | None = typer.Argument(
+            None, help="dotted overrides, e.g. skills.epochs.grasp=50", show_default=False
+        ),
+        jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="stages run in parallel"),
+        dry_run: bool = typer.Option(False, "--dry-run", help="print the plan, run nothing"),
+    ) -> None:
+        _skill_command(ctx, until, profile, overrides, jobs, dry_run)
+
+    command.__doc__ = summary
+    return command
+
+
+skills_app.command("train")(
+    _skills_options("train", "Train transit, grasp and transfer on their scenes.")
+)
+skills_app.command("collect")(
+    _skills_options("collect", "Record skill outcomes (training the skills first if needed).")
+)
+skills_app.command("fit")(
+    _skills_options("fit", "Fit each skill's T and u (running train and collect if needed).")
+)
+
+
+@skills_app.command("report")
+def skills_report_command(
+    ctx: typer.Context,
+    profile: str = typer.Argument("paper", help=SKILLS_PROFILE_HELP),
+    overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Per skill: test success, and T's and u's held-out scores against the references."""
+    import json
+
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.skills.report import skills_report
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    report = skills_report(ctx.obj, config.skills)
+    if as_json:
+        print(json.dumps(report))
+        return
+    console = Console()
+    for table in _report_tables(report):
+        console.print(table)
+
+
+def _report_tables(report: dict[str, Any]) -> list[Table]:
+    skills = report["skills"]
+    keys = sorted({key for row in skills.values() for key in row})
+    table = Table("metric", *skills, title="skill library (held-out records)")
+    for key in keys:
+        table.add_row(key, *(_cell(row.get(key)) for row in skills.values()))
+    return [table]
+
+
+def _cell(value: Any) -> str:
+    return f"{value:.3f}" if isinstance(value, float) else ("" if value is None else str(value))
 
 
 def _run_stages(

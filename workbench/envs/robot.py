@@ -24,6 +24,16 @@ HOME_GRIP = np.array([1.15, 0.75, TABLE_TOP_Z + 0.13])
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
+class ObservationLayout:
+    """Where things sit in the 25-D observation of :meth:`FetchArm.observation` (every task's)."""
+
+    GRIP_POS = slice(0, 3)
+    OBJECT_POS = slice(3, 6)
+    FINGERS = slice(9, 11)
+    GRIP_VEL = slice(20, 23)
+    SIZE = 25
+
+
 @dataclass(frozen=True)
 class Workspace:
     """Box the gripper (its grip site) is kept inside."""

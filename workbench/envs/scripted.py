@@ -137,10 +137,17 @@ def transit_controller(observation: dict[str, np.ndarray]) -> np.ndarray:
     return move_towards(grip, goal, OPEN)[:3]
 
 
+def transfer_controller(observation: dict[str, np.ndarray]) -> np.ndarray:
+    """Carry the held object to the goal (the fingers stay as they are)."""
+    return ScriptedController()(observation)[:3]
+
+
 def scripted_controller(task_name: str, container: Container | None = None):
     """The controller for a task of ``workbench.envs.tasks.TASKS``."""
     if task_name == "transit":
         return transit_controller
+    if task_name == "transfer":
+        return transfer_controller
     release = task_name in PLACING_TASKS
     if container is not None and container.high_wall_height is not None:
         return ScriptedController(Footprint.of_raised_wall(container), release_on_goal=release)

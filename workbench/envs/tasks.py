@@ -158,9 +158,12 @@ class Grasp(Task):
 
 @dataclass
 class Transfer(Task):
-    """Start with the object in hand; carry it to a 3-D point."""
+    """Start with the object in hand; carry it to a 3-D point. The action is 3-D: the fingers
+    stay closed on the object (an action abstraction, as transit's; with grip control the
+    untrained policy's grip of ~0 releases the object at once and the skill barely learns)."""
 
     episode_steps: int = 10
+    action_dim: int = 3
     goal_low: tuple[float, float, float] = (1.15, 0.55, TABLE_TOP_Z + 0.03)
     goal_high: tuple[float, float, float] = (1.45, 0.95, TABLE_TOP_Z + 0.15)
 

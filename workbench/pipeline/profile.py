@@ -11,9 +11,12 @@ from workbench.envs.registry import check_env_id
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import train_task
 from workbench.rl.config import TrainConfig
+from workbench.skills.config import SkillLibraryConfig
+from workbench.skills.library import check_skill_set
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]
 Method = Literal["her"]
+SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 
 
 class TaskRunConfig(StrictModel):
@@ -22,6 +25,7 @@ class TaskRunConfig(StrictModel):
     env: EnvId = Field(description="goal-env id of the task")
     method: Method = Field("her", description="exploration / learning method")
     seed: int = Field(0, ge=0, description="seeds torch, numpy and the envs")
+    skill_set: SkillSet = Field("K1", description="skills a skill-based method may use")
     train: TrainConfig = TrainConfig()
 
 
@@ -32,9 +36,13 @@ class PipelineConfig(StrictModel):
     tasks: list[EnvId] = Field(min_length=1, description="goal-env ids to train on")
     methods: list[Method] = Field(["her"], min_length=1, description="methods to compare")
     seeds: list[Annotated[int, Field(ge=0)]] = Field([0], min_length=1, description="seeds")
+    skill_sets: list[SkillSet] = Field(
+        ["K1"], min_length=1, description="skill sets of the skill-based methods (K1, K2, K3)"
+    )
     train: TrainConfig = TrainConfig()
+    skills: SkillLibraryConfig = SkillLibraryConfig()
 
-    @field_validator("seeds", "tasks", "methods")
+    @field_validator("seeds", "tasks", "methods", "skill_sets")
     @classmethod
     def _no_repeats(cls, values: list) -> list:
         repeated = sorted({str(v) for v in values if values.count(v) > 1})
@@ -49,6 +57,7 @@ def task_run_stage(run: TaskRunConfig) -> Stage:
         run=train_task,
         config=run,
         tags={"task": run.env, "method": run.method, "seed": str(run.seed)},
+        version=2,  # 2: policy.pt describes itself (workbench.rl.policy_file)
     )
 
 

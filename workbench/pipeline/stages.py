@@ -3,21 +3,116 @@ engine (config in, artifacts out, metrics and checkpoints through the stage cont
 
 from __future__ import annotations
 
-from workbench.pipeline.artifacts import atomic_path
+from typing import Any
+
+from workbench.pipeline.artifacts import write_json
 from workbench.pipeline.stage import StageContext
 
-POLICY_KEYS = ("agent", "history", "epoch", "env_steps")
+RECORDS_FILE = "records.npz"
+RECORDS_MANIFEST = "records.json"
+MODEL_METRICS = "metrics.json"
+SKILL_FINAL_EVAL_SEED = 200_000
 
 
 def train_task(ctx: StageContext) -> dict[str, float]:
-    """Train a task policy (``TaskRunConfig``); outputs ``policy.pt``: the networks, optimiser
-    and normalisers of the last epoch and the test-success history (no replay buffer)."""
-    import torch
+    """Train a policy (``TaskRunConfig``) on a task or a skill's scene; outputs ``policy.pt``
+    (see ``workbench.rl.policy_file``): the last epoch's agent and the test-success history."""
+    return _train(ctx, ctx.config)
 
+
+def _train(ctx: StageContext, run: Any) -> dict[str, float]:
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
     from workbench.rl.trainer import train
 
-    summary = train(ctx.config, ctx)
+    summary = train(run, ctx)
     final = ctx.load_checkpoint()
-    with atomic_path(ctx.output / "policy.pt") as temporary:
-        torch.save({key: final[key] for key in POLICY_KEYS}, temporary)
+    save_policy(ctx.output / POLICY_FILE, run.env, tuple(final["dims"]), run.train, final)
     return summary
+
+
+def train_skill(ctx: StageContext) -> dict[str, float]:
+    """Train one skill (``SkillTrainRun``) on its scene, then score its deterministic policy on
+    ``final_eval_episodes`` fresh test episodes (``final/test_success_eval``)."""
+    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.rl.policy_file import POLICY_FILE, load_agent
+    from workbench.rl.trainer import evaluate
+    from workbench.rl.vec_env import LockstepGoalEnvs
+    from workbench.skills.library import SKILLS
+
+    config = ctx.config
+    run = TaskRunConfig(env=SKILLS[config.skill].env_id, seed=config.seed, train=config.train)
+    summary = _train(ctx, run)
+    agent, _ = load_agent(ctx.output / POLICY_FILE)
+    envs = LockstepGoalEnvs(
+        run.env, run.train.n_envs, config.seed * 1000 + SKILL_FINAL_EVAL_SEED, variant="test"
+    )
+    summary["final/test_success_eval"] = evaluate(agent, envs, config.final_eval_episodes)
+    summary["final/eval_episodes"] = float(config.final_eval_episodes)
+    envs.close()
+    return summary
+
+
+def collect_skill(ctx: StageContext) -> dict[str, float]:
+    """Record outcomes of one skill (``SkillCollectRun``); outputs ``records.npz`` and the
+    manifest ``records.json`` (counts, success fraction, the collection config's hash)."""
+    import numpy as np
+
+    from workbench.config import stable_hash
+    from workbench.rl.policy_file import POLICY_FILE
+    from workbench.skills.collect import collect_outcomes, summarize_records
+    from workbench.skills.skill import Skill
+
+    config = ctx.config
+    library = [
+        Skill.load(name.split("/")[1], folder / POLICY_FILE)
+        for name, folder in sorted(ctx.inputs.items())
+    ]
+    (skill,) = [s for s in library if s.name == config.skill]
+    records = collect_outcomes(
+        skill,
+        library,
+        config.collect,
+        config.seed,
+        checkpoint=ctx.load_checkpoint(),
+        save=ctx.save_checkpoint,
+        progress=lambda done: ctx.progress(records=done, total=config.collect.records),
+    )
+    np.savez_compressed(ctx.output / RECORDS_FILE, **records)
+    manifest = {
+        "skill": config.skill,
+        "config_hash": stable_hash(config.model_dump(mode="json")),
+        "fields": list(records),
+        **summarize_records(records, list(config.collect.start_envs)),
+    }
+    write_json(ctx.output / RECORDS_MANIFEST, manifest)
+    ctx.tracker.log_dict(ctx.run_id, manifest, RECORDS_MANIFEST)
+    return {
+        "collect/records": float(manifest["records"]),
+        "collect/success_fraction": manifest["success_fraction"],
+        "collect/mean_steps": manifest["mean_steps"],
+    }
+
+
+def fit_skill(ctx: StageContext) -> dict[str, float]:
+    """Fit one skill's T and u (``SkillFitRun``) on its records; outputs ``skill_model.pt`` and
+    the held-out metrics ``metrics.json``."""
+    import numpy as np
+
+    from workbench.models.fit import fit_skill_model
+    from workbench.models.skill_model import MODEL_FILE, save_skill_model
+
+    config = ctx.config
+    (folder,) = ctx.inputs.values()
+    with np.load(folder / RECORDS_FILE) as data:
+        records = {key: data[key] for key in data.files}
+    steps = {"successor": 0, "success": 0}
+
+    def report(model: str, epoch: int, train_loss: float, val_loss: float) -> None:
+        metrics = {f"fit/{model}/train_loss": train_loss, f"fit/{model}/val_loss": val_loss}
+        ctx.log_metrics(metrics, step=steps[model])
+        steps[model] += 1
+
+    model, metrics = fit_skill_model(records, config.models, config.seed, report)
+    save_skill_model(ctx.output / MODEL_FILE, config.skill, model)
+    write_json(ctx.output / MODEL_METRICS, {"skill": config.skill, **metrics})
+    return {f"model/{key}": value for key, value in metrics.items()}

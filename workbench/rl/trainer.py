@@ -59,6 +59,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
         envs.compute_reward,
         cfg.her.strategy,
         cfg.her.replay_k,
+        envs.info_keys,
     )
     explorer = make_explorer(run.method, cfg, envs.action_dim, rng)
 
@@ -131,6 +132,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
         ctx.log_metrics(metrics, step=epoch)
         ctx.progress(epoch=epoch + 1, epochs=cfg.epochs, success=test_success)
         checkpoint = {
+            "dims": [envs.obs_dim, envs.goal_dim, envs.action_dim],
             "epoch": epoch + 1,
             "env_steps": env_steps,
             "wall_s": wall_s,

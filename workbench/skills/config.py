@@ -1,0 +1,40 @@
+"""The skill library's section of a profile: training, outcome collection and model fitting."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from workbench.config import StrictModel
+from workbench.models.skill_model import SkillModelConfig
+from workbench.rl.config import HERConfig, TrainConfig
+from workbench.skills.collect import CollectConfig
+
+
+class SkillEpochs(StrictModel):
+    """Training epochs of each skill (16 episodes each, as every epoch)."""
+
+    transit: int = Field(60, ge=1)
+    grasp: int = Field(100, ge=1)
+    transfer: int = Field(60, ge=1)
+
+
+def _skill_training() -> TrainConfig:
+    return TrainConfig(her=HERConfig(strategy="future", replay_k=4))
+
+
+class SkillLibraryConfig(StrictModel):
+    """How the three skills are trained, their outcomes recorded and T and u fitted. The
+    library always holds all three; a skill set (K1, K2, K3) picks from it per task run."""
+
+    seed: int = Field(0, ge=0, description="seeds skill training, collection and fitting")
+    epochs: SkillEpochs = SkillEpochs()
+    train: TrainConfig = Field(
+        default_factory=_skill_training,
+        description="DDPG + HER settings of every skill ('epochs' comes from skills.epochs); "
+        "default: 'future' relabelling with replay_k 4",
+    )
+    final_eval_episodes: int = Field(
+        100, ge=1, description="deterministic test episodes after training, for the skill's score"
+    )
+    collect: CollectConfig = CollectConfig()
+    models: SkillModelConfig = SkillModelConfig()

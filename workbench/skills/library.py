@@ -1,0 +1,154 @@
+"""The paper's three skills as data: scene, state and action abstraction, goal space, termination.
+
+Every task observes the 25-D observation of ``FetchArm.observation`` (``ObservationLayout``); a
+skill sees a projection of it (transit: gripper position and velocity; grasp and transfer: all
+of it) and is trained on its own scene. Its sub-goal is a 3-D point: the gripper's target for
+transit, the object's for grasp and transfer.
+
+Sub-goals are sampled for the look-ahead search and for collecting skill outcomes, batched on
+tensors, either ``uniform`` over the skill's goal space or ``state_biased`` as the authors' code
+does (transit to near the object, transfer to near the task's goal). Grasp's goal space is the
+same in both: straight above the object, at a height in its lift range.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from workbench.envs.registry import WORKBENCH_ENVS
+from workbench.envs.robot import ObservationLayout, Workspace
+from workbench.envs.tasks import Grasp, Transfer, Transit
+from workbench.errors import WorkbenchInputError
+
+GoalSampling = Literal["uniform", "state_biased"]
+GoalSampler = Callable[[torch.Tensor, torch.Tensor, GoalSampling, torch.Generator], torch.Tensor]
+
+TRANSIT_BIAS = 0.03  # authors' code: transit sub-goal = object position +- U(0.03)
+TRANSFER_BIAS = 0.10  # authors' code: transfer sub-goal = task goal +- U(0.1)
+
+
+def _uniform(n: int, low: torch.Tensor, high: torch.Tensor, generator: torch.Generator):
+    return low + (high - low) * torch.rand(n, len(low), generator=generator)
+
+
+def _around(centres: torch.Tensor, spread: float, generator: torch.Generator) -> torch.Tensor:
+    return centres + spread * (2 * torch.rand(centres.shape, generator=generator) - 1)
+
+
+def transit_goals(
+    states: torch.Tensor, task_goals: torch.Tensor, mode: GoalSampling, generator: torch.Generator
+) -> torch.Tensor:
+    """Gripper targets: uniform in the workspace, or near the object."""
+    workspace = Workspace()
+    if mode == "state_biased":
+        goals = _around(states[:, ObservationLayout.OBJECT_POS], TRANSIT_BIAS, generator)
+        return goals.clamp(torch.tensor(workspace.low), torch.tensor(workspace.high))
+    low, high = torch.tensor(workspace.low), torch.tensor(workspace.high)
+    return _uniform(len(states), low.float(), high.float(), generator)
+
+
+def grasp_goals(
+    states: torch.Tensor, task_goals: torch.Tensor, mode: GoalSampling, generator: torch.Generator
+) -> torch.Tensor:
+    """Object targets straight above the object, lifted by U(lift range)."""
+    low, high = Grasp.lift_range
+    lift = low + (high - low) * torch.rand(len(states), generator=generator)
+    goals = states[:, ObservationLayout.OBJECT_POS].clone()
+    goals[:, 2] += lift
+    return goals
+
+
+def transfer_goals(
+    states: torch.Tensor, task_goals: torch.Tensor, mode: GoalSampling, generator: torch.Generator
+) -> torch.Tensor:
+    """Object targets: uniform in the transfer scene's goal box, or near the task's goal."""
+    low, high = torch.tensor(Transfer.goal_low), torch.tensor(Transfer.goal_high)
+    if mode == "state_biased":
+        return _around(task_goals, TRANSFER_BIAS, generator)
+    return _uniform(len(states), low.float(), high.float(), generator)
+
+
+@dataclass(frozen=True)
+class SkillSpec:
+    """What a skill is, apart from its learned networks."""
+
+    name: str
+    env_id: str
+    state_indices: tuple[int, ...]
+    """the skill's observation is the task observation at these indices"""
+    achieved: slice
+    """the part of the task observation the skill's sub-goal is about"""
+    controls_gripper: bool
+    step_limit: int
+    threshold: float
+    sample_goals: GoalSampler
+
+    def state(self, task_obs: torch.Tensor) -> torch.Tensor:
+        return task_obs[..., list(self.state_indices)]
+
+
+def _range(part: slice) -> tuple[int, ...]:
+    return tuple(range(part.start, part.stop))
+
+
+def _env_id(task: str) -> str:
+    (env_id,) = [env for env, (name, _) in WORKBENCH_ENVS.items() if name == task]
+    return env_id
+
+
+SKILLS: dict[str, SkillSpec] = {
+    "transit": SkillSpec(
+        name="transit",
+        env_id=_env_id("transit"),
+        state_indices=_range(ObservationLayout.GRIP_POS) + _range(ObservationLayout.GRIP_VEL),
+        achieved=ObservationLayout.GRIP_POS,
+        controls_gripper=False,
+        step_limit=Transit.episode_steps,
+        threshold=Transit.distance_threshold,
+        sample_goals=transit_goals,
+    ),
+    "grasp": SkillSpec(
+        name="grasp",
+        env_id=_env_id("grasp"),
+        state_indices=tuple(range(ObservationLayout.SIZE)),
+        achieved=ObservationLayout.OBJECT_POS,
+        controls_gripper=True,
+        step_limit=Grasp.episode_steps,
+        threshold=Grasp.distance_threshold,
+        sample_goals=grasp_goals,
+    ),
+    "transfer": SkillSpec(
+        name="transfer",
+        env_id=_env_id("transfer"),
+        state_indices=tuple(range(ObservationLayout.SIZE)),
+        achieved=ObservationLayout.OBJECT_POS,
+        controls_gripper=False,
+        step_limit=Transfer.episode_steps,
+        threshold=Transfer.distance_threshold,
+        sample_goals=transfer_goals,
+    ),
+}
+
+SKILL_SETS: dict[str, tuple[str, ...]] = {
+    "K1": ("transit", "grasp", "transfer"),
+    "K2": ("grasp", "transfer"),
+    "K3": ("transit", "transfer"),
+}
+
+
+def check_skill_set(name: str) -> str:
+    """Pydantic-style check: the name, or ValueError naming the allowed ones."""
+    if name not in SKILL_SETS:
+        allowed = ", ".join(f"{key} = {{{', '.join(value)}}}" for key, value in SKILL_SETS.items())
+        raise ValueError(f"unknown skill set '{name}'; allowed: {allowed}")
+    return name
+
+
+def skill_spec(name: str) -> SkillSpec:
+    if name not in SKILLS:
+        raise WorkbenchInputError(f"unknown skill '{name}'; allowed: {', '.join(SKILLS)}")
+    return SKILLS[name]
