@@ -29,6 +29,7 @@ class ObservationLayout:
 
     GRIP_POS = slice(0, 3)
     OBJECT_POS = slice(3, 6)
+    OBJECT_REL = slice(6, 9)  # object - grip
     FINGERS = slice(9, 11)
     GRIP_VEL = slice(20, 23)
     SIZE = 25

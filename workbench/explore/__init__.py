@@ -2,20 +2,51 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+import torch
 
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.explore.base import Explorer, Policy
-from workbench.rl.config import TrainConfig
+from workbench.explore.lookahead import LookaheadExplorer, task_success_test
+from workbench.search.lookahead import LookaheadSearch
+
+if TYPE_CHECKING:
+    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.rl.vec_env import LockstepGoalEnvs
+    from workbench.skills.loaded import SkillLibrary
+
+SKILL_METHODS = ("herlase",)
 
 
 def make_explorer(
-    method: str, config: TrainConfig, action_dim: int, rng: np.random.Generator
+    run: TaskRunConfig,
+    envs: LockstepGoalEnvs,
+    rng: np.random.Generator,
+    skills: SkillLibrary | None = None,
 ) -> Explorer:
-    """The explorer of a method (the methods' names are those of the pipeline config)."""
-    if method == "her":
-        return ActionNoiseExplorer(config.noise, action_dim, rng)
-    raise ValueError(f"method '{method}' has no explorer")
+    """The explorer of a run's method (the methods' names are those of the pipeline config);
+    the skill-based methods explore with the run's skill set of ``skills``."""
+    noise = ActionNoiseExplorer(run.train.noise, envs.action_dim, rng)
+    if run.method == "her":
+        return noise
+    if run.method in SKILL_METHODS and skills is None:
+        raise ValueError(f"method '{run.method}' needs a fitted skill library")
+    if run.method == "herlase":
+        chosen, models = skills.select(run.skill_set)
+        search = LookaheadSearch(
+            chosen, models, run.lookahead.search, torch.Generator().manual_seed(run.seed)
+        )
+        return LookaheadExplorer(
+            search,
+            run.lookahead,
+            noise,
+            task_success_test(envs.compute_reward, envs.info_keys),
+            rng,
+            run.train.episodes_per_epoch,
+        )
+    raise ValueError(f"method '{run.method}' has no explorer")
 
 
-__all__ = ["ActionNoiseExplorer", "Explorer", "Policy", "make_explorer"]
+__all__ = ["SKILL_METHODS", "ActionNoiseExplorer", "Explorer", "Policy", "make_explorer"]

@@ -32,10 +32,10 @@ class ActionNoiseExplorer:
         self.actions += n
         return actions.astype(np.float32)
 
-    def rate(self) -> float:
+    def metrics(self) -> dict[str, float]:
         rate = self.random_actions / max(self.actions, 1)
         self.random_actions = self.actions = 0
-        return rate
+        return {"explore/rate": rate}
 
     def state_dict(self) -> dict[str, object]:
         return {}

@@ -29,8 +29,9 @@ class Explorer(Protocol):
         ``progress`` is the fraction of training done, for schedules.
         """
 
-    def rate(self) -> float:
-        """Fraction of the actions since the last call that were exploratory (for logging)."""
+    def metrics(self) -> dict[str, float]:
+        """What the explorer did since the last call, for the epoch's log (``explore/*``):
+        at least ``explore/rate``, the fraction of actions that were exploratory."""
 
     def state_dict(self) -> dict[str, object]: ...
 

@@ -17,14 +17,17 @@ SKILL_FINAL_EVAL_SEED = 200_000
 def train_task(ctx: StageContext) -> dict[str, float]:
     """Train a policy (``TaskRunConfig``) on a task or a skill's scene; outputs ``policy.pt``
     (see ``workbench.rl.policy_file``): the last epoch's agent and the test-success history."""
-    return _train(ctx, ctx.config)
+    from workbench.skills.loaded import SkillLibrary
+
+    skills = SkillLibrary.from_stage_outputs(ctx.inputs) if ctx.inputs else None
+    return _train(ctx, ctx.config, skills)
 
 
-def _train(ctx: StageContext, run: Any) -> dict[str, float]:
+def _train(ctx: StageContext, run: Any, skills: Any = None) -> dict[str, float]:
     from workbench.rl.policy_file import POLICY_FILE, save_policy
     from workbench.rl.trainer import train
 
-    summary = train(run, ctx)
+    summary = train(run, ctx, skills)
     final = ctx.load_checkpoint()
     save_policy(ctx.output / POLICY_FILE, run.env, tuple(final["dims"]), run.train, final)
     return summary

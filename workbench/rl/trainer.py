@@ -23,6 +23,7 @@ from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
     from workbench.pipeline.profile import TaskRunConfig
+    from workbench.skills.loaded import SkillLibrary
 
 EVAL_SEED_OFFSET = 100_000
 
@@ -39,8 +40,11 @@ class RunContext(Protocol):
     def load_checkpoint(self) -> dict[str, Any] | None: ...
 
 
-def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
-    """Train one method on one env with one seed; returns the summary metrics."""
+def train(
+    run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None
+) -> dict[str, float]:
+    """Train one method on one env with one seed; returns the summary metrics. The
+    skill-based methods explore with ``skills``."""
     cfg = run.train
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
@@ -61,7 +65,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
         cfg.her.replay_k,
         envs.info_keys,
     )
-    explorer = make_explorer(run.method, cfg, envs.action_dim, rng)
+    explorer = make_explorer(run, envs, rng, skills)
 
     start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
     state = ctx.load_checkpoint()
@@ -118,7 +122,7 @@ def train(run: TaskRunConfig, ctx: RunContext) -> dict[str, float]:
         metrics = {
             "test/success_rate": test_success,
             "train/success_rate": float(np.mean(train_success)),
-            "explore/rate": explorer.rate(),
+            **explorer.metrics(),
             "env_steps": float(env_steps),
             "time/epoch_s": epoch_s,
             "time/wall_s": wall_s,

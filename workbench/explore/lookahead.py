@@ -1,0 +1,165 @@
+"""HERLASE exploration (paper Algorithm 1): act with a skill chosen by look-ahead search.
+
+In an env where no skill is running, with probability eps (linear from ``eps_start`` to
+``eps_end`` over training) the explorer plans from the current state and hands the env to the
+first skill of the chosen path until that skill terminates (sub-goal reached, its step limit,
+or the task's goal reached; the trainer's episode end drops it too). Otherwise the env gets the
+current policy's action plus HER's action noise. Either way the trainer stores the executed
+primitive actions in the HER buffer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import Field
+
+from workbench.config import StrictModel
+from workbench.envs.robot import ObservationLayout
+from workbench.explore.action_noise import ActionNoiseExplorer
+from workbench.explore.base import Policy
+from workbench.search.lookahead import LookaheadSearch, SearchConfig
+
+TaskSuccess = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class LookaheadConfig(StrictModel):
+    """HERLASE: when to plan, and the search it plans with."""
+
+    eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
+    eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
+    search: SearchConfig = SearchConfig()
+
+
+@dataclass
+class _Running:
+    """The skill an env is handed to, and what the search predicted it would reach."""
+
+    skill: int
+    subgoal: np.ndarray
+    predicted: np.ndarray
+    steps: int = 0
+
+
+@dataclass
+class _Counters:
+    skill_steps: int = 0
+    steps: int = 0
+    plans: int = 0
+    plan_seconds: float = 0.0
+    nodes: int = 0
+    pruned: int = 0
+    object_errors: list[float] = field(default_factory=list)
+    gripper_errors: list[float] = field(default_factory=list)
+
+
+class LookaheadExplorer:
+    def __init__(
+        self,
+        search: LookaheadSearch,
+        config: LookaheadConfig,
+        noise: ActionNoiseExplorer,
+        task_success: TaskSuccess,
+        rng: np.random.Generator,
+        episodes_per_epoch: int,
+    ) -> None:
+        self.search, self.config, self.noise = search, config, noise
+        self.task_success = task_success
+        self.rng = rng
+        self.running: dict[int, _Running] = {}
+        self.counters = _Counters()
+        self.episodes_per_epoch = episodes_per_epoch
+
+    def epsilon(self, progress: float) -> float:
+        cfg = self.config
+        return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * min(max(progress, 0.0), 1.0)
+
+    def start_episodes(self, env_indices: np.ndarray) -> None:
+        for index in env_indices:
+            self._finish(int(index), None)
+
+    def act(
+        self, observations: dict[str, np.ndarray], policy: Policy, progress: float
+    ) -> np.ndarray:
+        obs, goals = observations["observation"], observations["desired_goal"]
+        reached = self.task_success(observations["achieved_goal"], goals)
+        for env in list(self.running):
+            running = self.running[env]
+            skill = self.search.skills[running.skill]
+            if skill.terminated(obs[env], running.subgoal, running.steps, reached[env]):
+                self._finish(env, obs[env])
+        eps = self.epsilon(progress)
+        for env in range(len(obs)):
+            if env not in self.running and not reached[env] and self.rng.random() < eps:
+                self._plan(env, obs[env], goals[env])
+        actions = self.noise.act(observations, policy, progress)
+        for env, running in self.running.items():
+            skill = self.search.skills[running.skill]
+            actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
+            running.steps += 1
+        self.counters.skill_steps += len(self.running)
+        self.counters.steps += len(obs)
+        return actions
+
+    def _plan(self, env: int, state: np.ndarray, goal: np.ndarray) -> None:
+        started = time.perf_counter()
+        tree = self.search.plan(state, goal)
+        self.counters.plan_seconds += time.perf_counter() - started
+        self.counters.plans += 1
+        self.counters.nodes += len(tree) - 1
+        self.counters.pruned += int(tree.pruned.sum())
+        first = tree.first_step
+        if first is None:
+            return
+        name, subgoal, predicted = first
+        self.running[env] = _Running(self.search.names.index(name), subgoal, predicted)
+
+    def _finish(self, env: int, reached_state: np.ndarray | None) -> None:
+        running = self.running.pop(env, None)
+        if running is None or reached_state is None:
+            return
+        for part, errors in (
+            (ObservationLayout.OBJECT_POS, self.counters.object_errors),
+            (ObservationLayout.GRIP_POS, self.counters.gripper_errors),
+        ):
+            errors.append(float(np.linalg.norm(running.predicted[part] - reached_state[part])))
+
+    def metrics(self) -> dict[str, float]:
+        c = self.counters
+        metrics = {
+            **self.noise.metrics(),
+            "explore/skill_step_fraction": c.skill_steps / max(c.steps, 1),
+            "explore/plans": float(c.plans),
+            "explore/plan_ms": 1000.0 * c.plan_seconds / max(c.plans, 1),
+            "explore/plan_s_per_episode": c.plan_seconds / self.episodes_per_epoch,
+            "explore/tree_nodes": c.nodes / max(c.plans, 1),
+            "explore/pruned_fraction": c.pruned / max(c.nodes, 1),
+        }
+        if c.object_errors:
+            metrics["explore/model_error_object_m"] = float(np.mean(c.object_errors))
+            metrics["explore/model_error_gripper_m"] = float(np.mean(c.gripper_errors))
+        self.counters = _Counters()
+        return metrics
+
+    def state_dict(self) -> dict[str, object]:
+        return {"generator": self.search.generator.get_state()}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.search.generator.set_state(state["generator"])
+
+
+def task_success_test(compute_reward, info_keys: tuple[str, ...]) -> TaskSuccess:
+    """ "Task goal reached" from goals alone: a success test's extra conditions (contact with B
+    when stacking) are taken as met, so that the skill stops at the goal position."""
+
+    def reached(achieved: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        info = {key: np.ones(len(goals), np.float32) for key in info_keys}
+        return np.asarray(compute_reward(achieved, goals, info)) == 0
+
+    return reached
+
+
+__all__ = ["LookaheadConfig", "LookaheadExplorer", "task_success_test"]

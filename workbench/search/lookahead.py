@@ -1,0 +1,186 @@
+"""Batched look-ahead tree search over skills and their coarse dynamics (paper Algorithm 2).
+
+The tree grows a whole level at a time: every open node gets ``branching_factor`` children,
+(skill, sub-goal) pairs sampled with replacement; per skill, one batched call of its success
+model, successor model and critic scores all of that level's children of that skill. Children
+with u <= ``success_threshold`` are pruned; the others are expanded at the next level, up to
+``max_height`` levels. A leaf (an unpruned node with no unpruned child) has utility
+``value_weight * (sum of the edge values Q^k(s, g_k, pi^k(s, g_k)) on its path) +
+final_weight * r_final``, r_final being minus the distance between the leaf's predicted
+achieved goal and the task's goal. The search returns the whole tree and the path to the best
+leaf.
+
+Where the authors' code departs from the paper, both are options: ``value_weight`` 0 (the
+code) or 1 (the paper), ``choose="last_leaf"`` (the code's bug: the last leaf, not the best),
+``availability="grasp_state"`` (only transfer once the object is held, else transit or grasp).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from workbench.config import StrictModel
+from workbench.envs.robot import ObservationLayout
+from workbench.models.skill_model import SkillModel
+from workbench.search.tree import SearchTree
+from workbench.skills.library import GoalSampling
+from workbench.skills.skill import Skill
+
+HELD_OBJECT_DISTANCE = 0.02  # object centre this close to the grip site: in hand
+
+
+class SearchConfig(StrictModel):
+    """Shape and scoring of the look-ahead tree."""
+
+    branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
+    max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
+    success_threshold: float = Field(
+        0.5, ge=0, lt=1, description="children with u <= this are pruned"
+    )
+    value_weight: float = Field(
+        0.0,
+        ge=0,
+        description="weight of the skill critics' edge values (paper: 1; authors' code: 0)",
+    )
+    final_weight: float = Field(1.0, ge=0, description="weight of r_final = -distance to goal")
+    goal_sampling: GoalSampling = Field(
+        "uniform", description="sub-goals uniform over each goal space, or the authors' biased"
+    )
+    availability: Literal["any", "grasp_state"] = Field(
+        "any", description="which skills may be sampled: any, or the authors' rule by grasp"
+    )
+    choose: Literal["best_leaf", "last_leaf"] = Field(
+        "best_leaf", description="path to the max-utility leaf, or the authors' last leaf"
+    )
+
+
+class LookaheadSearch:
+    """Plans over ``skills`` (with their fitted ``models``, in the same order)."""
+
+    def __init__(
+        self,
+        skills: list[Skill],
+        models: list[SkillModel],
+        config: SearchConfig,
+        generator: torch.Generator,
+    ) -> None:
+        if len(skills) != len(models) or not skills:
+            raise ValueError("the search needs one fitted model per skill, and some skills")
+        self.skills, self.models, self.config = skills, models, config
+        self.generator = generator
+        self.names = tuple(skill.name for skill in skills)
+
+    @torch.inference_mode()
+    def plan(self, state: np.ndarray, goal: np.ndarray) -> SearchTree:
+        """The search tree from the real ``state`` (a task observation) for the task ``goal``."""
+        cfg = self.config
+        root = torch.as_tensor(state, dtype=torch.float32)[None]
+        goal_t = torch.as_tensor(goal, dtype=torch.float32)
+        nodes = {
+            "skill": [torch.full((1,), -1)],
+            "subgoal": [torch.full((1, 3), float("nan"))],
+            "state": [root],
+            "success_prob": [torch.ones(1)],
+            "q": [torch.zeros(1)],
+            "value": [torch.zeros(1)],
+            "parent": [torch.full((1,), -1)],
+            "depth": [torch.zeros(1, dtype=torch.long)],
+            "pruned": [torch.zeros(1, dtype=torch.bool)],
+        }
+        open_ids, open_states, open_values, size = (
+            torch.zeros(1, dtype=torch.long),
+            root,
+            torch.zeros(1),
+            1,
+        )
+        for depth in range(1, cfg.max_height + 1):
+            if not len(open_ids):
+                break
+            parents = open_ids.repeat_interleave(cfg.branching_factor)
+            parent_states = open_states.repeat_interleave(cfg.branching_factor, dim=0)
+            skills = self._sample_skills(parent_states)
+            n = len(parents)
+            subgoals, finals = torch.zeros(n, 3), torch.zeros_like(parent_states)
+            probs, q = torch.zeros(n), torch.zeros(n)
+            task_goals = goal_t.expand(n, 3)
+            for index, (skill, model) in enumerate(zip(self.skills, self.models, strict=True)):
+                rows = torch.nonzero(skills == index).squeeze(1)
+                if not len(rows):
+                    continue
+                s = parent_states[rows]
+                g = skill.spec.sample_goals(s, task_goals[rows], cfg.goal_sampling, self.generator)
+                finals[rows], probs[rows] = model.predict(s, g)
+                subgoals[rows], q[rows] = g, skill.q_value(s, g)
+            values = open_values.repeat_interleave(cfg.branching_factor) + cfg.value_weight * q
+            pruned = probs <= cfg.success_threshold
+            ids = torch.arange(size, size + n)
+            size += n
+            for key, value in (
+                ("skill", skills),
+                ("subgoal", subgoals),
+                ("state", finals),
+                ("success_prob", probs),
+                ("q", q),
+                ("value", values),
+                ("parent", parents),
+                ("depth", torch.full((n,), depth)),
+                ("pruned", pruned),
+            ):
+                nodes[key].append(value)
+            kept = ~pruned
+            open_ids, open_states, open_values = ids[kept], finals[kept], values[kept]
+        arrays = {key: torch.cat(values).numpy() for key, values in nodes.items()}
+        return self._finish(arrays, goal_t.numpy())
+
+    def _sample_skills(self, states: torch.Tensor) -> torch.Tensor:
+        n = len(states)
+        if self.config.availability == "any":
+            return torch.randint(len(self.skills), (n,), generator=self.generator)
+        held = holds_object(states)
+        allowed = torch.tensor(
+            [
+                [name == "transfer" for name in self.names],
+                [name != "transfer" for name in self.names],
+            ]
+        )[torch.where(held, 0, 1)].float()
+        allowed[allowed.sum(1) == 0] = 1.0  # a skill set without the allowed skills: any
+        return torch.multinomial(allowed, 1, generator=self.generator).squeeze(1)
+
+    def _finish(self, arrays: dict[str, np.ndarray], goal: np.ndarray) -> SearchTree:
+        cfg = self.config
+        n = len(arrays["parent"])
+        kept = ~arrays["pruned"]
+        has_kept_child = np.zeros(n, bool)
+        has_kept_child[arrays["parent"][1:][kept[1:]]] = True
+        leaves = kept & ~has_kept_child
+        leaves[0] = False
+        distance = np.linalg.norm(arrays["state"][:, ObservationLayout.OBJECT_POS] - goal, axis=1)
+        utility = np.where(leaves, arrays["value"] - cfg.final_weight * distance, np.nan)
+        path: list[int] = []
+        if leaves.any():
+            leaf_ids = np.flatnonzero(leaves)
+            leaf = (
+                leaf_ids[-1]
+                if cfg.choose == "last_leaf"
+                else leaf_ids[np.nanargmax(utility[leaf_ids])]
+            )
+            node = int(leaf)
+            while node > 0:
+                path.append(node)
+                node = int(arrays["parent"][node])
+        return SearchTree(
+            skill_names=self.names,
+            goal=goal,
+            utility=utility.astype(np.float32),
+            path=np.array(path[::-1], dtype=np.int64),
+            **arrays,
+        )
+
+
+def holds_object(states: torch.Tensor) -> torch.Tensor:
+    """Whether the object is between the closed fingers, read off task observations."""
+    return states[:, ObservationLayout.OBJECT_REL].norm(dim=1) < HELD_OBJECT_DISTANCE
