@@ -82,6 +82,7 @@ def test_chosen_path_ends_at_the_best_leaf_and_starts_at_the_root():
     name, subgoal, predicted = tree.first_step
     assert name == NAMES[tree.skill[tree.path[0]]]
     np.testing.assert_array_equal(subgoal, tree.subgoal[tree.path[0]])
+    np.testing.assert_array_equal(predicted, tree.state[tree.path[0]])
 
 
 def test_authors_last_leaf_choice_and_every_child_pruned():
