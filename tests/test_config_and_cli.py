@@ -13,16 +13,15 @@ from workbench.pipeline.profile import PipelineConfig, build_stages
 def test_profile_and_overrides_resolve_to_the_expected_config():
     config = load_config(
         PipelineConfig,
-        "smoke",
-        ["train.epochs=7", "train.ddpg.actor_lr=3e-4", "seeds=[1, 2]", "train.her.strategy=future"],
+        "her-fetch",
+        ["tasks=[FetchReach-v4]", "train.epochs=7", "train.ddpg.actor_lr=3e-4", "seeds=[1, 2]"],
     )
-    assert config.experiment == "smoke"
+    assert config.experiment == "her-fetch"
     assert config.tasks == ["FetchReach-v4"]
     assert config.seeds == [1, 2]
     assert config.train.epochs == 7
     assert config.train.ddpg.actor_lr == pytest.approx(3e-4)
-    assert config.train.her.strategy == "future"
-    assert config.train.eval_episodes == 10, "a key the override does not touch keeps its value"
+    assert config.train.her.replay_k == 4, "a key the override does not touch keeps its value"
     assert config.train.ddpg.gamma == 0.98, "a key the profile does not set takes the default"
     stages = build_stages(config)
     assert [s.name for s in stages] == [
@@ -40,11 +39,28 @@ def test_overrides_do_not_change_the_profile_document():
 
 
 def test_identity_follows_the_config():
-    base = build_stages(load_config(PipelineConfig, "smoke"))[0]
-    same = build_stages(load_config(PipelineConfig, "smoke"))[0]
-    other = build_stages(load_config(PipelineConfig, "smoke", ["train.epochs=4"]))[0]
+    base = build_stages(load_config(PipelineConfig, "her-fetch"))[0]
+    same = build_stages(load_config(PipelineConfig, "her-fetch"))[0]
+    other = build_stages(load_config(PipelineConfig, "her-fetch", ["train.epochs=4"]))[0]
     assert base.identity({}) == same.identity({})
     assert base.identity({}) != other.identity({})
+
+
+def test_skill_based_runs_need_the_skill_library():
+    config = load_config(PipelineConfig, "smoke", ["skill_sets=[K1, K3]"])
+    stages = {stage.name: stage for stage in build_stages(config)}
+    assert stages["train/workbench/PickAndMove-v0/her/seed0"].needs == ()
+    for skill_set in ("K1", "K3"):
+        run = stages[f"train/workbench/PickAndMove-v0/herlase-{skill_set}/seed0"]
+        assert run.tags["skill_set"] == skill_set
+        assert set(run.needs) == {
+            f"skills/{skill}/{step}"
+            for skill in ("transit", "grasp", "transfer")
+            for step in ("train", "fit")
+        }
+        assert set(run.needs) <= set(stages)
+    her = stages["train/workbench/PickAndMove-v0/her/seed0"].config
+    assert her.lookahead is None and her.skill_set is None, "her's identity ignores the search"
 
 
 BAD_INPUTS = [
@@ -56,7 +72,10 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "train.epochs=abc"], "'train.epochs': 'abc'"),
     (["run-pipeline", "smoke", "train.epochs=0"], "'train.epochs': 0 (input should be greater"),
     (["run-pipeline", "smoke", "tasks=[FetchFly-v9]"], "'FetchFly-v9' (unknown env id; allowed: "),
-    (["run-pipeline", "smoke", "methods=[sac]"], "'methods.0': 'sac' (input should be 'her')"),
+    (
+        ["run-pipeline", "smoke", "methods=[sac]"],
+        "'methods.0': 'sac' (input should be 'her' or 'herlase')",
+    ),
     (["run-pipeline", "smoke", "train.her.strategy=past"], "'past' (input should be 'final'"),
     (["run-pipeline", "smoke", "seeds=[0, 0]"], "listed more than once: 0"),
     (["run-pipeline", "smoke", "seeds=[-1]"], "'seeds.0': -1"),
@@ -74,6 +93,12 @@ BAD_INPUTS = [
         "has no object state; allowed: workbench/Grasp-v0",
     ),
     (["skills", "report", "smoke"], "skill stages not finished for this config: skills/transit"),
+    (
+        ["run-pipeline", "smoke", "tasks=[FetchReach-v4]"],
+        "method 'herlase' explores with the skills, which need one of the paper's tasks, not "
+        "'FetchReach-v4'",
+    ),
+    (["train", "--env", "FetchPush-v4", "--method", "herlase"], "not 'FetchPush-v4'; allowed"),
     (["run-pipeline", "missing.yaml"], "profile file 'missing.yaml' does not exist"),
     (["run-pipeline", "smoke", "--jobs", "0"], "'--jobs'"),
     (["run-pipeline", "smoke", "--frobnicate"], "No such option: --frobnicate"),

@@ -90,6 +90,12 @@ def train_command(
     method: str = typer.Option("her", "--method", help="exploration / learning method"),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="training epochs"),
     seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
+    skill_set: str | None = typer.Option(
+        None, "--skill-set", help="skills of a skill-based method: K1, K2 or K3", show_default="K1"
+    ),
+    skills_profile: str = typer.Option(
+        "paper", "--skills-profile", help="profile whose skill library a skill-based method uses"
+    ),
     experiment: str = typer.Option("train", "--experiment", help="MLflow experiment"),
     overrides: list[str] | None = typer.Argument(
         None,
@@ -98,14 +104,25 @@ def train_command(
         show_default=False,
     ),
 ) -> None:
-    """Train one method on one env as a single pipeline stage (reused once it finished)."""
-    from workbench.config import apply_overrides, validate
-    from workbench.pipeline.profile import TaskRunConfig, task_run_stage
+    """Train one method on one env as a pipeline stage (reused once it finished); a
+    skill-based method runs the skill library's stages first where they are not cached."""
+    from workbench.config import apply_overrides, load_config, validate
+    from workbench.pipeline.profile import (
+        PipelineConfig,
+        TaskRunConfig,
+        task_run_stage,
+        with_library,
+    )
 
     train = apply_overrides({} if epochs is None else {"epochs": epochs}, overrides or [])
-    config = validate(TaskRunConfig, {"env": env, "method": method, "seed": seed, "train": train})
-    stage = task_run_stage(config)
-    _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), [stage], 1, False)
+    config = validate(
+        TaskRunConfig,
+        {"env": env, "method": method, "seed": seed, "skill_set": skill_set, "train": train},
+    )
+    stages = [task_run_stage(config)]
+    if stages[0].needs:
+        stages = with_library(stages, load_config(PipelineConfig, skills_profile).skills)
+    _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), stages, 1, False)
 
 
 SKILLS_PROFILE_HELP = "profile whose 'skills' section to use (pipelines/NAME.yaml) or YAML path"

@@ -29,6 +29,10 @@ WORKBENCH_ENVS = {
     "workbench/TakeAOutOfB-v0": ("take_a_out_of_b", 50),
 }
 
+SKILL_SCENES = ("workbench/Transit-v0", "workbench/Grasp-v0", "workbench/Transfer-v0")
+TASK_ENVS = tuple(env for env in WORKBENCH_ENVS if env not in SKILL_SCENES)
+"""The paper's tasks: the envs a skill-based method can explore (their state is the skills')."""
+
 # Training starts half of the episodes with the object in hand (the authors' code); the test
 # variant does not.
 TEST_VARIANTS: dict[str, dict[str, object]] = {

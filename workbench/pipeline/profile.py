@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, Field, field_validator, model_validator
 
 from workbench.config import StrictModel
-from workbench.envs.registry import check_env_id
+from workbench.envs.registry import TASK_ENVS, check_env_id
 from workbench.explore import SKILL_METHODS
 from workbench.explore.lookahead import LookaheadConfig
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
@@ -51,6 +51,19 @@ class TaskRunConfig(StrictModel):
             data["lookahead"] = None
         return data
 
+    @model_validator(mode="after")
+    def _skills_fit_the_task(self) -> TaskRunConfig:
+        _check_skills_fit(self.method, self.env)
+        return self
+
+
+def _check_skills_fit(method: str, env: str) -> None:
+    if method in SKILL_METHODS and env not in TASK_ENVS:
+        raise ValueError(
+            f"method '{method}' explores with the skills, which need one of the paper's tasks, "
+            f"not '{env}'; allowed: {', '.join(TASK_ENVS)}"
+        )
+
 
 class PipelineConfig(StrictModel):
     """A profile: which tasks, methods and seeds, at which budgets."""
@@ -66,6 +79,13 @@ class PipelineConfig(StrictModel):
     lookahead: LookaheadConfig = LookaheadConfig()
     skills: SkillLibraryConfig = SkillLibraryConfig()
 
+    @model_validator(mode="after")
+    def _skill_methods_on_tasks(self) -> PipelineConfig:
+        for method in self.methods:
+            for task in self.tasks:
+                _check_skills_fit(method, task)
+        return self
+
     @field_validator("seeds", "tasks", "methods", "skill_sets")
     @classmethod
     def _no_repeats(cls, values: list) -> list:
@@ -75,40 +95,50 @@ class PipelineConfig(StrictModel):
         return values
 
 
-def task_run_stage(run: TaskRunConfig, needs: tuple[str, ...] = ()) -> Stage:
-    label = run.method if run.skill_set is None else f"{run.method}-{run.skill_set}"
+LIBRARY_OUTPUTS = tuple(skill_stage_name(s, step) for s in SKILLS for step in ("train", "fit"))
+
+
+def task_run_stage(run: TaskRunConfig) -> Stage:
+    """The stage of one task run; a skill-based method's run needs the skill library."""
+    uses_skills = run.method in SKILL_METHODS
+    label = f"{run.method}-{run.skill_set}" if uses_skills else run.method
     tags = {"task": run.env, "method": run.method, "seed": str(run.seed)}
-    if run.skill_set is not None:
+    if uses_skills:
         tags["skill_set"] = run.skill_set
     return Stage(
         name=f"train/{run.env}/{label}/seed{run.seed}",
         run=train_task,
         config=run,
-        needs=needs,
+        needs=LIBRARY_OUTPUTS if uses_skills else (),
         tags=tags,
         version=2,  # 2: policy.pt describes itself (workbench.rl.policy_file)
     )
 
 
+def with_library(stages: list[Stage], library: SkillLibraryConfig) -> list[Stage]:
+    """``stages`` preceded by the skill library's, when one of them needs it."""
+    if any(set(stage.needs) & set(LIBRARY_OUTPUTS) for stage in stages):
+        return skill_stages(library) + stages
+    return stages
+
+
 def build_stages(config: PipelineConfig) -> list[Stage]:
     """Task runs of every (task, method, seed), and of every skill set for the skill-based
-    methods, which need the skill library's stages (trained skills, fitted models)."""
-    library = tuple(skill_stage_name(s, step) for s in SKILLS for step in ("train", "fit"))
-    stages: list[Stage] = []
-    for task in config.tasks:
-        for method in config.methods:
-            uses_skills = method in SKILL_METHODS
-            for skill_set in config.skill_sets if uses_skills else [None]:
-                for seed in config.seeds:
-                    run = TaskRunConfig(
-                        env=task,
-                        method=method,
-                        seed=seed,
-                        skill_set=skill_set,
-                        train=config.train,
-                        lookahead=config.lookahead,
-                    )
-                    stages.append(task_run_stage(run, library if uses_skills else ()))
-    if any(method in SKILL_METHODS for method in config.methods):
-        stages = skill_stages(config.skills) + stages
-    return stages
+    methods, after the skill library's stages (trained skills, fitted models) they need."""
+    stages = [
+        task_run_stage(
+            TaskRunConfig(
+                env=task,
+                method=method,
+                seed=seed,
+                skill_set=skill_set,
+                train=config.train,
+                lookahead=config.lookahead,
+            )
+        )
+        for task in config.tasks
+        for method in config.methods
+        for skill_set in (config.skill_sets if method in SKILL_METHODS else [None])
+        for seed in config.seeds
+    ]
+    return with_library(stages, config.skills)
