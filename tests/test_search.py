@@ -164,3 +164,119 @@ def test_epsilon_decays_linearly():
     assert explorer.epsilon(0.0) == 1.0
     assert explorer.epsilon(0.5) == pytest.approx(0.5005)
     assert explorer.epsilon(1.0) == pytest.approx(0.001)
+
+
+# ---- a toy scene with analytic skill dynamics --------------------------------------------
+
+
+class ToySpec:
+    """Sub-goals are the task's goal itself: a skill's hop lands exactly where it aims."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def sample_goals(self, states, task_goals, mode, generator):
+        return task_goals.clone()
+
+
+class ToySkill:
+    """``move_x`` and ``move_y`` move the object along one axis to the sub-goal, ``move_xy``
+    along both at once; the critic's edge value is a constant per skill."""
+
+    def __init__(self, name: str, q: float) -> None:
+        self.name, self.spec, self.edge_value = name, ToySpec(name), q
+
+    def q_value(self, states, subgoals):
+        return torch.full((len(states),), self.edge_value)
+
+
+class ToyModel:
+    def __init__(self, axes: list[int]) -> None:
+        self.axes = axes
+
+    def predict(self, states, subgoals):
+        finals = states.clone()
+        for axis in self.axes:
+            finals[:, 3 + axis] = subgoals[:, axis]
+        return finals, torch.ones(len(states))
+
+
+def toy_search(value_weight: float, **overrides) -> LookaheadSearch:
+    skills = [ToySkill("move_x", -1.0), ToySkill("move_y", -3.0), ToySkill("move_xy", -10.0)]
+    models = [ToyModel([0]), ToyModel([1]), ToyModel([0, 1])]
+    config = SearchConfig(branching_factor=6, max_height=2, value_weight=value_weight, **overrides)
+    return LookaheadSearch(skills, models, config, torch.Generator().manual_seed(1))
+
+
+TOY_STATE = np.zeros(25, np.float32)
+TOY_GOAL = np.array([1.0, 2.0, 0.0], np.float32)
+
+
+def test_toy_search_finds_the_optimal_two_hop_plan():
+    """With edge values, move_x then move_y (or y then x) reaches the goal at cost -4, better
+    than any path using move_xy (-10); the two hops land on the goal."""
+    tree = toy_search(value_weight=1.0).plan(TOY_STATE, TOY_GOAL)
+    assert sorted(tree.skill_names[s] for s in tree.skill[tree.path]) == ["move_x", "move_y"]
+    np.testing.assert_allclose(tree.state[tree.path[-1], 3:6], TOY_GOAL)
+    assert tree.utility[tree.path[-1]] == pytest.approx(-4.0)
+
+
+def test_toy_utility_weightings():
+    """Without edge values (the authors' code) utility is -distance alone: every leaf at the
+    goal ties at 0, so the best leaf is the first such; with final_weight 0 only Q counts."""
+    tree = toy_search(value_weight=0.0).plan(TOY_STATE, TOY_GOAL)
+    leaves = np.flatnonzero(~np.isnan(tree.utility))
+    distance = np.linalg.norm(tree.state[leaves, 3:6] - TOY_GOAL, axis=1)
+    np.testing.assert_allclose(tree.utility[leaves], -distance, atol=1e-6)
+    assert tree.utility[tree.path[-1]] == pytest.approx(0.0)
+    tree = toy_search(value_weight=1.0, final_weight=0.0).plan(TOY_STATE, TOY_GOAL)
+    assert [tree.skill_names[s] for s in tree.skill[tree.path]] == ["move_x", "move_x"]
+
+
+def reference_plan(search: LookaheadSearch, sampled: SearchTree, goal: np.ndarray) -> dict:
+    """Algorithm 2 node by node, a plain recursive loop, fed the batched search's random draws
+    (each node's skill and sub-goal): predicted states, u, Q, pruning, values and the best leaf."""
+    cfg = search.config
+    out = {"state": {0: sampled.state[0]}, "value": {0: 0.0}, "pruned": {}, "leaf_utility": {}}
+    children = {i: [] for i in range(len(sampled))}
+    for node in range(1, len(sampled)):
+        children[int(sampled.parent[node])].append(node)
+
+    def expand(node: int) -> None:
+        kept_children = []
+        for child in children[node]:
+            k = int(sampled.skill[child])
+            state = torch.as_tensor(out["state"][node])[None]
+            goal_k = torch.as_tensor(sampled.subgoal[child])[None]
+            final, u = search.models[k].predict(state, goal_k)
+            q = float(search.skills[k].q_value(state, goal_k)[0])
+            out["state"][child] = final[0].numpy()
+            out["value"][child] = out["value"][node] + cfg.value_weight * q
+            out["pruned"][child] = bool(u[0] <= cfg.success_threshold)
+            if not out["pruned"][child]:
+                kept_children.append(child)
+                expand(child)
+        if node and not kept_children:
+            reached = out["state"][node][3:6]
+            distance = float(np.linalg.norm(reached - goal))
+            out["leaf_utility"][node] = out["value"][node] - cfg.final_weight * distance
+
+    expand(0)
+    return out
+
+
+@pytest.mark.parametrize("value_weight", [0.0, 1.0])
+def test_batched_search_equals_the_node_by_node_reference(value_weight):
+    search, _ = make_search(value_weight=value_weight, branching_factor=3, max_height=3)
+    state, goal = start_state()
+    tree = search.plan(state, goal)
+    reference = reference_plan(search, tree, goal)
+    for node in range(1, len(tree)):
+        np.testing.assert_allclose(tree.state[node], reference["state"][node], atol=1e-6)
+        assert tree.value[node] == pytest.approx(reference["value"][node], abs=1e-5)
+        assert tree.pruned[node] == reference["pruned"][node]
+    leaves = reference["leaf_utility"]
+    assert set(np.flatnonzero(~np.isnan(tree.utility))) == set(leaves)
+    for node, utility in leaves.items():
+        assert tree.utility[node] == pytest.approx(utility, abs=1e-5)
+    assert tree.path[-1] == max(leaves, key=leaves.get)
