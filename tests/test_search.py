@@ -280,3 +280,24 @@ def test_batched_search_equals_the_node_by_node_reference(value_weight):
     for node, utility in leaves.items():
         assert tree.utility[node] == pytest.approx(utility, abs=1e-5)
     assert tree.path[-1] == max(leaves, key=leaves.get)
+
+
+def test_bench_search_reports_each_branching_factor():
+    from workbench.bench.search_speed import bench_search
+    from workbench.skills.loaded import SkillLibrary
+
+    small = SkillModelConfig(successor_hidden=[8], success_hidden=[8])
+    library = SkillLibrary(
+        {name: untrained_skill(name) for name in NAMES},
+        {name: SkillModel(25, 3, small) for name in NAMES},
+    )
+    report = bench_search(
+        library, "workbench/PickAndMove-v0", [2, 3], SearchConfig(max_height=2), episodes=1
+    )
+    assert set(report["branching"]) == {"2", "3"} and report["paper"][15] == 286
+    for row in report["branching"].values():
+        assert row["searches_per_episode"] >= 1
+        assert (
+            0 < row["nodes_per_search"] <= row["branching_factor"] * (1 + row["branching_factor"])
+        )
+        assert row["episode_ratio"] > 0 and row["seconds_per_episode"] > 0

@@ -149,3 +149,63 @@ def bench_learn_command(
         print(json.dumps(report))
     else:
         console.print(report["machine"])
+
+
+@bench_app.command("search")
+def bench_search_command(
+    ctx: typer.Context,
+    profile: str = typer.Option("paper", "--profile", help="profile whose skill library to use"),
+    env: str = typer.Option("workbench/PickAndMove-v0", "--env", help="task env id"),
+    branching: list[int] | None = typer.Option(
+        None, "--branching", help="branching factor (repeatable)", show_default="5, 10, 15"
+    ),
+    height: int | None = typer.Option(
+        None, "--height", min=1, help="tree height", show_default="the profile's"
+    ),
+    episodes: int = typer.Option(5, "--episodes", min=1, help="episodes per measurement"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Planning time per episode against the branching factor, on the fitted skill models."""
+    from workbench.bench.search_speed import bench_search
+    from workbench.config import load_config
+    from workbench.envs.registry import TASK_ENVS
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.skills.report import load_library
+
+    if env not in TASK_ENVS:
+        raise WorkbenchInputError(
+            f"invalid value for '--env': {env!r} (allowed: {', '.join(TASK_ENVS)})"
+        )
+    factors = branching or [5, 10, 15]
+    if min(factors) < 1:
+        raise WorkbenchInputError(f"invalid value for '--branching': {min(factors)} (must be >= 1)")
+    config = load_config(PipelineConfig, profile)
+    search = config.lookahead.search
+    if height is not None:
+        search = search.model_copy(update={"max_height": height})
+    library = load_library(ctx.obj, config.skills)
+    report = {
+        "machine": machine_info(),
+        **bench_search(library, env, factors, search, episodes),
+    }
+    if as_json:
+        print(json.dumps(report))
+        return
+    table = Table("B", "H", "plan s/episode", "nodes/search", "episode ratio", "paper s/episode")
+    for row in report["branching"].values():
+        table.add_row(
+            *(
+                f"{row[key]:.3g}" if isinstance(row[key], float) else str(row[key])
+                for key in (
+                    "branching_factor",
+                    "max_height",
+                    "seconds_per_episode",
+                    "nodes_per_search",
+                    "episode_ratio",
+                    "paper_seconds_per_episode",
+                )
+            )
+        )
+    console = Console()
+    console.print(table)
+    console.print(report["machine"])

@@ -12,10 +12,11 @@ from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stages import MODEL_METRICS
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS
+from workbench.skills.loaded import SkillLibrary
 
 
-def skills_report(home: Home, config: SkillLibraryConfig) -> dict[str, Any]:
-    """Per skill: its final test success and its models' held-out metrics."""
+def finished_library(home: Home, config: SkillLibraryConfig) -> dict[str, StageFolder]:
+    """The cache folders of the library's stages for ``config``, all of them finished."""
     identities = stage_identities(stage_order(skill_stages(config)))
     folders = {name: StageFolder(home.stages, identity) for name, identity in identities.items()}
     missing = [name for name, folder in folders.items() if not folder.is_finished()]
@@ -24,6 +25,17 @@ def skills_report(home: Home, config: SkillLibraryConfig) -> dict[str, Any]:
             f"skill stages not finished for this config: {', '.join(missing)}; "
             "run 'workbench skills fit' with the same profile and overrides first"
         )
+    return folders
+
+
+def load_library(home: Home, config: SkillLibraryConfig) -> SkillLibrary:
+    folders = finished_library(home, config)
+    return SkillLibrary.from_stage_outputs({name: f.final for name, f in folders.items()})
+
+
+def skills_report(home: Home, config: SkillLibraryConfig) -> dict[str, Any]:
+    """Per skill: its final test success and its models' held-out metrics."""
+    folders = finished_library(home, config)
     skills: dict[str, dict[str, Any]] = {}
     for skill in SKILLS:
         trained = folders[skill_stage_name(skill, "train")].manifest().get("metrics", {})
