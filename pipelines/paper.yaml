@@ -1,25 +1,26 @@
 # The paper's experiments (CoRL 2018, "Model Learning for Look-ahead Exploration in Continuous
 # Control"). Copy this file and edit it, or override keys on the command line, e.g.
-#   workbench skills fit paper skills.collect.records=5000
+#   workbench run-pipeline paper tasks=[workbench/PickAndMove-v0] seeds=[0,1]
 experiment: paper
 tasks:
   - workbench/PickAndMove-v0
   - workbench/PutAInsideB-v0
   - workbench/StackAOnB-v0
   - workbench/TakeAOutOfB-v0
-methods: [her]
+methods: [her, herlase]
 seeds: [0, 1, 2, 3, 4]
 skill_sets: [K1]
+# Every method learns with the same DDPG + HER; relabelling is the HER paper's 'future'
+# (replay_k 4): with the paper's 'final' our skills stay near 0 success for 15-40 epochs
+# (docs/fidelity.md). train.her.strategy=final gives the paper's.
 train:
   epochs: 50
-# The skill library every skill-based method shares: the skills are trained with 'future'
-# relabelling (replay_k 4); with the paper's 'final' strategy grasp and transfer stay near 0
-# success for 15-40 epochs (docs/benchmarks.md).
+  her: {strategy: future, replay_k: 4}
+lookahead:
+  eps_start: 1.0
+  eps_end: 0.001
+  search: {branching_factor: 5, max_height: 3}
+# The skill library every skill-based method shares (defaults: transit 60, grasp 40, transfer
+# 30 epochs with 'future' relabelling; 20,000 outcome records per skill; T 3 x 1000, u (50, 100)).
 skills:
   seed: 0
-  epochs: {transit: 60, grasp: 40, transfer: 30}
-  train:
-    her: {strategy: future, replay_k: 4}
-  final_eval_episodes: 100
-  collect:
-    records: 20000

@@ -14,8 +14,8 @@ class SkillEpochs(StrictModel):
     """Training epochs of each skill (16 episodes each, as every epoch)."""
 
     transit: int = Field(60, ge=1)
-    grasp: int = Field(100, ge=1)
-    transfer: int = Field(60, ge=1)
+    grasp: int = Field(40, ge=1)
+    transfer: int = Field(30, ge=1)
 
 
 def _skill_training() -> TrainConfig:
