@@ -125,6 +125,24 @@ def train_command(
     _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), stages, 1, False)
 
 
+@app.command("report")
+def report_command(
+    ctx: typer.Context,
+    profile: str = typer.Argument("paper", help="profile whose experiment to report on"),
+    overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+) -> None:
+    """Success curves (PNG, SVG, CSV) and the summary table of a profile's task runs."""
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.report.build import build_report
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    written = build_report(ctx.obj, config.experiment)
+    console = Console()
+    console.print(written["report"].read_text())
+    console.print(f"written to {written['report'].parent}")
+
+
 SKILLS_PROFILE_HELP = "profile whose 'skills' section to use (pipelines/NAME.yaml) or YAML path"
 
 

@@ -157,6 +157,21 @@ class Tracker:
                 closed.append(run.info.run_id)
         return closed
 
+    def finished_runs(self, experiment: str, tag: str) -> list[Any]:
+        """Finished runs of an experiment that carry ``tag`` (none if it does not exist)."""
+        found = self.client.get_experiment_by_name(experiment)
+        if found is None:
+            return []
+        runs = self.client.search_runs(
+            [found.experiment_id],
+            filter_string="attributes.status = 'FINISHED'",
+            max_results=50_000,
+        )
+        return [run for run in runs if tag in run.data.tags]
+
+    def metric_history(self, run_id: str, key: str) -> list[tuple[int, float]]:
+        return [(m.step, m.value) for m in self.client.get_metric_history(run_id, key)]
+
 
 def _pid_alive(pid: int) -> bool:
     if pid <= 0:

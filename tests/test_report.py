@@ -1,0 +1,87 @@
+"""Report: curves from MLflow (reused stages included), summaries with intervals, files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from tests.conftest import run_cli
+from workbench.report.curves import bootstrap_interval, success_curves, summary_table
+from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
+
+CURVES = {
+    ("her", 0): [0.0, 0.2, 0.6, 0.9],
+    ("her", 1): [0.0, 0.0, 0.4, 0.5],
+    ("herlase", 0): [0.5, 0.9, 1.0, 1.0],
+}
+
+
+def track_runs(home) -> Tracker:
+    tracker = Tracker(home.tracking_uri, home.artifact_root)
+    experiment = tracker.experiment("exp")
+    for (method, seed), curve in CURVES.items():
+        stage = f"train/workbench/PickAndMove-v0/{method}/seed{seed}"
+        tags = {
+            STAGE_TAG: stage,
+            HASH_TAG: f"{method}{seed}",
+            "task": "workbench/PickAndMove-v0",
+            "method": method,
+            "seed": seed,
+            **({"skill_set": "K1"} if method == "herlase" else {}),
+        }
+        run_id = tracker.start_run(experiment, stage, tags)
+        for epoch, value in enumerate(curve):
+            tracker.log_metrics(run_id, {"test/success_rate": value}, step=epoch)
+        tracker.finish(run_id)
+        if method == "herlase":  # a later invocation that reused this stage
+            reuse = tracker.start_run(experiment, stage, {**tags, REUSED_FROM_TAG: run_id})
+            tracker.finish(reuse)
+    return tracker
+
+
+def test_curves_follow_reused_stages_and_count_each_identity_once(home):
+    curves = success_curves(track_runs(home), "exp")
+    assert sorted(curves["method"].unique()) == ["her", "herlase-K1"]
+    herlase = curves[curves["method"] == "herlase-K1"]
+    assert herlase["success"].tolist() == CURVES[("herlase", 0)]
+    assert len(curves) == sum(len(c) for c in CURVES.values())
+
+
+def test_summary_figures(home):
+    summary = summary_table(success_curves(track_runs(home), "exp")).set_index("method")
+    her = summary.loc["her"]
+    assert her["seeds"] == 2
+    assert her["final"] == pytest.approx(0.7)
+    assert her["epochs_to_0.5"] == pytest.approx(3.5)  # epochs 3 and 4
+    assert her["epochs_to_0.8_reached"] == 1 and her["epochs_to_0.8"] == pytest.approx(4)
+    assert her["final_low"] <= her["final"] <= her["final_high"]
+    assert summary.loc["herlase-K1", "epochs_to_0.5"] == 1
+
+
+def test_bootstrap_interval_brackets_the_mean():
+    low, high = bootstrap_interval(np.array([0.1, 0.2, 0.9, np.nan]))
+    assert low < 0.4 < high
+    assert bootstrap_interval(np.array([0.5, 0.5])) == (0.5, 0.5)
+    assert all(np.isnan(bootstrap_interval(np.array([np.nan]))))
+
+
+def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
+    track_runs(home)
+    profile = tmp_path / "p.yaml"
+    profile.write_text("experiment: exp\ntasks: [workbench/PickAndMove-v0]\n")
+    code, out, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
+    assert code == 0, err
+    assert "herlase-K1" in out
+    folder = home.root / "reports" / "exp"
+    for name in ("success.png", "success.svg", "curves.csv", "summary.csv", "report.md"):
+        assert (folder / name).stat().st_size > 0
+    assert len(pd.read_csv(folder / "curves.csv")) == 12
+    assert "| PickAndMove-v0 | herlase-K1 | 1 |" in (folder / "report.md").read_text()
+
+
+def test_report_on_an_empty_experiment_is_an_input_error(home, tmp_path, capsys):
+    profile = tmp_path / "p.yaml"
+    profile.write_text("experiment: nothing\ntasks: [workbench/PickAndMove-v0]\n")
+    code, _, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
+    assert code == 2 and "experiment 'nothing' holds no finished task runs" in err

@@ -1,0 +1,95 @@
+"""Test-success curves of a profile's task runs, read from MLflow, and their summaries.
+
+A stage reused from the cache is tracked as a run without a curve that names the run it reused
+(``workbench.reused_from``); curves are read from that run. Runs with the same stage identity
+are one curve.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
+
+SUCCESS = "test/success_rate"
+THRESHOLDS = (0.5, 0.8)
+
+
+def method_label(tags: dict[str, str]) -> str:
+    skill_set = tags.get("skill_set")
+    return f"{tags['method']}-{skill_set}" if skill_set else tags["method"]
+
+
+def success_curves(tracker: Tracker, experiment: str) -> pd.DataFrame:
+    """One row per (run, epoch): task, method (with its skill set), seed, epoch, success."""
+    rows = []
+    seen: set[str] = set()
+    for run in tracker.finished_runs(experiment, STAGE_TAG):
+        tags = run.data.tags
+        if not tags[STAGE_TAG].startswith("train/") or tags.get(HASH_TAG) in seen:
+            continue
+        seen.add(tags.get(HASH_TAG, run.info.run_id))
+        source = tags.get(REUSED_FROM_TAG) or run.info.run_id
+        for step, value in tracker.metric_history(source, SUCCESS):
+            rows.append(
+                {
+                    "task": tags["task"],
+                    "method": method_label(tags),
+                    "seed": int(tags["seed"]),
+                    "epoch": step + 1,
+                    "success": value,
+                    "run_id": source,
+                }
+            )
+    columns = ["task", "method", "seed", "epoch", "success", "run_id"]
+    return pd.DataFrame(rows, columns=columns).sort_values(["task", "method", "seed", "epoch"])
+
+
+def bootstrap_interval(
+    values: np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean (NaN values are left out)."""
+    values = np.asarray(values, dtype=float)
+    values = values[~np.isnan(values)]
+    if len(values) == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = rng.choice(values, (resamples, len(values))).mean(axis=1)
+    tail = (1 - level) / 2
+    return float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail))
+
+
+def per_seed_summary(curves: pd.DataFrame) -> pd.DataFrame:
+    """Per run: final success, epochs to each threshold (NaN when never reached), and the area
+    under the curve (mean success over epochs)."""
+
+    def summarize(run: pd.DataFrame) -> pd.Series:
+        run = run.sort_values("epoch")
+        out = {"epochs": int(run["epoch"].max()), "final": run["success"].iloc[-1]}
+        for threshold in THRESHOLDS:
+            reached = run.loc[run["success"] >= threshold, "epoch"]
+            out[f"epochs_to_{threshold}"] = float(reached.min()) if len(reached) else np.nan
+        out["auc"] = run["success"].mean()
+        return pd.Series(out)
+
+    keys = ["task", "method", "seed"]
+    return curves.groupby(keys).apply(summarize, include_groups=False).reset_index()
+
+
+def summary_table(curves: pd.DataFrame) -> pd.DataFrame:
+    """Per (task, method): seeds, and each per-seed figure's mean with its 95 % bootstrap
+    interval; epochs-to-threshold means are over the seeds that reached it (``reached``)."""
+    runs = per_seed_summary(curves)
+    rows = []
+    for (task, method), group in runs.groupby(["task", "method"]):
+        row: dict[str, object] = {"task": task, "method": method, "seeds": len(group)}
+        for column in ["final", "auc", *(f"epochs_to_{t}" for t in THRESHOLDS)]:
+            values = group[column].to_numpy(dtype=float)
+            low, high = bootstrap_interval(values)
+            row[column] = float(np.nanmean(values)) if (~np.isnan(values)).any() else np.nan
+            row[f"{column}_low"], row[f"{column}_high"] = low, high
+            if column.startswith("epochs_to"):
+                row[f"{column}_reached"] = int((~np.isnan(values)).sum())
+        rows.append(row)
+    return pd.DataFrame(rows)

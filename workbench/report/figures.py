@@ -1,0 +1,42 @@
+"""The paper's "success plot": test success (%) against epochs, one panel per task, one line
+per method, the mean over seeds with a 95 % bootstrap band."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, no display
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from workbench.report.curves import bootstrap_interval
+
+
+def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
+    """Writes ``stem``.png and ``stem``.svg; returns their paths."""
+    tasks = sorted(curves["task"].unique())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for axis, task in zip(axes[0], tasks, strict=True):
+        for method, group in curves[curves["task"] == task].groupby("method"):
+            table = group.pivot(index="epoch", columns="seed", values="success") * 100
+            bands = np.array([bootstrap_interval(row) for row in table.to_numpy()])
+            (line,) = axis.plot(table.index, table.mean(axis=1), label=method)
+            axis.fill_between(
+                table.index, bands[:, 0], bands[:, 1], alpha=0.2, color=line.get_color()
+            )
+        axis.set_title(task.removeprefix("workbench/"))
+        axis.set_xlabel("epoch")
+        axis.set_ylim(-2, 102)
+        axis.grid(alpha=0.3)
+    axes[0][0].set_ylabel("test success (%)")
+    axes[0][-1].legend(loc="lower right", fontsize="small")
+    fig.tight_layout()
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    for path in paths:
+        fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return paths
