@@ -51,7 +51,7 @@ def bench_search(
             run = TaskRunConfig(
                 env=env_id, method=method, seed=seed, train=train, lookahead=lookahead
             )
-            return make_explorer(run, envs, rng, library)
+            return make_explorer(run, envs, agent, rng, library)
 
         noise_s = _episode_seconds(explorer_for("her"), envs, agent, episodes)[0]
         rows: dict[str, dict[str, float]] = {}

@@ -10,10 +10,12 @@ import torch
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.explore.base import Explorer, Policy
 from workbench.explore.lookahead import LookaheadExplorer, task_success_test
+from workbench.explore.param_noise import ParamNoiseExplorer
 from workbench.search.lookahead import LookaheadSearch
 
 if TYPE_CHECKING:
     from workbench.pipeline.profile import TaskRunConfig
+    from workbench.rl.ddpg import DDPGAgent
     from workbench.rl.vec_env import LockstepGoalEnvs
     from workbench.skills.loaded import SkillLibrary
 
@@ -23,6 +25,7 @@ SKILL_METHODS = ("herlase",)
 def make_explorer(
     run: TaskRunConfig,
     envs: LockstepGoalEnvs,
+    agent: DDPGAgent,
     rng: np.random.Generator,
     skills: SkillLibrary | None = None,
 ) -> Explorer:
@@ -31,6 +34,9 @@ def make_explorer(
     noise = ActionNoiseExplorer(run.train.noise, envs.action_dim, rng)
     if run.method == "her":
         return noise
+    if run.method == "her_paramnoise":
+        generator = torch.Generator().manual_seed(run.seed)
+        return ParamNoiseExplorer(agent, run.param_noise, envs.action_dim, rng, generator)
     if run.method in SKILL_METHODS and skills is None:
         raise ValueError(f"method '{run.method}' needs a fitted skill library")
     if run.method == "herlase":
@@ -49,4 +55,12 @@ def make_explorer(
     raise ValueError(f"method '{run.method}' has no explorer")
 
 
-__all__ = ["SKILL_METHODS", "ActionNoiseExplorer", "Explorer", "Policy", "make_explorer"]
+__all__ = [
+    "SKILL_METHODS",
+    "ActionNoiseExplorer",
+    "Explorer",
+    "LookaheadExplorer",
+    "ParamNoiseExplorer",
+    "Policy",
+    "make_explorer",
+]

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, Field, field_validator, model_validator
 
 from workbench.config import StrictModel
 from workbench.envs.registry import TASK_ENVS, check_env_id
 from workbench.explore import SKILL_METHODS
 from workbench.explore.lookahead import LookaheadConfig
+from workbench.explore.param_noise import ParamNoiseConfig
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import train_task
@@ -18,7 +19,7 @@ from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS, check_skill_set
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]
-Method = Literal["her", "herlase"]
+Method = Literal["her", "her_paramnoise", "herlase"]
 SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 
 
@@ -35,26 +36,40 @@ class TaskRunConfig(StrictModel):
     lookahead: LookaheadConfig | None = Field(
         None, description="HERLASE's planning (herlase only; default: LookaheadConfig())"
     )
+    param_noise: ParamNoiseConfig | None = Field(
+        None, description="parameter noise (her_paramnoise only; default: ParamNoiseConfig())"
+    )
 
     @model_validator(mode="before")
     @classmethod
     def _method_sections(cls, data: Any) -> Any:
-        """Sections of other methods are dropped, so they do not enter the run's identity."""
+        """Sections of other methods are dropped, so they do not enter the run's identity;
+        her_paramnoise trains LayerNorm networks (Plappert et al.: the perturbation of a
+        normalised layer stays meaningful)."""
         if not isinstance(data, dict):
             return data
         method = data.get("method", "her")
         data = dict(data)
         data["skill_set"] = (data.get("skill_set") or "K1") if method in SKILL_METHODS else None
-        if method == "herlase":
-            data["lookahead"] = data.get("lookahead") or LookaheadConfig()
-        else:
-            data["lookahead"] = None
+        for section, (owner, default) in METHOD_SECTIONS.items():
+            data[section] = (data.get(section) or default()) if method == owner else None
+        if method == "her_paramnoise":
+            train = data.get("train", {})
+            train = train.model_dump() if isinstance(train, BaseModel) else dict(train)
+            train["network"] = {**train.get("network", {}), "layer_norm": True}
+            data["train"] = train
         return data
 
     @model_validator(mode="after")
     def _skills_fit_the_task(self) -> TaskRunConfig:
         _check_skills_fit(self.method, self.env)
         return self
+
+
+METHOD_SECTIONS = {
+    "lookahead": ("herlase", LookaheadConfig),
+    "param_noise": ("her_paramnoise", ParamNoiseConfig),
+}
 
 
 def _check_skills_fit(method: str, env: str) -> None:
@@ -77,6 +92,7 @@ class PipelineConfig(StrictModel):
     )
     train: TrainConfig = TrainConfig()
     lookahead: LookaheadConfig = LookaheadConfig()
+    param_noise: ParamNoiseConfig = ParamNoiseConfig()
     skills: SkillLibraryConfig = SkillLibraryConfig()
 
     @model_validator(mode="after")
@@ -134,6 +150,7 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
                 skill_set=skill_set,
                 train=config.train,
                 lookahead=config.lookahead,
+                param_noise=config.param_noise,
             )
         )
         for task in config.tasks

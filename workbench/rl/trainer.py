@@ -65,7 +65,7 @@ def train(
         cfg.her.replay_k,
         envs.info_keys,
     )
-    explorer = make_explorer(run, envs, rng, skills)
+    explorer = make_explorer(run, envs, agent, rng, skills)
 
     start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
     state = ctx.load_checkpoint()

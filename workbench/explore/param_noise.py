@@ -1,0 +1,125 @@
+"""HER + parameter-space noise (Plappert et al., 2018): explore with a perturbed copy of the actor.
+
+At the start of every episode the copy is reset to the current actor's weights plus Gaussian
+noise of scale sigma on every weight and bias of its linear layers (LayerNorm gains and biases
+are left alone, so the normalised layers keep the perturbation's effect even across layers).
+Before resampling, sigma is adapted on the observations of the episode just played: the
+distance ``sqrt(mean((pi(s) - pi~(s))^2))`` between unperturbed and perturbed actions is
+compared with the target ``delta``; sigma shrinks by ``adaptation`` when the distance is above
+it and grows otherwise.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from workbench.config import StrictModel
+from workbench.explore.base import Policy
+from workbench.rl.ddpg import DDPGAgent
+
+
+class ParamNoiseConfig(StrictModel):
+    initial_std: float = Field(
+        0.02,
+        gt=0,
+        description="initial sigma of the weight noise (0.1 already moves the LayerNorm actor's "
+        "actions by ~0.4 on FetchReach)",
+    )
+    target_delta: float = Field(
+        0.2, gt=0, description="target distance between perturbed and unperturbed actions"
+    )
+    adaptation: float = Field(1.01, gt=1, description="sigma's multiplicative adaptation step")
+    random_eps: float = Field(
+        0.3,
+        ge=0,
+        le=1,
+        description="probability of a uniform random action on top, as HER's (without it the "
+        "perturbed actor alone did not learn FetchReach in 4 epochs)",
+    )
+
+
+class ParamNoiseExplorer:
+    def __init__(
+        self,
+        agent: DDPGAgent,
+        config: ParamNoiseConfig,
+        action_dim: int,
+        rng: np.random.Generator,
+        generator: torch.Generator,
+    ) -> None:
+        self.agent, self.config, self.action_dim = agent, config, action_dim
+        self.rng, self.generator = rng, generator
+        self.std = config.initial_std
+        self.perturbed = copy.deepcopy(agent.actor).requires_grad_(False)
+        self.seen: list[torch.Tensor] = []
+        self.distance = float("nan")
+        self.random_actions = self.actions = 0
+
+    def start_episodes(self, env_indices: np.ndarray) -> None:
+        if self.seen:
+            self.adapt(torch.cat(self.seen))
+        self.seen = []
+        self.perturb()
+
+    @torch.no_grad()
+    def perturb(self) -> None:
+        self.perturbed.load_state_dict(self.agent.actor.state_dict())
+        for module in self.perturbed.modules():
+            if isinstance(module, torch.nn.Linear):
+                for parameter in (module.weight, module.bias):
+                    noise = torch.randn(parameter.shape, generator=self.generator)
+                    parameter.add_(self.std * noise)
+
+    @torch.no_grad()
+    def adapt(self, inputs: torch.Tensor) -> None:
+        difference = self.agent.actor(inputs) - self.perturbed(inputs)
+        self.distance = float(difference.square().mean().sqrt())
+        if self.distance > self.config.target_delta:
+            self.std /= self.config.adaptation
+        else:
+            self.std *= self.config.adaptation
+
+    @torch.no_grad()
+    def act(
+        self, observations: dict[str, np.ndarray], policy: Policy, progress: float
+    ) -> np.ndarray:
+        inputs = self.agent.inputs(observations["observation"], observations["desired_goal"])
+        self.seen.append(inputs)
+        actions = self.perturbed(inputs).numpy().copy()
+        uniform = self.rng.random(len(actions)) < self.config.random_eps
+        actions[uniform] = self.rng.uniform(-1.0, 1.0, (int(uniform.sum()), self.action_dim))
+        self.random_actions += int(uniform.sum())
+        self.actions += len(actions)
+        return actions.astype(np.float32)
+
+    def metrics(self) -> dict[str, float]:
+        rate = self.random_actions / max(self.actions, 1)
+        self.random_actions = self.actions = 0
+        return {
+            "explore/rate": 1.0,  # every action comes from the perturbed actor
+            "explore/random_rate": rate,
+            "explore/param_noise_std": self.std,
+            "explore/param_noise_distance": self.distance,
+        }
+
+    def state_dict(self) -> dict[str, object]:
+        """sigma, the generator, and the last episode's perturbed actor and inputs (the next
+        episode's start adapts sigma on them)."""
+        seen = torch.cat(self.seen) if self.seen else torch.zeros(0)
+        perturbed = {k: v.clone() for k, v in self.perturbed.state_dict().items()}
+        return {
+            "std": self.std,
+            "generator": self.generator.get_state(),
+            "seen": seen,
+            "perturbed": perturbed,
+        }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        self.std = float(state["std"])
+        self.generator.set_state(state["generator"])
+        self.seen = [state["seen"]] if len(state["seen"]) else []
+        self.perturbed.load_state_dict(state["perturbed"])
