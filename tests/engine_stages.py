@@ -73,11 +73,12 @@ def fit_regressor(ctx: StageContext) -> dict[str, float]:
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+        # as the trainer does: the epoch's metrics before the checkpoint that skips it on resume
+        ctx.log_metrics({"loss": loss.item()}, step=epoch)
         ctx.save_checkpoint(
             {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch + 1}
         )
         trace(cfg.trace, f"fit epoch {epoch}")
-        ctx.log_metrics({"loss": loss.item()}, step=epoch)
         ctx.progress(epoch=epoch + 1, epochs=cfg.epochs)
         time.sleep(cfg.pause)
     weights = model.weight.detach().squeeze(0).tolist()

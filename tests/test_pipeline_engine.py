@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -118,6 +119,34 @@ def test_sigkill_mid_stage_resumes_from_checkpoint(home, tmp_path):
     assert fit_run.info.status == "FINISHED"
     losses = client.get_metric_history(fit_run.info.run_id, "loss")
     assert sorted({m.step for m in losses}) == list(range(8)), "one run holds the whole curve"
+
+
+def test_workers_die_with_a_killed_pipeline(home, tmp_path):
+    """SIGKILL of the pipeline process alone: its stage worker stops too (no orphan that goes
+    on training and holds the stage's lock)."""
+    trace = tmp_path / "trace"
+    command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace), "40", "0.2"]
+    process = subprocess.Popen(
+        command,
+        cwd=REPO,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while "fit epoch 1" not in read_trace(trace):
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        os.kill(process.pid, signal.SIGKILL)  # the pipeline only, not its process group
+        process.wait()
+        time.sleep(1.0)
+        lines = len(read_trace(trace))
+        time.sleep(1.5)  # a surviving worker would log ~7 more epochs
+        assert len(read_trace(trace)) == lines, "the stage worker outlived its pipeline"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
 
 
 def test_failing_stage_is_marked_failed_and_siblings_finish(home, tmp_path):

@@ -4,6 +4,7 @@ stages in parallel worker processes, and tracks it all under one MLflow parent r
 from __future__ import annotations
 
 import multiprocessing
+import os
 import queue
 from collections.abc import Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -154,7 +155,7 @@ class _Scheduler:
             max_workers=self.jobs,
             mp_context=context,
             initializer=init_worker,
-            initargs=(events, 1),
+            initargs=(events, 1, os.getpid()),
         ) as pool:
             while waiting or pending:
                 waiting = self._dispatch(waiting, pool, pending, progress)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -20,14 +22,31 @@ if TYPE_CHECKING:
 _events: Queue[dict[str, Any]] | None = None
 
 
-def init_worker(events: Queue[dict[str, Any]] | None, torch_threads: int) -> None:
+def init_worker(
+    events: Queue[dict[str, Any]] | None, torch_threads: int, pipeline_pid: int
+) -> None:
     """Pool initializer. One intra-op thread per worker: small networks run several times
-    faster that way, and parallel stages do not oversubscribe the cores."""
+    faster that way, and parallel stages do not oversubscribe the cores. The worker dies with
+    the pipeline process."""
     global _events
     _events = events
+    _die_with(pipeline_pid)
     import torch
 
     torch.set_num_threads(torch_threads)
+
+
+def _die_with(pipeline_pid: int) -> None:
+    """A worker whose pipeline was killed (SIGKILL leaves it no time to stop its pool) would
+    go on training as an orphan, holding its stage's lock; on Linux the kernel kills it
+    instead (PR_SET_PDEATHSIG), elsewhere it goes on to the end of its stage."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    if os.getppid() != pipeline_pid:  # the pipeline died before the call above
+        os._exit(1)
 
 
 @dataclass(frozen=True)
