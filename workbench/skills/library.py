@@ -25,51 +25,52 @@ from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.errors import WorkbenchInputError
 
 GoalSampling = Literal["uniform", "state_biased"]
-GoalSampler = Callable[[torch.Tensor, torch.Tensor, GoalSampling, torch.Generator], torch.Tensor]
 
 TRANSIT_BIAS = 0.03  # authors' code: transit sub-goal = object position +- U(0.03)
 TRANSFER_BIAS = 0.10  # authors' code: transfer sub-goal = task goal +- U(0.1)
 
 
-def _uniform(n: int, low: torch.Tensor, high: torch.Tensor, generator: torch.Generator):
-    return low + (high - low) * torch.rand(n, len(low), generator=generator)
+GoalBox = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+BiasedGoals = Callable[[torch.Tensor, torch.Tensor, torch.Generator], torch.Tensor]
+
+
+def _fixed_box(low: tuple[float, ...], high: tuple[float, ...]) -> GoalBox:
+    def box(states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        n = len(states)
+        return torch.tensor(low).float().expand(n, 3), torch.tensor(high).float().expand(n, 3)
+
+    return box
+
+
+def grasp_box(states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Straight above the object, lifted by the lift range (x and y fixed)."""
+    low, high = (
+        states[:, ObservationLayout.OBJECT_POS].clone(),
+        states[:, ObservationLayout.OBJECT_POS].clone(),
+    )
+    low[:, 2] += Grasp.lift_range[0]
+    high[:, 2] += Grasp.lift_range[1]
+    return low, high
 
 
 def _around(centres: torch.Tensor, spread: float, generator: torch.Generator) -> torch.Tensor:
     return centres + spread * (2 * torch.rand(centres.shape, generator=generator) - 1)
 
 
-def transit_goals(
-    states: torch.Tensor, task_goals: torch.Tensor, mode: GoalSampling, generator: torch.Generator
+def transit_near_object(
+    states: torch.Tensor, task_goals: torch.Tensor, generator: torch.Generator
 ) -> torch.Tensor:
-    """Gripper targets: uniform in the workspace, or near the object."""
+    """The authors' transit sub-goals: near the object, inside the workspace."""
     workspace = Workspace()
-    if mode == "state_biased":
-        goals = _around(states[:, ObservationLayout.OBJECT_POS], TRANSIT_BIAS, generator)
-        return goals.clamp(torch.tensor(workspace.low), torch.tensor(workspace.high))
-    low, high = torch.tensor(workspace.low), torch.tensor(workspace.high)
-    return _uniform(len(states), low.float(), high.float(), generator)
+    goals = _around(states[:, ObservationLayout.OBJECT_POS], TRANSIT_BIAS, generator)
+    return goals.clamp(torch.tensor(workspace.low), torch.tensor(workspace.high))
 
 
-def grasp_goals(
-    states: torch.Tensor, task_goals: torch.Tensor, mode: GoalSampling, generator: torch.Generator
+def transfer_near_goal(
+    states: torch.Tensor, task_goals: torch.Tensor, generator: torch.Generator
 ) -> torch.Tensor:
-    """Object targets straight above the object, lifted by U(lift range)."""
-    low, high = Grasp.lift_range
-    lift = low + (high - low) * torch.rand(len(states), generator=generator)
-    goals = states[:, ObservationLayout.OBJECT_POS].clone()
-    goals[:, 2] += lift
-    return goals
-
-
-def transfer_goals(
-    states: torch.Tensor, task_goals: torch.Tensor, mode: GoalSampling, generator: torch.Generator
-) -> torch.Tensor:
-    """Object targets: uniform in the transfer scene's goal box, or near the task's goal."""
-    low, high = torch.tensor(Transfer.goal_low), torch.tensor(Transfer.goal_high)
-    if mode == "state_biased":
-        return _around(task_goals, TRANSFER_BIAS, generator)
-    return _uniform(len(states), low.float(), high.float(), generator)
+    """The authors' transfer sub-goals: near the task's goal."""
+    return _around(task_goals, TRANSFER_BIAS, generator)
 
 
 @dataclass(frozen=True)
@@ -85,10 +86,31 @@ class SkillSpec:
     controls_gripper: bool
     step_limit: int
     threshold: float
-    sample_goals: GoalSampler
+    goal_box: GoalBox
+    """per state, the box of sub-goals (the skill's goal space)"""
+    biased_goals: BiasedGoals | None = None
+    """the authors' state-biased sub-goals, where they differ from the box"""
 
     def state(self, task_obs: torch.Tensor) -> torch.Tensor:
         return task_obs[..., list(self.state_indices)]
+
+    def goals_from_unit(self, states: torch.Tensor, unit: torch.Tensor) -> torch.Tensor:
+        """Sub-goals at the relative positions ``unit`` in [0, 1]^3 of each state's box."""
+        low, high = self.goal_box(states)
+        return low + unit * (high - low)
+
+    def sample_goals(
+        self,
+        states: torch.Tensor,
+        task_goals: torch.Tensor,
+        mode: GoalSampling,
+        generator: torch.Generator,
+    ) -> torch.Tensor:
+        """Batched sub-goals: uniform over the goal space, or state-biased."""
+        if mode == "state_biased" and self.biased_goals is not None:
+            return self.biased_goals(states, task_goals, generator)
+        unit = torch.rand(len(states), 3, generator=generator)
+        return self.goals_from_unit(states, unit)
 
 
 def _range(part: slice) -> tuple[int, ...]:
@@ -109,7 +131,8 @@ SKILLS: dict[str, SkillSpec] = {
         controls_gripper=False,
         step_limit=Transit.episode_steps,
         threshold=Transit.distance_threshold,
-        sample_goals=transit_goals,
+        goal_box=_fixed_box(Workspace.low, Workspace.high),
+        biased_goals=transit_near_object,
     ),
     "grasp": SkillSpec(
         name="grasp",
@@ -119,7 +142,7 @@ SKILLS: dict[str, SkillSpec] = {
         controls_gripper=True,
         step_limit=Grasp.episode_steps,
         threshold=Grasp.distance_threshold,
-        sample_goals=grasp_goals,
+        goal_box=grasp_box,
     ),
     "transfer": SkillSpec(
         name="transfer",
@@ -129,7 +152,8 @@ SKILLS: dict[str, SkillSpec] = {
         controls_gripper=False,
         step_limit=Transfer.episode_steps,
         threshold=Transfer.distance_threshold,
-        sample_goals=transfer_goals,
+        goal_box=_fixed_box(Transfer.goal_low, Transfer.goal_high),
+        biased_goals=transfer_near_goal,
     ),
 }
 
