@@ -19,7 +19,8 @@ if TYPE_CHECKING:
     from workbench.rl.vec_env import LockstepGoalEnvs
     from workbench.skills.loaded import SkillLibrary
 
-SKILL_METHODS = ("herlase",)
+SKILL_METHODS = ("herlase", "pas", "her_pas")
+"""Methods that use the skill library (PAS and HER-PAS act through it, see workbench.rl.pas)."""
 
 
 def make_explorer(

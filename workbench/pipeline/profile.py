@@ -19,7 +19,7 @@ from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS, check_skill_set
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]
-Method = Literal["her", "her_paramnoise", "herlase"]
+Method = Literal["her", "her_paramnoise", "pas", "her_pas", "herlase"]
 SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 
 

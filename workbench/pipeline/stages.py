@@ -24,10 +24,14 @@ def train_task(ctx: StageContext) -> dict[str, float]:
 
 
 def _train(ctx: StageContext, run: Any, skills: Any = None) -> dict[str, float]:
+    from workbench.rl.pas import MACRO_METHODS, train_pas
     from workbench.rl.policy_file import POLICY_FILE, save_policy
     from workbench.rl.trainer import train
 
-    summary = train(run, ctx, skills)
+    if run.method in MACRO_METHODS:
+        summary = train_pas(run, ctx, skills)
+    else:
+        summary = train(run, ctx, skills)
     final = ctx.load_checkpoint()
     save_policy(ctx.output / POLICY_FILE, run.env, tuple(final["dims"]), run.train, final)
     return summary

@@ -60,7 +60,11 @@ class Actor(nn.Module):
         self.head = nn.Linear(config.hidden[-1], action_dim)
 
     def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(_head(self.head, self.body(inputs), frozen=False))
+        return torch.tanh(self.pre_activation(inputs))
+
+    def pre_activation(self, inputs: torch.Tensor) -> torch.Tensor:
+        """The head's output before the tanh (PAS bounds it by inverting gradients instead)."""
+        return _head(self.head, self.body(inputs), frozen=False)
 
 
 class Critic(nn.Module):

@@ -1,0 +1,384 @@
+"""PAS and HER-PAS: DDPG over the skills as parameterized macro-actions.
+
+PAS (Hausknecht and Stone, 2016) learns a meta-controller whose action is a vector of one score
+per skill and three parameters per skill in [-1, 1]; the best-scoring skill runs to termination
+(sub-goal reached, its step limit, the task's goal reached, or the episode's end) towards the
+sub-goal its parameters place in its goal space. A macro transition's reward is the discounted
+sum of the low-level rewards over its k steps, and its target bootstraps with gamma^k (an SMDP
+step). The actor's outputs are bounded by inverting gradients: a gradient that pushes an output
+towards a bound is scaled by its distance to that bound (PAS's rule), in place of a tanh.
+
+HER-PAS adds hindsight at the macro level: every macro transition of an episode that failed is
+stored a second time with the goal the episode reached (g' = s_T), each of its low-level steps
+re-rewarded under g'.
+
+Budget and evaluation are those of the other methods: an epoch is ``episodes_per_epoch``
+episodes of ``horizon`` low-level steps, with ``updates_per_cycle`` updates after every
+``steps / cycles`` low-level steps; the deterministic meta-controller is tested on
+``eval_episodes`` fresh episodes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.trainer import EVAL_SEED_OFFSET, RunContext, summarize
+from workbench.rl.vec_env import LockstepGoalEnvs
+
+if TYPE_CHECKING:
+    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.skills.loaded import SkillLibrary
+    from workbench.skills.skill import Skill
+
+PARAMS_PER_SKILL = 3
+MACRO_METHODS = ("pas", "her_pas")
+
+
+def invert_gradients(actions: torch.Tensor) -> torch.Tensor:
+    """``actions`` whose gradient is scaled towards the bounds [-1, 1] (PAS): an increase is
+    scaled by (1 - a) / 2, a decrease by (a + 1) / 2."""
+
+    def scale(grad: torch.Tensor) -> torch.Tensor:
+        # the actor's loss is -Q: a negative gradient increases the action
+        up = (1.0 - actions.detach()) / 2.0
+        down = (actions.detach() + 1.0) / 2.0
+        return torch.where(grad < 0, grad * up, grad * down)
+
+    actions.register_hook(scale)
+    return actions
+
+
+class MacroAgent(DDPGAgent):
+    """DDPG over the parameterized action, its actor bounded by inverting gradients."""
+
+    def policy_actions(self, inputs: torch.Tensor) -> torch.Tensor:
+        """Unsquashed actions for the actor's loss; their gradient is inverted at the bounds."""
+        return invert_gradients(self.actor.pre_activation(inputs))
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        return self.actor.pre_activation(self.inputs(obs, goal)).clamp(-1, 1).numpy()
+
+
+@dataclass
+class MacroBuffer:
+    """Macro transitions (s, g, a, R, gamma^k, s'), oldest overwritten when full."""
+
+    obs: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    discount: np.ndarray
+    next_obs: np.ndarray
+    size: int = 0
+    next_slot: int = 0
+
+    @classmethod
+    def empty(cls, capacity: int, obs_dim: int, goal_dim: int, action_dim: int) -> MacroBuffer:
+        def zeros(*shape: int) -> np.ndarray:
+            return np.zeros((capacity, *shape), np.float32)
+
+        return cls(
+            zeros(obs_dim), zeros(goal_dim), zeros(action_dim), zeros(), zeros(), zeros(obs_dim)
+        )
+
+    def add(self, **columns: np.ndarray) -> None:
+        n = len(columns["obs"])
+        slots = (self.next_slot + np.arange(n)) % len(self.obs)
+        for key, values in columns.items():
+            getattr(self, key)[slots] = values
+        self.next_slot = int(slots[-1] + 1) % len(self.obs) if n else self.next_slot
+        self.size = min(self.size + n, len(self.obs))
+
+    def sample(self, n: int, rng: np.random.Generator):
+        rows = rng.integers(0, self.size, n)
+        return MacroBatch(
+            *(
+                getattr(self, key)[rows]
+                for key in ("obs", "goal", "action", "reward", "discount", "next_obs")
+            )
+        )
+
+    def state_dict(self) -> dict[str, object]:
+        n = self.size
+        arrays = {k: torch.from_numpy(getattr(self, k)[:n].copy()) for k in MACRO_FIELDS}
+        return {**arrays, "next_slot": self.next_slot}
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        n = len(state["obs"])
+        for key in MACRO_FIELDS:
+            getattr(self, key)[:n] = state[key].numpy()
+        self.size, self.next_slot = n, int(state["next_slot"])
+
+
+MACRO_FIELDS = ("obs", "goal", "action", "reward", "discount", "next_obs")
+
+
+@dataclass
+class MacroBatch:
+    obs: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    discount: np.ndarray
+    next_obs: np.ndarray
+
+
+def macro_update(agent: MacroAgent, batch: MacroBatch) -> dict[str, float]:
+    """One DDPG step on macro transitions: target R + gamma^k Q'(s', mu'(s')), clipped."""
+    inputs = agent.inputs(batch.obs, batch.goal)
+    next_inputs = agent.inputs(batch.next_obs, batch.goal)
+    with torch.no_grad():
+        next_actions = agent.actor_target.pre_activation(next_inputs).clamp(-1, 1)
+        next_q = agent.critic_target(next_inputs, next_actions)
+        target = torch.as_tensor(batch.reward) + torch.as_tensor(batch.discount) * next_q
+        target = target.clamp(agent.q_min, agent.q_max)
+    q = agent.critic(inputs, torch.as_tensor(batch.action))
+    critic_loss = torch.nn.functional.mse_loss(q, target)
+    actions = agent.policy_actions(inputs)
+    actor_loss = -agent.critic(inputs, actions, frozen=True).mean()
+    agent.optim.zero_grad(set_to_none=True)
+    (critic_loss + actor_loss).backward()
+    agent.optim.step()
+    return {
+        "critic_loss": critic_loss.item(),
+        "actor_loss": actor_loss.item(),
+        "q_mean": q.mean().item(),
+    }
+
+
+def choose(action: np.ndarray, n_skills: int) -> tuple[np.ndarray, np.ndarray]:
+    """Skill indices (best score) and their parameters mapped to [0, 1]^3."""
+    skill = action[:, :n_skills].argmax(axis=1)
+    params = action[:, n_skills:].reshape(len(action), n_skills, PARAMS_PER_SKILL)
+    unit = (params[np.arange(len(action)), skill] + 1.0) / 2.0
+    return skill, unit
+
+
+def run_macro_episode(
+    envs: LockstepGoalEnvs, skills: list[Skill], act, on_step=None
+) -> dict[str, object]:
+    """One episode in every env, macro-action by macro-action. ``act(obs, goal)`` gives the
+    parameterized actions; ``on_step()`` is called after every low-level step. Returns the
+    macro transitions with, per transition, the achieved goals and reward infos of its
+    low-level steps (for hindsight), and the envs' success at the end."""
+    n, horizon = len(envs), envs.horizon
+    obs = envs.reset()
+    transitions: list[dict[str, object]] = []
+    running = [None] * n  # per env: (transition index, skill, sub-goal, steps)
+    t = 0
+    success = np.zeros(n)
+    while t < horizon:
+        for env in range(n):
+            if running[env] is None:
+                action = act(obs["observation"][env : env + 1], obs["desired_goal"][env : env + 1])[
+                    0
+                ]
+                skill, unit = choose(action[None], len(skills))
+                spec = skills[skill[0]].spec
+                state = torch.as_tensor(obs["observation"][env : env + 1], dtype=torch.float32)
+                subgoal = spec.goals_from_unit(state, torch.as_tensor(unit, dtype=torch.float32))[
+                    0
+                ].numpy()
+                transitions.append(
+                    {
+                        "env": env,
+                        "obs": obs["observation"][env].copy(),
+                        "goal": obs["desired_goal"][env].copy(),
+                        "action": action,
+                        "rewards": [],
+                        "achieved": [],
+                        "info": [],
+                    }
+                )
+                running[env] = [len(transitions) - 1, skill[0], subgoal, 0]
+        actions = np.stack(
+            [
+                skills[r[1]].act(obs["observation"][e : e + 1], r[2][None])[0]
+                for e, r in enumerate(running)
+            ]
+        )
+        obs, success, info = envs.step(actions)
+        t += 1
+        if on_step is not None:
+            on_step()
+        rewards = envs.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        for env, record in enumerate(running):
+            index, skill, subgoal, steps = record
+            transition = transitions[index]
+            transition["rewards"].append(float(rewards[env]))
+            transition["achieved"].append(obs["achieved_goal"][env].copy())
+            transition["info"].append({k: v[env] for k, v in info.items()})
+            record[3] = steps + 1
+            done = (
+                skills[skill].terminated(obs["observation"][env], subgoal, record[3], success[env])
+                or t == horizon
+            )
+            if done:
+                transition["next_obs"] = obs["observation"][env].copy()
+                running[env] = None
+    final_achieved = obs["achieved_goal"].copy()
+    return {"transitions": transitions, "success": success, "final_achieved": final_achieved}
+
+
+def macro_columns(
+    transitions: list[dict[str, object]],
+    gamma: float,
+    goals: np.ndarray | None = None,
+    reward_fn=None,
+) -> dict[str, np.ndarray]:
+    """Buffer columns of transitions; with ``goals`` (one per transition), relabelled: each
+    low-level step re-rewarded by ``reward_fn`` under the transition's new goal."""
+    rewards, discounts = [], []
+    for index, transition in enumerate(transitions):
+        step_rewards = np.asarray(transition["rewards"])
+        if goals is not None:
+            achieved = np.stack(transition["achieved"])
+            info = {
+                k: np.array([i[k] for i in transition["info"]])
+                for k in (transition["info"][0] or {})
+            }
+            step_rewards = reward_fn(
+                achieved, np.repeat(goals[index][None], len(achieved), 0), info
+            )
+        k = len(step_rewards)
+        rewards.append(float(np.sum(gamma ** np.arange(k) * step_rewards)))
+        discounts.append(gamma**k)
+    return {
+        "obs": np.stack([t["obs"] for t in transitions]),
+        "goal": np.stack([t["goal"] for t in transitions]) if goals is None else goals,
+        "action": np.stack([t["action"] for t in transitions]),
+        "reward": np.asarray(rewards, np.float32),
+        "discount": np.asarray(discounts, np.float32),
+        "next_obs": np.stack([t["next_obs"] for t in transitions]),
+    }
+
+
+def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dict[str, float]:
+    """Train PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``) on one task."""
+    cfg = run.train
+    torch.manual_seed(run.seed)
+    rng = np.random.default_rng(run.seed)
+    skills, _ = library.select(run.skill_set)
+    envs = LockstepGoalEnvs(run.env, cfg.n_envs, run.seed * 1000, cfg.episode_length)
+    eval_envs = LockstepGoalEnvs(
+        run.env, cfg.n_envs, run.seed * 1000 + EVAL_SEED_OFFSET, cfg.episode_length, "test"
+    )
+    action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
+    agent = MacroAgent(envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg)
+    buffer = MacroBuffer.empty(cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim)
+    gamma = cfg.ddpg.gamma
+
+    start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
+    state = ctx.load_checkpoint()
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+        buffer.load_state_dict(state["buffer"])
+        torch.set_rng_state(state["rng"]["torch"])
+        rng.bit_generator.state = state["rng"]["numpy"]
+        envs.set_rng_states(state["rng"]["envs"])
+        eval_envs.set_rng_states(state["rng"]["eval_envs"])
+        start_epoch, env_steps = int(state["epoch"]), int(state["env_steps"])
+        wall_s, history = float(state["wall_s"]), list(state["history"])
+
+    rounds = cfg.episodes_per_epoch // cfg.n_envs
+    steps_per_env = rounds * envs.horizon
+    cycle_ends = set(np.linspace(0, steps_per_env, cfg.cycles + 1).round().astype(int)[1:])
+
+    def explore(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        action = agent.act(obs, goal)
+        action = np.clip(action + cfg.noise.noise_std * rng.standard_normal(action.shape), -1, 1)
+        if rng.random() < cfg.noise.random_eps:
+            action = rng.uniform(-1, 1, action.shape)
+        return action.astype(np.float32)
+
+    metrics: dict[str, float] = {}
+    for epoch in range(start_epoch, cfg.epochs):
+        started = time.perf_counter()
+        losses: list[dict[str, float]] = []
+        train_success, macro_steps, step_in_epoch = [], 0, 0
+
+        def on_step(losses: list[dict[str, float]] = losses) -> None:
+            nonlocal step_in_epoch
+            step_in_epoch += 1
+            if step_in_epoch in cycle_ends and buffer.size:
+                losses.extend(
+                    macro_update(agent, buffer.sample(cfg.ddpg.batch_size, rng))
+                    for _ in range(cfg.updates_per_cycle)
+                )
+                agent.update_targets()
+
+        for _ in range(rounds):
+            episode = run_macro_episode(envs, skills, explore, on_step)
+            transitions = episode["transitions"]
+            macro_steps += len(transitions)
+            train_success.append(episode["success"])
+            columns = macro_columns(transitions, gamma)
+            buffer.add(**columns)
+            agent.obs_norm.update(columns["obs"])
+            agent.goal_norm.update(columns["goal"])
+            if run.method == "her_pas":
+                failed = [t for t in transitions if episode["success"][t["env"]] < 0.5]
+                if failed:
+                    goals = np.stack([episode["final_achieved"][t["env"]] for t in failed])
+                    relabelled = macro_columns(failed, gamma, goals, envs.compute_reward)
+                    buffer.add(**relabelled)
+                    agent.goal_norm.update(goals)
+        env_steps += steps_per_env * len(envs)
+        test_success = evaluate_pas(agent, skills, eval_envs, cfg.eval_episodes)
+        history.append(test_success)
+        epoch_s = time.perf_counter() - started
+        wall_s += epoch_s
+        metrics = {
+            "test/success_rate": test_success,
+            "train/success_rate": float(np.mean(np.concatenate(train_success))),
+            "explore/macro_steps_per_episode": macro_steps / (rounds * len(envs)),
+            "env_steps": float(env_steps),
+            "time/epoch_s": epoch_s,
+            "time/wall_s": wall_s,
+            "time/env_steps_per_s": steps_per_env * len(envs) / epoch_s,
+            **{
+                f"train/{k}": float(np.mean([m[k] for m in losses]))
+                for k in (losses[:1] or [{}])[0]
+            },
+        }
+        ctx.log_metrics(metrics, step=epoch)
+        ctx.progress(epoch=epoch + 1, epochs=cfg.epochs, success=test_success)
+        ctx.save_checkpoint(
+            {
+                "dims": [envs.obs_dim, envs.goal_dim, action_dim],
+                "epoch": epoch + 1,
+                "env_steps": env_steps,
+                "wall_s": wall_s,
+                "history": history,
+                "agent": agent.state_dict(),
+                "buffer": buffer.state_dict(),
+                "rng": {
+                    "torch": torch.get_rng_state(),
+                    "numpy": rng.bit_generator.state,
+                    "envs": envs.rng_states(),
+                    "eval_envs": eval_envs.rng_states(),
+                },
+            }
+        )
+    envs.close()
+    eval_envs.close()
+    return summarize(history, metrics)
+
+
+def evaluate_pas(
+    agent: MacroAgent, skills: list[Skill], envs: LockstepGoalEnvs, episodes: int
+) -> float:
+    """Success of the deterministic meta-controller at the last step of fresh episodes."""
+    successes = [
+        run_macro_episode(envs, skills, agent.act)["success"]
+        for _ in range(math.ceil(episodes / len(envs)))
+    ]
+    return float(np.concatenate(successes)[:episodes].mean())
