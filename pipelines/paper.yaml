@@ -7,7 +7,7 @@ tasks:
   - workbench/PutAInsideB-v0
   - workbench/StackAOnB-v0
   - workbench/TakeAOutOfB-v0
-methods: [her, herlase]
+methods: [her, her_paramnoise, pas, her_pas, herlase]
 seeds: [0, 1, 2, 3, 4]
 skill_sets: [K1]
 # Every method learns with the same DDPG + HER; relabelling is the HER paper's 'future'

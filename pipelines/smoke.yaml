@@ -3,7 +3,7 @@
 #   workbench run-pipeline smoke train.epochs=3 seeds=[0,1]
 experiment: smoke
 tasks: [workbench/PickAndMove-v0]
-methods: [her, herlase]
+methods: [her, her_paramnoise, pas, her_pas, herlase]
 seeds: [0]
 skill_sets: [K1]
 train:
