@@ -40,7 +40,7 @@ def test_choice_takes_the_best_score_and_its_parameters():
     np.testing.assert_allclose(unit[0], [1.0, 0.0, 0.5])
 
 
-def test_macro_rewards_are_discounted_sums_and_hindsight_rerewards_every_step():
+def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
     envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=3)
     skills, _ = library().select("K1")
     rng = np.random.default_rng(0)

@@ -3,9 +3,9 @@
 PAS (Hausknecht and Stone, 2016) learns a meta-controller whose action is a vector of one score
 per skill and three parameters per skill in [-1, 1]; the best-scoring skill runs to termination
 (sub-goal reached, its step limit, the task's goal reached, or the episode's end) towards the
-sub-goal its parameters place in its goal space. A macro transition's reward is the discounted
-sum of the low-level rewards over its k steps, and its target bootstraps with gamma^k (an SMDP
-step). The actor's outputs are bounded by inverting gradients: a gradient that pushes an output
+sub-goal its parameters place in its goal space. A macro transition's reward is the sum of the
+low-level rewards over its k steps (as the authors' code sums them), and its target bootstraps
+with gamma^k. The actor's outputs are bounded by inverting gradients: a gradient that pushes an output
 towards a bound is scaled by its distance to that bound (PAS's rule), in place of a tanh.
 
 HER-PAS adds hindsight at the macro level: every macro transition of an episode that failed is
@@ -248,9 +248,8 @@ def macro_columns(
             step_rewards = reward_fn(
                 achieved, np.repeat(goals[index][None], len(achieved), 0), info
             )
-        k = len(step_rewards)
-        rewards.append(float(np.sum(gamma ** np.arange(k) * step_rewards)))
-        discounts.append(gamma**k)
+        rewards.append(float(np.sum(step_rewards)))
+        discounts.append(gamma ** len(step_rewards))
     return {
         "obs": np.stack([t["obs"] for t in transitions]),
         "goal": np.stack([t["goal"] for t in transitions]) if goals is None else goals,
