@@ -74,7 +74,8 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "tasks=[FetchFly-v9]"], "'FetchFly-v9' (unknown env id; allowed: "),
     (
         ["run-pipeline", "smoke", "methods=[sac]"],
-        "'methods.0': 'sac' (input should be 'her', 'her_paramnoise', 'pas', 'her_pas' or 'herlase')",
+        "'methods.0': 'sac' (input should be 'her', 'her_paramnoise', 'pas', 'her_pas' or "
+        "'herlase')",
     ),
     (["run-pipeline", "smoke", "train.her.strategy=past"], "'past' (input should be 'final'"),
     (["run-pipeline", "smoke", "seeds=[0, 0]"], "listed more than once: 0"),

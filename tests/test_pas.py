@@ -53,9 +53,7 @@ def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
     first = transitions[0]
     k = len(first["rewards"])
     assert columns["discount"][0] == pytest.approx(0.98**k)
-    assert columns["reward"][0] == pytest.approx(
-        sum(0.98**i * r for i, r in enumerate(first["rewards"]))
-    )
+    assert columns["reward"][0] == pytest.approx(sum(first["rewards"]))
     goals = np.stack([episode["final_achieved"][t["env"]] for t in transitions])
     relabelled = macro_columns(transitions, 0.98, goals, envs.compute_reward)
     np.testing.assert_array_equal(relabelled["goal"], goals)
@@ -64,10 +62,7 @@ def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
     assert transitions[last]["achieved"][-1] == pytest.approx(goals[last])
     steps = np.stack(transitions[last]["achieved"])
     expected = envs.compute_reward(steps, np.repeat(goals[last][None], len(steps), 0), {})
-    k = len(steps)
-    assert relabelled["reward"][last] == pytest.approx(
-        float(np.sum(0.98 ** np.arange(k) * expected))
-    )
+    assert relabelled["reward"][last] == pytest.approx(float(expected.sum()))
     assert expected[-1] == 0.0, "the episode's final step achieves the relabelled goal"
     envs.close()
 

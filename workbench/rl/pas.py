@@ -5,8 +5,8 @@ per skill and three parameters per skill in [-1, 1]; the best-scoring skill runs
 (sub-goal reached, its step limit, the task's goal reached, or the episode's end) towards the
 sub-goal its parameters place in its goal space. A macro transition's reward is the sum of the
 low-level rewards over its k steps (as the authors' code sums them), and its target bootstraps
-with gamma^k. The actor's outputs are bounded by inverting gradients: a gradient that pushes an output
-towards a bound is scaled by its distance to that bound (PAS's rule), in place of a tanh.
+with gamma^k. The actor's outputs are bounded by inverting gradients: a gradient that pushes an
+output towards a bound is scaled by its distance to that bound (PAS's rule), in place of a tanh.
 
 HER-PAS adds hindsight at the macro level: every macro transition of an episode that failed is
 stored a second time with the goal the episode reached (g' = s_T), each of its low-level steps
