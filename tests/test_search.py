@@ -301,3 +301,36 @@ def test_bench_search_reports_each_branching_factor():
             0 < row["nodes_per_search"] <= row["branching_factor"] * (1 + row["branching_factor"])
         )
         assert row["episode_ratio"] > 0 and row["seconds_per_episode"] > 0
+
+
+def test_herlase_training_records_rollouts_with_labels_and_trees():
+    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.rl.config import TrainConfig
+    from workbench.rl.memory_context import InMemoryContext
+    from workbench.rl.rollouts import trees_of
+    from workbench.rl.trainer import train
+    from workbench.skills.loaded import SkillLibrary
+
+    library = SkillLibrary(
+        {name: untrained_skill(name) for name in NAMES},
+        {name: ScriptedModel(accept_all=True) for name in NAMES},
+    )
+    run = TaskRunConfig(
+        env="workbench/PickAndMove-v0",
+        method="herlase",
+        train=TrainConfig(
+            epochs=1, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2
+        ),
+    )
+    ctx = InMemoryContext()
+    train(run, ctx, library)
+    record = ctx.arrays["rollouts/epoch0000_train.npz"]
+    n_bodies = task_env().arm.model.nbody
+    assert record["poses"].shape == (51, n_bodies, 7) and record["actions"].shape == (50, 4)
+    assert set(record["labels"]) <= {"policy", *NAMES} and set(record["labels"]) & set(NAMES)
+    trees = trees_of({k: v for k, v in record.items()})
+    assert trees and all(0 <= step < 50 for step, _ in trees)
+    first_step, first_tree = trees[0]
+    assert record["labels"][first_step] == NAMES[first_tree["skill"][first_tree["path"][0]]]
+    test_record = ctx.arrays["rollouts/epoch0000_test.npz"]
+    assert set(test_record["labels"]) == {"policy"} and test_record["poses"].shape[0] == 51

@@ -6,6 +6,7 @@ import numpy as np
 
 from workbench.explore.base import Policy
 from workbench.rl.config import NoiseConfig
+from workbench.rl.rollouts import POLICY
 
 
 class ActionNoiseExplorer:
@@ -15,6 +16,7 @@ class ActionNoiseExplorer:
         self.rng = rng
         self.random_actions = 0
         self.actions = 0
+        self.last_batch = 0
 
     def start_episodes(self, env_indices: np.ndarray) -> None:
         pass  # holds nothing across steps
@@ -30,12 +32,19 @@ class ActionNoiseExplorer:
         actions[uniform] = self.rng.uniform(-1.0, 1.0, (int(uniform.sum()), self.action_dim))
         self.random_actions += int(uniform.sum())
         self.actions += n
+        self.last_batch = n
         return actions.astype(np.float32)
 
     def metrics(self) -> dict[str, float]:
         rate = self.random_actions / max(self.actions, 1)
         self.random_actions = self.actions = 0
         return {"explore/rate": rate}
+
+    def labels(self) -> list[str]:
+        return [POLICY] * self.last_batch
+
+    def take_trees(self) -> list[tuple[int, object]]:
+        return []
 
     def state_dict(self) -> dict[str, object]:
         return {}

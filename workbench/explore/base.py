@@ -33,6 +33,12 @@ class Explorer(Protocol):
         """What the explorer did since the last call, for the epoch's log (``explore/*``):
         at least ``explore/rate``, the fraction of actions that were exploratory."""
 
+    def labels(self) -> list[str]:
+        """What chose each env's last action: ``"policy"`` or the name of a skill."""
+
+    def take_trees(self) -> list[tuple[int, object]]:
+        """(env, SearchTree) of the searches run since the last call (none for most)."""
+
     def state_dict(self) -> dict[str, object]: ...
 
     def load_state_dict(self, state: dict[str, object]) -> None: ...

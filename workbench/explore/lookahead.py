@@ -21,7 +21,9 @@ from workbench.config import StrictModel
 from workbench.envs.robot import ObservationLayout
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.explore.base import Policy
+from workbench.rl.rollouts import POLICY
 from workbench.search.lookahead import LookaheadSearch, SearchConfig
+from workbench.search.tree import SearchTree
 
 TaskSuccess = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -71,6 +73,8 @@ class LookaheadExplorer:
         self.rng = rng
         self.running: dict[int, _Running] = {}
         self.counters = _Counters()
+        self.new_trees: list[tuple[int, SearchTree]] = []
+        self.last_labels: list[str] = []
         self.episodes_per_epoch = episodes_per_epoch
 
     def epsilon(self, progress: float) -> float:
@@ -102,6 +106,11 @@ class LookaheadExplorer:
             running.steps += 1
         self.counters.skill_steps += len(self.running)
         self.counters.steps += len(obs)
+        names = self.search.names
+        self.last_labels = [
+            names[self.running[env].skill] if env in self.running else POLICY
+            for env in range(len(obs))
+        ]
         return actions
 
     def _plan(self, env: int, state: np.ndarray, goal: np.ndarray) -> None:
@@ -111,6 +120,7 @@ class LookaheadExplorer:
         self.counters.plans += 1
         self.counters.nodes += len(tree) - 1
         self.counters.pruned += int(tree.pruned.sum())
+        self.new_trees.append((env, tree))
         first = tree.first_step
         if first is None:
             return
@@ -143,6 +153,13 @@ class LookaheadExplorer:
             metrics["explore/model_error_gripper_m"] = float(np.mean(c.gripper_errors))
         self.counters = _Counters()
         return metrics
+
+    def labels(self) -> list[str]:
+        return self.last_labels
+
+    def take_trees(self) -> list[tuple[int, SearchTree]]:
+        trees, self.new_trees = self.new_trees, []
+        return trees
 
     def state_dict(self) -> dict[str, object]:
         return {"generator": self.search.generator.get_state()}

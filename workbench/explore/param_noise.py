@@ -20,6 +20,7 @@ from pydantic import Field
 from workbench.config import StrictModel
 from workbench.explore.base import Policy
 from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.rollouts import POLICY
 
 
 class ParamNoiseConfig(StrictModel):
@@ -57,7 +58,7 @@ class ParamNoiseExplorer:
         self.perturbed = copy.deepcopy(agent.actor).requires_grad_(False)
         self.seen: list[torch.Tensor] = []
         self.distance = float("nan")
-        self.random_actions = self.actions = 0
+        self.random_actions = self.actions = self.last_batch = 0
 
     def start_episodes(self, env_indices: np.ndarray) -> None:
         if self.seen:
@@ -94,6 +95,7 @@ class ParamNoiseExplorer:
         actions[uniform] = self.rng.uniform(-1.0, 1.0, (int(uniform.sum()), self.action_dim))
         self.random_actions += int(uniform.sum())
         self.actions += len(actions)
+        self.last_batch = len(actions)
         return actions.astype(np.float32)
 
     def metrics(self) -> dict[str, float]:
@@ -105,6 +107,12 @@ class ParamNoiseExplorer:
             "explore/param_noise_std": self.std,
             "explore/param_noise_distance": self.distance,
         }
+
+    def labels(self) -> list[str]:
+        return [POLICY] * self.last_batch
+
+    def take_trees(self) -> list[tuple[int, object]]:
+        return []
 
     def state_dict(self) -> dict[str, object]:
         """sigma, the generator, and the last episode's perturbed actor and inputs (the next

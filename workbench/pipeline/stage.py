@@ -93,6 +93,16 @@ class StageContext:
         with atomic_path(self.checkpoint_dir / CHECKPOINT_FILE) as temporary:
             torch.save(dict(state), temporary)
 
+    def save_arrays(self, name: str, arrays: Mapping[str, Any]) -> None:
+        """Write numpy arrays as ``name`` (an .npz path under the stage's output), atomically;
+        they become artifacts of the stage's run."""
+        import numpy as np
+
+        path = self.output / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as temporary, open(temporary, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+
     def load_checkpoint(self) -> dict[str, Any] | None:
         """The last saved checkpoint, or None on a fresh start. Loaded without pickle."""
         import torch

@@ -53,7 +53,7 @@ def train_skill(ctx: StageContext) -> dict[str, float]:
     envs = LockstepGoalEnvs(
         run.env, run.train.n_envs, config.seed * 1000 + SKILL_FINAL_EVAL_SEED, variant="test"
     )
-    summary["final/test_success_eval"] = evaluate(agent, envs, config.final_eval_episodes)
+    summary["final/test_success_eval"] = evaluate(agent, envs, config.final_eval_episodes)[0]
     summary["final/eval_episodes"] = float(config.final_eval_episodes)
     envs.close()
     return summary

@@ -11,6 +11,7 @@ class InMemoryContext:
     def __init__(self, on_epoch: Callable[[int, dict[str, float]], None] | None = None) -> None:
         self.metrics: dict[int, dict[str, float]] = {}
         self.checkpoint: dict[str, Any] | None = None
+        self.arrays: dict[str, dict[str, Any]] = {}
         self.on_epoch = on_epoch
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
@@ -26,3 +27,6 @@ class InMemoryContext:
 
     def load_checkpoint(self) -> dict[str, Any] | None:
         return self.checkpoint
+
+    def save_arrays(self, name: str, arrays: dict[str, Any]) -> None:
+        self.arrays[name] = arrays

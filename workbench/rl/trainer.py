@@ -19,6 +19,7 @@ import torch
 from workbench.explore import make_explorer
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer
+from workbench.rl.rollouts import RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
@@ -38,6 +39,8 @@ class RunContext(Protocol):
     def save_checkpoint(self, state: dict[str, Any]) -> None: ...
 
     def load_checkpoint(self) -> dict[str, Any] | None: ...
+
+    def save_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None: ...
 
 
 def train(
@@ -90,16 +93,21 @@ def train(
         losses: list[dict[str, float]] = []
         train_success = []
         step_in_epoch = 0
-        for _ in range(rounds):
+        for round_index in range(rounds):
             episode = _new_episode_arrays(len(envs), horizon, envs)
             obs = envs.reset()
             explorer.start_episodes(np.arange(len(envs)))
             _record(episode, 0, obs)
+            recorder = RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
+            trees: list[tuple[int, object]] = []
             for t in range(horizon):
                 progress = (epoch + step_in_epoch / steps_per_env) / cfg.epochs
                 actions = explorer.act(obs, agent.act, progress)
+                label = explorer.labels()[0]
+                trees += [(t, tree) for env, tree in explorer.take_trees() if env == 0]
                 episode["action"][:, t] = actions
                 obs, success, info = envs.step(actions)
+                recorder.step(actions[0], success[0], label)
                 _record(episode, t + 1, obs)
                 for key, values in info.items():
                     episode["info"][key][:, t] = values
@@ -112,10 +120,13 @@ def train(
                     agent.update_targets()
             train_success.append(success)
             _store(buffer, agent, episode, rng)
+            if round_index == 0:
+                ctx.save_arrays(f"rollouts/epoch{epoch:04d}_train.npz", recorder.arrays(trees))
         env_steps += steps_per_env * len(envs)
         train_s = time.perf_counter() - started
 
-        test_success = evaluate(agent, eval_envs, cfg.eval_episodes)
+        test_success, test_rollout = evaluate(agent, eval_envs, cfg.eval_episodes)
+        ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
         history.append(test_success)
         epoch_s = time.perf_counter() - started
         wall_s += epoch_s
@@ -158,15 +169,23 @@ def train(
     return summarize(history, metrics)
 
 
-def evaluate(agent: DDPGAgent, envs: LockstepGoalEnvs, episodes: int) -> float:
-    """Success rate of the deterministic policy at the last step of fresh episodes."""
+def evaluate(
+    agent: DDPGAgent, envs: LockstepGoalEnvs, episodes: int
+) -> tuple[float, RolloutRecorder]:
+    """Success rate of the deterministic policy at the last step of fresh episodes, and the
+    record of the first one."""
     successes: list[np.ndarray] = []
+    first = None
     for _ in range(math.ceil(episodes / len(envs))):
         obs = envs.reset()
+        recorder = RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
+        first = first or recorder
         for _ in range(envs.horizon):
-            obs, success, _ = envs.step(agent.act(obs["observation"], obs["desired_goal"]))
+            actions = agent.act(obs["observation"], obs["desired_goal"])
+            obs, success, _ = envs.step(actions)
+            recorder.step(actions[0], success[0])
         successes.append(success)
-    return float(np.concatenate(successes)[:episodes].mean())
+    return float(np.concatenate(successes)[:episodes].mean()), first
 
 
 def summarize(history: list[float], last: dict[str, float]) -> dict[str, float]:

@@ -1,0 +1,72 @@
+"""Rollout records for replay: body poses per step, actions, success, and who acted.
+
+Each epoch the trainer records env 0's first training episode (with the explorer's labels of
+what drove each step, and the search trees planned in it) and env 0's first test episode, as
+npz files under the run's ``rollouts/`` artifacts (numeric and string arrays only, readable
+without pickle). Envs without body poses (the stock Fetch envs) record no poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+POLICY = "policy"
+
+
+@dataclass
+class RolloutRecorder:
+    """Collects one env's episode, step by step."""
+
+    env: Any
+    goal: np.ndarray
+    poses: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    success: list[float] = field(default_factory=list)
+    labels: list[str] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, env: Any, goal: np.ndarray) -> RolloutRecorder:
+        recorder = cls(env, np.asarray(goal, np.float32))
+        recorder._pose()
+        return recorder
+
+    def _pose(self) -> None:
+        poses = getattr(self.env.unwrapped, "poses", None)
+        if poses is not None:
+            self.poses.append(poses())
+
+    def step(self, action: np.ndarray, success: float, label: str = POLICY) -> None:
+        self.actions.append(np.asarray(action, np.float32))
+        self.success.append(float(success))
+        self.labels.append(label)
+        self._pose()
+
+    def arrays(self, trees: list[tuple[int, Any]] = ()) -> dict[str, np.ndarray]:
+        """The record; ``trees`` are (step, SearchTree) pairs, stored as ``tree<i>_<field>``."""
+        out = {
+            "goal": self.goal,
+            "actions": np.stack(self.actions),
+            "success": np.asarray(self.success, np.float32),
+            "labels": np.asarray(self.labels),
+        }
+        if self.poses:
+            out["poses"] = np.stack(self.poses)
+        for index, (step, tree) in enumerate(trees):
+            out[f"tree{index}_step"] = np.asarray(step)
+            for key, value in tree.to_arrays().items():
+                out[f"tree{index}_{key}"] = np.asarray(value)
+        return out
+
+
+def trees_of(arrays: dict[str, np.ndarray]) -> list[tuple[int, dict[str, np.ndarray]]]:
+    """The (step, tree arrays) pairs of a record, in order."""
+    count = len({key.split("_")[0] for key in arrays if key.startswith("tree")})
+    result = []
+    for index in range(count):
+        prefix = f"tree{index}_"
+        fields = {k.removeprefix(prefix): v for k, v in arrays.items() if k.startswith(prefix)}
+        result.append((int(fields.pop("step")), fields))
+    return result
