@@ -95,9 +95,9 @@ BAD_INPUTS = [
     ),
     (["skills", "report", "smoke"], "skill stages not finished for this config: skills/transit"),
     (
-        ["run-pipeline", "smoke", "tasks=[FetchReach-v4]"],
-        "method 'herlase' explores with the skills, which need one of the paper's tasks, not "
-        "'FetchReach-v4'",
+        ["run-pipeline", "smoke", "tasks=[FetchReach-v4]", "methods=[herlase]"],
+        "invalid config: method 'herlase' explores with the skills, which need one of the "
+        "paper's tasks, not 'FetchReach-v4'",
     ),
     (["train", "--env", "FetchPush-v4", "--method", "herlase"], "not 'FetchPush-v4'; allowed"),
     (["run-pipeline", "missing.yaml"], "profile file 'missing.yaml' does not exist"),

@@ -140,8 +140,10 @@ def describe_validation_error(model: type[BaseModel], error: ValidationError) ->
         reason = first["msg"].removeprefix("Value error, ")
         reason = reason[0].lower() + reason[1:]
         bad = first["input"]
-        if isinstance(bad, dict):  # a check across several keys of one section
-            message = f"invalid section '{key or '<top level>'}': {reason}"
+        if isinstance(bad, dict) and not key:  # a check across keys of the whole config
+            message = f"invalid config: {reason}"
+        elif isinstance(bad, dict):  # a check across several keys of one section
+            message = f"invalid section '{key}': {reason}"
         else:
             message = f"invalid value for '{key}': {bad!r} ({reason})"
     if len(problems) > 1:
