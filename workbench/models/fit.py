@@ -135,6 +135,7 @@ def score(model: SkillModel, records: Records, splits: dict[str, np.ndarray]) ->
     train_states, train_goals, train_finals, train_success = _tensors(records, splits["train"])
     linear = _linear_predictor(train_states, train_goals, train_finals)
     metrics: dict[str, float] = {"test_records": float(len(states))}
+    succeeded = success > 0.5
     for name, prediction in (
         ("model", predicted),
         ("nothing_moves", states),
@@ -144,8 +145,11 @@ def score(model: SkillModel, records: Records, splits: dict[str, np.ndarray]) ->
             ("object", ObservationLayout.OBJECT_POS),
             ("gripper", ObservationLayout.GRIP_POS),
         ):
-            error = (prediction[:, where] - finals[:, where]).square().sum(-1).mean().sqrt()
-            metrics[f"rmse_cm/{part}/{name}"] = 100.0 * float(error)
+            squared = (prediction[:, where] - finals[:, where]).square().sum(-1)
+            metrics[f"rmse_cm/{part}/{name}"] = 100.0 * float(squared.mean().sqrt())
+            if name == "model" and succeeded.any():  # the outcomes a search keeps (u > 0.5)
+                rmse = squared[succeeded].mean().sqrt()
+                metrics[f"rmse_cm/{part}/model_on_successes"] = 100.0 * float(rmse)
     labels, p = success.numpy(), probability.numpy()
     metrics["success/auc"] = roc_auc(labels, p)
     metrics["success/brier"] = float(np.mean((p - labels) ** 2))

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.models.fit import score, split_indices
+from workbench.models.skill_model import MODEL_FILE, load_skill_model
 from workbench.pipeline.artifacts import StageFolder, read_json
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
-from workbench.pipeline.stages import MODEL_METRICS
+from workbench.pipeline.stages import MODEL_METRICS, RECORDS_FILE
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS
 from workbench.skills.loaded import SkillLibrary
@@ -33,13 +38,28 @@ def load_library(home: Home, config: SkillLibraryConfig) -> SkillLibrary:
     return SkillLibrary.from_stage_outputs({name: f.final for name, f in folders.items()})
 
 
+def held_out_scores(records_folder: Path, model_folder: Path, config: SkillLibraryConfig) -> dict:
+    """The fitted model scored on its test split now (the fit stage's ``metrics.json`` holds
+    the scores of the code that fitted it)."""
+    with np.load(records_folder / RECORDS_FILE) as data:
+        records = {key: data[key] for key in data.files}
+    _, model = load_skill_model(model_folder / MODEL_FILE)
+    splits = split_indices(len(records["success"]), config.models, config.seed)
+    epochs = {k: v for k, v in read_json(model_folder / MODEL_METRICS).items() if "epochs" in k}
+    return {**score(model, records, splits), **epochs}
+
+
 def skills_report(home: Home, config: SkillLibraryConfig) -> dict[str, Any]:
     """Per skill: its final test success and its models' held-out metrics."""
     folders = finished_library(home, config)
     skills: dict[str, dict[str, Any]] = {}
     for skill in SKILLS:
         trained = folders[skill_stage_name(skill, "train")].manifest().get("metrics", {})
-        fitted = read_json(folders[skill_stage_name(skill, "fit")].final / MODEL_METRICS)
+        fitted = held_out_scores(
+            folders[skill_stage_name(skill, "collect")].final,
+            folders[skill_stage_name(skill, "fit")].final,
+            config,
+        )
         collected = folders[skill_stage_name(skill, "collect")].manifest().get("metrics", {})
         skills[skill] = {
             "test_success": trained.get("final/test_success_eval"),
