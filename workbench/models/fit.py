@@ -159,10 +159,19 @@ def score(model: SkillModel, records: Records, splits: dict[str, np.ndarray]) ->
 
 
 def _linear_predictor(states: torch.Tensor, goals: torch.Tensor, finals: torch.Tensor):
-    def design(s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-        return torch.cat([s, g, torch.ones(len(s), 1)], dim=-1).double()
+    """Ridge regression (lambda 1e-3 on standardised inputs) of the change of state: the
+    inputs hold exactly collinear columns (object, gripper and their difference), which make
+    a plain least-squares solution unstable."""
+    inputs = torch.cat([states, goals], dim=-1).double()
+    mean, std = inputs.mean(0), inputs.std(0).clamp_min(1e-6)
 
-    weights = torch.linalg.lstsq(design(states, goals), (finals - states).double()).solution
+    def design(s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        x = (torch.cat([s, g], dim=-1).double() - mean) / std
+        return torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype)], dim=-1)
+
+    x = design(states, goals)
+    ridge = 1e-3 * len(x) * torch.eye(x.shape[1], dtype=x.dtype)
+    weights = torch.linalg.solve(x.T @ x + ridge, x.T @ (finals - states).double())
     return lambda s, g: s + (design(s, g) @ weights).float()
 
 
