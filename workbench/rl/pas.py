@@ -29,7 +29,14 @@ import numpy as np
 import torch
 
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.trainer import EVAL_SEED_OFFSET, RunContext, summarize
+from workbench.rl.trainer import (
+    EVAL_SEED_OFFSET,
+    RunContext,
+    cycle_schedule,
+    restore_progress,
+    rng_states,
+    summarize,
+)
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
@@ -99,12 +106,7 @@ class MacroBuffer:
 
     def sample(self, n: int, rng: np.random.Generator):
         rows = rng.integers(0, self.size, n)
-        return MacroBatch(
-            *(
-                getattr(self, key)[rows]
-                for key in ("obs", "goal", "action", "reward", "discount", "next_obs")
-            )
-        )
+        return MacroBatch(*(getattr(self, key)[rows] for key in MACRO_FIELDS))
 
     def state_dict(self) -> dict[str, object]:
         n = self.size
@@ -280,16 +282,9 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
     if state is not None:
         agent.load_state_dict(state["agent"])
         buffer.load_state_dict(state["buffer"])
-        torch.set_rng_state(state["rng"]["torch"])
-        rng.bit_generator.state = state["rng"]["numpy"]
-        envs.set_rng_states(state["rng"]["envs"])
-        eval_envs.set_rng_states(state["rng"]["eval_envs"])
-        start_epoch, env_steps = int(state["epoch"]), int(state["env_steps"])
-        wall_s, history = float(state["wall_s"]), list(state["history"])
+        start_epoch, env_steps, wall_s, history = restore_progress(state, rng, envs, eval_envs)
 
-    rounds = cfg.episodes_per_epoch // cfg.n_envs
-    steps_per_env = rounds * envs.horizon
-    cycle_ends = set(np.linspace(0, steps_per_env, cfg.cycles + 1).round().astype(int)[1:])
+    rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, envs.horizon)
 
     def explore(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         action = agent.act(obs, goal)
@@ -359,12 +354,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
                 "history": history,
                 "agent": agent.state_dict(),
                 "buffer": buffer.state_dict(),
-                "rng": {
-                    "torch": torch.get_rng_state(),
-                    "numpy": rng.bit_generator.state,
-                    "envs": envs.rng_states(),
-                    "eval_envs": eval_envs.rng_states(),
-                },
+                "rng": rng_states(rng, envs, eval_envs),
             }
         )
     envs.close()

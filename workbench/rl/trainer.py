@@ -77,16 +77,9 @@ def train(
         explorer.load_state_dict(state["explorer"])
         if "buffer" in state:
             buffer.load_state_dict(state["buffer"])
-        torch.set_rng_state(state["rng"]["torch"])
-        rng.bit_generator.state = state["rng"]["numpy"]
-        envs.set_rng_states(state["rng"]["envs"])
-        eval_envs.set_rng_states(state["rng"]["eval_envs"])
-        start_epoch, env_steps = int(state["epoch"]), int(state["env_steps"])
-        wall_s, history = float(state["wall_s"]), list(state["history"])
+        start_epoch, env_steps, wall_s, history = restore_progress(state, rng, envs, eval_envs)
 
-    rounds = cfg.episodes_per_epoch // cfg.n_envs
-    steps_per_env = rounds * horizon
-    cycle_ends = set(np.linspace(0, steps_per_env, cfg.cycles + 1).round().astype(int)[1:])
+    rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, horizon)
     metrics: dict[str, float] = {}
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
@@ -154,12 +147,7 @@ def train(
             "history": history,
             "agent": agent.state_dict(),
             "explorer": explorer.state_dict(),
-            "rng": {
-                "torch": torch.get_rng_state(),
-                "numpy": rng.bit_generator.state,
-                "envs": envs.rng_states(),
-                "eval_envs": eval_envs.rng_states(),
-            },
+            "rng": rng_states(rng, envs, eval_envs),
         }
         if cfg.save_buffer:
             checkpoint["buffer"] = buffer.state_dict()
@@ -167,6 +155,47 @@ def train(
     envs.close()
     eval_envs.close()
     return summarize(history, metrics)
+
+
+def cycle_schedule(cfg: Any, horizon: int) -> tuple[int, int, set[int]]:
+    """Rounds of lockstep episodes per epoch, steps per env per epoch, and the steps (counted
+    in the epoch) after which a cycle's updates run."""
+    rounds = cfg.episodes_per_epoch // cfg.n_envs
+    steps_per_env = rounds * horizon
+    cycle_ends = set(np.linspace(0, steps_per_env, cfg.cycles + 1).round().astype(int)[1:])
+    return rounds, steps_per_env, cycle_ends
+
+
+def rng_states(
+    rng: np.random.Generator, envs: LockstepGoalEnvs, eval_envs: LockstepGoalEnvs
+) -> dict[str, Any]:
+    """Every generator a run draws from, for its checkpoint."""
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": rng.bit_generator.state,
+        "envs": envs.rng_states(),
+        "eval_envs": eval_envs.rng_states(),
+    }
+
+
+def restore_progress(
+    state: dict[str, Any],
+    rng: np.random.Generator,
+    envs: LockstepGoalEnvs,
+    eval_envs: LockstepGoalEnvs,
+) -> tuple[int, int, float, list[float]]:
+    """Restores the generators of a checkpoint; returns its epoch, env steps, wall time and
+    test-success history."""
+    torch.set_rng_state(state["rng"]["torch"])
+    rng.bit_generator.state = state["rng"]["numpy"]
+    envs.set_rng_states(state["rng"]["envs"])
+    eval_envs.set_rng_states(state["rng"]["eval_envs"])
+    return (
+        int(state["epoch"]),
+        int(state["env_steps"]),
+        float(state["wall_s"]),
+        list(state["history"]),
+    )
 
 
 def evaluate(
