@@ -71,16 +71,21 @@ def test_changed_config_recomputes_only_downstream(home, tmp_path):
     assert read_trace(trace).count("make_dataset") == 1
 
 
-def test_sigkill_mid_stage_resumes_from_checkpoint(home, tmp_path):
-    trace = tmp_path / "trace"
-    command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace), "8", "0.4"]
-    process = subprocess.Popen(
-        command,
+def start_two_stage_pipeline(home, trace, epochs: int, pause: float) -> subprocess.Popen:
+    """The two-stage pipeline in a process (and session) of its own."""
+    command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace)]
+    return subprocess.Popen(
+        [*command, str(epochs), str(pause)],
         cwd=REPO,
         start_new_session=True,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+
+
+def test_sigkill_mid_stage_resumes_from_checkpoint(home, tmp_path):
+    trace = tmp_path / "trace"
+    process = start_two_stage_pipeline(home, trace, epochs=8, pause=0.4)
     deadline = time.monotonic() + 120
     while "fit epoch 2" not in read_trace(trace):
         assert process.poll() is None, "pipeline ended before it could be killed"
@@ -125,14 +130,7 @@ def test_workers_die_with_a_killed_pipeline(home, tmp_path):
     """SIGKILL of the pipeline process alone: its stage worker stops too (no orphan that goes
     on training and holds the stage's lock)."""
     trace = tmp_path / "trace"
-    command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace), "40", "0.2"]
-    process = subprocess.Popen(
-        command,
-        cwd=REPO,
-        start_new_session=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    process = start_two_stage_pipeline(home, trace, epochs=40, pause=0.2)
     try:
         deadline = time.monotonic() + 120
         while "fit epoch 1" not in read_trace(trace):
