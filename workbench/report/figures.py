@@ -19,22 +19,27 @@ from workbench.report.curves import bootstrap_interval
 def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
     """Writes ``stem``.png and ``stem``.svg; returns their paths."""
     tasks = sorted(curves["task"].unique())
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    methods = sorted(curves["method"].unique())
+    colours = dict(
+        zip(methods, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 3, strict=False)
+    )
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         for method, group in curves[curves["task"] == task].groupby("method"):
             table = group.pivot(index="epoch", columns="seed", values="success") * 100
             bands = np.array([bootstrap_interval(row) for row in table.to_numpy()])
-            (line,) = axis.plot(table.index, table.mean(axis=1), label=method)
+            axis.plot(table.index, table.mean(axis=1), color=colours[method])
             axis.fill_between(
-                table.index, bands[:, 0], bands[:, 1], alpha=0.2, color=line.get_color()
+                table.index, bands[:, 0], bands[:, 1], alpha=0.2, color=colours[method]
             )
         axis.set_title(task.removeprefix("workbench/"))
         axis.set_xlabel("epoch")
         axis.set_ylim(-2, 102)
         axis.grid(alpha=0.3)
     axes[0][0].set_ylabel("test success (%)")
-    axes[0][-1].legend(loc="lower right", fontsize="small")
-    fig.tight_layout()
+    handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
+    fig.legend(handles=handles, loc="lower center", ncol=len(methods), fontsize="small")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     for path in paths:
         fig.savefig(path, dpi=120)
