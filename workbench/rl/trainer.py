@@ -91,16 +91,22 @@ def train(
             obs = envs.reset()
             explorer.start_episodes(np.arange(len(envs)))
             _record(episode, 0, obs)
-            recorder = RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
+            # the epoch's first episode of env 0 is recorded for replay, no other
+            recorder = (
+                RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
+                if round_index == 0
+                else None
+            )
             trees: list[tuple[int, object]] = []
             for t in range(horizon):
                 progress = (epoch + step_in_epoch / steps_per_env) / cfg.epochs
                 actions = explorer.act(obs, agent.act, progress)
-                label = explorer.labels()[0]
-                trees += [(t, tree) for env, tree in explorer.take_trees() if env == 0]
+                planned = explorer.take_trees()
                 episode["action"][:, t] = actions
                 obs, success, info = envs.step(actions)
-                recorder.step(actions[0], success[0], label)
+                if recorder is not None:
+                    trees += [(t, tree) for env, tree in planned if env == 0]
+                    recorder.step(actions[0], success[0], explorer.labels()[0])
                 _record(episode, t + 1, obs)
                 for key, values in info.items():
                     episode["info"][key][:, t] = values
@@ -113,7 +119,7 @@ def train(
                     agent.update_targets()
             train_success.append(success)
             _store(buffer, agent, episode, rng)
-            if round_index == 0:
+            if recorder is not None:
                 ctx.save_arrays(f"rollouts/epoch{epoch:04d}_train.npz", recorder.arrays(trees))
         env_steps += steps_per_env * len(envs)
         train_s = time.perf_counter() - started
@@ -207,12 +213,14 @@ def evaluate(
     first = None
     for _ in range(math.ceil(episodes / len(envs))):
         obs = envs.reset()
-        recorder = RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
-        first = first or recorder
+        recording = first is None
+        if recording:
+            first = RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
         for _ in range(envs.horizon):
             actions = agent.act(obs["observation"], obs["desired_goal"])
             obs, success, _ = envs.step(actions)
-            recorder.step(actions[0], success[0])
+            if recording:
+                first.step(actions[0], success[0])
         successes.append(success)
     return float(np.concatenate(successes)[:episodes].mean()), first
 

@@ -171,7 +171,7 @@ def run_skill(
         for slot, action in zip(slots, actions, strict=True):
             obs[slot] = envs[slot].step(action)[0]["observation"]
         steps[slots] += 1
-        running &= ~skill.reached(obs, subgoals) & (steps < skill.spec.step_limit)
+        running &= ~skill.terminated(obs, subgoals, steps, np.zeros(len(envs)))
     return obs, skill.reached(obs, subgoals), steps
 
 
