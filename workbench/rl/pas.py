@@ -76,7 +76,8 @@ class MacroAgent(DDPGAgent):
 
 @dataclass
 class MacroBuffer:
-    """Macro transitions (s, g, a, R, gamma^k, s'), oldest overwritten when full."""
+    """Macro transitions (s, g, a, R, gamma^k, s'), oldest overwritten when full; a sampled
+    batch is one too."""
 
     obs: np.ndarray
     goal: np.ndarray
@@ -106,7 +107,7 @@ class MacroBuffer:
 
     def sample(self, n: int, rng: np.random.Generator):
         rows = rng.integers(0, self.size, n)
-        return MacroBatch(*(getattr(self, key)[rows] for key in MACRO_FIELDS))
+        return MacroBuffer(*(getattr(self, key)[rows] for key in MACRO_FIELDS), size=n)
 
     def state_dict(self) -> dict[str, object]:
         n = self.size
@@ -123,17 +124,7 @@ class MacroBuffer:
 MACRO_FIELDS = ("obs", "goal", "action", "reward", "discount", "next_obs")
 
 
-@dataclass
-class MacroBatch:
-    obs: np.ndarray
-    goal: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    discount: np.ndarray
-    next_obs: np.ndarray
-
-
-def macro_update(agent: MacroAgent, batch: MacroBatch) -> dict[str, float]:
+def macro_update(agent: MacroAgent, batch: MacroBuffer) -> dict[str, float]:
     """One DDPG step on macro transitions: target R + gamma^k Q'(s', mu'(s')), clipped."""
     inputs = agent.inputs(batch.obs, batch.goal)
     next_inputs = agent.inputs(batch.next_obs, batch.goal)
