@@ -60,6 +60,21 @@ def bootstrap_interval(
     return float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail))
 
 
+def mean_band(curves: pd.DataFrame) -> pd.DataFrame:
+    """Per epoch of one method's curves: the mean success over seeds and its 95 % bootstrap
+    interval (columns epoch, mean, low, high)."""
+    table = curves.pivot(index="epoch", columns="seed", values="success")
+    bands = np.array([bootstrap_interval(row) for row in table.to_numpy()]).reshape(-1, 2)
+    return pd.DataFrame(
+        {
+            "epoch": table.index.to_numpy(),
+            "mean": table.mean(axis=1).to_numpy(),
+            "low": bands[:, 0],
+            "high": bands[:, 1],
+        }
+    )
+
+
 def per_seed_summary(curves: pd.DataFrame) -> pd.DataFrame:
     """Per run: final success, epochs to each threshold (NaN when never reached), and the area
     under the curve (mean success over epochs)."""

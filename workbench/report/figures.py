@@ -10,10 +10,9 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display
 
 import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
 
-from workbench.report.curves import bootstrap_interval
+from workbench.report.curves import mean_band
 
 
 def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
@@ -26,11 +25,14 @@ def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         for method, group in curves[curves["task"] == task].groupby("method"):
-            table = group.pivot(index="epoch", columns="seed", values="success") * 100
-            bands = np.array([bootstrap_interval(row) for row in table.to_numpy()])
-            axis.plot(table.index, table.mean(axis=1), color=colours[method])
+            band = mean_band(group)
+            axis.plot(band["epoch"], 100 * band["mean"], color=colours[method])
             axis.fill_between(
-                table.index, bands[:, 0], bands[:, 1], alpha=0.2, color=colours[method]
+                band["epoch"],
+                100 * band["low"],
+                100 * band["high"],
+                alpha=0.2,
+                color=colours[method],
             )
         axis.set_title(task.removeprefix("workbench/"))
         axis.set_xlabel("epoch")
