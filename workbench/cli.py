@@ -143,6 +143,24 @@ def report_command(
     console.print(f"written to {written['report'].parent}")
 
 
+@app.command("dashboard")
+def dashboard_command(
+    ctx: typer.Context,
+    host: str = typer.Option(
+        "127.0.0.1",
+        "--host",
+        help="address to listen on; anything but 127.0.0.1 lets other machines connect "
+        "(prefer an SSH tunnel, see docs/dashboard.md)",
+    ),
+    port: int = typer.Option(8080, "--port", min=0, max=65535, help="port (the next free one)"),
+) -> None:
+    """Browse the home's task runs in the browser: 3D rollout replay, search trees, success
+    curves (viser)."""
+    from dashboard.app import serve
+
+    serve(ctx.obj, host, port)
+
+
 SKILLS_PROFILE_HELP = "profile whose 'skills' section to use (pipelines/NAME.yaml) or YAML path"
 
 

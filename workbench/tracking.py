@@ -172,6 +172,21 @@ class Tracker:
     def metric_history(self, run_id: str, key: str) -> list[tuple[int, float]]:
         return [(m.step, m.value) for m in self.client.get_metric_history(run_id, key)]
 
+    def experiment_names(self) -> list[str]:
+        """Names of the store's active experiments, sorted."""
+        return sorted(e.name for e in self.client.search_experiments())
+
+    def artifact_uri(self, run_id: str) -> str:
+        return self.client.get_run(run_id).info.artifact_uri
+
+    def list_artifacts(self, run_id: str, path: str) -> list[str]:
+        """Paths (relative to the run's artifact root) of the files directly under ``path``."""
+        return [f.path for f in self.client.list_artifacts(run_id, path) if not f.is_dir]
+
+    def download_artifact(self, run_id: str, path: str, destination: Path) -> Path:
+        destination.mkdir(parents=True, exist_ok=True)
+        return Path(self.client.download_artifacts(run_id, path, str(destination)))
+
 
 def _pid_alive(pid: int) -> bool:
     if pid <= 0:

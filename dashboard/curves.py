@@ -1,0 +1,58 @@
+"""Success curves of one task as a uPlot chart: per method, the mean over seeds and its
+bootstrap band (``report.curves.mean_band``, as in the report's figure, with its colours)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import viser
+import viser.uplot
+
+from workbench.report.curves import mean_band
+
+# matplotlib's default cycle, over the experiment's sorted methods, as the report's figure
+COLORS = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+)  # fmt: skip
+
+
+def _rgba(color: str, alpha: float) -> str:
+    r, g, b = (int(color[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r}, {g}, {b}, {alpha})"
+
+
+def success_chart(
+    gui: viser.GuiApi, curves: pd.DataFrame, task: str
+) -> viser.GuiUplotHandle | viser.GuiMarkdownHandle:
+    """The chart of ``task``'s curves (success in %, against epoch); a note when it has none."""
+    methods = sorted(curves["method"].unique())
+    of_task = curves[curves["task"] == task]
+    if of_task.empty:
+        return gui.add_markdown(f"no finished runs of {task}")
+    epochs = np.sort(of_task["epoch"].unique()).astype(float)
+    data: list[np.ndarray] = [epochs]
+    series: list[viser.uplot.Series] = [{"label": "epoch"}]
+    bands: list[viser.uplot.Band] = []
+    for method, group in of_task.groupby("method"):
+        color = COLORS[methods.index(method) % len(COLORS)]
+        band = mean_band(group).set_index("epoch").reindex(epochs)
+        seeds = group["seed"].nunique()
+        first = len(data)
+        for column in ("mean", "low", "high"):
+            data.append(100 * band[column].to_numpy(dtype=float))
+        series += [
+            {"label": f"{method} ({seeds} seed{'s' if seeds > 1 else ''})", "stroke": color,
+             "width": 2},
+            {"label": f"{method} low", "stroke": _rgba(color, 0.3), "width": 1},
+            {"label": f"{method} high", "stroke": _rgba(color, 0.3), "width": 1},
+        ]  # fmt: skip
+        bands.append({"series": (first + 2, first + 1), "fill": _rgba(color, 0.15)})
+    return gui.add_uplot(
+        data=tuple(data),
+        series=tuple(series),
+        bands=tuple(bands),
+        title=f"test success (%): {task.removeprefix('workbench/')}",
+        scales={"x": {"time": False}, "y": {"range": (0, 100)}},
+        aspect=1.4,
+    )
