@@ -186,7 +186,11 @@ class Dashboard:
             & (rows["method"] == self.method.value)
             & (rows["seed"].astype(str) == self.seed.value)
         ]
-        return self.catalog.run(str(chosen["run_id"].iloc[0])) if len(chosen) else None
+        if not len(chosen):
+            raise WorkbenchInputError(
+                f"no task run of {self.task.value}, {self.method.value}, seed {self.seed.value}"
+            )
+        return self.catalog.run(str(chosen["run_id"].iloc[0]))
 
     def _show_curves(self) -> None:
         if self._chart is not None:

@@ -75,9 +75,12 @@ class SceneReplay:
             scene.add_frame(f"{root}/bodies/{_node_name(model, body)}", show_axes=False)
             for body in range(model.nbody)
         ]
-        for geom in visible_geoms(model):
-            parent = self.bodies[model.geom_bodyid[geom]].name
-            _add_geom(scene, model, geom, f"{parent}/geom{geom}")
+        self.geoms = {
+            geom: _add_geom(
+                scene, model, geom, f"{self.bodies[model.geom_bodyid[geom]].name}/g{geom}"
+            )
+            for geom in visible_geoms(model)
+        }
         self.goal = scene.add_icosphere(
             f"{root}/goal", radius=GOAL_RADIUS, color=GOAL_COLOR, opacity=0.6
         )
@@ -94,7 +97,9 @@ class SceneReplay:
         self.goal.position = goal
 
 
-def _add_geom(scene: viser.SceneApi, model: mujoco.MjModel, geom: int, name: str) -> None:
+def _add_geom(
+    scene: viser.SceneApi, model: mujoco.MjModel, geom: int, name: str
+) -> viser.SceneNodeHandle:
     rgba = geom_rgba(model, geom)
     style = {
         "color": tuple(int(c) for c in np.round(255 * rgba[:3])),
@@ -105,20 +110,20 @@ def _add_geom(scene: viser.SceneApi, model: mujoco.MjModel, geom: int, name: str
     size = model.geom_size[geom]
     kind = mujoco.mjtGeom(model.geom_type[geom])
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
-        scene.add_box(name, dimensions=2 * size, **style)
-    elif kind == mujoco.mjtGeom.mjGEOM_PLANE:
+        return scene.add_box(name, dimensions=2 * size, **style)
+    if kind == mujoco.mjtGeom.mjGEOM_PLANE:
         # size 0 means infinite in MuJoCo; a finite floor of a few metres reads the same.
         extent = [2 * s if s > 0 else 4.0 for s in size[:2]]
-        scene.add_box(name, dimensions=(*extent, 1e-3), **style)
-    elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-        scene.add_icosphere(name, radius=float(size[0]), **style)
-    elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-        scene.add_icosphere(name, radius=1.0, scale=tuple(size), **style)
-    elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        scene.add_cylinder(name, radius=float(size[0]), height=2 * float(size[1]), **style)
-    elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return scene.add_box(name, dimensions=(*extent, 1e-3), **style)
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return scene.add_icosphere(name, radius=float(size[0]), **style)
+    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        return scene.add_icosphere(name, radius=1.0, scale=tuple(size), **style)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return scene.add_cylinder(name, radius=float(size[0]), height=2 * float(size[1]), **style)
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
         radius, half = float(size[0]), float(size[1])
-        scene.add_cylinder(name, radius=radius, height=2 * half, **style)
+        handle = scene.add_cylinder(name, radius=radius, height=2 * half, **style)
         for end, z in (("top", half), ("bottom", -half)):
             # the caps are the cylinder's children, so they sit at +-half along its axis
             scene.add_icosphere(
@@ -128,13 +133,15 @@ def _add_geom(scene: viser.SceneApi, model: mujoco.MjModel, geom: int, name: str
                 opacity=style["opacity"],
                 position=(0.0, 0.0, z),
             )
-    elif kind == mujoco.mjtGeom.mjGEOM_MESH:
+        return handle
+    if kind == mujoco.mjtGeom.mjGEOM_MESH:
         mesh = model.geom_dataid[geom]
         first, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
         face, faces = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
-        scene.add_mesh_simple(
+        return scene.add_mesh_simple(
             name,
             vertices=model.mesh_vert[first : first + count],
             faces=model.mesh_face[face : face + faces],
             **style,
         )
+    raise WorkbenchInputError(f"geom {geom}: type {kind.name} is not drawn by the dashboard")

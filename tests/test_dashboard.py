@@ -1,0 +1,262 @@
+"""The dashboard on a real recorded HERLASE run (the smoke profile, HERLASE only): the replayed
+scene, the search-tree view, the outcome of the executed skill, what the browser may name, and
+the whole app in headless Chromium."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+import viser
+from rich.console import Console
+
+from dashboard.app import Dashboard
+from dashboard.outcome import GRIP_SITE, OBJECT_SITE, executed_outcome
+from dashboard.records import Rollout, RunCatalog, resolve_in_home
+from dashboard.scene import SceneReplay, site_position, task_model, visible_geoms
+from dashboard.tree_view import TreeDrawing, describe_node, tree_view
+from tests.dashboard_browser import CHROMIUM, headless_page
+from workbench.config import load_config
+from workbench.envs.robot import ObservationLayout
+from workbench.errors import WorkbenchInputError
+from workbench.home import Home
+from workbench.pipeline import run_pipeline
+from workbench.pipeline.profile import PipelineConfig, build_stages
+
+TASK = "workbench/PickAndMove-v0"
+
+
+@pytest.fixture(scope="session")
+def recorded(tmp_path_factory) -> tuple[Home, str]:
+    """A home holding the smoke profile's HERLASE run (its skill library included): (home,
+    the run id holding its rollouts)."""
+    home = Home.resolve(tmp_path_factory.mktemp("dashboard") / "home")
+    config = load_config(PipelineConfig, "smoke", ["methods=[herlase]"])
+    result = run_pipeline(
+        build_stages(config),
+        home=home,
+        experiment=config.experiment,
+        config=config.model_dump(mode="json"),
+        jobs=2,
+        console=Console(quiet=True),
+    )
+    assert result.ok
+    catalog = RunCatalog(home)
+    runs = catalog.curves(config.experiment)
+    (run_id,) = runs.loc[runs["method"] == "herlase-K1", "run_id"].unique()
+    return home, run_id
+
+
+@pytest.fixture(scope="session")
+def train_rollout(recorded) -> Rollout:
+    """The last epoch's training episode: it holds the search trees."""
+    home, run_id = recorded
+    catalog = RunCatalog(home)
+    catalog.curves("smoke")
+    name = [n for n in catalog.rollouts(run_id) if n.endswith("_train.npz")][-1]
+    return catalog.load(run_id, name)
+
+
+@pytest.fixture
+def server():
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield server
+    server.stop()
+
+
+def _planned_tree(rollout: Rollout) -> int:
+    """The largest tree whose search chose a path."""
+    chosen = [i for i, (_, tree) in enumerate(rollout.trees) if len(tree.path)]
+    assert chosen, "the recorded episode planned no path"
+    return max(chosen, key=lambda i: len(rollout.trees[i][1]))
+
+
+def test_scene_has_one_node_per_body_and_the_goal_at_the_recorded_poses(server, train_rollout):
+    model = task_model(TASK)
+    replay = SceneReplay(server.scene, model)
+    poses = train_rollout.poses
+    assert poses.shape == (train_rollout.steps + 1, model.nbody, 7)
+    assert len(replay.bodies) == model.nbody
+    for step in (0, train_rollout.steps):
+        replay.show(poses[step], train_rollout.goal)
+        # viser skips a change within np.allclose of the pose it holds (rtol 1e-5)
+        positions, wxyzs = [b.position for b in replay.bodies], [b.wxyz for b in replay.bodies]
+        np.testing.assert_allclose(positions, poses[step, :, :3], rtol=2e-5, atol=1e-7)
+        np.testing.assert_allclose(wxyzs, poses[step, :, 3:], rtol=2e-5, atol=1e-7)
+        np.testing.assert_allclose(replay.goal.position, train_rollout.goal)
+    moved = np.abs(poses[0, :, :3] - poses[-1, :, :3]).max(axis=1) > 1e-3
+    assert moved.any(), "the episode moved some body"
+
+    # the real geometry: every visible geom under its body, the arm's meshes as meshes
+    assert set(replay.geoms) == set(visible_geoms(model))
+    for geom, handle in replay.geoms.items():
+        assert handle.name.startswith(replay.bodies[model.geom_bodyid[geom]].name + "/")
+    meshes = [g for g in replay.geoms if model.geom_type[g] == 7]
+    assert len(meshes) > 10
+    assert all(isinstance(replay.geoms[g], viser.MeshHandle) for g in meshes)
+    for name in ("object0", "table0", "robot0:gripper_link"):
+        assert any(model.geom_bodyid[g] == model.body(name).id for g in replay.geoms), name
+
+    with pytest.raises(WorkbenchInputError, match="poses of 3 bodies"):
+        replay.show(poses[0, :3], train_rollout.goal)
+
+
+def test_tree_view_has_a_point_per_node_a_segment_per_edge_and_marks_the_path(
+    server, train_rollout
+):
+    step, tree = train_rollout.trees[_planned_tree(train_rollout)]
+    view = tree_view(tree)
+    count = len(tree)
+    assert view.gripper.shape == view.object.shape == (count, 3)
+    np.testing.assert_allclose(view.gripper, tree.state[:, ObservationLayout.GRIP_POS])
+    np.testing.assert_allclose(view.object, tree.state[:, ObservationLayout.OBJECT_POS])
+    segments = view.segments(view.gripper)
+    assert segments.shape == (count - 1, 2, 3)
+    for (parent, child), segment in zip(tree.edges(), segments, strict=True):
+        np.testing.assert_allclose(segment, view.gripper[[parent, child]])
+    assert set(np.flatnonzero(view.on_path)) == {0, *tree.path.tolist()}
+    assert len(view.path_segments(view.object)) == len(tree.path)
+    # u sets the size; pruned nodes are drawn fainter
+    order = np.argsort(tree.success_prob[1:]) + 1
+    assert np.all(np.diff(view.node_sizes[order]) >= 0)
+    pruned = np.flatnonzero(tree.pruned)
+    assert np.all(view.node_opacities[pruned] < view.node_opacities[0])
+
+    # the root is the real state: the grip site of the recorded pose at the planning step
+    model = task_model(TASK)
+    np.testing.assert_allclose(
+        view.gripper[0], site_position(model, train_rollout.poses[step], GRIP_SITE), atol=1e-4
+    )
+
+    clicked = []
+    drawing = TreeDrawing(server.scene, "/tree", view, on_click=clicked.append)
+    for layer in ("gripper", "object"):
+        assert drawing.nodes[layer].batched_positions.shape == (count, 3)
+        assert drawing.edges[layer].points.shape == (count - 1, 2, 3)
+    leaf = int(tree.path[-1])
+    text = describe_node(tree, leaf)
+    assert tree.skill_names[tree.skill[leaf]] in text and "on the chosen path" in text
+    assert f"{tree.success_prob[leaf]:.3f}" in text and f"{tree.q[leaf]:.3f}" in text
+
+
+def test_outcome_compares_the_prediction_with_where_the_skill_stopped(train_rollout):
+    model = task_model(TASK)
+    index = _planned_tree(train_rollout)
+    start, tree = train_rollout.trees[index]
+    outcome = executed_outcome(train_rollout, index, model)
+    skill, _, predicted = tree.first_step
+    assert outcome.skill == skill and outcome.start == start and outcome.end > start
+    assert set(train_rollout.labels[start : outcome.end]) == {skill}
+    stopped = train_rollout.poses[outcome.end]
+    np.testing.assert_allclose(outcome.actual_object, site_position(model, stopped, OBJECT_SITE))
+    np.testing.assert_allclose(outcome.predicted_gripper, predicted[:3])
+    expected = np.linalg.norm(predicted[3:6] - outcome.actual_object)
+    assert outcome.object_error == pytest.approx(expected)
+
+
+def test_paths_and_runs_the_browser_names_are_checked(recorded, tmp_path):
+    home, run_id = recorded
+    for outside in ("../elsewhere", "/etc/passwd", "stages/../../x"):
+        with pytest.raises(WorkbenchInputError, match="outside the home"):
+            resolve_in_home(home, outside)
+    (home.root / "escape").symlink_to(tmp_path)
+    with pytest.raises(WorkbenchInputError, match="outside the home"):
+        resolve_in_home(home, "escape/file.npz")
+    assert resolve_in_home(home, "stages/x").is_relative_to(home.root)
+
+    catalog = RunCatalog(home)
+    catalog.curves("smoke")
+    with pytest.raises(WorkbenchInputError, match="unknown run id"):
+        catalog.rollouts("0123456789abcdef")
+    for name in ("../../../../etc/passwd", "/etc/passwd", "epoch9999_train.npz"):
+        with pytest.raises(WorkbenchInputError, match="has no rollout"):
+            catalog.rollout_path(run_id, name)
+    with pytest.raises(WorkbenchInputError, match="unknown experiment"):
+        catalog.curves("../smoke")
+    path = catalog.rollout_path(run_id, catalog.rollouts(run_id)[0])
+    assert path.is_file() and path.is_relative_to(home.root)
+
+
+def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
+    home, run_id = recorded
+    dashboard = Dashboard(home, port=0)
+    try:
+        assert dashboard.experiment.options == ("smoke",)
+        assert dashboard.task.value == TASK and dashboard.method.value == "herlase-K1"
+        assert dashboard.epoch.options == ("1", "2")
+        dashboard.epoch.value = "2"
+        loaded = dashboard.loaded
+        assert loaded.run.run_id == run_id and loaded.name == "epoch0001_train.npz"
+        assert len(loaded.trees) == len(loaded.rollout.trees) > 0
+        assert dashboard.step.max == loaded.rollout.steps
+
+        index = _planned_tree(loaded.rollout)
+        planned = loaded.rollout.trees[index][0]
+        dashboard.step.value = 0
+        dashboard._jump_plan(1)
+        assert dashboard.step.value == min(s for s, _ in loaded.rollout.trees if s > 0)
+        dashboard.step.value = planned
+        assert [t.root.visible for t in loaded.trees] == [
+            i == index for i in range(len(loaded.trees))
+        ]
+        assert f"plan at step {planned}" in dashboard.tree_info.content
+        assert f"executed: {loaded.outcomes[index].skill}" in dashboard.outcome_info.content
+        assert f"acting: **{loaded.rollout.labels[planned]}**" in dashboard.step_info.content
+        dashboard._clicked(index, int(loaded.rollout.trees[index][1].path[0]))
+        assert "on the chosen path" in dashboard.node_info.content
+
+        with pytest.raises(WorkbenchInputError, match="unknown run id"):
+            dashboard.open("not-a-run", "epoch0000_train.npz")
+        with pytest.raises(WorkbenchInputError, match="has no rollout"):
+            dashboard.open(run_id, "../../mlflow.db")
+        dashboard.seed.value = "7"  # a value the GUI never offered, as a crafted message
+        assert dashboard.status.content.startswith("**refused:** no task run")
+        assert dashboard.loaded is loaded
+    finally:
+        dashboard.stop()
+
+
+def _wait_for(condition: Callable[[], object], what: str, timeout: float = 90) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"gave up waiting for {what}")
+        time.sleep(0.2)
+
+
+def test_dashboard_in_headless_chromium(recorded, tmp_path):
+    if not CHROMIUM.is_file():
+        if os.environ.get("CI"):
+            pytest.fail(f"{CHROMIUM} is missing (apt-get install chromium)")
+        pytest.skip(f"{CHROMIUM} is missing")
+    home, run_id = recorded
+    dashboard = Dashboard(home, port=0)
+    try:
+        dashboard.epoch.value = "2"
+        loaded = dashboard.loaded
+        index = _planned_tree(loaded.rollout)
+        dashboard.step.value = loaded.rollout.trees[index][0]
+        with headless_page(dashboard.url, tmp_path / "chromium") as page:
+            _wait_for(dashboard.server.get_clients, "the browser to connect")
+            (client,) = dashboard.server.get_clients().values()
+            # the browser renders the scene it was sent (viser's render request)
+            render = client.get_render(240, 320, timeout=60)
+            assert render.shape == (240, 320, 3) and render.std() > 10
+
+            def text() -> str:
+                reply = page.call("Runtime.evaluate", expression="document.body.innerText")
+                return reply["result"]["value"]
+
+            _wait_for(lambda: "plan at step" in text(), "the GUI")
+            shown = text()
+            assert run_id in shown and dashboard.step_info.content.split("**")[1] in shown
+            shot = page.screenshot(tmp_path / "dashboard.png")
+        assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 50_000
+        assert len(loaded.replay.bodies) == loaded.model.nbody
+        assert loaded.trees[index].root.visible
+        assert [t.root.visible for t in loaded.trees].count(True) == 1
+    finally:
+        dashboard.stop()
