@@ -17,6 +17,7 @@ from rich.table import Table
 from workbench.bench.commands import bench_app
 from workbench.errors import WorkbenchInputError
 from workbench.home import HOME_ENV, Home
+from workbench.study.cli import study_app, worker_command
 
 if TYPE_CHECKING:
     from workbench.pipeline.stage import Stage
@@ -36,6 +37,8 @@ skills_app = typer.Typer(
     "successor and success models, report the models' held-out scores."
 )
 app.add_typer(skills_app, name="skills")
+app.add_typer(study_app, name="study")
+app.command("worker")(worker_command)
 
 OVERRIDES_HELP = "dotted overrides, e.g. train.epochs=5 train.ddpg.actor_lr=1e-3 seeds=[0,1]"
 
@@ -232,11 +235,12 @@ def _report_tables(report: dict[str, Any]) -> list[Table]:
     keys = sorted({key for row in skills.values() for key in row})
     table = Table("metric", *skills, title="skill library (held-out records)")
     for key in keys:
-        table.add_row(key, *(_cell(row.get(key)) for row in skills.values()))
+        table.add_row(key, *(cell_text(row.get(key)) for row in skills.values()))
     return [table]
 
 
-def _cell(value: Any) -> str:
+def cell_text(value: Any) -> str:
+    """A table cell: floats to three decimals, None empty."""
     return f"{value:.3f}" if isinstance(value, float) else ("" if value is None else str(value))
 
 

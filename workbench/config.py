@@ -3,11 +3,11 @@
 The config models themselves live beside the code they configure (``rl/config.py``, ...);
 ``pipeline/profile.py`` composes them into the pipeline config.
 
-A profile is a YAML file (``pipelines/*.yaml``). The command line may override any key with
-``a.b.c=value``; the value is parsed as YAML, so ``epochs=5``, ``lr=1e-3``, ``seeds=[0,1]`` and
-``layer_norm=true`` have the types one expects. The merged document is validated by a pydantic
-model whose every field forbids unknown keys; the first problem becomes a one-line
-:class:`~workbench.errors.WorkbenchInputError`.
+A profile is a YAML file (``pipelines/*.yaml``; study definitions, ``studies/*.yaml``, alike).
+The command line may override any key with ``a.b.c=value``; the value is parsed as YAML, so
+``epochs=5``, ``lr=1e-3``, ``seeds=[0,1]`` and ``layer_norm=true`` have the types one expects.
+The merged document is validated by a pydantic model whose every field forbids unknown keys;
+the first problem becomes a one-line :class:`~workbench.errors.WorkbenchInputError`.
 """
 
 from __future__ import annotations
@@ -35,30 +35,35 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
 
 
-def profiles_dir() -> Path:
-    """``pipelines/`` of a source checkout, else the copy packaged inside the wheel."""
-    checkout = Path(__file__).resolve().parent.parent / "pipelines"
+def definitions_dir(folder: str) -> Path:
+    """``folder`` (``pipelines`` or ``studies``) of a source checkout, else the copy packaged
+    inside the wheel."""
+    checkout = Path(__file__).resolve().parent.parent / folder
     if checkout.is_dir():
         return checkout
-    return Path(str(resources.files("workbench") / "profiles"))
+    return Path(str(resources.files("workbench") / PACKAGED_NAMES[folder]))
 
 
-def available_profiles() -> list[str]:
-    return sorted(p.stem for p in profiles_dir().glob("*.yaml"))
+# Where the wheel carries each folder of YAML definitions (pyproject's force-include).
+PACKAGED_NAMES = {"pipelines": "profiles", "studies": "studies"}
 
 
-def find_profile(name: str) -> Path:
-    """A profile by name (``paper``) or by path (``my/profile.yaml``)."""
+def available_definitions(folder: str = "pipelines") -> list[str]:
+    return sorted(p.stem for p in definitions_dir(folder).glob("*.yaml"))
+
+
+def find_definition(name: str, folder: str = "pipelines", kind: str = "profile") -> Path:
+    """A definition by name (``paper``) or by path (``my/profile.yaml``)."""
     as_path = Path(name)
     if as_path.suffix in (".yaml", ".yml") or len(as_path.parts) > 1:
         if not as_path.is_file():
-            raise WorkbenchInputError(f"profile file '{name}' does not exist")
+            raise WorkbenchInputError(f"{kind} file '{name}' does not exist")
         return as_path
-    candidate = profiles_dir() / f"{name}.yaml"
+    candidate = definitions_dir(folder) / f"{name}.yaml"
     if not candidate.is_file():
-        allowed = ", ".join(available_profiles()) or "none installed"
+        allowed = ", ".join(available_definitions(folder)) or "none installed"
         raise WorkbenchInputError(
-            f"unknown profile '{name}'; available: {allowed} (or a path to a YAML file)"
+            f"unknown {kind} '{name}'; available: {allowed} (or a path to a YAML file)"
         )
     return candidate
 
@@ -95,16 +100,22 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 def apply_overrides(document: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
     """A copy of ``document`` with each ``key.path=value`` set; unknown keys are left for
     validation to report, so the error can list the allowed ones."""
+    return with_values(document, (parse_override(text) for text in overrides))
+
+
+def with_values(
+    document: Mapping[str, Any], values: Iterable[tuple[list[str], Any]]
+) -> dict[str, Any]:
+    """A copy of ``document`` with each (key path, value) set, creating sections on the way."""
     merged: dict[str, Any] = json.loads(json.dumps(document))
-    for text in overrides:
-        parts, value = parse_override(text)
+    for parts, value in values:
         node = merged
         for depth, part in enumerate(parts[:-1]):
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
                 prefix = ".".join(parts[: depth + 1])
                 raise WorkbenchInputError(
-                    f"override '{text}': '{prefix}' is a value ({child!r}), not a section"
+                    f"'{'.'.join(parts)}': '{prefix}' is a value ({child!r}), not a section"
                 )
             node = child
         node[parts[-1]] = value
@@ -119,9 +130,15 @@ def validate(model: type[ModelT], document: Mapping[str, Any]) -> ModelT:
         raise WorkbenchInputError(describe_validation_error(model, error)) from None
 
 
-def load_config(model: type[ModelT], profile: str, overrides: Iterable[str] = ()) -> ModelT:
-    """Profile + overrides -> validated config."""
-    document = read_yaml(find_profile(profile))
+def load_config(
+    model: type[ModelT],
+    profile: str,
+    overrides: Iterable[str] = (),
+    folder: str = "pipelines",
+    kind: str = "profile",
+) -> ModelT:
+    """Profile (or study definition) + overrides -> validated config."""
+    document = read_yaml(find_definition(profile, folder, kind))
     return validate(model, apply_overrides(document, overrides))
 
 

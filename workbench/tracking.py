@@ -152,7 +152,7 @@ class Tracker:
         )
         for run in runs:
             tags = run.data.tags
-            if tags.get(HOST_TAG) == host and not _pid_alive(int(tags.get(PID_TAG, "0"))):
+            if tags.get(HOST_TAG) == host and not pid_alive(int(tags.get(PID_TAG, "0"))):
                 self.client.set_terminated(run.info.run_id, status="KILLED")
                 closed.append(run.info.run_id)
         return closed
@@ -188,7 +188,8 @@ class Tracker:
         return Path(self.client.download_artifacts(run_id, path, str(destination)))
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host."""
     if pid <= 0:
         return False
     try:

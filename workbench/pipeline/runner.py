@@ -6,7 +6,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import queue
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from graphlib import CycleError, TopologicalSorter
@@ -30,11 +30,16 @@ from workbench.tracking import KIND_TAG, PIPELINE_KIND, Tracker
 
 COMPLETED = ("finished", "reused")
 
+ProgressWatcher = Callable[[str, Mapping[str, Any]], bool]
+"""Sees every progress event (stage name, fields) of the running stages; returning False
+stops the pipeline: running stages stop at their next logged step, queued ones are skipped."""
+
 
 @dataclass
 class PipelineResult:
     run_id: str
     outcomes: dict[str, StageOutcome]
+    stopped: bool = False
 
     @property
     def ok(self) -> bool:
@@ -80,8 +85,14 @@ def run_pipeline(
     jobs: int = 1,
     console: Console | None = None,
     tags: Mapping[str, str] | None = None,
+    run_name: str | None = None,
+    parent_run_id: str | None = None,
+    watch: ProgressWatcher | None = None,
 ) -> PipelineResult:
-    """Run every stage of the graph that has not already finished under the same identity."""
+    """Run every stage of the graph that has not already finished under the same identity.
+
+    The pipeline's MLflow run is named ``run_name`` (default: the experiment) and nested under
+    ``parent_run_id`` when given (an Optuna trial under its study's run)."""
     if jobs < 1:
         raise WorkbenchInputError(f"--jobs must be at least 1, got {jobs}")
     ordered = stage_order(stages)
@@ -91,12 +102,15 @@ def run_pipeline(
     experiment_id = tracker.experiment(experiment)
     tracker.close_abandoned_runs(experiment_id)
     parent = tracker.start_run(
-        experiment_id, experiment, tags={KIND_TAG: PIPELINE_KIND, **(tags or {})}
+        experiment_id,
+        run_name or experiment,
+        tags={KIND_TAG: PIPELINE_KIND, **(tags or {})},
+        parent_run_id=parent_run_id,
     )
     tracker.log_params(parent, config)
     tracker.log_dict(parent, dict(config), "config.yaml")
 
-    scheduler = _Scheduler(ordered, identities, home, tracker, experiment_id, parent, jobs)
+    scheduler = _Scheduler(ordered, identities, home, tracker, experiment_id, parent, jobs, watch)
     try:
         with PipelineProgress([s.name for s in ordered], console) as progress:
             outcomes = scheduler.run(progress)
@@ -104,11 +118,13 @@ def run_pipeline(
         tracker.finish(parent, status="KILLED", error="interrupted")
         raise
     failed = [name for name, o in outcomes.items() if o.status not in COMPLETED]
-    if failed:
+    if scheduler.stopped:
+        tracker.finish(parent, status="KILLED", error="stopped by its watcher")
+    elif failed:
         tracker.finish(parent, status="FAILED", error=f"stages not completed: {', '.join(failed)}")
     else:
         tracker.finish(parent)
-    return PipelineResult(parent, outcomes)
+    return PipelineResult(parent, outcomes, scheduler.stopped)
 
 
 class _Scheduler:
@@ -124,6 +140,7 @@ class _Scheduler:
         experiment_id: str,
         parent_run_id: str,
         jobs: int,
+        watch: ProgressWatcher | None = None,
     ) -> None:
         self.ordered = ordered
         self.identities = identities
@@ -132,7 +149,9 @@ class _Scheduler:
         self.experiment_id = experiment_id
         self.parent_run_id = parent_run_id
         self.jobs = jobs
+        self.watch = watch
         self.outcomes: dict[str, StageOutcome] = {}
+        self.stopped = False
 
     def job(self, stage: Stage) -> StageJob:
         return StageJob(
@@ -149,13 +168,14 @@ class _Scheduler:
     def run(self, progress: PipelineProgress) -> dict[str, StageOutcome]:
         context = multiprocessing.get_context("spawn")
         events = context.Queue()
+        self.stop = context.Event()
         pending: dict[Future[StageOutcome], str] = {}
         waiting = list(self.ordered)
         with ProcessPoolExecutor(
             max_workers=self.jobs,
             mp_context=context,
             initializer=init_worker,
-            initargs=(events, 1, os.getpid()),
+            initargs=(events, 1, os.getpid(), self.stop),
         ) as pool:
             while waiting or pending:
                 waiting = self._dispatch(waiting, pool, pending, progress)
@@ -163,6 +183,8 @@ class _Scheduler:
                     continue
                 done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
                 self._drain(events, progress)
+                if self.stopped:
+                    waiting = self._skip_all(waiting, progress)
                 for future in done:
                     self._finish(pending.pop(future), future, progress)
             self._drain(events, progress)
@@ -197,6 +219,15 @@ class _Scheduler:
                 pending[pool.submit(execute_stage, self.job(stage))] = stage.name
         return still_waiting
 
+    def _skip_all(self, waiting: list[Stage], progress: PipelineProgress) -> list[Stage]:
+        for stage in waiting:
+            identity = self.identities[stage.name]
+            self.outcomes[stage.name] = StageOutcome(
+                stage.name, "skipped", identity, error="the pipeline was stopped"
+            )
+            progress.set_status(stage.name, "skipped", "the pipeline was stopped")
+        return []
+
     def _did_not_complete(self, name: str) -> bool:
         outcome = self.outcomes.get(name)
         return outcome is not None and outcome.status not in COMPLETED
@@ -214,6 +245,9 @@ class _Scheduler:
                 progress.set_status(name, "running", note)
             else:
                 progress.update(name, event)
+                if self.watch is not None and not self.stopped and not self.watch(name, event):
+                    self.stopped = True
+                    self.stop.set()
 
     def _finish(self, name: str, future: Future[StageOutcome], progress: PipelineProgress) -> None:
         try:
@@ -227,4 +261,5 @@ class _Scheduler:
             note = f"{outcome.seconds:.1f}s" + (" (resumed)" if outcome.resumed else "")
         else:
             note = outcome.error or ""
-        progress.set_status(name, outcome.status if outcome.status != "killed" else "failed", note)
+        shown = {"killed": "failed", "stopped": "skipped"}.get(outcome.status, outcome.status)
+        progress.set_status(name, shown, note)

@@ -21,11 +21,18 @@ from workbench.pipeline.artifacts import atomic_path
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue
+    from multiprocessing.synchronize import Event
 
     from workbench.tracking import Tracker
 
 StageFunction = Callable[["StageContext"], Mapping[str, float] | None]
 CHECKPOINT_FILE = "state.pt"
+
+
+class StageStopped(KeyboardInterrupt):
+    """The pipeline asked its running stages to stop (a pruned Optuna trial): raised at the
+    stage's next logged step, before that step is logged, so a resume repeats no step. A
+    KeyboardInterrupt, so that no ``except Exception`` in a stage swallows it."""
 
 
 @dataclass(frozen=True)
@@ -74,9 +81,13 @@ class StageContext:
     run_id: str
     tracker: Tracker
     events: Queue[dict[str, Any]] | None = None
+    stop: Event | None = None
 
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
-        """Log one step's metrics (one batched request) and show them in the live progress."""
+        """Log one step's metrics (one batched request) and show them in the live progress;
+        raises :class:`StageStopped` instead when the pipeline asked its stages to stop."""
+        if self.stop is not None and self.stop.is_set():
+            raise StageStopped(self.name)
         self.tracker.log_metrics(self.run_id, metrics, step)
         self.progress(step=step, **{k: float(v) for k, v in metrics.items()})
 

@@ -13,30 +13,35 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from workbench.pipeline.artifacts import StageFolder
-from workbench.pipeline.stage import Stage, StageContext
+from workbench.pipeline.stage import Stage, StageContext, StageStopped
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue
+    from multiprocessing.synchronize import Event
 
 _events: Queue[dict[str, Any]] | None = None
+_stop: Event | None = None
 
 
 def init_worker(
-    events: Queue[dict[str, Any]] | None, torch_threads: int, pipeline_pid: int
+    events: Queue[dict[str, Any]] | None,
+    torch_threads: int,
+    pipeline_pid: int,
+    stop: Event | None = None,
 ) -> None:
     """Pool initializer. One intra-op thread per worker: small networks run several times
     faster that way, and parallel stages do not oversubscribe the cores. The worker dies with
-    the pipeline process."""
-    global _events
-    _events = events
-    _die_with(pipeline_pid)
+    the pipeline process; ``stop``, once set, stops its stage at the next logged step."""
+    global _events, _stop
+    _events, _stop = events, stop
+    die_with(pipeline_pid)
     import torch
 
     torch.set_num_threads(torch_threads)
 
 
-def _die_with(pipeline_pid: int) -> None:
+def die_with(pipeline_pid: int) -> None:
     """A worker whose pipeline was killed (SIGKILL leaves it no time to stop its pool) would
     go on training as an orphan, holding its stage's lock; on Linux the kernel kills it
     instead (PR_SET_PDEATHSIG), elsewhere it goes on to the end of its stage."""
@@ -64,7 +69,7 @@ class StageJob:
 @dataclass
 class StageOutcome:
     name: str
-    status: str  # finished | reused | failed | killed
+    status: str  # finished | reused | failed | killed | stopped
     identity: str
     run_id: str | None = None
     metrics: dict[str, float] = field(default_factory=dict)
@@ -140,12 +145,16 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
         run_id=run_id,
         tracker=tracker,
         events=_events,
+        stop=_stop,
     )
     has_checkpoint = any(folder.checkpoints.iterdir())
     _emit(name, "started", resumed=resumed and has_checkpoint)
     start = time.monotonic()
     try:
         metrics = dict(job.stage.run(context) or {})
+    except StageStopped:
+        tracker.finish(run_id, status="KILLED", error="stopped by its pipeline")
+        return StageOutcome(name, "stopped", job.identity, run_id, error="stopped")
     except KeyboardInterrupt:
         tracker.finish(run_id, status="KILLED", error="interrupted")
         return StageOutcome(name, "killed", job.identity, run_id, error="interrupted")

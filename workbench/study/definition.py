@@ -1,0 +1,176 @@
+"""A study definition (``studies/NAME.yaml``): what an Optuna study varies, what it maximises,
+and how it samples, prunes and budgets its trials.
+
+Each trial is one set of task runs (one per seed) of the definition's ``run``, with the sampled
+values set at their dotted keys (``lookahead.search.branching_factor``, ``skill_set``,
+``train.ddpg.actor_lr``, ...). Every key of the search space is checked against the task-run
+config, at both ends of its range and for every choice, before the study starts.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import optuna
+from pydantic import Field, model_validator
+
+from workbench.config import StrictModel, load_config, validate, with_values
+from workbench.errors import WorkbenchInputError
+from workbench.pipeline.profile import TaskRunConfig
+
+Value = bool | int | float | str
+
+
+class IntParam(StrictModel):
+    type: Literal["int"]
+    low: int
+    high: int
+    step: int = Field(1, ge=1)
+    log: bool = False
+
+    def bounds(self) -> list[Value]:
+        return [self.low, self.high]
+
+    def suggest(self, trial: optuna.Trial, name: str) -> Value:
+        return trial.suggest_int(name, self.low, self.high, step=self.step, log=self.log)
+
+
+class FloatParam(StrictModel):
+    type: Literal["float"]
+    low: float
+    high: float
+    log: bool = False
+
+    def bounds(self) -> list[Value]:
+        return [self.low, self.high]
+
+    def suggest(self, trial: optuna.Trial, name: str) -> Value:
+        return trial.suggest_float(name, self.low, self.high, log=self.log)
+
+
+class CategoricalParam(StrictModel):
+    type: Literal["categorical"]
+    choices: list[Value] = Field(min_length=1)
+
+    def bounds(self) -> list[Value]:
+        return list(self.choices)
+
+    def suggest(self, trial: optuna.Trial, name: str) -> Value:
+        return trial.suggest_categorical(name, self.choices)
+
+
+Param = Annotated[IntParam | FloatParam | CategoricalParam, Field(discriminator="type")]
+
+
+class ObjectiveConfig(StrictModel):
+    """What a trial scores: the mean over its seeds of the test-success curve's area (the mean
+    success over epochs, in [0, 1]), or of the success at one epoch."""
+
+    metric: Literal["auc", "success_at"] = "auc"
+    epoch: int | None = Field(None, ge=1, description="the epoch of 'success_at' (1-based)")
+
+    @model_validator(mode="after")
+    def _epoch_for_success_at(self) -> ObjectiveConfig:
+        if (self.metric == "success_at") != (self.epoch is not None):
+            raise ValueError("'epoch' is required by metric 'success_at' and only by it")
+        return self
+
+
+class SamplerConfig(StrictModel):
+    name: Literal["tpe", "random", "grid"] = "tpe"
+    seed: int = Field(0, ge=0, description="seed of the first worker; worker i uses seed + i")
+
+    def build(self, space: dict[str, Param], offset: int = 0) -> optuna.samplers.BaseSampler:
+        """The sampler of one worker: workers sharing a study sample with different seeds, so
+        that they do not propose the same parameters."""
+        seed = self.seed + offset
+        if self.name == "tpe":
+            return optuna.samplers.TPESampler(seed=seed)
+        if self.name == "random":
+            return optuna.samplers.RandomSampler(seed=seed)
+        return optuna.samplers.GridSampler(grid_of(space), seed=seed)
+
+
+class PrunerConfig(StrictModel):
+    """Pruning looks at a trial's mean test success after each epoch: below the median of
+    earlier trials' at that epoch (median), worse than the best trial's by a signed-rank test
+    (wilcoxon), or below a fixed level (threshold)."""
+
+    name: Literal["median", "wilcoxon", "threshold", "none"] = "median"
+    startup_trials: int = Field(3, ge=0, description="trials never pruned (median)")
+    warmup_epochs: int = Field(2, ge=0, description="epochs of each trial never pruned")
+    lower: float = Field(0.0, ge=0, le=1, description="success a trial must keep (threshold)")
+
+    def build(self) -> optuna.pruners.BasePruner:
+        if self.name == "median":
+            return optuna.pruners.MedianPruner(
+                n_startup_trials=self.startup_trials, n_warmup_steps=self.warmup_epochs
+            )
+        if self.name == "wilcoxon":
+            return optuna.pruners.WilcoxonPruner(n_startup_steps=self.warmup_epochs)
+        if self.name == "threshold":
+            return optuna.pruners.ThresholdPruner(
+                lower=self.lower, n_warmup_steps=self.warmup_epochs
+            )
+        return optuna.pruners.NopPruner()
+
+
+class StudyDefinition(StrictModel):
+    name: str = Field(min_length=1, description="the Optuna study's name in its storage")
+    description: str = ""
+    run: dict[str, Any] = Field(
+        description="the task run every trial starts from (a TaskRunConfig without a seed)"
+    )
+    seeds: list[Annotated[int, Field(ge=0)]] = Field([0], min_length=1)
+    library: str = Field(
+        "paper", description="profile whose skill library the skill-based methods use"
+    )
+    space: dict[str, Param] = Field(min_length=1, description="dotted key -> parameter")
+    objective: ObjectiveConfig = ObjectiveConfig()
+    sampler: SamplerConfig = SamplerConfig()
+    pruner: PrunerConfig = PrunerConfig()
+    n_trials: int = Field(20, ge=1, description="trials of the whole study (all workers)")
+
+    @model_validator(mode="after")
+    def _space_fits_the_run(self) -> StudyDefinition:
+        if "seed" in self.run:
+            raise ValueError("'run' sets no 'seed': the study's 'seeds' list them")
+        for key, param in self.space.items():
+            if isinstance(param, IntParam | FloatParam) and param.low > param.high:
+                raise ValueError(f"space '{key}': low {param.low} > high {param.high}")
+            if isinstance(param, FloatParam) and param.log and param.low <= 0:
+                raise ValueError(f"space '{key}': a log range needs low > 0, got {param.low}")
+            for value in param.bounds():
+                try:
+                    self.trial_run({key: value}, self.seeds[0])
+                except WorkbenchInputError as error:
+                    raise ValueError(f"space '{key}' = {value!r}: {error}") from None
+        return self
+
+    @property
+    def experiment(self) -> str:
+        """The MLflow experiment of the study's runs."""
+        return f"study-{self.name}"
+
+    def trial_run(self, params: dict[str, Value], seed: int) -> TaskRunConfig:
+        """The task run of one seed of a trial with these sampled values."""
+        values = [(key.split("."), value) for key, value in params.items()]
+        return validate(TaskRunConfig, with_values({**self.run, "seed": seed}, values))
+
+
+def grid_of(space: dict[str, Param]) -> dict[str, list[Value]]:
+    """Every value of every parameter, for the grid sampler (float ranges have no grid)."""
+    grid = {}
+    for key, param in space.items():
+        if isinstance(param, FloatParam):
+            raise WorkbenchInputError(f"the grid sampler needs no float range; '{key}' is one")
+        if isinstance(param, IntParam):
+            grid[key] = list(range(param.low, param.high + 1, param.step))
+        else:
+            grid[key] = list(param.choices)
+    return grid
+
+
+def load_study_definition(name: str, overrides: list[str] = ()) -> StudyDefinition:
+    """``studies/NAME.yaml`` (or a YAML path) with dotted overrides, validated."""
+    return load_config(StudyDefinition, name, overrides, folder="studies", kind="study")

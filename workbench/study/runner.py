@@ -1,0 +1,247 @@
+"""Running a study: create or join it in its storage, run trials until its budget is spent,
+and keep its MLflow run (the parent of every trial's run) and artifacts up to date.
+
+``workbench study run`` creates the study from its definition (or joins it, if the stored
+definition is the same) and runs trials in ``--jobs`` local processes; ``workbench worker``
+joins a study that exists, reading its definition from the storage, so a machine needs nothing
+but the storage URL and the study's name.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import socket
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages import RetryHeartbeatStaleTrialCallback
+from optuna.trial import TrialState
+from rich.console import Console
+
+from workbench.errors import WorkbenchInputError
+from workbench.home import Home
+from workbench.pipeline.worker import die_with
+from workbench.study.definition import StudyDefinition, grid_of
+from workbench.study.storage import HEARTBEAT_INTERVAL_S, MAX_RETRIES, describe, open_storage
+from workbench.study.trial import HOST_ATTR, PID_ATTR, TrialFailed, TrialRunner
+from workbench.tracking import KIND_TAG, Tracker, flatten, pid_alive
+
+DEFINITION_ATTR = "workbench.definition"
+STUDY_RUN_ATTR = "workbench.mlflow_run_id"
+STUDY_KIND = "study"
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+@dataclass(frozen=True)
+class StudyTarget:
+    """Everything a worker process needs to open the study itself."""
+
+    home: Home
+    storage_url: str | None
+    definition: StudyDefinition
+    sampler_offset: int = 0
+    heartbeat: int = HEARTBEAT_INTERVAL_S
+
+
+def create_study(home: Home, definition: StudyDefinition, storage_url: str | None) -> str:
+    """Create the study (or find it, if it holds the same definition); returns its MLflow
+    run id. A study of the same name from another definition is an input error."""
+    storage = open_storage(home, storage_url)
+    study = optuna.create_study(
+        study_name=definition.name,
+        storage=storage,
+        direction="maximize",
+        load_if_exists=True,
+    )
+    wanted = definition.model_dump(mode="json")
+    stored = study.user_attrs.get(DEFINITION_ATTR)
+    if stored is None:
+        study.set_user_attr(DEFINITION_ATTR, wanted)
+    elif stored != wanted:
+        key = next(k for k, v in flatten(wanted).items() if flatten(stored).get(k) != v)
+        raise WorkbenchInputError(
+            f"study '{definition.name}' in the {describe(storage)} was created from another "
+            f"definition (it differs at '{key}'); choose another name (name=...) or delete it"
+        )
+    return study_run_id(home, study, definition)
+
+
+def stored_definition(home: Home, storage_url: str | None, name: str) -> StudyDefinition:
+    """The definition a study was created from, read from its storage."""
+    storage = open_storage(home, storage_url)
+    names = [summary.study_name for summary in optuna.get_all_study_summaries(storage)]
+    if name not in names:
+        raise WorkbenchInputError(
+            f"no study '{name}' in the {describe(storage)}; existing: {', '.join(names) or 'none'}"
+        )
+    study = optuna.load_study(study_name=name, storage=storage)
+    if DEFINITION_ATTR not in study.user_attrs:
+        raise WorkbenchInputError(f"study '{name}' was not created by `workbench study run`")
+    return StudyDefinition.model_validate(study.user_attrs[DEFINITION_ATTR])
+
+
+def study_run_id(home: Home, study: optuna.Study, definition: StudyDefinition) -> str:
+    """The study's MLflow run, created on first use (the trials' runs nest under it)."""
+    tracker = Tracker(home.tracking_uri, home.artifact_root)
+    known = study.user_attrs.get(STUDY_RUN_ATTR)
+    if known and tracker.run_exists(known):
+        return known
+    experiment_id = tracker.experiment(definition.experiment)
+    run_id = tracker.start_run(
+        experiment_id, f"study {definition.name}", tags={KIND_TAG: STUDY_KIND}
+    )
+    tracker.log_params(run_id, definition.model_dump(mode="json"))
+    tracker.finish(run_id)
+    study.set_user_attr(STUDY_RUN_ATTR, run_id)
+    return run_id
+
+
+def load(target: StudyTarget) -> optuna.Study:
+    """The study, with this worker's sampler and the definition's pruner."""
+    definition = target.definition
+    return optuna.load_study(
+        study_name=definition.name,
+        storage=open_storage(target.home, target.storage_url, target.heartbeat),
+        sampler=definition.sampler.build(definition.space, target.sampler_offset),
+        pruner=definition.pruner.build(),
+    )
+
+
+def run_trials(target: StudyTarget, max_trials: int | None = None, quiet: bool = False) -> int:
+    """Run trials of the study until its budget is spent (or ``max_trials`` here); returns how
+    many this process ran."""
+    study = load(target)
+    retry_abandoned_trials(study)
+    runner = TrialRunner(
+        target.definition,
+        target.home,
+        study.user_attrs[STUDY_RUN_ATTR],
+        console=Console(stderr=True, quiet=quiet),
+    )
+    ran = 0
+    while has_work(study, target.definition) and (max_trials is None or ran < max_trials):
+        study.optimize(runner, n_trials=1, catch=(TrialFailed,))
+        ran += 1
+    return ran
+
+
+def has_work(study: optuna.Study, definition: StudyDefinition) -> bool:
+    """A retried trial waits, or fewer trials than the budget were started. A trial that
+    failed and was retried counts once, through its retry."""
+    trials = study.get_trials(deepcopy=False)
+    if any(t.state == TrialState.WAITING for t in trials):
+        return True
+    retried = {n for t in trials for n in RetryHeartbeatStaleTrialCallback.retry_history(t)}
+    started = [t for t in trials if t.number not in retried]
+    return len(started) < budget(definition)
+
+
+def budget(definition: StudyDefinition) -> int:
+    """``n_trials``, or the grid's size when that is smaller."""
+    if definition.sampler.name != "grid":
+        return definition.n_trials
+    size = math.prod(len(values) for values in grid_of(definition.space).values())
+    return min(definition.n_trials, size)
+
+
+def retry_abandoned_trials(study: optuna.Study) -> list[int]:
+    """Fail and retry the RUNNING trials whose worker is gone: by heartbeat on an RDB storage,
+    by process id on this host otherwise. Returns the failed trials' numbers."""
+    optuna.storages.fail_stale_trials(study)
+    host = socket.gethostname()
+    retry = RetryHeartbeatStaleTrialCallback(MAX_RETRIES)
+    failed = []
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        attrs = trial.user_attrs
+        if attrs.get(HOST_ATTR) != host or pid_alive(int(attrs.get(PID_ATTR, 0))):
+            continue
+        if study._storage.set_trial_state_values(trial._trial_id, state=TrialState.FAIL):
+            retry(study, study._storage.get_trial(trial._trial_id))
+            failed.append(trial.number)
+    return failed
+
+
+def run_study(target: StudyTarget, jobs: int, max_trials: int | None = None) -> int:
+    """``jobs`` processes running trials side by side (one: this process); returns the number
+    of trials run."""
+    if jobs == 1:
+        return run_trials(target, max_trials)
+    targets = [
+        StudyTarget(target.home, target.storage_url, target.definition, offset, target.heartbeat)
+        for offset in range(jobs)
+    ]
+    with ProcessPoolExecutor(
+        jobs,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=die_with,
+        initargs=(os.getpid(),),
+    ) as pool:
+        futures = [
+            pool.submit(run_trials, t, _share(max_trials, jobs, i), i > 0)
+            for i, t in enumerate(targets)
+        ]
+        return sum(future.result() for future in futures)
+
+
+def _share(total: int | None, jobs: int, index: int) -> int | None:
+    return None if total is None else total // jobs + (index < total % jobs)
+
+
+def study_table(study: optuna.Study) -> list[dict[str, Any]]:
+    """One row per trial: number, state, objective, parameters, duration."""
+    rows = []
+    for trial in study.get_trials(deepcopy=False):
+        duration = trial.duration.total_seconds() if trial.duration else None
+        rows.append(
+            {
+                "trial": trial.number,
+                "state": trial.state.name,
+                "value": trial.value,
+                "last_epoch": trial.last_step + 1 if trial.last_step is not None else None,
+                **trial.params,
+                "seconds": duration,
+            }
+        )
+    return rows
+
+
+def importances(study: optuna.Study) -> dict[str, float]:
+    """fANOVA importances of the parameters, over complete trials (empty when too few)."""
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if len({t.value for t in complete}) < 2:
+        return {}
+    return dict(optuna.importance.get_param_importances(study))
+
+
+def log_study_artifacts(home: Home, study: optuna.Study) -> None:
+    """The trials' table, the importance and parallel-coordinate plots, as artifacts of the
+    study's MLflow run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+    from optuna.visualization import matplotlib as plots
+
+    tracker = Tracker(home.tracking_uri, home.artifact_root)
+    run_id = study.user_attrs[STUDY_RUN_ATTR]
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder)
+        pd.DataFrame(study_table(study)).to_csv(out / "trials.csv", index=False)
+        complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if complete:
+            plots.plot_parallel_coordinate(study)
+            plt.gcf().savefig(out / "parallel_coordinate.png", dpi=120, bbox_inches="tight")
+            plt.close("all")
+        if importances(study):
+            plots.plot_param_importances(study)
+            plt.gcf().savefig(out / "param_importances.png", dpi=120, bbox_inches="tight")
+            plt.close("all")
+        tracker.log_artifacts(run_id, out, "study")
