@@ -28,6 +28,7 @@ KINDS = {"train (exploration, search trees)": "train", "test (greedy policy)": "
 OUTCOME_COLOR = (220, 0, 220)
 CAMERA = {"position": (2.0, 0.25, 0.9), "look_at": (1.3, 0.75, 0.45)}
 PANEL_WIDTH = 380
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 @dataclass
@@ -82,6 +83,9 @@ class Dashboard:
             self.task = gui.add_dropdown("task", (NONE,))
             self.method = gui.add_dropdown("method", (NONE,))
             self.seed = gui.add_dropdown("seed", (NONE,))
+            self.run_id = gui.add_dropdown(
+                "run", (NONE,), hint="MLflow run id; several where configs share a method label"
+            )
             self.epoch = gui.add_dropdown("epoch", (NONE,))
             self.kind = gui.add_dropdown("rollout", tuple(KINDS))
             refresh = gui.add_button("Refresh from MLflow")
@@ -91,6 +95,7 @@ class Dashboard:
             ("task", self.task),
             ("method", self.method),
             ("seed", self.seed),
+            ("run", self.run_id),
             ("epoch", self.epoch),
             ("epoch", self.kind),
         ):
@@ -146,7 +151,7 @@ class Dashboard:
 
     def _cascade(self, level: str) -> str:
         """Returns what the status line should say."""
-        levels = ("refresh", "experiment", "task", "method", "seed", "epoch")
+        levels = ("refresh", "experiment", "task", "method", "seed", "run", "epoch")
         below = levels[levels.index(level) :]
         if "refresh" in below:
             _set_options(self.experiment, self.catalog.experiments())
@@ -160,8 +165,16 @@ class Dashboard:
         if "method" in below:
             seeds = self._column("seed", task=self.task.value, method=self.method.value)
             _set_options(self.seed, [str(s) for s in seeds])
-        run = self._selected_run()
         if "seed" in below:
+            chosen = {"task": self.task.value, "method": self.method.value, "seed": self.seed.value}
+            runs = self._column("run_id", **chosen)
+            if not runs and NONE not in chosen.values():
+                raise WorkbenchInputError(
+                    "no task run of " + ", ".join(f"{k} {v}" for k, v in chosen.items())
+                )
+            _set_options(self.run_id, runs)
+        run = None if self.run_id.value == NONE else self.catalog.run(self.run_id.value)
+        if "run" in below:
             names = self.catalog.rollouts(run.run_id) if run else []
             epochs = sorted({int(name[5:9]) + 1 for name in names})
             _set_options(self.epoch, [str(e) for e in epochs])
@@ -176,21 +189,6 @@ class Dashboard:
         for key, value in equal.items():
             rows = rows[rows[key].astype(str) == value] if len(rows) else rows
         return sorted(rows[column].unique()) if len(rows) else []
-
-    def _selected_run(self) -> TaskRun | None:
-        rows = self.curves
-        if not len(rows) or NONE in (self.task.value, self.method.value, self.seed.value):
-            return None
-        chosen = rows[
-            (rows["task"] == self.task.value)
-            & (rows["method"] == self.method.value)
-            & (rows["seed"].astype(str) == self.seed.value)
-        ]
-        if not len(chosen):
-            raise WorkbenchInputError(
-                f"no task run of {self.task.value}, {self.method.value}, seed {self.seed.value}"
-            )
-        return self.catalog.run(str(chosen["run_id"].iloc[0]))
 
     def _show_curves(self) -> None:
         if self._chart is not None:
@@ -367,6 +365,8 @@ def serve(home: Home, host: str = "127.0.0.1", port: int = 8080) -> None:
         raise WorkbenchInputError(f"no workbench home at {home.root}; run a pipeline first")
     dashboard = Dashboard(home, host, port)
     print(f"workbench dashboard on {dashboard.url} (home {home.root}); Ctrl-C stops it")
+    if host not in LOCAL_HOSTS:
+        print(f"listening on {host}: whoever reaches this address sees the home's runs")
     try:
         while True:
             time.sleep(3600)

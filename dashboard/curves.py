@@ -17,6 +17,9 @@ COLORS = (
 )  # fmt: skip
 
 
+EPOCH_TICKS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)  # whole epochs on the x axis
+
+
 def _rgba(color: str, alpha: float) -> str:
     r, g, b = (int(color[i : i + 2], 16) for i in (1, 3, 5))
     return f"rgba({r}, {g}, {b}, {alpha})"
@@ -37,12 +40,12 @@ def success_chart(
     for method, group in of_task.groupby("method"):
         color = COLORS[methods.index(method) % len(COLORS)]
         band = mean_band(group).set_index("epoch").reindex(epochs)
-        seeds = group["seed"].nunique()
+        runs = group["run_id"].nunique()
         first = len(data)
         for column in ("mean", "low", "high"):
             data.append(100 * band[column].to_numpy(dtype=float))
         series += [
-            {"label": f"{method} ({seeds} seed{'s' if seeds > 1 else ''})", "stroke": color,
+            {"label": f"{method} ({runs} run{'s' if runs > 1 else ''})", "stroke": color,
              "width": 2},
             {"label": f"{method} low", "stroke": _rgba(color, 0.3), "width": 1},
             {"label": f"{method} high", "stroke": _rgba(color, 0.3), "width": 1},
@@ -54,5 +57,6 @@ def success_chart(
         bands=tuple(bands),
         title=f"test success (%): {task.removeprefix('workbench/')}",
         scales={"x": {"time": False}, "y": {"range": (0, 100)}},
+        axes=({"incrs": EPOCH_TICKS}, {}),
         aspect=1.4,
     )

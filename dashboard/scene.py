@@ -17,8 +17,8 @@ from workbench.envs.scene import build_model
 from workbench.envs.tasks import make_task
 from workbench.errors import WorkbenchInputError
 
-GOAL_COLOR = (230, 30, 30)
-GOAL_RADIUS = 0.02
+GOAL_COLOR = (255, 40, 40)
+GOAL_RADIUS = 0.03  # the tasks' success distance: the object's centre must end inside it
 HIDDEN_GROUPS = 3  # MuJoCo's viewer shows geom groups 0-2 by default
 DEFAULT_RGBA = (0.5, 0.5, 0.5, 1.0)  # a geom's rgba when the MJCF leaves it to the material
 
@@ -82,7 +82,7 @@ class SceneReplay:
             for geom in visible_geoms(model)
         }
         self.goal = scene.add_icosphere(
-            f"{root}/goal", radius=GOAL_RADIUS, color=GOAL_COLOR, opacity=0.6
+            f"{root}/goal", radius=GOAL_RADIUS, color=GOAL_COLOR, opacity=0.4
         )
 
     def show(self, poses: np.ndarray, goal: np.ndarray) -> None:

@@ -18,14 +18,14 @@ import viser
 from workbench.envs.robot import ObservationLayout
 from workbench.search.tree import SearchTree
 
-SKILL_COLORS = {"transit": (40, 110, 230), "grasp": (240, 140, 20), "transfer": (30, 160, 60)}
+SKILL_COLORS = {"transit": (0, 80, 220), "grasp": (230, 110, 0), "transfer": (0, 140, 40)}
 OTHER_SKILL = (120, 120, 120)
-NODE_COLOR = (90, 200, 255)
-ROOT_COLOR = (250, 250, 250)
-PATH_COLOR = (255, 200, 0)
-DIM = 0.25  # a pruned node or edge keeps this much of its colour (the rest is white)
-NODE_SIZE = (0.007, 0.018)  # radius at u = 0 and u = 1
-EDGE_THICKNESS, PATH_THICKNESS = 0.003, 0.007
+NODE_COLOR = (70, 80, 100)
+ROOT_COLOR = (200, 0, 200)
+PATH_COLOR = (255, 190, 0)
+DIM = 0.3  # a pruned node or edge keeps this much of its colour (the rest is white)
+NODE_SIZE = (0.005, 0.013)  # radius at u = 0 and u = 1
+EDGE_THICKNESS, PATH_THICKNESS = 0.004, 0.008
 
 
 def _dimmed(color: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline import run_pipeline
 from workbench.pipeline.profile import PipelineConfig, build_stages
+from workbench.tracking import Tracker
 
 TASK = "workbench/PickAndMove-v0"
 
@@ -180,12 +181,30 @@ def test_paths_and_runs_the_browser_names_are_checked(recorded, tmp_path):
     assert path.is_file() and path.is_relative_to(home.root)
 
 
+def test_artifacts_kept_outside_the_home_are_downloaded_into_it(recorded, tmp_path):
+    """As with a tracking server's artifact store: the file is fetched through MLflow into
+    HOME/dashboard/<run id>/, never read where the store keeps it."""
+    home, run_id = recorded
+
+    class ElsewhereTracker(Tracker):
+        def artifact_uri(self, run_id: str) -> str:
+            return (tmp_path / "store" / run_id).as_uri()
+
+    catalog = RunCatalog(home, ElsewhereTracker(home.tracking_uri))
+    catalog.curves("smoke")
+    name = catalog.rollouts(run_id)[0]
+    path = catalog.rollout_path(run_id, name)
+    assert path == home.root / "dashboard" / run_id / name
+    assert catalog.load(run_id, name).steps > 0
+
+
 def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
     home, run_id = recorded
     dashboard = Dashboard(home, port=0)
     try:
         assert dashboard.experiment.options == ("smoke",)
         assert dashboard.task.value == TASK and dashboard.method.value == "herlase-K1"
+        assert dashboard.run_id.options == (run_id,)
         assert dashboard.epoch.options == ("1", "2")
         dashboard.epoch.value = "2"
         loaded = dashboard.loaded
@@ -212,7 +231,10 @@ def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
             dashboard.open("not-a-run", "epoch0000_train.npz")
         with pytest.raises(WorkbenchInputError, match="has no rollout"):
             dashboard.open(run_id, "../../mlflow.db")
-        dashboard.seed.value = "7"  # a value the GUI never offered, as a crafted message
+        # values the GUI never offered, as a crafted message would set them
+        dashboard.run_id.value = "0123456789abcdef"
+        assert dashboard.status.content.startswith("**refused:** unknown run id")
+        dashboard.seed.value = "7"
         assert dashboard.status.content.startswith("**refused:** no task run")
         assert dashboard.loaded is loaded
     finally:

@@ -61,9 +61,9 @@ def bootstrap_interval(
 
 
 def mean_band(curves: pd.DataFrame) -> pd.DataFrame:
-    """Per epoch of one method's curves: the mean success over seeds and its 95 % bootstrap
-    interval (columns epoch, mean, low, high)."""
-    table = curves.pivot(index="epoch", columns="seed", values="success")
+    """Per epoch of one method's curves: the mean success over its runs (one per seed) and its
+    95 % bootstrap interval (columns epoch, mean, low, high)."""
+    table = curves.pivot(index="epoch", columns="run_id", values="success")
     bands = np.array([bootstrap_interval(row) for row in table.to_numpy()]).reshape(-1, 2)
     return pd.DataFrame(
         {
