@@ -38,6 +38,12 @@ def test_overrides_do_not_change_the_profile_document():
     assert merged == {"train": {"epochs": 4, "cycles": 5}}
 
 
+def test_a_bracketed_override_key_keeps_its_dots():
+    document = {"space": {"train.ddpg.actor_lr": {"low": 1e-4, "high": 1e-3}}}
+    merged = apply_overrides(document, ["space[train.ddpg.actor_lr].high=1.0e-2"])
+    assert merged == {"space": {"train.ddpg.actor_lr": {"low": 1e-4, "high": 1e-2}}}
+
+
 def test_identity_follows_the_config():
     base = build_stages(load_config(PipelineConfig, "her-fetch"))[0]
     same = build_stages(load_config(PipelineConfig, "her-fetch"))[0]
@@ -107,6 +113,19 @@ BAD_INPUTS = [
     (["train", "--env", "FetchReach-v4", "ddpg.gamma=1.5"], "'train.ddpg.gamma': 1.5"),
     (["bench", "train", "--env", "Nope-v0"], "invalid value for '--env': 'Nope-v0'"),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
+    (["study", "run", "branching_factor", "space[a.b]c=1"], "override 'space[a.b]c=1' must"),
+    (["study", "run", "nope"], "unknown study 'nope'; available: branching_factor, model_error"),
+    (
+        ["study", "run", "skill_sets", "objective.metric=success_at"],
+        "'epoch' is required by metric 'success_at' and only by it",
+    ),
+    (["study", "run", "skill_sets", "--storage", "redis://x"], "storage 'redis://x' is not a"),
+    (
+        ["study", "run", "skill_sets", "--storage", "postgresql://u:secret@127.0.0.1:1/none"],
+        "cannot open storage 'postgresql+psycopg://u:***@127.0.0.1:1/none'",
+    ),
+    (["study", "show", "nope"], "no study 'nope' in the journal file; existing: none"),
+    (["worker", "--study", "nope"], "no study 'nope' in the journal file"),
 ]
 
 
@@ -121,6 +140,7 @@ def test_bad_input_gives_one_line_and_exit_2(args, expected, tmp_path, capsys):
     assert expected in lines[0]
     assert "Traceback" not in err + out
     assert not (home / "mlflow.db").exists(), "nothing may be tracked before input is valid"
+    assert not (home / "optuna").exists(), "no study storage either"
 
 
 def test_bad_profile_files(tmp_path, capsys):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -84,12 +85,21 @@ def read_yaml(path: Path) -> dict[str, Any]:
     return document
 
 
+_BRACKETED = re.compile(r"\.?\[([^\[\]]+)\]")
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """``"train.epochs=5"`` -> (``["train", "epochs"]``, ``5``)."""
+    """``"train.epochs=5"`` -> (``["train", "epochs"]``, ``5``). A key in brackets is one
+    part, dots and all: ``space[train.ddpg.actor_lr].high=1e-2`` sets key ``high`` of the
+    study space's entry ``train.ddpg.actor_lr``."""
     key, sep, raw = text.partition("=")
-    parts = key.strip().split(".")
-    if not sep or not all(parts):
-        raise WorkbenchInputError(f"override '{text}' must look like key.subkey=value")
+    literal = iter(_BRACKETED.findall(key))
+    skeleton = _BRACKETED.sub(".\0", key.strip()).lstrip(".")
+    parts = [next(literal) if part == "\0" else part for part in skeleton.split(".")]
+    if not sep or not all(parts) or any("\0" in part for part in parts):
+        raise WorkbenchInputError(
+            f"override '{text}' must look like key.subkey=value (or key[dotted.key]=value)"
+        )
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError:

@@ -28,7 +28,13 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.worker import die_with
 from workbench.study.definition import StudyDefinition, grid_of
-from workbench.study.storage import HEARTBEAT_INTERVAL_S, MAX_RETRIES, describe, open_storage
+from workbench.study.storage import (
+    HEARTBEAT_INTERVAL_S,
+    JOURNAL_FILE,
+    MAX_RETRIES,
+    describe,
+    open_storage,
+)
 from workbench.study.trial import HOST_ATTR, PID_ATTR, TrialFailed, TrialRunner
 from workbench.tracking import KIND_TAG, Tracker, flatten, pid_alive
 
@@ -75,6 +81,8 @@ def create_study(home: Home, definition: StudyDefinition, storage_url: str | Non
 
 def stored_definition(home: Home, storage_url: str | None, name: str) -> StudyDefinition:
     """The definition a study was created from, read from its storage."""
+    if storage_url is None and not (home.optuna / JOURNAL_FILE).is_file():
+        raise WorkbenchInputError(f"no study '{name}' in the journal file; existing: none")
     storage = open_storage(home, storage_url)
     names = [summary.study_name for summary in optuna.get_all_study_summaries(storage)]
     if name not in names:
