@@ -26,7 +26,7 @@ from workbench.home import Home
 NONE = "(none)"
 KINDS = {"train (exploration, search trees)": "train", "test (greedy policy)": "test"}
 OUTCOME_COLOR = (220, 0, 220)
-CAMERA = {"position": (2.0, 0.25, 0.9), "look_at": (1.3, 0.75, 0.45)}
+CAMERA = {"position": (1.55, 0.1, 1.0), "look_at": (1.35, 0.65, 0.5)}  # the table, from the side
 PANEL_WIDTH = 380
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 

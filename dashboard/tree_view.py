@@ -21,7 +21,7 @@ from workbench.search.tree import SearchTree
 SKILL_COLORS = {"transit": (0, 80, 220), "grasp": (230, 110, 0), "transfer": (0, 140, 40)}
 OTHER_SKILL = (120, 120, 120)
 NODE_COLOR = (70, 80, 100)
-ROOT_COLOR = (200, 0, 200)
+ROOT_COLOR = (30, 30, 30)
 PATH_COLOR = (255, 190, 0)
 DIM = 0.3  # a pruned node or edge keeps this much of its colour (the rest is white)
 NODE_SIZE = (0.005, 0.013)  # radius at u = 0 and u = 1
