@@ -285,3 +285,51 @@ def test_a_worker_killed_with_sigkill_leaves_its_trial_to_be_retried(tmp_path, b
     assert RetryHeartbeatStaleTrialCallback.retried_trial_number(retried) == failed.number
     assert retried.params == failed.params
     assert "resuming from checkpoint" in err
+
+
+@needs_postgres
+def test_a_pipelines_task_runs_spread_over_workers(tmp_path):
+    """`run-pipeline --storage` enqueues the task runs; a worker on another machine (home)
+    takes some; every run ends once, in the profile's experiment, where the report finds it."""
+    storage = _storage_url()
+    experiment = f"spread-{uuid.uuid4().hex[:8]}"
+    tracking = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    MlflowClient(tracking).create_experiment(experiment, (tmp_path / "artifacts").as_uri())
+    overrides = [f"experiment={experiment}", "methods=[her]", "seeds=[0,1,2]"]
+    pipeline = _workbench(
+        tmp_path / "machine0",
+        "run-pipeline",
+        "smoke",
+        *overrides,
+        "--storage",
+        storage,
+        tracking=tracking,
+    )
+    study_name = f"pipeline-{experiment}"
+    _wait_for(
+        lambda: study_name in [s.study_name for s in optuna.get_all_study_summaries(storage)],
+        120,
+        "the pipeline's study",
+    )
+    worker = _workbench(
+        tmp_path / "machine1",
+        "worker",
+        "--study",
+        study_name,
+        "--storage",
+        storage,
+        tracking=tracking,
+    )
+    _, worker_err = worker.communicate(timeout=600)
+    _, pipeline_err = pipeline.communicate(timeout=600)
+    assert (pipeline.returncode, worker.returncode) == (0, 0), pipeline_err + worker_err
+    assert int(worker_err.split("worker ran ")[1].split()[0]) >= 1
+
+    trials = optuna.load_study(study_name=study_name, storage=storage).get_trials()
+    assert [t.state for t in trials] == [TrialState.COMPLETE] * 3
+    stages = sorted(t.params["stage"] for t in trials)
+    assert stages == [f"train/workbench/PickAndMove-v0/her/seed{seed}" for seed in range(3)]
+    client = MlflowClient(tracking)
+    runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+    finished = sorted(r.data.tags[STAGE_TAG] for r in runs if STAGE_TAG in r.data.tags)
+    assert finished == stages, "each task run ran once, in the profile's experiment"

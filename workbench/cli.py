@@ -70,12 +70,29 @@ def run_pipeline_command(
     dry_run: bool = typer.Option(
         False, "--dry-run", help="print the resolved config and the stage plan, run nothing"
     ),
+    storage: str | None = typer.Option(
+        None,
+        "--storage",
+        help="spread the task runs over `workbench worker --study pipeline-EXPERIMENT` "
+        "processes sharing this database URL (e.g. postgresql://user:pw@host/db)",
+    ),
 ) -> None:
     """Run a profile's stage graph: finished stages are reused, interrupted ones resumed."""
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig, build_stages
 
     config = load_config(PipelineConfig, profile, overrides or [])
+    if storage is not None and not dry_run:
+        from workbench.study.pipeline_runs import run_on_workers
+
+        rows = run_on_workers(ctx.obj, config, storage, jobs)
+        table = Table(*rows[0], title=f"task runs of {config.experiment} (all workers)")
+        for row in rows:
+            table.add_row(*(cell_text(value) for value in row.values()))
+        Console(stderr=True).print(table)
+        if any(row["state"] != "COMPLETE" for row in rows):
+            raise typer.Exit(1)
+        return
     _run_stages(
         ctx.obj,
         config.experiment,

@@ -66,10 +66,10 @@ def study_show_command(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Trials, the best trial and the parameters' importances."""
-    from workbench.study.runner import StudyTarget, load, stored_definition
+    from workbench.study.runner import StudyTarget, load, stored_sweep
 
-    definition = stored_definition(ctx.obj, storage, name)
-    _print_study(load(StudyTarget(ctx.obj, storage, definition)), as_json)
+    sweep = stored_sweep(ctx.obj, storage, name)
+    _print_study(load(StudyTarget(ctx.obj, storage, sweep)), as_json)
 
 
 def worker_command(
@@ -82,12 +82,13 @@ def worker_command(
     heartbeat: int = typer.Option(HEARTBEAT_INTERVAL_S, "--heartbeat", min=1, help=HEARTBEAT_HELP),
 ) -> None:
     """Join a running study (its definition is read from the storage) and run its trials
-    until its budget is spent. Runs on any machine that reaches the storage; share the MLflow
-    store too (MLFLOW_TRACKING_URI) to see every trial in one place."""
-    from workbench.study.runner import StudyTarget, run_trials, stored_definition
+    until its budget is spent: a study's, or a pipeline's task runs (`run-pipeline
+    --storage`). Runs on any machine that reaches the storage; share the MLflow store too
+    (MLFLOW_TRACKING_URI) to see every trial in one place."""
+    from workbench.study.runner import StudyTarget, run_trials, stored_sweep
 
-    definition = stored_definition(ctx.obj, storage, study)
-    target = StudyTarget(ctx.obj, storage, definition, os.getpid(), heartbeat)
+    sweep = stored_sweep(ctx.obj, storage, study)
+    target = StudyTarget(ctx.obj, storage, sweep, os.getpid(), heartbeat)
     ran = run_trials(target, n_trials)
     Console(stderr=True).print(f"worker ran {ran} trial(s) of study '{study}'")
 

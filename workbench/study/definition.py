@@ -9,7 +9,8 @@ config, at both ends of its range and for every choice, before the study starts.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+import math
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 
 import optuna
 from pydantic import Field, model_validator
@@ -17,6 +18,12 @@ from pydantic import Field, model_validator
 from workbench.config import StrictModel, load_config, validate, with_values
 from workbench.errors import WorkbenchInputError
 from workbench.pipeline.profile import TaskRunConfig
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from workbench.home import Home
+    from workbench.study.trial import TrialRunner
 
 Value = bool | int | float | str
 
@@ -147,10 +154,29 @@ class StudyDefinition(StrictModel):
                     raise ValueError(f"space '{key}' = {value!r}: {error}") from None
         return self
 
+    rename_hint: ClassVar[str] = "choose another name (name=...)"
+
     @property
     def experiment(self) -> str:
         """The MLflow experiment of the study's runs."""
         return f"study-{self.name}"
+
+    def sampler_for(self, offset: int) -> optuna.samplers.BaseSampler:
+        return self.sampler.build(self.space, offset)
+
+    def build_pruner(self) -> optuna.pruners.BasePruner:
+        return self.pruner.build()
+
+    def budget(self) -> int:
+        """``n_trials``, or the grid's size when that is smaller."""
+        if self.sampler.name != "grid":
+            return self.n_trials
+        return min(self.n_trials, math.prod(len(v) for v in grid_of(self.space).values()))
+
+    def trial_runner(self, home: Home, study_run_id: str, console: Console) -> TrialRunner:
+        from workbench.study.trial import TrialRunner
+
+        return TrialRunner(self, home, study_run_id, console=console)
 
     def trial_run(self, params: dict[str, Value], seed: int) -> TaskRunConfig:
         """The task run of one seed of a trial with these sampled values."""

@@ -9,7 +9,6 @@ but the storage URL and the study's name.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import os
 import socket
@@ -27,7 +26,8 @@ from rich.console import Console
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.worker import die_with
-from workbench.study.definition import StudyDefinition, grid_of
+from workbench.study.definition import StudyDefinition
+from workbench.study.pipeline_runs import PipelineRuns
 from workbench.study.storage import (
     HEARTBEAT_INTERVAL_S,
     JOURNAL_FILE,
@@ -35,14 +35,25 @@ from workbench.study.storage import (
     describe,
     open_storage,
 )
-from workbench.study.trial import HOST_ATTR, PID_ATTR, TrialFailed, TrialRunner
+from workbench.study.trial import HOST_ATTR, PID_ATTR, TrialFailed
 from workbench.tracking import KIND_TAG, Tracker, flatten, pid_alive
 
-DEFINITION_ATTR = "workbench.definition"
 STUDY_RUN_ATTR = "workbench.mlflow_run_id"
 STUDY_KIND = "study"
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+Sweep = StudyDefinition | PipelineRuns
+"""What a study's trials run: a definition's search space, or a pipeline's task runs."""
+
+KINDS: dict[str, type] = {
+    "workbench.definition": StudyDefinition,
+    "workbench.pipeline": PipelineRuns,
+}
+
+
+def _attr(sweep: Sweep) -> str:
+    return next(attr for attr, kind in KINDS.items() if isinstance(sweep, kind))
 
 
 @dataclass(frozen=True)
@@ -51,36 +62,34 @@ class StudyTarget:
 
     home: Home
     storage_url: str | None
-    definition: StudyDefinition
+    sweep: Sweep
     sampler_offset: int = 0
     heartbeat: int = HEARTBEAT_INTERVAL_S
 
 
-def create_study(home: Home, definition: StudyDefinition, storage_url: str | None) -> str:
-    """Create the study (or find it, if it holds the same definition); returns its MLflow
-    run id. A study of the same name from another definition is an input error."""
+def create_study(home: Home, sweep: Sweep, storage_url: str | None) -> optuna.Study:
+    """Create the study (or find it, if it holds the same definition), with its MLflow run.
+    A study of the same name from another definition is an input error."""
     storage = open_storage(home, storage_url)
     study = optuna.create_study(
-        study_name=definition.name,
-        storage=storage,
-        direction="maximize",
-        load_if_exists=True,
+        study_name=sweep.name, storage=storage, direction="maximize", load_if_exists=True
     )
-    wanted = definition.model_dump(mode="json")
-    stored = study.user_attrs.get(DEFINITION_ATTR)
+    wanted = sweep.model_dump(mode="json")
+    stored = study.user_attrs.get(_attr(sweep))
     if stored is None:
-        study.set_user_attr(DEFINITION_ATTR, wanted)
+        study.set_user_attr(_attr(sweep), wanted)
     elif stored != wanted:
         key = next(k for k, v in flatten(wanted).items() if flatten(stored).get(k) != v)
         raise WorkbenchInputError(
-            f"study '{definition.name}' in the {describe(storage)} was created from another "
-            f"definition (it differs at '{key}'); choose another name (name=...) or delete it"
+            f"study '{sweep.name}' in the {describe(storage)} was created from another "
+            f"definition (it differs at '{key}'); {sweep.rename_hint} or delete it"
         )
-    return study_run_id(home, study, definition)
+    study_run_id(home, study, sweep)
+    return study
 
 
-def stored_definition(home: Home, storage_url: str | None, name: str) -> StudyDefinition:
-    """The definition a study was created from, read from its storage."""
+def stored_sweep(home: Home, storage_url: str | None, name: str) -> Sweep:
+    """What a study was created from, read from its storage."""
     if storage_url is None and not (home.optuna / JOURNAL_FILE).is_file():
         raise WorkbenchInputError(f"no study '{name}' in the journal file; existing: none")
     storage = open_storage(home, storage_url)
@@ -89,36 +98,34 @@ def stored_definition(home: Home, storage_url: str | None, name: str) -> StudyDe
         raise WorkbenchInputError(
             f"no study '{name}' in the {describe(storage)}; existing: {', '.join(names) or 'none'}"
         )
-    study = optuna.load_study(study_name=name, storage=storage)
-    if DEFINITION_ATTR not in study.user_attrs:
-        raise WorkbenchInputError(f"study '{name}' was not created by `workbench study run`")
-    return StudyDefinition.model_validate(study.user_attrs[DEFINITION_ATTR])
+    attrs = optuna.load_study(study_name=name, storage=storage).user_attrs
+    for attr, kind in KINDS.items():
+        if attr in attrs:
+            return kind.model_validate(attrs[attr])
+    raise WorkbenchInputError(f"study '{name}' was not created by the workbench")
 
 
-def study_run_id(home: Home, study: optuna.Study, definition: StudyDefinition) -> str:
+def study_run_id(home: Home, study: optuna.Study, sweep: Sweep) -> str:
     """The study's MLflow run, created on first use (the trials' runs nest under it)."""
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     known = study.user_attrs.get(STUDY_RUN_ATTR)
     if known and tracker.run_exists(known):
         return known
-    experiment_id = tracker.experiment(definition.experiment)
-    run_id = tracker.start_run(
-        experiment_id, f"study {definition.name}", tags={KIND_TAG: STUDY_KIND}
-    )
-    tracker.log_params(run_id, definition.model_dump(mode="json"))
+    experiment_id = tracker.experiment(sweep.experiment)
+    run_id = tracker.start_run(experiment_id, f"study {sweep.name}", tags={KIND_TAG: STUDY_KIND})
+    tracker.log_params(run_id, sweep.model_dump(mode="json"))
     tracker.finish(run_id)
     study.set_user_attr(STUDY_RUN_ATTR, run_id)
     return run_id
 
 
 def load(target: StudyTarget) -> optuna.Study:
-    """The study, with this worker's sampler and the definition's pruner."""
-    definition = target.definition
+    """The study, with this worker's sampler and the sweep's pruner."""
     return optuna.load_study(
-        study_name=definition.name,
+        study_name=target.sweep.name,
         storage=open_storage(target.home, target.storage_url, target.heartbeat),
-        sampler=definition.sampler.build(definition.space, target.sampler_offset),
-        pruner=definition.pruner.build(),
+        sampler=target.sweep.sampler_for(target.sampler_offset),
+        pruner=target.sweep.build_pruner(),
     )
 
 
@@ -127,20 +134,17 @@ def run_trials(target: StudyTarget, max_trials: int | None = None, quiet: bool =
     many this process ran."""
     study = load(target)
     retry_abandoned_trials(study)
-    runner = TrialRunner(
-        target.definition,
-        target.home,
-        study.user_attrs[STUDY_RUN_ATTR],
-        console=Console(stderr=True, quiet=quiet),
+    objective = target.sweep.trial_runner(
+        target.home, study.user_attrs[STUDY_RUN_ATTR], Console(stderr=True, quiet=quiet)
     )
     ran = 0
-    while has_work(study, target.definition) and (max_trials is None or ran < max_trials):
-        study.optimize(runner, n_trials=1, catch=(TrialFailed,))
+    while has_work(study, target.sweep) and (max_trials is None or ran < max_trials):
+        study.optimize(objective, n_trials=1, catch=(TrialFailed,))
         ran += 1
     return ran
 
 
-def has_work(study: optuna.Study, definition: StudyDefinition) -> bool:
+def has_work(study: optuna.Study, sweep: Sweep) -> bool:
     """A retried trial waits, or fewer trials than the budget were started. A trial that
     failed and was retried counts once, through its retry."""
     trials = study.get_trials(deepcopy=False)
@@ -148,15 +152,7 @@ def has_work(study: optuna.Study, definition: StudyDefinition) -> bool:
         return True
     retried = {n for t in trials for n in RetryHeartbeatStaleTrialCallback.retry_history(t)}
     started = [t for t in trials if t.number not in retried]
-    return len(started) < budget(definition)
-
-
-def budget(definition: StudyDefinition) -> int:
-    """``n_trials``, or the grid's size when that is smaller."""
-    if definition.sampler.name != "grid":
-        return definition.n_trials
-    size = math.prod(len(values) for values in grid_of(definition.space).values())
-    return min(definition.n_trials, size)
+    return len(started) < sweep.budget()
 
 
 def retry_abandoned_trials(study: optuna.Study) -> list[int]:
@@ -182,7 +178,7 @@ def run_study(target: StudyTarget, jobs: int, max_trials: int | None = None) -> 
     if jobs == 1:
         return run_trials(target, max_trials)
     targets = [
-        StudyTarget(target.home, target.storage_url, target.definition, offset, target.heartbeat)
+        StudyTarget(target.home, target.storage_url, target.sweep, offset, target.heartbeat)
         for offset in range(jobs)
     ]
     with ProcessPoolExecutor(
