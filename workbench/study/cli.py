@@ -85,11 +85,18 @@ def worker_command(
     until its budget is spent: a study's, or a pipeline's task runs (`run-pipeline
     --storage`). Runs on any machine that reaches the storage; share the MLflow store too
     (MLFLOW_TRACKING_URI) to see every trial in one place."""
-    from workbench.study.runner import StudyTarget, run_trials, stored_sweep
+    from workbench.study.runner import (
+        StudyTarget,
+        load,
+        log_study_artifacts,
+        run_trials,
+        stored_sweep,
+    )
 
     sweep = stored_sweep(ctx.obj, storage, study)
     target = StudyTarget(ctx.obj, storage, sweep, os.getpid(), heartbeat)
     ran = run_trials(target, n_trials)
+    log_study_artifacts(ctx.obj, load(target))
     Console(stderr=True).print(f"worker ran {ran} trial(s) of study '{study}'")
 
 
