@@ -90,16 +90,12 @@ class Dashboard:
             self.kind = gui.add_dropdown("rollout", tuple(KINDS))
             refresh = gui.add_button("Refresh from MLflow")
             self.status = gui.add_markdown("")
-        for level, handle in (
-            ("experiment", self.experiment),
-            ("task", self.task),
-            ("method", self.method),
-            ("seed", self.seed),
-            ("run", self.run_id),
-            ("epoch", self.epoch),
-            ("epoch", self.kind),
-        ):
-            handle.on_update(lambda _, level=level: self._sync(level))
+        levels = ("experiment", "task", "method", "seed", "run", "epoch", "epoch")
+        self._dropdowns = (
+            self.experiment, self.task, self.method, self.seed, self.run_id, self.epoch, self.kind
+        )  # fmt: skip
+        for level, dropdown in zip(levels, self._dropdowns, strict=True):
+            dropdown.on_update(lambda _, level=level: self._sync(level))
         refresh.on_click(lambda _: self._sync("refresh"))
 
         with gui.add_folder("Replay"):
@@ -153,6 +149,12 @@ class Dashboard:
         """Returns what the status line should say."""
         levels = ("refresh", "experiment", "task", "method", "seed", "run", "epoch")
         below = levels[levels.index(level) :]
+        for dropdown in self._dropdowns:
+            # the browser may send any value; only what was offered is taken
+            if dropdown.value not in dropdown.options:
+                raise WorkbenchInputError(
+                    f"'{dropdown.value}' is not one of the {dropdown.label} choices"
+                )
         if "refresh" in below:
             _set_options(self.experiment, self.catalog.experiments())
         if "experiment" in below:
@@ -167,12 +169,7 @@ class Dashboard:
             _set_options(self.seed, [str(s) for s in seeds])
         if "seed" in below:
             chosen = {"task": self.task.value, "method": self.method.value, "seed": self.seed.value}
-            runs = self._column("run_id", **chosen)
-            if not runs and NONE not in chosen.values():
-                raise WorkbenchInputError(
-                    "no task run of " + ", ".join(f"{k} {v}" for k, v in chosen.items())
-                )
-            _set_options(self.run_id, runs)
+            _set_options(self.run_id, self._column("run_id", **chosen))
         run = None if self.run_id.value == NONE else self.catalog.run(self.run_id.value)
         if "run" in below:
             names = self.catalog.rollouts(run.run_id) if run else []

@@ -18,6 +18,7 @@ from dashboard.outcome import GRIP_SITE, OBJECT_SITE, executed_outcome
 from dashboard.records import Rollout, RunCatalog, resolve_in_home
 from dashboard.scene import SceneReplay, site_position, task_model, visible_geoms
 from dashboard.tree_view import TreeDrawing, describe_node, tree_view
+from tests.conftest import run_cli
 from tests.dashboard_browser import CHROMIUM, headless_page
 from workbench.config import load_config
 from workbench.envs.robot import ObservationLayout
@@ -232,11 +233,19 @@ def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
         with pytest.raises(WorkbenchInputError, match="has no rollout"):
             dashboard.open(run_id, "../../mlflow.db")
         # values the GUI never offered, as a crafted message would set them
-        dashboard.run_id.value = "0123456789abcdef"
-        assert dashboard.status.content.startswith("**refused:** unknown run id")
-        dashboard.seed.value = "7"
-        assert dashboard.status.content.startswith("**refused:** no task run")
-        assert dashboard.loaded is loaded
+        for dropdown, value in (
+            (dashboard.run_id, "0123456789abcdef"),
+            (dashboard.seed, "7"),
+            (dashboard.epoch, "../../mlflow.db"),
+            (dashboard.experiment, "Default"),
+        ):
+            offered, shown = dropdown.value, dashboard.loaded
+            dropdown.value = value
+            assert dashboard.status.content == (
+                f"**refused:** '{value}' is not one of the {dropdown.label} choices"
+            )
+            assert dashboard.loaded is shown, "nothing else was loaded"
+            dropdown.value = offered
     finally:
         dashboard.stop()
 
@@ -280,5 +289,19 @@ def test_dashboard_in_headless_chromium(recorded, tmp_path):
         assert len(loaded.replay.bodies) == loaded.model.nbody
         assert loaded.trees[index].root.visible
         assert [t.root.visible for t in loaded.trees].count(True) == 1
+    finally:
+        dashboard.stop()
+
+
+def test_the_command_listens_on_localhost_unless_told(recorded, monkeypatch, capsys):
+    home, _ = recorded
+    calls = []
+    monkeypatch.setattr("dashboard.app.serve", lambda *args: calls.append(args))
+    assert run_cli(["--home", str(home.root), "dashboard"], capsys)[0] == 0
+    assert run_cli(["--home", str(home.root), "dashboard", "--host", "0.0.0.0"], capsys)[0] == 0
+    assert calls == [(home, "127.0.0.1", 8080), (home, "0.0.0.0", 8080)]
+    dashboard = Dashboard(home, port=0)
+    try:
+        assert dashboard.server.get_host() == "127.0.0.1"
     finally:
         dashboard.stop()
