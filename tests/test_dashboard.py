@@ -227,6 +227,19 @@ def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
         assert f"acting: **{loaded.rollout.labels[planned]}**" in dashboard.step_info.content
         dashboard._clicked(index, int(loaded.rollout.trees[index][1].path[0]))
         assert "on the chosen path" in dashboard.node_info.content
+        dashboard._move(1)
+        assert dashboard.step.value == planned + 1
+        dashboard._move(-1)
+        assert dashboard.step.value == planned
+
+        dashboard.speed.value = 30
+        dashboard._toggle_play()
+        assert dashboard.play.label == "Pause"
+        _wait_for(lambda: dashboard.step.value > planned, "playback to advance")
+        dashboard._toggle_play()
+        assert dashboard.play.label == "Play"
+        dashboard.step.value = loaded.rollout.steps  # the last pose: the episode's end
+        assert "episode over" in dashboard.step_info.content
 
         with pytest.raises(WorkbenchInputError, match="unknown run id"):
             dashboard.open("not-a-run", "epoch0000_train.npz")
