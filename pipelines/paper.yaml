@@ -10,6 +10,19 @@ tasks:
 methods: [her, her_paramnoise, pas, her_pas, herlase]
 seeds: [0, 1, 2, 3, 4]
 skill_sets: [K1]
+# The paper's further experiments, each with its own figure in the report (runs they share
+# with the grid above are run once): which skills matter (K1, K2, K3), and how model error
+# hurts (one container wall too high to pass over, which no skill data has seen).
+experiments:
+  skill_sets:
+    tasks: [workbench/PickAndMove-v0, workbench/PutAInsideB-v0]
+    methods: [herlase]
+    skill_sets: [K1, K2, K3]
+  model_error:
+    tasks: [workbench/PutAInsideB-v0, workbench/PutAInsideBHighWall-v0]
+    methods: [her, herlase]
+# The branching-factor timing table (the paper's: 17, 71, 286 s per episode at B = 5, 10, 15).
+timing: {branching_factors: [5, 10, 15], episodes: 5}
 # Every method learns with the same DDPG + HER; relabelling is the HER paper's 'future'
 # (replay_k 4): with the paper's 'final' our skills stay near 0 success for 15-40 epochs
 # (docs/fidelity.md). train.her.strategy=final gives the paper's.

@@ -6,6 +6,9 @@ tasks: [workbench/PickAndMove-v0]
 methods: [her, her_paramnoise, pas, her_pas, herlase]
 seeds: [0]
 skill_sets: [K1]
+experiments:  # a further grid with a figure of its own, as the paper profile's skill-set one
+  skill_sets: {tasks: [workbench/PickAndMove-v0], methods: [herlase], skill_sets: [K1, K3]}
+timing: {branching_factors: [3], episodes: 1}
 train:
   epochs: 2
   episodes_per_epoch: 4

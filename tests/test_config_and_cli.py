@@ -27,7 +27,9 @@ def test_profile_and_overrides_resolve_to_the_expected_config():
     assert [s.name for s in stages] == [
         "train/FetchReach-v4/her/seed1",
         "train/FetchReach-v4/her/seed2",
+        "report",
     ]
+    assert stages[-1].needs == tuple(s.name for s in stages[:2]), "the report needs every run"
     assert stages[0].tags == {"task": "FetchReach-v4", "method": "her", "seed": "1"}
 
 
@@ -50,6 +52,20 @@ def test_identity_follows_the_config():
     other = build_stages(load_config(PipelineConfig, "her-fetch", ["train.epochs=4"]))[0]
     assert base.identity({}) == same.identity({})
     assert base.identity({}) != other.identity({})
+
+
+def test_further_grids_add_their_runs_once_and_a_figure_each():
+    config = load_config(PipelineConfig, "paper", ["seeds=[0]"])
+    stages = {stage.name: stage for stage in build_stages(config)}
+    figures = stages["report"].config.figures
+    assert set(figures) == {"main", "skill_sets", "model_error"}
+    assert len(figures["main"]) == 20 and len(figures["skill_sets"]) == 6
+    shared = "train/workbench/PutAInsideB-v0/herlase-K1/seed0"
+    assert shared in figures["main"] and shared in figures["skill_sets"]
+    assert shared in figures["model_error"]
+    runs = [name for name in stages if name.startswith("train/")]
+    assert len(runs) == 20 + 4 + 2, "main, then K2 and K3 on two tasks, then the high wall"
+    assert set(stages["timing"].needs) == set(stages[shared].needs), "the library"
 
 
 def test_skill_based_runs_need_the_skill_library():
@@ -114,6 +130,15 @@ BAD_INPUTS = [
     (["bench", "train", "--env", "Nope-v0"], "invalid value for '--env': 'Nope-v0'"),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
     (["study", "run", "branching_factor", "space[a.b]c=1"], "override 'space[a.b]c=1' must"),
+    (
+        ["run-pipeline", "smoke", "experiments={walls: {tasks: [FetchReach-v4]}}"],
+        "invalid section 'experiments.walls': method 'herlase' explores with the skills",
+    ),
+    (
+        ["run-pipeline", "smoke", "experiments={main: {tasks: [workbench/PickAndMove-v0]}}"],
+        "'main' names the main grid",
+    ),
+    (["run-pipeline", "smoke", "timing.branching_factors=[0]"], "'timing.branching_factors.0'"),
     (["study", "run", "nope"], "unknown study 'nope'; available: branching_factor, model_error"),
     (
         ["study", "run", "skill_sets", "objective.metric=success_at"],

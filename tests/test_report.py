@@ -69,15 +69,34 @@ def test_bootstrap_interval_brackets_the_mean():
 def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     track_runs(home)
     profile = tmp_path / "p.yaml"
-    profile.write_text("experiment: exp\ntasks: [workbench/PickAndMove-v0]\n")
+    profile.write_text(
+        "experiment: exp\ntasks: [workbench/PickAndMove-v0]\nmethods: [her, herlase]\n"
+        "seeds: [0, 1]\nexperiments:\n"
+        "  lookahead_only: {tasks: [workbench/PickAndMove-v0], methods: [herlase]}\n"
+    )
     code, out, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
     assert code == 0, err
     assert "herlase-K1" in out
     folder = home.root / "reports" / "exp"
-    for name in ("success.png", "success.svg", "curves.csv", "summary.csv", "report.md"):
+    for name in ("success.png", "success.svg", "lookahead_only.png", "summary.csv", "report.md"):
         assert (folder / name).stat().st_size > 0
-    assert len(pd.read_csv(folder / "curves.csv")) == 12
-    assert "| PickAndMove-v0 | herlase-K1 | 1 |" in (folder / "report.md").read_text()
+    curves = pd.read_csv(folder / "curves.csv")
+    assert curves.groupby("figure").size().to_dict() == {"main": 12, "lookahead_only": 4}
+    report = (folder / "report.md").read_text()
+    assert "| PickAndMove-v0 | herlase-K1 | 1 |" in report
+    assert "| PickAndMove-v0 | her | 2 |" in report
+    assert "## Experiment `lookahead_only`" in report
+
+
+def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):
+    """Runs of the experiment outside the profile's tasks, methods and seeds are left out."""
+    track_runs(home)
+    profile = tmp_path / "p.yaml"
+    profile.write_text("experiment: exp\ntasks: [workbench/PickAndMove-v0]\nseeds: [1]\n")
+    code, _, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
+    assert code == 0, err
+    curves = pd.read_csv(home.root / "reports" / "exp" / "curves.csv")
+    assert set(zip(curves["method"], curves["seed"], strict=True)) == {("her", 1)}
 
 
 def test_report_on_an_empty_experiment_is_an_input_error(home, tmp_path, capsys):

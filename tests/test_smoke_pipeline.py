@@ -1,41 +1,124 @@
-"""`workbench run-pipeline smoke` end to end through the CLI: every stage, the report, reuse."""
+"""`workbench run-pipeline smoke` end to end through the real CLI: killed with SIGKILL in the
+middle of a task run, rerun to completion (finished stages reused, the killed run resumed, no
+artifact corrupted), reported, and reused whole by a third invocation."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
 import pandas as pd
+import torch
 from mlflow import MlflowClient
+from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 
 from tests.conftest import run_cli
 from workbench.config import load_config
 from workbench.pipeline.profile import PipelineConfig, build_stages
-from workbench.tracking import REUSED_FROM_TAG, STAGE_TAG
+from workbench.tracking import KIND_TAG, REUSED_FROM_TAG, STAGE_TAG
 
 
-def test_smoke_pipeline_runs_every_stage_reports_and_is_reused(home, capsys):
+def _task_run_checkpointed(home, client: MlflowClient) -> bool:
+    """Some task run (a `train/...` stage) has saved a checkpoint and is still running."""
+    for partial in home.stages.glob("*.partial"):
+        run_id = partial / "run_id"
+        if (partial / "checkpoint" / "state.pt").is_file() and run_id.is_file():
+            tags = client.get_run(run_id.read_text().strip()).data.tags
+            if tags[STAGE_TAG].startswith("train/"):
+                return True
+    return False
+
+
+def _finished_folders(home) -> dict[str, str]:
+    """Stage name -> identity of every finished stage folder."""
+    return {
+        json.loads((folder / "manifest.json").read_text())["stage"]: folder.name
+        for folder in home.stages.iterdir()
+        if (folder / "manifest.json").is_file()
+    }
+
+
+def _stage_runs(client: MlflowClient, experiment: str, parent: str) -> list:
+    runs = client.search_runs([experiment])
+    return [r for r in runs if r.data.tags.get(MLFLOW_PARENT_RUN_ID) == parent]
+
+
+def _latest_pipeline_run(client: MlflowClient, experiment: str) -> str:
+    runs = client.search_runs([experiment], order_by=["attributes.start_time DESC"])
+    return next(r.info.run_id for r in runs if r.data.tags.get(KIND_TAG) == "pipeline")
+
+
+def test_smoke_pipeline_survives_sigkill_resumes_reports_and_is_reused(home, capsys):
     stages = {stage.name for stage in build_stages(load_config(PipelineConfig, "smoke"))}
+    command = [sys.executable, "-m", "workbench", "--home", str(home.root)]
+    log = home.root.parent / "killed-pipeline.log"
+    process = subprocess.Popen(
+        [*command, "run-pipeline", "smoke", "--jobs", "2"],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=log.open("w"),
+    )
+    client = MlflowClient(home.tracking_uri)
+    deadline = time.monotonic() + 600
+    while not (home.stages.is_dir() and _task_run_checkpointed(home, client)):
+        assert process.poll() is None, f"the pipeline ended before the kill: {log.read_text()}"
+        assert time.monotonic() < deadline, "no task run reached its first checkpoint"
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGKILL)  # the pipeline and its worker processes
+    process.wait()
+    finished_before = _finished_folders(home)
+    assert len(finished_before) < len(stages), "the kill landed before the end"
+
     code, _, err = run_cli(
         ["--home", str(home.root), "run-pipeline", "smoke", "--jobs", "2"], capsys
     )
     assert code == 0, err
-    client = MlflowClient(home.tracking_uri)
+    assert "resuming from checkpoint" in err, "the killed task run resumed"
     experiment = client.get_experiment_by_name("smoke").experiment_id
-    runs = [r for r in client.search_runs([experiment]) if STAGE_TAG in r.data.tags]
-    assert {r.data.tags[STAGE_TAG] for r in runs} == stages
-    assert {r.info.status for r in runs} == {"FINISHED"}
+    second = _stage_runs(client, experiment, _latest_pipeline_run(client, experiment))
+    assert {r.data.tags[STAGE_TAG] for r in second} == stages
+    assert {r.info.status for r in second} == {"FINISHED"}
+    reused = {r.data.tags[STAGE_TAG] for r in second if REUSED_FROM_TAG in r.data.tags}
+    assert reused == set(finished_before), "exactly the stages finished before the kill"
+    assert _finished_folders(home).keys() == stages
+    assert not list(home.stages.glob("*.partial")), "no partial result is left behind"
+    for path in home.stages.rglob("*"):  # every artifact reads back, without pickle
+        if path.suffix == ".pt":
+            torch.load(path, map_location="cpu", weights_only=True)
+        elif path.suffix == ".npz":
+            with np.load(path, allow_pickle=False) as arrays:
+                [arrays[key] for key in arrays.files]
+        elif path.suffix == ".json":
+            json.loads(path.read_text())
+
+    # the report stage's figures and tables: under the home, and on the pipeline's parent run
+    parent = _latest_pipeline_run(client, experiment)
+    logged = {a.path for a in client.list_artifacts(parent, "report")}
+    expected = {"report/report.md", "report/success.png", "report/skill_sets.png"}
+    assert expected | {"report/timing.csv", "report/curves.csv"} <= logged
+    timing = pd.read_csv(home.root / "reports" / "smoke" / "timing.csv")
+    assert list(timing["B"]) == [3] and (timing["plan s/episode"] > 0).all()
 
     code, _, err = run_cli(["--home", str(home.root), "report", "smoke"], capsys)
     assert code == 0, err
     folder = home.root / "reports" / "smoke"
-    assert (folder / "success.png").stat().st_size > 10_000
+    for figure in ("success.png", "skill_sets.png"):
+        assert (folder / figure).stat().st_size > 10_000
     curves = pd.read_csv(folder / "curves.csv")
-    assert set(curves["method"]) == {"her", "her_paramnoise", "pas-K1", "her_pas-K1", "herlase-K1"}
-    assert (curves.groupby("run_id")["epoch"].apply(list) == pd.Series([[1, 2]] * 5).values).all()
+    main = curves[curves["figure"] == "main"]
+    assert set(main["method"]) == {"her", "her_paramnoise", "pas-K1", "her_pas-K1", "herlase-K1"}
+    assert (main.groupby("run_id")["epoch"].apply(list) == pd.Series([[1, 2]] * 5).values).all()
+    sets = curves[curves["figure"] == "skill_sets"]
+    assert set(sets["method"]) == {"herlase-K1", "herlase-K3"}, "one run shared with main"
+    assert curves["run_id"].nunique() == 6
 
     code, _, err = run_cli(["--home", str(home.root), "run-pipeline", "smoke"], capsys)
     assert code == 0, err
-    again = [
-        r
-        for r in client.search_runs([experiment])
-        if STAGE_TAG in r.data.tags and REUSED_FROM_TAG in r.data.tags
-    ]
-    assert {r.data.tags[STAGE_TAG] for r in again} == stages, "the second invocation reuses all"
+    third = _stage_runs(client, experiment, _latest_pipeline_run(client, experiment))
+    assert all(REUSED_FROM_TAG in r.data.tags for r in third)
+    assert {r.data.tags[STAGE_TAG] for r in third} == stages, "the third invocation reuses all"

@@ -151,13 +151,14 @@ def report_command(
     profile: str = typer.Argument("paper", help="profile whose experiment to report on"),
     overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
 ) -> None:
-    """Success curves (PNG, SVG, CSV) and the summary table of a profile's task runs."""
+    """Success curves (PNG, SVG, CSV), summary tables and the timing table of a profile's
+    runs, from MLflow alone (every finished run of its experiment that fits its grids)."""
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
     from workbench.report.build import build_report
 
     config = load_config(PipelineConfig, profile, overrides or [])
-    written = build_report(ctx.obj, config.experiment)
+    written = build_report(ctx.obj, config)
     console = Console()
     console.print(written["report"].read_text())
     console.print(f"written to {written['report'].parent}")
@@ -270,6 +271,7 @@ def _run_stages(
     dry_run: bool,
 ) -> None:
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
+    from workbench.pipeline.profile import REPORT_STAGE
 
     console = Console(stderr=True)
     identities = stage_identities(stage_order(stages))
@@ -297,9 +299,26 @@ def _run_stages(
             outcome.run_id or "",
         )
     console.print(summary)
+    report = result.outcomes.get(REPORT_STAGE)
+    if report is not None and report.status in ("finished", "reused"):
+        folder = publish_report(home, experiment, report.identity, result.run_id)
+        console.print(f"report: {folder / 'report.md'}")
     console.print(f"MLflow: {home.tracking_uri}  parent run {result.run_id}")
     if not result.ok:
         raise typer.Exit(1)
+
+
+def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> Path:
+    """The report stage's output, copied to ``HOME/reports/<experiment>/`` and logged as
+    artifacts (``report/``) of the pipeline's parent run."""
+    import shutil
+
+    from workbench.tracking import Tracker
+
+    folder = home.root / "reports" / experiment.replace("/", "_")
+    shutil.copytree(home.stages / identity, folder, dirs_exist_ok=True)
+    Tracker(home.tracking_uri, home.artifact_root).log_artifacts(run_id, folder, "report")
+    return folder
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from workbench.config import StrictModel
 from workbench.envs.registry import TASK_ENVS, check_env_id
@@ -13,8 +13,9 @@ from workbench.explore.lookahead import LookaheadConfig
 from workbench.explore.param_noise import ParamNoiseConfig
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
-from workbench.pipeline.stages import train_task
+from workbench.pipeline.stages import report_runs, time_search, train_task
 from workbench.rl.config import TrainConfig
+from workbench.search.lookahead import SearchConfig
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS, check_skill_set
 
@@ -80,16 +81,70 @@ def _check_skills_fit(method: str, env: str) -> None:
         )
 
 
+def _no_repeats(values: list) -> list:
+    repeated = sorted({str(v) for v in values if values.count(v) > 1})
+    if repeated:
+        raise ValueError(f"listed more than once: {', '.join(repeated)}")
+    return values
+
+
+Listed = AfterValidator(_no_repeats)
+Seeds = Annotated[list[Annotated[int, Field(ge=0)]], Listed]
+
+
+class RunGrid(StrictModel):
+    """A further grid of task runs with a figure of its own (the paper's skill-set and
+    high-wall experiments); runs it shares with the main grid are run once."""
+
+    tasks: Annotated[list[EnvId], Listed] = Field(min_length=1, description="goal-env ids")
+    methods: Annotated[list[Method], Listed] = Field(["herlase"], min_length=1)
+    skill_sets: Annotated[list[SkillSet], Listed] = Field(["K1"], min_length=1)
+    seeds: Seeds | None = Field(None, min_length=1, description="default: the profile's seeds")
+
+    @model_validator(mode="after")
+    def _skill_methods_on_tasks(self) -> RunGrid:
+        for method in self.methods:
+            for task in self.tasks:
+                _check_skills_fit(method, task)
+        return self
+
+
+class TimingConfig(StrictModel):
+    """The branching-factor timing table (``workbench bench search`` as a stage): planning
+    time per episode on the fitted skill models. Measured while other stages may share the
+    cores: for clean figures run it alone (``--jobs 1``) or use the bench command."""
+
+    task: EnvId = Field("workbench/PickAndMove-v0", description="task env id")
+    branching_factors: Annotated[list[Annotated[int, Field(ge=1)]], Listed] = Field(
+        [5, 10, 15], min_length=1, description="B values (H is lookahead.search.max_height)"
+    )
+    episodes: int = Field(5, ge=1, description="episodes per measurement")
+
+    @model_validator(mode="after")
+    def _a_task(self) -> TimingConfig:
+        _check_skills_fit("herlase", self.task)
+        return self
+
+
 class PipelineConfig(StrictModel):
     """A profile: which tasks, methods and seeds, at which budgets."""
 
     experiment: str = Field(min_length=1, description="MLflow experiment holding the runs")
-    tasks: list[EnvId] = Field(min_length=1, description="goal-env ids to train on")
-    methods: list[Method] = Field(["her"], min_length=1, description="methods to compare")
-    seeds: list[Annotated[int, Field(ge=0)]] = Field([0], min_length=1, description="seeds")
-    skill_sets: list[SkillSet] = Field(
+    tasks: Annotated[list[EnvId], Listed] = Field(
+        min_length=1, description="goal-env ids to train on"
+    )
+    methods: Annotated[list[Method], Listed] = Field(
+        ["her"], min_length=1, description="methods to compare"
+    )
+    seeds: Seeds = Field([0], min_length=1, description="seeds")
+    skill_sets: Annotated[list[SkillSet], Listed] = Field(
         ["K1"], min_length=1, description="skill sets of the skill-based methods (K1, K2, K3)"
     )
+    experiments: dict[str, RunGrid] = Field(
+        {}, description="further grids of task runs by name, each with its own figure"
+    )
+    timing: TimingConfig | None = Field(None, description="the branching-factor timing table")
+    report: bool = Field(True, description="end with the report stage (figures and tables)")
     train: TrainConfig = TrainConfig()
     lookahead: LookaheadConfig = LookaheadConfig()
     param_noise: ParamNoiseConfig = ParamNoiseConfig()
@@ -100,15 +155,21 @@ class PipelineConfig(StrictModel):
         for method in self.methods:
             for task in self.tasks:
                 _check_skills_fit(method, task)
+        if MAIN_FIGURE in self.experiments:
+            raise ValueError(f"'{MAIN_FIGURE}' names the main grid; name the experiment otherwise")
         return self
 
-    @field_validator("seeds", "tasks", "methods", "skill_sets")
-    @classmethod
-    def _no_repeats(cls, values: list) -> list:
-        repeated = sorted({str(v) for v in values if values.count(v) > 1})
-        if repeated:
-            raise ValueError(f"listed more than once: {', '.join(repeated)}")
-        return values
+    def grids(self) -> dict[str, RunGrid]:
+        """The main grid (tasks x methods x skill sets x seeds) and every further one."""
+        main = RunGrid(tasks=self.tasks, methods=self.methods, skill_sets=self.skill_sets)
+        grids = {MAIN_FIGURE: main, **self.experiments}
+        return {
+            name: grid.model_copy(update={"seeds": grid.seeds or self.seeds})
+            for name, grid in grids.items()
+        }
+
+
+MAIN_FIGURE = "main"
 
 
 LIBRARY_OUTPUTS = tuple(skill_stage_name(s, step) for s in SKILLS for step in ("train", "fit"))
@@ -139,23 +200,66 @@ def with_library(stages: list[Stage], library: SkillLibraryConfig) -> list[Stage
 
 
 def build_stages(config: PipelineConfig) -> list[Stage]:
-    """Task runs of every (task, method, seed), and of every skill set for the skill-based
-    methods, after the skill library's stages (trained skills, fitted models) they need."""
-    stages = [
-        task_run_stage(
-            TaskRunConfig(
-                env=task,
-                method=method,
-                seed=seed,
-                skill_set=skill_set,
-                train=config.train,
-                lookahead=config.lookahead,
-                param_noise=config.param_noise,
-            )
-        )
-        for task in config.tasks
-        for method in config.methods
-        for skill_set in (config.skill_sets if method in SKILL_METHODS else [None])
-        for seed in config.seeds
-    ]
+    """Task runs of every grid's (task, method, skill set, seed), each run once, after the
+    skill library's stages they need; then the timing table and the report, when asked for."""
+    runs: dict[str, Stage] = {}
+    figures: dict[str, list[str]] = {}
+    for name, grid in config.grids().items():
+        figures[name] = []
+        for task in grid.tasks:
+            for method in grid.methods:
+                for skill_set in grid.skill_sets if method in SKILL_METHODS else [None]:
+                    for seed in grid.seeds:
+                        stage = task_run_stage(
+                            TaskRunConfig(
+                                env=task,
+                                method=method,
+                                seed=seed,
+                                skill_set=skill_set,
+                                train=config.train,
+                                lookahead=config.lookahead,
+                                param_noise=config.param_noise,
+                            )
+                        )
+                        runs.setdefault(stage.name, stage)
+                        figures[name].append(stage.name)
+    stages = list(runs.values())
+    if config.timing is not None:
+        stages.append(timing_stage(config.timing, config.lookahead.search))
+    if config.report:
+        stages.append(report_stage(config.experiment, figures, config.timing is not None))
     return with_library(stages, config.skills)
+
+
+TIMING_STAGE = "timing"
+REPORT_STAGE = "report"
+
+
+class TimingRun(StrictModel):
+    timing: TimingConfig
+    search: SearchConfig
+
+
+def timing_stage(timing: TimingConfig, search: SearchConfig) -> Stage:
+    return Stage(
+        name=TIMING_STAGE,
+        run=time_search,
+        config=TimingRun(timing=timing, search=search),
+        needs=LIBRARY_OUTPUTS,
+    )
+
+
+class ReportRun(StrictModel):
+    experiment: str
+    figures: dict[str, list[str]] = Field(description="figure name -> its task-run stages")
+    timing: bool = False
+
+
+def report_stage(experiment: str, figures: dict[str, list[str]], timing: bool) -> Stage:
+    runs = tuple(dict.fromkeys(name for names in figures.values() for name in names))
+    return Stage(
+        name=REPORT_STAGE,
+        run=report_runs,
+        config=ReportRun(experiment=experiment, figures=figures, timing=timing),
+        needs=runs + ((TIMING_STAGE,) if timing else ()),
+    )

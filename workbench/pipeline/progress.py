@@ -24,11 +24,15 @@ STATUS_STYLE = {
 
 
 class PipelineProgress:
-    def __init__(self, stage_names: list[str], console: Console | None = None) -> None:
+    def __init__(
+        self, stage_names: list[str], console: Console | None = None, jobs: int = 1
+    ) -> None:
         self.console = console or Console(stderr=True)
+        self.jobs = jobs
         self.status = dict.fromkeys(stage_names, "queued")
         self.fields: dict[str, dict[str, Any]] = {name: {} for name in stage_names}
         self.started: dict[str, float] = {}
+        self.durations: list[float] = []
         self._live = Live(
             get_renderable=self.render,
             console=self.console,
@@ -47,6 +51,8 @@ class PipelineProgress:
         self.status[name] = status
         if status == "running":
             self.started[name] = time.monotonic()
+        elif status == "finished" and name in self.started:
+            self.durations.append(time.monotonic() - self.started[name])
         line = Text.assemble((f"{status:>8} ", STATUS_STYLE[status]), name)
         if note:
             line.append(f"  {note}", style="dim")
@@ -88,4 +94,40 @@ class PipelineProgress:
                 "" if success is None else f"{success:.2f}",
                 f"{now - self.started.get(name, now):.0f}s",
             )
+        left = self.seconds_left()
+        if left is not None:
+            summary += f" · about {_duration(left)} left"
         return Group(Text.from_markup(summary), table)
+
+    def seconds_left(self) -> float | None:
+        """A rough estimate of the time left: each running stage's elapsed time scaled by its
+        epochs to go, each queued stage at the mean duration of the stages finished so far
+        (or projected from the running ones), shared among the parallel jobs."""
+        now = time.monotonic()
+        running = [n for n, status in self.status.items() if status == "running"]
+        projected, remaining = [], 0.0
+        for name in running:
+            fields, elapsed = self.fields[name], now - self.started.get(name, now)
+            done = fields.get("epoch", 0) / fields["epochs"] if fields.get("epochs") else 0.0
+            if done > 0:
+                projected.append(elapsed / done)
+                remaining += elapsed * (1 - done) / done
+        typical = self.durations or projected
+        if not typical:
+            return None
+        mean = sum(typical) / len(typical)
+        remaining += sum(
+            max(mean - (now - self.started.get(n, now)), 0.0)
+            for n in running
+            if not self.fields[n].get("epoch")
+        )
+        queued = sum(status == "queued" for status in self.status.values())
+        return (remaining + queued * mean) / self.jobs
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

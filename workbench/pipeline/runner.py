@@ -112,7 +112,7 @@ def run_pipeline(
 
     scheduler = _Scheduler(ordered, identities, home, tracker, experiment_id, parent, jobs, watch)
     try:
-        with PipelineProgress([s.name for s in ordered], console) as progress:
+        with PipelineProgress([s.name for s in ordered], console, jobs) as progress:
             outcomes = scheduler.run(progress)
     except KeyboardInterrupt:
         tracker.finish(parent, status="KILLED", error="interrupted")

@@ -123,3 +123,49 @@ def fit_skill(ctx: StageContext) -> dict[str, float]:
     save_skill_model(ctx.output / MODEL_FILE, config.skill, model)
     write_json(ctx.output / MODEL_METRICS, {"skill": config.skill, **metrics})
     return {f"model/{key}": value for key, value in metrics.items()}
+
+
+def time_search(ctx: StageContext) -> dict[str, float]:
+    """The branching-factor timing table (``TimingRun``) on the fitted skill library; outputs
+    ``timing.json`` (with the machine) and returns ``timing/B<b>/<field>`` metrics."""
+    from workbench.bench.machine import machine_info
+    from workbench.bench.search_speed import bench_search
+    from workbench.skills.loaded import SkillLibrary
+
+    config = ctx.config
+    library = SkillLibrary.from_stage_outputs(ctx.inputs)
+    timing = config.timing
+    result = bench_search(
+        library, timing.task, timing.branching_factors, config.search, timing.episodes
+    )
+    write_json(ctx.output / "timing.json", {"machine": machine_info(), **result})
+    return {
+        f"timing/B{b}/{field}": float(value)
+        for b, row in result["branching"].items()
+        for field, value in row.items()
+        if value is not None
+    }
+
+
+def report_runs(ctx: StageContext) -> dict[str, float]:
+    """The report (``ReportRun``) of exactly the task runs this stage needs, written into
+    its output: figures, tables, curves (``workbench.report.build``)."""
+    from workbench.pipeline.artifacts import read_json
+    from workbench.report.build import write_report
+    from workbench.report.curves import run_curves
+
+    config = ctx.config
+    manifests = {name: read_json(folder / "manifest.json") for name, folder in ctx.inputs.items()}
+
+    def run_of(name: str) -> tuple[str, dict[str, str]]:
+        run = manifests[name]["config"]
+        tags = {"task": run["env"], "method": run["method"], "seed": str(run["seed"])}
+        return manifests[name]["run_id"], {**tags, "skill_set": run.get("skill_set") or ""}
+
+    figures = {
+        name: run_curves(ctx.tracker, [run_of(stage) for stage in stages])
+        for name, stages in config.figures.items()
+    }
+    timing = manifests["timing"]["metrics"] if config.timing else None
+    write_report(ctx.output, config.experiment, figures, timing)
+    return {}

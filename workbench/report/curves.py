@@ -22,28 +22,36 @@ def method_label(tags: dict[str, str]) -> str:
 
 
 def success_curves(tracker: Tracker, experiment: str) -> pd.DataFrame:
-    """One row per (run, epoch): task, method (with its skill set), seed, epoch, success."""
-    rows = []
-    seen: set[str] = set()
+    """One row per (run, epoch) of every finished task run of ``experiment``: task, method
+    (with its skill set), seed, epoch, success."""
+    runs: dict[str, tuple[str, dict[str, str]]] = {}
     for run in tracker.finished_runs(experiment, STAGE_TAG):
         tags = run.data.tags
-        if not tags[STAGE_TAG].startswith("train/") or tags.get(HASH_TAG) in seen:
-            continue
-        seen.add(tags.get(HASH_TAG, run.info.run_id))
-        source = tags.get(REUSED_FROM_TAG) or run.info.run_id
-        for step, value in tracker.metric_history(source, SUCCESS):
-            rows.append(
-                {
-                    "task": tags["task"],
-                    "method": method_label(tags),
-                    "seed": int(tags["seed"]),
-                    "epoch": step + 1,
-                    "success": value,
-                    "run_id": source,
-                }
-            )
+        identity = tags.get(HASH_TAG, run.info.run_id)
+        if tags[STAGE_TAG].startswith("train/") and identity not in runs:
+            runs[identity] = (tags.get(REUSED_FROM_TAG) or run.info.run_id, tags)
+    return run_curves(tracker, list(runs.values()))
+
+
+def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.DataFrame:
+    """The curves of the given (run id, tags with task, method, seed, skill_set) pairs."""
+    rows = [
+        {
+            "task": tags["task"],
+            "method": method_label(tags),
+            "seed": int(tags["seed"]),
+            "epoch": step + 1,
+            "success": value,
+            "run_id": run_id,
+        }
+        for run_id, tags in runs
+        for step, value in tracker.metric_history(run_id, SUCCESS)
+    ]
     columns = ["task", "method", "seed", "epoch", "success", "run_id"]
-    return pd.DataFrame(rows, columns=columns).sort_values(["task", "method", "seed", "epoch"])
+    # a run killed between logging an epoch and checkpointing it logs that epoch again when it
+    # resumes (the same value: resumption is exact); one point per epoch remains
+    curves = pd.DataFrame(rows, columns=columns).drop_duplicates(["run_id", "epoch"], keep="last")
+    return curves.sort_values(["task", "method", "seed", "epoch"])
 
 
 def bootstrap_interval(

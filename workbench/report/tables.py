@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import pandas as pd
 
@@ -33,5 +34,35 @@ def markdown_table(summary: pd.DataFrame) -> str:
     for _, row in summary.iterrows():
         cells = [row["task"].removeprefix("workbench/"), row["method"], str(row["seeds"])]
         cells += [_cell(row, column) for column in COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+TIMING_FIELDS = {
+    "max_height": "H",
+    "seconds_per_episode": "plan s/episode",
+    "nodes_per_search": "nodes/search",
+    "searches_per_episode": "searches/episode",
+    "pruned_fraction": "pruned",
+    "episode_ratio": "episode time / eps-greedy",
+    "paper_seconds_per_episode": "paper s/episode",
+}
+
+
+def timing_table(metrics: Mapping[str, float]) -> pd.DataFrame:
+    """The timing stage's metrics (``timing/B<b>/<field>``) as one row per branching factor."""
+    rows: dict[int, dict[str, float]] = {}
+    for key, value in metrics.items():
+        prefix, _, field = key.partition("/B")[2].partition("/")
+        if key.startswith("timing/B") and field in TIMING_FIELDS:
+            rows.setdefault(int(prefix), {})[TIMING_FIELDS[field]] = value
+    return pd.DataFrame([{"B": b, **row} for b, row in sorted(rows.items())])
+
+
+def plain_markdown_table(table: pd.DataFrame) -> str:
+    """Any table as markdown, floats to three significant digits."""
+    lines = ["| " + " | ".join(map(str, table.columns)) + " |", "|" + "---|" * len(table.columns)]
+    for row in table.itertuples(index=False):
+        cells = (f"{v:.3g}" if isinstance(v, float) else str(v) for v in row)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

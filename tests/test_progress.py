@@ -1,0 +1,27 @@
+"""The live progress's estimate of the time left."""
+
+from __future__ import annotations
+
+import pytest
+
+from workbench.pipeline import progress as progress_module
+from workbench.pipeline.progress import PipelineProgress
+
+
+def test_time_left_scales_running_stages_and_counts_queued_ones(monkeypatch):
+    now = [1000.0]
+    monkeypatch.setattr(progress_module.time, "monotonic", lambda: now[0])
+    progress = PipelineProgress(["a", "b", "c", "d"], jobs=2)
+    assert progress.seconds_left() is None, "nothing to estimate from yet"
+
+    progress.set_status("a", "running")
+    now[0] += 100.0
+    progress.update("a", {"epoch": 5, "epochs": 10})
+    # a: 100 s for half its epochs -> 100 s to go; b, c, d queued at a's projected 200 s
+    assert progress.seconds_left() == pytest.approx((100 + 3 * 200) / 2)
+
+    progress.set_status("b", "running")
+    now[0] += 200.0
+    progress.set_status("b", "finished")  # 200 s: the mean of the finished stages
+    progress.update("a", {"epoch": 9, "epochs": 10})
+    assert progress.seconds_left() == pytest.approx((300 / 9 + 2 * 200) / 2)
