@@ -95,10 +95,16 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
     shown = yaml.safe_load(out)
     assert [row["trial"] for row in shown["trials"]] == [0, 1]
     assert shown["best"]["value"] == max(t.value for t in trials)
+    assert [row["value"] for row in shown["trials"]] == [t.value for t in trials]
 
-    # the budget is spent: a second invocation runs nothing; another definition is refused
+    # the budget is spent: a second invocation runs nothing; a larger budget runs the rest;
+    # another definition is refused
     code, _, err = run_cli(["--home", str(home.root), "study", "run", str(path)], capsys)
     assert code == 0 and "ran 0 trial(s)" in err
+    code, _, err = run_cli(
+        ["--home", str(home.root), "study", "run", str(path), "n_trials=3"], capsys
+    )
+    assert code == 0 and "ran 1 trial(s)" in err
     code, _, err = run_cli(
         ["--home", str(home.root), "study", "run", str(path), "seeds=[0,1]"], capsys
     )

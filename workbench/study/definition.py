@@ -155,6 +155,7 @@ class StudyDefinition(StrictModel):
         return self
 
     rename_hint: ClassVar[str] = "choose another name (name=...)"
+    budget_keys: ClassVar[tuple[str, ...]] = ("n_trials",)
 
     @property
     def experiment(self) -> str:

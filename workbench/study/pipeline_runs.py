@@ -51,6 +51,7 @@ class PipelineRuns(StrictModel):
         return self.config.experiment
 
     rename_hint: ClassVar[str] = "choose another experiment (experiment=...)"
+    budget_keys: ClassVar[tuple[str, ...]] = ()
 
     def task_stages(self) -> dict[str, Stage]:
         """The profile's task runs by name (without the skill library's stages)."""

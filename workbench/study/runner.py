@@ -76,9 +76,9 @@ def create_study(home: Home, sweep: Sweep, storage_url: str | None) -> optuna.St
     )
     wanted = sweep.model_dump(mode="json")
     stored = study.user_attrs.get(_attr(sweep))
-    if stored is None:
-        study.set_user_attr(_attr(sweep), wanted)
-    elif stored != wanted:
+    if stored is None or _meaning(stored, sweep) == _meaning(wanted, sweep):
+        study.set_user_attr(_attr(sweep), wanted)  # a new budget is taken as it comes
+    else:
         key = next(k for k, v in flatten(wanted).items() if flatten(stored).get(k) != v)
         raise WorkbenchInputError(
             f"study '{sweep.name}' in the {describe(storage)} was created from another "
@@ -86,6 +86,11 @@ def create_study(home: Home, sweep: Sweep, storage_url: str | None) -> optuna.St
         )
     study_run_id(home, study, sweep)
     return study
+
+
+def _meaning(dump: dict, sweep: Sweep) -> dict:
+    """What a study's trials mean: its definition without its budget."""
+    return {key: value for key, value in dump.items() if key not in sweep.budget_keys}
 
 
 def stored_sweep(home: Home, storage_url: str | None, name: str) -> Sweep:
@@ -207,7 +212,7 @@ def study_table(study: optuna.Study) -> list[dict[str, Any]]:
             {
                 "trial": trial.number,
                 "state": trial.state.name,
-                "value": trial.value,
+                "value": trial.value if trial.state == TrialState.COMPLETE else None,
                 "last_epoch": trial.last_step + 1 if trial.last_step is not None else None,
                 **trial.params,
                 "seconds": duration,
