@@ -147,6 +147,36 @@ def test_workers_die_with_a_killed_pipeline(home, tmp_path):
             os.killpg(process.pid, signal.SIGKILL)
 
 
+def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(home, tmp_path):
+    """SIGINT to the pipeline process only (not its group, as Ctrl-C would): the running stage
+    stops at its next logged epoch, keeps its checkpoint, and every run is closed as KILLED."""
+    trace = tmp_path / "trace"
+    process = start_two_stage_pipeline(home, trace, epochs=40, pause=0.2)
+    try:
+        deadline = time.monotonic() + 120
+        while "fit epoch 1" not in read_trace(trace):
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        os.kill(process.pid, signal.SIGINT)
+        assert process.wait(timeout=120) != 0
+        lines = len(read_trace(trace))
+        time.sleep(1.0)
+        assert len(read_trace(trace)) == lines, "nothing runs on after the pipeline ended"
+        assert int(read_trace(trace)[-1].split()[-1]) < 39, "stopped before the end"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+    (partial,) = home.stages.glob("*.partial")
+    assert (partial / "checkpoint" / "state.pt").is_file()
+    client = MlflowClient(home.tracking_uri)
+    experiment = client.get_experiment_by_name("engine-test").experiment_id
+    statuses = {
+        r.data.tags.get(STAGE_TAG, "pipeline"): r.info.status
+        for r in client.search_runs([experiment])
+    }
+    assert statuses == {"data": "FINISHED", "fit": "KILLED", "pipeline": "KILLED"}
+
+
 def test_failing_stage_is_marked_failed_and_siblings_finish(home, tmp_path):
     trace = str(tmp_path / "trace")
     stages = [

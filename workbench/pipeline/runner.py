@@ -177,16 +177,24 @@ class _Scheduler:
             initializer=init_worker,
             initargs=(events, 1, os.getpid(), self.stop),
         ) as pool:
-            while waiting or pending:
-                waiting = self._dispatch(waiting, pool, pending, progress)
-                if not pending:
-                    continue
-                done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                self._drain(events, progress)
-                if self.stopped:
-                    waiting = self._skip_all(waiting, progress)
-                for future in done:
-                    self._finish(pending.pop(future), future, progress)
+            try:
+                while waiting or pending:
+                    waiting = self._dispatch(waiting, pool, pending, progress)
+                    if not pending:
+                        continue
+                    done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                    self._drain(events, progress)
+                    if self.stopped:
+                        waiting = self._skip_all(waiting, progress)
+                    for future in done:
+                        self._finish(pending.pop(future), future, progress)
+            except KeyboardInterrupt:
+                # an interrupt that reached this process alone (not the whole process group,
+                # as Ctrl-C does): running stages stop at their next logged step, keeping their
+                # checkpoints; queued ones never start
+                self.stop.set()
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
             self._drain(events, progress)
         return self.outcomes
 
