@@ -301,7 +301,8 @@ def test_a_pipelines_task_runs_spread_over_workers(tmp_path):
     experiment = f"spread-{uuid.uuid4().hex[:8]}"
     tracking = f"sqlite:///{tmp_path / 'mlflow.db'}"
     MlflowClient(tracking).create_experiment(experiment, (tmp_path / "artifacts").as_uri())
-    overrides = [f"experiment={experiment}", "methods=[her]", "seeds=[0,1,2]"]
+    overrides = [f"experiment={experiment}", "methods=[her]", "seeds=[0,1,2]", "timing=null"]
+    overrides.append("experiments={}")  # the task runs of the main grid only
     pipeline = _workbench(
         tmp_path / "machine0",
         "run-pipeline",
@@ -339,3 +340,6 @@ def test_a_pipelines_task_runs_spread_over_workers(tmp_path):
     runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
     finished = sorted(r.data.tags[STAGE_TAG] for r in runs if STAGE_TAG in r.data.tags)
     assert finished == stages, "each task run ran once, in the profile's experiment"
+    (study_run,) = [r for r in runs if r.data.tags.get(KIND_TAG) == "study"]
+    reported = {a.path for a in client.list_artifacts(study_run.info.run_id, "report")}
+    assert "report/success.png" in reported, "the report from MLflow, on the study's run"

@@ -22,9 +22,8 @@ from pydantic import Field
 
 from workbench.config import StrictModel
 from workbench.pipeline import run_pipeline
-from workbench.pipeline.profile import PipelineConfig, build_stages, with_library
+from workbench.pipeline.profile import PipelineConfig, build_stages, timing_stage, with_library
 from workbench.pipeline.runner import COMPLETED
-from workbench.pipeline.skill_stages import skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.study.trial import TRIAL_KIND, TrialFailed
 
@@ -54,9 +53,8 @@ class PipelineRuns(StrictModel):
     budget_keys: ClassVar[tuple[str, ...]] = ()
 
     def task_stages(self) -> dict[str, Stage]:
-        """The profile's task runs by name (without the skill library's stages)."""
-        library = {stage.name for stage in skill_stages(self.config.skills)}
-        return {s.name: s for s in build_stages(self.config) if s.name not in library}
+        """The profile's task runs by name (not the skill library, timing or report stages)."""
+        return {s.name: s for s in build_stages(self.config) if "task" in s.tags}
 
     def sampler_for(self, offset: int) -> optuna.samplers.BaseSampler:
         return optuna.samplers.RandomSampler(seed=offset)  # never used: every trial is enqueued
@@ -132,15 +130,40 @@ def run_on_workers(home: Home, config: PipelineConfig, storage_url: str, jobs: i
     """The pipeline's task runs as trials in ``storage_url``: enqueued, run here in ``jobs``
     processes and by any worker that joins, until all have ended. Returns one row per run, of
     its last trial (a retried run's retry)."""
-    from workbench.study.runner import StudyTarget, create_study, run_study
+    from workbench.study.runner import STUDY_RUN_ATTR, StudyTarget, create_study, run_study
 
     runs = PipelineRuns(config=config)
     study = create_study(home, runs, storage_url)
     enqueue_task_runs(study, runs)
     target = StudyTarget(home, storage_url, runs)
     wait_for_trials(study, lambda: run_study(target, jobs))
+    finish_here(home, runs, study.user_attrs[STUDY_RUN_ATTR])
     latest = {t.params.get(STAGE_PARAM): t for t in study.get_trials(deepcopy=False)}
     return [
         {"stage": name, "state": t.state.name, "trial": t.number, "test success": t.value}
         for name, t in latest.items()
     ]
+
+
+def finish_here(home: Home, runs: PipelineRuns, study_run_id: str) -> None:
+    """After the task runs: the timing table on this machine, then the report from MLflow
+    (the runs' outputs are spread over the workers' homes; their curves are all in MLflow),
+    written under the home and attached to the study's run."""
+    from workbench.report.build import build_report
+    from workbench.tracking import Tracker
+
+    config = runs.config
+    if config.timing is not None:
+        timing = timing_stage(config.timing, config.lookahead.search)
+        run_pipeline(
+            with_library([timing], config.skills),
+            home=home,
+            experiment=config.experiment,
+            config={"stage": timing.name},
+            run_name="timing",
+            parent_run_id=study_run_id,
+        )
+    if config.report:
+        written = build_report(home, config)
+        tracker = Tracker(home.tracking_uri, home.artifact_root)
+        tracker.log_artifacts(study_run_id, written["report"].parent, "report")
