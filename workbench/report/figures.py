@@ -40,8 +40,10 @@ def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
         axis.grid(alpha=0.3)
     axes[0][0].set_ylabel("test success (%)")
     handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
-    fig.legend(handles=handles, loc="lower center", ncol=len(methods), fontsize="small")
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    columns = min(len(methods), 3 * len(tasks))  # about three labels fit under a panel
+    rows = -(-len(methods) // columns)
+    fig.legend(handles=handles, loc="lower center", ncol=columns, fontsize="small")
+    fig.tight_layout(rect=(0, 0.02 + 0.06 * rows, 1, 1))
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     for path in paths:
         fig.savefig(path, dpi=120)
