@@ -126,16 +126,21 @@ def test_sigkill_mid_stage_resumes_from_checkpoint(home, tmp_path):
     assert sorted({m.step for m in losses}) == list(range(8)), "one run holds the whole curve"
 
 
+def wait_for_trace(process: subprocess.Popen, trace: Path, line: str) -> None:
+    """Until the running pipeline's stages have traced ``line``."""
+    deadline = time.monotonic() + 120
+    while line not in read_trace(trace):
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+
+
 def test_workers_die_with_a_killed_pipeline(home, tmp_path):
     """SIGKILL of the pipeline process alone: its stage worker stops too (no orphan that goes
     on training and holds the stage's lock)."""
     trace = tmp_path / "trace"
     process = start_two_stage_pipeline(home, trace, epochs=40, pause=0.2)
     try:
-        deadline = time.monotonic() + 120
-        while "fit epoch 1" not in read_trace(trace):
-            assert process.poll() is None and time.monotonic() < deadline
-            time.sleep(0.05)
+        wait_for_trace(process, trace, "fit epoch 1")
         os.kill(process.pid, signal.SIGKILL)  # the pipeline only, not its process group
         process.wait()
         time.sleep(1.0)
@@ -153,10 +158,7 @@ def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(
     trace = tmp_path / "trace"
     process = start_two_stage_pipeline(home, trace, epochs=40, pause=0.2)
     try:
-        deadline = time.monotonic() + 120
-        while "fit epoch 1" not in read_trace(trace):
-            assert process.poll() is None and time.monotonic() < deadline
-            time.sleep(0.05)
+        wait_for_trace(process, trace, "fit epoch 1")
         os.kill(process.pid, signal.SIGINT)
         assert process.wait(timeout=120) != 0
         lines = len(read_trace(trace))
