@@ -9,13 +9,7 @@ import viser
 import viser.uplot
 
 from workbench.report.curves import mean_band
-
-# matplotlib's default cycle, over the experiment's sorted methods, as the report's figure
-COLORS = (
-    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
-    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
-)  # fmt: skip
-
+from workbench.report.figures import method_colours
 
 EPOCH_TICKS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)  # whole epochs on the x axis
 
@@ -29,7 +23,7 @@ def success_chart(
     gui: viser.GuiApi, curves: pd.DataFrame, task: str
 ) -> viser.GuiUplotHandle | viser.GuiMarkdownHandle:
     """The chart of ``task``'s curves (success in %, against epoch); a note when it has none."""
-    methods = sorted(curves["method"].unique())
+    colours = method_colours(list(curves["method"].unique()))
     of_task = curves[curves["task"] == task]
     if of_task.empty:
         return gui.add_markdown(f"no finished runs of {task}")
@@ -38,7 +32,7 @@ def success_chart(
     series: list[viser.uplot.Series] = [{"label": "epoch"}]
     bands: list[viser.uplot.Band] = []
     for method, group in of_task.groupby("method"):
-        color = COLORS[methods.index(method) % len(COLORS)]
+        color = colours[method]
         band = mean_band(group).set_index("epoch").reindex(epochs)
         runs = group["run_id"].nunique()
         first = len(data)

@@ -272,6 +272,7 @@ def _run_stages(
 ) -> None:
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
     from workbench.pipeline.profile import REPORT_STAGE
+    from workbench.pipeline.runner import COMPLETED
 
     console = Console(stderr=True)
     identities = stage_identities(stage_order(stages))
@@ -300,7 +301,7 @@ def _run_stages(
         )
     console.print(summary)
     report = result.outcomes.get(REPORT_STAGE)
-    if report is not None and report.status in ("finished", "reused"):
+    if report is not None and report.status in COMPLETED:
         folder = publish_report(home, experiment, report.identity, result.run_id)
         console.print(f"report: {folder / 'report.md'}")
     console.print(f"MLflow: {home.tracking_uri}  parent run {result.run_id}")
@@ -313,9 +314,10 @@ def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> P
     artifacts (``report/``) of the pipeline's parent run."""
     import shutil
 
+    from workbench.report.build import report_folder
     from workbench.tracking import Tracker
 
-    folder = home.root / "reports" / experiment.replace("/", "_")
+    folder = report_folder(home, experiment)
     shutil.copytree(home.stages / identity, folder, dirs_exist_ok=True)
     Tracker(home.tracking_uri, home.artifact_root).log_artifacts(run_id, folder, "report")
     return folder

@@ -179,17 +179,23 @@ def task_run_stage(run: TaskRunConfig) -> Stage:
     """The stage of one task run; a skill-based method's run needs the skill library."""
     uses_skills = run.method in SKILL_METHODS
     label = f"{run.method}-{run.skill_set}" if uses_skills else run.method
-    tags = {"task": run.env, "method": run.method, "seed": str(run.seed)}
-    if uses_skills:
-        tags["skill_set"] = run.skill_set
     return Stage(
         name=f"train/{run.env}/{label}/seed{run.seed}",
         run=train_task,
         config=run,
         needs=LIBRARY_OUTPUTS if uses_skills else (),
-        tags=tags,
+        tags=run_tags(run),
         version=2,  # 2: policy.pt describes itself (workbench.rl.policy_file)
     )
+
+
+def run_tags(run: TaskRunConfig) -> dict[str, str]:
+    """The MLflow tags of a task run's stage: task, method, seed, and the skill set of a
+    skill-based method (what the report and the dashboard group runs by)."""
+    tags = {"task": run.env, "method": run.method, "seed": str(run.seed)}
+    if run.skill_set is not None:
+        tags["skill_set"] = run.skill_set
+    return tags
 
 
 def with_library(stages: list[Stage], library: SkillLibraryConfig) -> list[Stage]:

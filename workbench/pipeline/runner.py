@@ -42,8 +42,13 @@ class PipelineResult:
     stopped: bool = False
 
     @property
+    def incomplete(self) -> list[str]:
+        """Stages that neither finished nor were reused."""
+        return [name for name, o in self.outcomes.items() if o.status not in COMPLETED]
+
+    @property
     def ok(self) -> bool:
-        return all(o.status in COMPLETED for o in self.outcomes.values())
+        return not self.incomplete
 
 
 def stage_order(stages: Sequence[Stage]) -> list[Stage]:
@@ -117,14 +122,15 @@ def run_pipeline(
     except KeyboardInterrupt:
         tracker.finish(parent, status="KILLED", error="interrupted")
         raise
-    failed = [name for name, o in outcomes.items() if o.status not in COMPLETED]
-    if scheduler.stopped:
+    result = PipelineResult(parent, outcomes, scheduler.stopped)
+    if result.stopped:
         tracker.finish(parent, status="KILLED", error="stopped by its watcher")
-    elif failed:
-        tracker.finish(parent, status="FAILED", error=f"stages not completed: {', '.join(failed)}")
+    elif result.incomplete:
+        error = f"stages not completed: {', '.join(result.incomplete)}"
+        tracker.finish(parent, status="FAILED", error=error)
     else:
         tracker.finish(parent)
-    return PipelineResult(parent, outcomes, scheduler.stopped)
+    return result
 
 
 class _Scheduler:

@@ -130,6 +130,7 @@ def time_search(ctx: StageContext) -> dict[str, float]:
     ``timing.json`` (with the machine) and returns ``timing/B<b>/<field>`` metrics."""
     from workbench.bench.machine import machine_info
     from workbench.bench.search_speed import bench_search
+    from workbench.report.tables import timing_metrics
     from workbench.skills.loaded import SkillLibrary
 
     config = ctx.config
@@ -139,28 +140,23 @@ def time_search(ctx: StageContext) -> dict[str, float]:
         library, timing.task, timing.branching_factors, config.search, timing.episodes
     )
     write_json(ctx.output / "timing.json", {"machine": machine_info(), **result})
-    return {
-        f"timing/B{b}/{field}": float(value)
-        for b, row in result["branching"].items()
-        for field, value in row.items()
-        if value is not None
-    }
+    return timing_metrics(result["branching"])
 
 
 def report_runs(ctx: StageContext) -> dict[str, float]:
     """The report (``ReportRun``) of exactly the task runs this stage needs, written into
     its output: figures, tables, curves (``workbench.report.build``)."""
-    from workbench.pipeline.artifacts import read_json
+    from workbench.pipeline.artifacts import MANIFEST, read_json
+    from workbench.pipeline.profile import TaskRunConfig, run_tags
     from workbench.report.build import write_report
     from workbench.report.curves import run_curves
 
     config = ctx.config
-    manifests = {name: read_json(folder / "manifest.json") for name, folder in ctx.inputs.items()}
+    manifests = {name: read_json(folder / MANIFEST) for name, folder in ctx.inputs.items()}
 
     def run_of(name: str) -> tuple[str, dict[str, str]]:
-        run = manifests[name]["config"]
-        tags = {"task": run["env"], "method": run["method"], "seed": str(run["seed"])}
-        return manifests[name]["run_id"], {**tags, "skill_set": run.get("skill_set") or ""}
+        run = TaskRunConfig.model_validate(manifests[name]["config"])
+        return manifests[name]["run_id"], run_tags(run)
 
     figures = {
         name: run_curves(ctx.tracker, [run_of(stage) for stage in stages])

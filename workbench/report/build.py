@@ -12,12 +12,18 @@ import pandas as pd
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.pipeline.profile import MAIN_FIGURE, TIMING_STAGE
 from workbench.report.curves import method_label, success_curves, summary_table
 from workbench.report.figures import success_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
 from workbench.tracking import STAGE_TAG, Tracker
 
 MAIN_FIGURE_FILE = "success"
+
+
+def report_folder(home: Home, experiment: str) -> Path:
+    """Where a report of ``experiment`` is written under the home."""
+    return home.root / "reports" / experiment.replace("/", "_")
 
 
 def write_report(
@@ -34,11 +40,11 @@ def write_report(
     for name, figure_curves in figures.items():
         if figure_curves.empty:
             continue
-        stem = MAIN_FIGURE_FILE if name == "main" else name
+        stem = MAIN_FIGURE_FILE if name == MAIN_FIGURE else name
         png, _ = success_figure(figure_curves, folder / stem)
         written[f"figure/{name}"] = png
         summary = summary_table(figure_curves)
-        title = "Test success" if name == "main" else f"Experiment `{name}`"
+        title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
         sections.append(
             f"## {title}\n\n![{name}]({png.name})\n\n"
             f"Mean over seeds [95 % bootstrap interval].\n\n{markdown_table(summary)}\n"
@@ -97,8 +103,8 @@ def build_report(home: Home, config: object) -> dict[str, Path]:
     timed = [
         run
         for run in tracker.finished_runs(config.experiment, STAGE_TAG)
-        if run.data.tags[STAGE_TAG] == "timing"
+        if run.data.tags[STAGE_TAG] == TIMING_STAGE
     ]
     timing = max(timed, key=lambda run: run.info.start_time).data.metrics if timed else None
-    folder = home.root / "reports" / config.experiment.replace("/", "_")
+    folder = report_folder(home, config.experiment)
     return write_report(folder, config.experiment, grid_curves(curves, config.grids()), timing)

@@ -15,13 +15,18 @@ import pandas as pd
 from workbench.report.curves import mean_band
 
 
+def method_colours(methods: list[str]) -> dict[str, str]:
+    """One colour (hex) per method, in sorted order along matplotlib's default cycle: the same
+    method keeps its colour across panels, figures and the dashboard's chart."""
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return {method: cycle[i % len(cycle)] for i, method in enumerate(sorted(methods))}
+
+
 def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
     """Writes ``stem``.png and ``stem``.svg; returns their paths."""
     tasks = sorted(curves["task"].unique())
     methods = sorted(curves["method"].unique())
-    colours = dict(
-        zip(methods, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 3, strict=False)
-    )
+    colours = method_colours(methods)
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         for method, group in curves[curves["task"] == task].groupby("method"):

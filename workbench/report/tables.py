@@ -49,6 +49,16 @@ TIMING_FIELDS = {
 }
 
 
+def timing_metrics(branching: Mapping[str, Mapping[str, float | None]]) -> dict[str, float]:
+    """``bench_search``'s rows per branching factor as metrics ``timing/B<b>/<field>``."""
+    return {
+        f"timing/B{b}/{field}": float(value)
+        for b, row in branching.items()
+        for field, value in row.items()
+        if value is not None
+    }
+
+
 def timing_table(metrics: Mapping[str, float]) -> pd.DataFrame:
     """The timing stage's metrics (``timing/B<b>/<field>``) as one row per branching factor."""
     rows: dict[int, dict[str, float]] = {}

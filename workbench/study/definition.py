@@ -154,6 +154,7 @@ class StudyDefinition(StrictModel):
                     raise ValueError(f"space '{key}' = {value!r}: {error}") from None
         return self
 
+    storage_attr: ClassVar[str] = "workbench.definition"  # the study's user attribute holding it
     rename_hint: ClassVar[str] = "choose another name (name=...)"
     budget_keys: ClassVar[tuple[str, ...]] = ("n_trials",)
 

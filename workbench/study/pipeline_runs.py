@@ -23,9 +23,9 @@ from pydantic import Field
 from workbench.config import StrictModel
 from workbench.pipeline import run_pipeline
 from workbench.pipeline.profile import PipelineConfig, build_stages, timing_stage, with_library
-from workbench.pipeline.runner import COMPLETED
 from workbench.pipeline.stage import Stage
-from workbench.study.trial import TRIAL_KIND, TrialFailed
+from workbench.study.trial import MLFLOW_RUN_ATTR, TRIAL_KIND, TrialFailed
+from workbench.tracking import KIND_TAG
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -49,6 +49,7 @@ class PipelineRuns(StrictModel):
     def experiment(self) -> str:
         return self.config.experiment
 
+    storage_attr: ClassVar[str] = "workbench.pipeline"  # the study's user attribute holding it
     rename_hint: ClassVar[str] = "choose another experiment (experiment=...)"
     budget_keys: ClassVar[tuple[str, ...]] = ()
 
@@ -87,13 +88,12 @@ class StageTrial:
             experiment=self.runs.experiment,
             config={STAGE_PARAM: name},
             console=self.console,
-            tags={"workbench.kind": TRIAL_KIND, "optuna.study": self.runs.name},
+            tags={KIND_TAG: TRIAL_KIND, "optuna.study": self.runs.name},
             run_name=f"{name} (trial {trial.number})",
             parent_run_id=self.study_run_id,
         )
         if not result.ok:
-            failed = [n for n, o in result.outcomes.items() if o.status not in COMPLETED]
-            raise TrialFailed(f"stages did not complete: {', '.join(failed)}")
+            raise TrialFailed(f"stages did not complete: {', '.join(result.incomplete)}")
         return float(result.outcomes[name].metrics.get(FINAL_SUCCESS, float("nan")))
 
 
@@ -130,14 +130,14 @@ def run_on_workers(home: Home, config: PipelineConfig, storage_url: str, jobs: i
     """The pipeline's task runs as trials in ``storage_url``: enqueued, run here in ``jobs``
     processes and by any worker that joins, until all have ended. Returns one row per run, of
     its last trial (a retried run's retry)."""
-    from workbench.study.runner import STUDY_RUN_ATTR, StudyTarget, create_study, run_study
+    from workbench.study.runner import StudyTarget, create_study, run_study
 
     runs = PipelineRuns(config=config)
     study = create_study(home, runs, storage_url)
     enqueue_task_runs(study, runs)
     target = StudyTarget(home, storage_url, runs)
     wait_for_trials(study, lambda: run_study(target, jobs))
-    finish_here(home, runs, study.user_attrs[STUDY_RUN_ATTR])
+    finish_here(home, runs, study.user_attrs[MLFLOW_RUN_ATTR])
     latest = {t.params.get(STAGE_PARAM): t for t in study.get_trials(deepcopy=False)}
     return [
         {"stage": name, "state": t.state.name, "trial": t.number, "test success": t.value}

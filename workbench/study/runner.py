@@ -14,7 +14,7 @@ import os
 import socket
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,10 +35,9 @@ from workbench.study.storage import (
     describe,
     open_storage,
 )
-from workbench.study.trial import HOST_ATTR, PID_ATTR, TrialFailed
+from workbench.study.trial import HOST_ATTR, MLFLOW_RUN_ATTR, PID_ATTR, TrialFailed
 from workbench.tracking import KIND_TAG, Tracker, flatten, pid_alive
 
-STUDY_RUN_ATTR = "workbench.mlflow_run_id"
 STUDY_KIND = "study"
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -46,14 +45,7 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 Sweep = StudyDefinition | PipelineRuns
 """What a study's trials run: a definition's search space, or a pipeline's task runs."""
 
-KINDS: dict[str, type] = {
-    "workbench.definition": StudyDefinition,
-    "workbench.pipeline": PipelineRuns,
-}
-
-
-def _attr(sweep: Sweep) -> str:
-    return next(attr for attr, kind in KINDS.items() if isinstance(sweep, kind))
+KINDS: tuple[type[StudyDefinition] | type[PipelineRuns], ...] = (StudyDefinition, PipelineRuns)
 
 
 @dataclass(frozen=True)
@@ -75,9 +67,9 @@ def create_study(home: Home, sweep: Sweep, storage_url: str | None) -> optuna.St
         study_name=sweep.name, storage=storage, direction="maximize", load_if_exists=True
     )
     wanted = sweep.model_dump(mode="json")
-    stored = study.user_attrs.get(_attr(sweep))
+    stored = study.user_attrs.get(sweep.storage_attr)
     if stored is None or _meaning(stored, sweep) == _meaning(wanted, sweep):
-        study.set_user_attr(_attr(sweep), wanted)  # a new budget is taken as it comes
+        study.set_user_attr(sweep.storage_attr, wanted)  # a new budget is taken as it comes
     else:
         key = next(k for k, v in flatten(wanted).items() if flatten(stored).get(k) != v)
         raise WorkbenchInputError(
@@ -104,23 +96,23 @@ def stored_sweep(home: Home, storage_url: str | None, name: str) -> Sweep:
             f"no study '{name}' in the {describe(storage)}; existing: {', '.join(names) or 'none'}"
         )
     attrs = optuna.load_study(study_name=name, storage=storage).user_attrs
-    for attr, kind in KINDS.items():
-        if attr in attrs:
-            return kind.model_validate(attrs[attr])
+    for kind in KINDS:
+        if kind.storage_attr in attrs:
+            return kind.model_validate(attrs[kind.storage_attr])
     raise WorkbenchInputError(f"study '{name}' was not created by the workbench")
 
 
 def study_run_id(home: Home, study: optuna.Study, sweep: Sweep) -> str:
     """The study's MLflow run, created on first use (the trials' runs nest under it)."""
     tracker = Tracker(home.tracking_uri, home.artifact_root)
-    known = study.user_attrs.get(STUDY_RUN_ATTR)
+    known = study.user_attrs.get(MLFLOW_RUN_ATTR)
     if known and tracker.run_exists(known):
         return known
     experiment_id = tracker.experiment(sweep.experiment)
     run_id = tracker.start_run(experiment_id, f"study {sweep.name}", tags={KIND_TAG: STUDY_KIND})
     tracker.log_params(run_id, sweep.model_dump(mode="json"))
     tracker.finish(run_id)
-    study.set_user_attr(STUDY_RUN_ATTR, run_id)
+    study.set_user_attr(MLFLOW_RUN_ATTR, run_id)
     return run_id
 
 
@@ -140,7 +132,7 @@ def run_trials(target: StudyTarget, max_trials: int | None = None, quiet: bool =
     study = load(target)
     retry_abandoned_trials(study)
     objective = target.sweep.trial_runner(
-        target.home, study.user_attrs[STUDY_RUN_ATTR], Console(stderr=True, quiet=quiet)
+        target.home, study.user_attrs[MLFLOW_RUN_ATTR], Console(stderr=True, quiet=quiet)
     )
     ran = 0
     while has_work(study, target.sweep) and (max_trials is None or ran < max_trials):
@@ -182,10 +174,7 @@ def run_study(target: StudyTarget, jobs: int, max_trials: int | None = None) -> 
     of trials run."""
     if jobs == 1:
         return run_trials(target, max_trials)
-    targets = [
-        StudyTarget(target.home, target.storage_url, target.sweep, offset, target.heartbeat)
-        for offset in range(jobs)
-    ]
+    targets = [replace(target, sampler_offset=offset) for offset in range(jobs)]
     with ProcessPoolExecutor(
         jobs,
         mp_context=multiprocessing.get_context("spawn"),
@@ -240,7 +229,7 @@ def log_study_artifacts(home: Home, study: optuna.Study) -> None:
     from optuna.visualization import matplotlib as plots
 
     tracker = Tracker(home.tracking_uri, home.artifact_root)
-    run_id = study.user_attrs[STUDY_RUN_ATTR]
+    run_id = study.user_attrs[MLFLOW_RUN_ATTR]
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder)
         pd.DataFrame(study_table(study)).to_csv(out / "trials.csv", index=False)

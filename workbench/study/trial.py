@@ -25,13 +25,13 @@ from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.profile import PipelineConfig, task_run_stage, with_library
 from workbench.pipeline.stage import Stage
 from workbench.study.definition import StudyDefinition, Value
-from workbench.tracking import Tracker
+from workbench.tracking import KIND_TAG, Tracker
 
 SUCCESS = "test/success_rate"
 TRIAL_KIND = "trial"
 HOST_ATTR = "workbench.host"
 PID_ATTR = "workbench.pid"
-RUN_ATTR = "workbench.mlflow_run_id"
+MLFLOW_RUN_ATTR = "workbench.mlflow_run_id"  # a study's or a trial's MLflow run
 
 
 class TrialFailed(RuntimeError):
@@ -60,7 +60,7 @@ class EpochReporter:
     def __init__(self, trial: optuna.Trial, curves: dict[str, dict[int, float]]) -> None:
         self.trial = trial
         self.curves = curves
-        self.next_step = 0
+        self.means: list[float] = []  # reported, one per epoch every seed has reached
         self.pruned = False
 
     def __call__(self, stage: str, fields: Mapping[str, Any]) -> bool:
@@ -69,19 +69,13 @@ class EpochReporter:
         return self.report()
 
     def report(self) -> bool:
-        while not self.pruned and all(self.next_step in c for c in self.curves.values()):
-            mean = float(np.mean([c[self.next_step] for c in self.curves.values()]))
-            self.trial.report(mean, self.next_step)
-            self.next_step += 1
+        step = len(self.means)
+        while not self.pruned and all(step in c for c in self.curves.values()):
+            self.means.append(float(np.mean([c[step] for c in self.curves.values()])))
+            self.trial.report(self.means[-1], step)
             self.pruned = self.trial.should_prune()
+            step += 1
         return not self.pruned
-
-    def mean_curve(self) -> list[float]:
-        """Mean success per epoch, over the epochs every seed has reached."""
-        return [
-            float(np.mean([c[step] for c in self.curves.values()]))
-            for step in range(self.next_step)
-        ]
 
 
 def objective_value(definition: StudyDefinition, curve: list[float]) -> float:
@@ -122,7 +116,7 @@ class TrialRunner:
             jobs=self.seed_jobs,
             console=self.console,
             tags={
-                "workbench.kind": TRIAL_KIND,
+                KIND_TAG: TRIAL_KIND,
                 "optuna.study": self.definition.name,
                 "optuna.trial": str(trial.number),
             },
@@ -130,15 +124,14 @@ class TrialRunner:
             parent_run_id=self.study_run_id,
             watch=reporter,
         )
-        trial.set_user_attr(RUN_ATTR, result.run_id)
+        trial.set_user_attr(MLFLOW_RUN_ATTR, result.run_id)
         if not result.stopped:
             if not result.ok:
-                failed = [n for n, o in result.outcomes.items() if o.status != "finished"]
-                raise TrialFailed(f"task runs did not complete: {', '.join(failed)}")
+                raise TrialFailed(f"task runs did not complete: {', '.join(result.incomplete)}")
             for name in seed_stages:  # reused stages sent no progress: read their curves
                 reporter.curves[name].update(self._cached_curve(tracker, identities[name]))
             reporter.report()
-        curve = reporter.mean_curve()
+        curve = reporter.means
         for step, value in enumerate(curve):
             tracker.log_metrics(result.run_id, {SUCCESS: value}, step)
         if reporter.pruned:
