@@ -16,7 +16,7 @@ skill_sets: [K1]
 experiments:
   skill_sets:
     tasks: [workbench/PickAndMove-v0, workbench/PutAInsideB-v0]
-    methods: [herlase]
+    methods: [her, herlase]  # HER: the paper's "random exploration" line in this figure
     skill_sets: [K1, K2, K3]
   model_error:
     tasks: [workbench/PutAInsideB-v0, workbench/PutAInsideBHighWall-v0]

@@ -59,7 +59,7 @@ def test_further_grids_add_their_runs_once_and_a_figure_each():
     stages = {stage.name: stage for stage in build_stages(config)}
     figures = stages["report"].config.figures
     assert set(figures) == {"main", "skill_sets", "model_error"}
-    assert len(figures["main"]) == 20 and len(figures["skill_sets"]) == 6
+    assert len(figures["main"]) == 20 and len(figures["skill_sets"]) == 8, "HER and 3 sets"
     shared = "train/workbench/PutAInsideB-v0/herlase-K1/seed0"
     assert shared in figures["main"] and shared in figures["skill_sets"]
     assert shared in figures["model_error"]
