@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # files only, no display
 
 import matplotlib.pyplot as plt
 import pandas as pd
+from matplotlib.colors import to_hex
 
 from workbench.report.curves import mean_band
 
@@ -18,7 +19,7 @@ from workbench.report.curves import mean_band
 def method_colours(methods: list[str]) -> dict[str, str]:
     """One colour (hex) per method, in sorted order along matplotlib's default cycle: the same
     method keeps its colour across panels, figures and the dashboard's chart."""
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    cycle = [to_hex(c) for c in plt.rcParams["axes.prop_cycle"].by_key()["color"]]
     return {method: cycle[i % len(cycle)] for i, method in enumerate(sorted(methods))}
 
 
