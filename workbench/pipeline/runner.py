@@ -3,14 +3,17 @@ stages in parallel worker processes, and tracks it all under one MLflow parent r
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import queue
-from collections.abc import Callable, Mapping, Sequence
+import signal
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from graphlib import CycleError, TopologicalSorter
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 
@@ -27,6 +30,9 @@ from workbench.pipeline.worker import (
     record_reuse,
 )
 from workbench.tracking import KIND_TAG, PIPELINE_KIND, Tracker
+
+if TYPE_CHECKING:
+    from multiprocessing.synchronize import Event
 
 COMPLETED = ("finished", "reused")
 
@@ -133,6 +139,23 @@ def run_pipeline(
     return result
 
 
+@contextlib.contextmanager
+def interrupt_stops(stop: Event) -> Iterator[None]:
+    """While running, SIGINT sets ``stop`` instead of raising KeyboardInterrupt wherever the
+    main thread happens to be (inside MLflow's or the pool's code it could be swallowed, or
+    leave a stage running): running stages stop at their next logged step, keeping their
+    checkpoints, queued ones never start, and the scheduler raises KeyboardInterrupt once all
+    have ended. Ctrl-C in a terminal reaches the workers too, which stop at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class _Scheduler:
     """Submits each stage as soon as all it needs has finished; stages downstream of a failure
     are skipped, their siblings go on."""
@@ -177,31 +200,28 @@ class _Scheduler:
         self.stop = context.Event()
         pending: dict[Future[StageOutcome], str] = {}
         waiting = list(self.ordered)
-        with ProcessPoolExecutor(
-            max_workers=self.jobs,
-            mp_context=context,
-            initializer=init_worker,
-            initargs=(events, 1, os.getpid(), self.stop),
-        ) as pool:
-            try:
-                while waiting or pending:
-                    waiting = self._dispatch(waiting, pool, pending, progress)
-                    if not pending:
-                        continue
-                    done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                    self._drain(events, progress)
-                    if self.stopped:
-                        waiting = self._skip_all(waiting, progress)
-                    for future in done:
-                        self._finish(pending.pop(future), future, progress)
-            except KeyboardInterrupt:
-                # an interrupt that reached this process alone (not the whole process group,
-                # as Ctrl-C does): running stages stop at their next logged step, keeping their
-                # checkpoints; queued ones never start
-                self.stop.set()
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
+        with (
+            ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=context,
+                initializer=init_worker,
+                initargs=(events, 1, os.getpid(), self.stop),
+            ) as pool,
+            interrupt_stops(self.stop),
+        ):
+            while waiting or pending:
+                if self.stop.is_set():  # stopped by the watcher or interrupted
+                    waiting = self._skip_all(waiting, progress)
+                waiting = self._dispatch(waiting, pool, pending, progress)
+                if not pending:
+                    continue
+                done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                self._drain(events, progress)
+                for future in done:
+                    self._finish(pending.pop(future), future, progress)
             self._drain(events, progress)
+        if self.stop.is_set() and not self.stopped:
+            raise KeyboardInterrupt  # every stage has stopped and kept its checkpoint
         return self.outcomes
 
     def _dispatch(
