@@ -128,6 +128,19 @@ BAD_INPUTS = [
     (["train", "--env", "Nope-v0"], "'env': 'Nope-v0' (unknown env id"),
     (["train", "--env", "FetchReach-v4", "ddpg.gamma=1.5"], "'train.ddpg.gamma': 1.5"),
     (["bench", "train", "--env", "Nope-v0"], "invalid value for '--env': 'Nope-v0'"),
+    (
+        ["train", "--env", "workbench/PickAndMove-v0", "--env-kwarg", "in_hand=1"],
+        "env_kwargs: workbench/PickAndMove-v0 takes no argument 'in_hand'; allowed: "
+        "distance_threshold, in_hand_probability",
+    ),
+    (
+        ["train", "--env", "workbench/PickAndMove-v0", "--env-kwarg", "in_hand_probability=2"],
+        "in_hand_probability must be in [0, 1], got 2",
+    ),
+    (
+        ["run-pipeline", "smoke", "env_kwargs={workbench/StackAOnB-v0: {min_distance: 0.1}}"],
+        "env_kwargs for 'workbench/StackAOnB-v0', which no grid trains on",
+    ),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
     (["study", "run", "branching_factor", "space[a.b]c=1"], "override 'space[a.b]c=1' must"),
     (

@@ -152,3 +152,20 @@ def test_gymnasium_vector_api_steps_the_scenes_together():
     assert reward.shape == (2,) and set(np.unique(reward)) <= {-1.0, 0.0}
     assert obs["observation"][0].tolist() != obs["observation"][1].tolist()
     envs.close()
+
+
+def test_env_kwargs_reach_training_envs_and_the_test_variant_keeps_its_own():
+    from workbench.rl.vec_env import LockstepGoalEnvs
+
+    def holding(obs: np.ndarray) -> bool:  # object at the grip site, fingers closed on it
+        return bool(np.linalg.norm(obs[6:9]) < 0.04 and obs[9:11].sum() < 0.07)
+
+    in_hand = {"in_hand_probability": 1.0}
+    train = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=0, env_kwargs=in_hand)
+    assert all(holding(obs) for _ in range(5) for obs in train.reset()["observation"])
+    test = LockstepGoalEnvs(
+        "workbench/PutAInsideB-v0", 2, seed=0, variant="test", env_kwargs=in_hand
+    )
+    assert not any(holding(obs) for _ in range(5) for obs in test.reset()["observation"])
+    train.close()
+    test.close()

@@ -145,3 +145,42 @@ def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
     for key, tensor in policy_a["agent"]["actor"].items():
         assert torch.equal(tensor, policy_b["agent"]["actor"][key]), key
     assert policy_a["history"] == policy_b["history"]
+
+
+def test_envs_in_processes_give_the_same_run_bit_for_bit():
+    """``env_processes`` changes where the physics runs, nothing else: metrics, checkpointed
+    networks and recorded rollouts equal the in-process run's."""
+    contexts = []
+    for processes in (False, True):
+        config = TrainConfig(
+            epochs=2,
+            episodes_per_epoch=4,
+            cycles=4,
+            updates_per_cycle=10,
+            eval_episodes=2,
+            env_processes=processes,
+        )
+        ctx = InMemoryContext()
+        train(TaskRunConfig(env="workbench/PickAndMove-v0", train=config), ctx)
+        contexts.append(ctx)
+    local, remote = contexts
+    for epoch in (0, 1):
+        results = {k: v for k, v in local.metrics[epoch].items() if not k.startswith("time/")}
+        assert results == {k: remote.metrics[epoch][k] for k in results}
+    for key, value in local.checkpoint["agent"]["actor"].items():
+        assert torch.equal(value, remote.checkpoint["agent"]["actor"][key]), key
+    assert local.arrays.keys() == remote.arrays.keys()
+    for name, arrays in local.arrays.items():
+        for key, value in arrays.items():
+            np.testing.assert_array_equal(value, remote.arrays[name][key], err_msg=name + key)
+    assert "poses" in local.arrays["rollouts/epoch0000_train.npz"]
+
+
+def test_env_processes_is_not_part_of_a_runs_identity():
+    from workbench.pipeline.profile import task_run_stage
+
+    def identity(processes: bool) -> str:
+        run = TaskRunConfig(env="FetchReach-v4", train=TrainConfig(env_processes=processes))
+        return task_run_stage(run).identity({})
+
+    assert identity(True) == identity(False)

@@ -117,6 +117,12 @@ def train_command(
         "paper", "--skills-profile", help="profile whose skill library a skill-based method uses"
     ),
     experiment: str = typer.Option("train", "--experiment", help="MLflow experiment"),
+    env_kwargs: list[str] | None = typer.Option(
+        None,
+        "--env-kwarg",
+        help="KEY=VALUE keyword argument of gym.make (repeatable), e.g. in_hand_probability=1",
+        show_default=False,
+    ),
     overrides: list[str] | None = typer.Argument(
         None,
         help="dotted overrides of the training config, e.g. ddpg.actor_lr=1e-3 "
@@ -135,10 +141,9 @@ def train_command(
     )
 
     train = apply_overrides({} if epochs is None else {"epochs": epochs}, overrides or [])
-    config = validate(
-        TaskRunConfig,
-        {"env": env, "method": method, "seed": seed, "skill_set": skill_set, "train": train},
-    )
+    run = {"env": env, "method": method, "seed": seed, "skill_set": skill_set, "train": train}
+    run["env_kwargs"] = apply_overrides({}, env_kwargs or [])
+    config = validate(TaskRunConfig, run)
     stages = [task_run_stage(config)]
     if stages[0].needs:
         stages = with_library(stages, load_config(PipelineConfig, skills_profile).skills)

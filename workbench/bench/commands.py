@@ -45,6 +45,12 @@ def bench_train_command(
     ),
     steps: int = typer.Option(2000, "--steps", min=100, help="timed env steps per learner"),
     repeats: int = typer.Option(3, "--repeats", min=1, help="alternating measurements, median"),
+    n_envs: int = typer.Option(
+        1,
+        "--envs",
+        min=1,
+        help="env instances per learner; more than 1 steps each in a process of its own",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Env steps per second with one update per step, ours against SB3 when it is installed."""
@@ -58,7 +64,7 @@ def bench_train_command(
         "machine": machine_info(),
         "steps": steps,
         "repeats": repeats,
-        "envs": bench_train(env_ids, steps, repeats),
+        "envs": bench_train(env_ids, steps, repeats, n_envs),
     }
     emit(
         report,

@@ -1,7 +1,9 @@
 """Training throughput of our DDPG + HER against Stable-Baselines3's, measured in one process.
 
-Both learners get the same env, one env instance, 3 x 64 networks, batch 128, one gradient
-update per env step, 'future' relabelling with k = 4, one torch thread. Each is warmed up for
+Both learners get the same env, 3 x 64 networks, batch 128, one gradient update per env step,
+'future' relabelling with k = 4, one torch thread, and the same number of env instances: one in
+the learner's process, or several, each in a process of its own (ours: ``env_processes``;
+SB3: ``SubprocVecEnv``), whose physics then steps in parallel. Each is warmed up for
 ``warmup_steps`` (buffer filling, first updates) before ``steps`` timed env steps.
 """
 
@@ -20,16 +22,17 @@ from workbench.rl.trainer import train
 UPDATES_PER_CYCLE = 40
 
 
-def ours_steps_per_s(env_id: str, steps: int, horizon: int = 50) -> float:
+def ours_steps_per_s(env_id: str, steps: int, n_envs: int = 1, horizon: int = 50) -> float:
     """Env steps per second of our trainer's interaction + update loop (evaluation excluded),
     in the second of two epochs of ``steps`` env steps each."""
-    episodes = max(1, steps // horizon)
+    episodes = max(n_envs, steps // horizon // n_envs * n_envs)
     config = TrainConfig(
         epochs=2,
         episodes_per_epoch=episodes,
         cycles=max(1, episodes * horizon // UPDATES_PER_CYCLE),
         updates_per_cycle=UPDATES_PER_CYCLE,
-        n_envs=1,
+        n_envs=n_envs,
+        env_processes=n_envs > 1,
         eval_episodes=1,
     )
     config.her.strategy, config.her.replay_k = "future", 4
@@ -38,18 +41,26 @@ def ours_steps_per_s(env_id: str, steps: int, horizon: int = 50) -> float:
     return context.metrics[1]["time/train_env_steps_per_s"]
 
 
-def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int) -> float | None:
+def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int, n_envs: int = 1) -> float | None:
     """The same measurement for SB3's DDPG + HerReplayBuffer; None if SB3 is not installed."""
     try:
         from stable_baselines3 import DDPG, HerReplayBuffer
+        from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.noise import NormalActionNoise
+        from stable_baselines3.common.vec_env import SubprocVecEnv
     except ImportError:
         return None
+    import functools
+
     import numpy as np
 
     from workbench.envs import make_env
 
-    env = make_env(env_id)
+    if n_envs == 1:
+        env = make_env(env_id)
+    else:
+        factory = functools.partial(make_env, env_id)
+        env = make_vec_env(factory, n_envs=n_envs, vec_env_cls=SubprocVecEnv)
     model = DDPG(
         "MultiInputPolicy",
         env,
@@ -60,7 +71,7 @@ def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int) -> float | None:
         tau=0.05,
         gamma=0.98,
         train_freq=1,
-        gradient_steps=1,
+        gradient_steps=n_envs,  # a step of the vector env is n_envs env steps
         action_noise=NormalActionNoise(np.zeros(4), 0.2 * np.ones(4)),
         replay_buffer_class=HerReplayBuffer,
         replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
@@ -71,10 +82,14 @@ def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int) -> float | None:
     model.learn(total_timesteps=warmup_steps)
     started = time.perf_counter()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - started)
+    rate = steps / (time.perf_counter() - started)
+    env.close()
+    return rate
 
 
-def bench_train(env_ids: list[str], steps: int, repeats: int = 3) -> dict[str, Any]:
+def bench_train(
+    env_ids: list[str], steps: int, repeats: int = 3, n_envs: int = 1
+) -> dict[str, Any]:
     """Per env: the median over ``repeats`` alternating measurements of each learner (a shared
     VM's speed drifts by tens of percent within a minute; alternating keeps the ratio fair)."""
     with one_torch_thread():
@@ -82,9 +97,10 @@ def bench_train(env_ids: list[str], steps: int, repeats: int = 3) -> dict[str, A
         for env_id in env_ids:
             ours, sb3 = [], []
             for _ in range(repeats):
-                ours.append(ours_steps_per_s(env_id, steps))
-                sb3.append(sb3_steps_per_s(env_id, steps, warmup_steps=steps))
+                ours.append(ours_steps_per_s(env_id, steps, n_envs))
+                sb3.append(sb3_steps_per_s(env_id, steps, steps, n_envs))
             row: dict[str, Any] = {
+                "n_envs": n_envs,
                 "env_steps_per_s": round(statistics.median(ours), 1),
                 "env_steps_per_s_all": [round(x, 1) for x in ours],
             }

@@ -70,12 +70,49 @@ def check_env_id(env_id: str) -> str:
     return env_id
 
 
+# Task fields that are not a start or goal distribution's: the scene and the spaces are the
+# task's own, the episode length is the registration's (train.episode_length changes it).
+FIXED_FIELDS = ("episode_steps", "scene", "action_dim", "reward_info_keys", "container")
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, object]) -> dict[str, object]:
+    """Pydantic-style check of keyword arguments for ``gym.make(env_id, ...)``: a workbench
+    task takes the fields of its start and goal distributions (checked without building the
+    scene), a stock env whatever its constructor takes (checked by making it once)."""
+    if not env_kwargs:
+        return env_kwargs
+    if env_id in WORKBENCH_ENVS:
+        from dataclasses import fields
+
+        from workbench.envs.tasks import TASKS, make_task
+
+        task = WORKBENCH_ENVS[env_id][0]
+        allowed = [f.name for f in fields(TASKS[task]) if f.init and f.name not in FIXED_FIELDS]
+        unknown = sorted(set(env_kwargs) - set(allowed))
+        if unknown:
+            raise ValueError(
+                f"env_kwargs: {env_id} takes no argument {', '.join(map(repr, unknown))}; "
+                f"allowed: {', '.join(allowed)}"
+            )
+        try:
+            make_task(task, **env_kwargs)
+        except (WorkbenchInputError, TypeError, ValueError) as error:
+            raise ValueError(f"env_kwargs of {env_id}: {error}") from None
+        return env_kwargs
+    try:
+        gym.make(env_id, **env_kwargs).close()
+    except Exception as error:  # the constructor's own complaint, whatever its type
+        raise ValueError(f"env_kwargs of {env_id}: {error}") from None
+    return env_kwargs
+
+
 def make_env(env_id: str, variant: str = "train", **kwargs: object) -> gym.Env:
-    """An env by id; ``variant='test'`` applies the id's test-variant arguments."""
+    """An env by id with ``kwargs`` for ``gym.make``; ``variant='test'`` applies the id's
+    test-variant arguments over them, so evaluation keeps the paper's start distribution."""
     try:
         check_env_id(env_id)
     except ValueError as error:
         raise WorkbenchInputError(f"'{env_id}': {error}") from None
     if variant == "test":
-        kwargs = {**TEST_VARIANTS.get(env_id, {}), **kwargs}
+        kwargs = {**kwargs, **TEST_VARIANTS.get(env_id, {})}
     return gym.make(env_id, **kwargs)

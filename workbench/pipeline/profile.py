@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, Field, model_validator
+from pydantic import AfterValidator, BaseModel, Field, model_serializer, model_validator
 
 from workbench.config import StrictModel
-from workbench.envs.registry import TASK_ENVS, check_env_id
+from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
 from workbench.explore import SKILL_METHODS
 from workbench.explore.lookahead import LookaheadConfig
 from workbench.explore.param_noise import ParamNoiseConfig
@@ -28,6 +28,11 @@ class TaskRunConfig(StrictModel):
     """One training run of one method on one task with one seed."""
 
     env: EnvId = Field(description="goal-env id of the task")
+    env_kwargs: dict[str, Any] = Field(
+        {},
+        description="keyword arguments of gym.make for the task, e.g. in_hand_probability: "
+        "1.0; the test variant's own arguments apply over them",
+    )
     method: Method = Field("her", description="exploration / learning method")
     seed: int = Field(0, ge=0, description="seeds torch, numpy and the envs")
     skill_set: SkillSet | None = Field(
@@ -64,7 +69,17 @@ class TaskRunConfig(StrictModel):
     @model_validator(mode="after")
     def _skills_fit_the_task(self) -> TaskRunConfig:
         _check_skills_fit(self.method, self.env)
+        check_env_kwargs(self.env, self.env_kwargs)
         return self
+
+    @model_serializer(mode="wrap")
+    def _without_empty_env_kwargs(self, serialize: Any) -> dict[str, Any]:
+        """No ``env_kwargs`` key when there are none, so that a run keeps the identity it had
+        before the field existed (its cached result stays valid)."""
+        data = serialize(self)
+        if not data.get("env_kwargs"):
+            data.pop("env_kwargs", None)
+        return data
 
 
 METHOD_SECTIONS = {
@@ -145,6 +160,9 @@ class PipelineConfig(StrictModel):
     )
     timing: TimingConfig | None = Field(None, description="the branching-factor timing table")
     report: bool = Field(True, description="end with the report stage (figures and tables)")
+    env_kwargs: dict[EnvId, dict[str, Any]] = Field(
+        {}, description="per task id, keyword arguments of gym.make (see TaskRunConfig)"
+    )
     train: TrainConfig = TrainConfig()
     lookahead: LookaheadConfig = LookaheadConfig()
     param_noise: ParamNoiseConfig = ParamNoiseConfig()
@@ -157,6 +175,14 @@ class PipelineConfig(StrictModel):
                 _check_skills_fit(method, task)
         if MAIN_FIGURE in self.experiments:
             raise ValueError(f"'{MAIN_FIGURE}' names the main grid; name the experiment otherwise")
+        tasks = {task for grid in self.grids().values() for task in grid.tasks}
+        for task, kwargs in self.env_kwargs.items():
+            if task not in tasks:
+                raise ValueError(
+                    f"env_kwargs for '{task}', which no grid trains on; tasks: "
+                    f"{', '.join(sorted(tasks))}"
+                )
+            check_env_kwargs(task, kwargs)
         return self
 
     def grids(self) -> dict[str, RunGrid]:
@@ -219,6 +245,7 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
                         stage = task_run_stage(
                             TaskRunConfig(
                                 env=task,
+                                env_kwargs=config.env_kwargs.get(task, {}),
                                 method=method,
                                 seed=seed,
                                 skill_set=skill_set,

@@ -71,6 +71,12 @@ class TrainConfig(StrictModel):
     cycles: int = Field(20, ge=1, description="cycles per epoch (paper: 20)")
     updates_per_cycle: int = Field(40, ge=0, description="gradient updates per cycle (paper: 40)")
     n_envs: int = Field(2, ge=1, description="environments stepped together")
+    env_processes: bool = Field(
+        False,
+        exclude=True,  # not part of a run's identity: it changes the speed, not the result
+        description="step each of the n_envs environments in a process of its own, in "
+        "parallel (the same episodes bit for bit; faster where cores are free)",
+    )
     eval_episodes: int = Field(20, ge=1, description="deterministic test episodes per epoch")
     episode_length: int | None = Field(
         None, ge=1, description="steps per episode; default: the env's own time limit"

@@ -259,9 +259,22 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
     skills, _ = library.select(run.skill_set)
-    envs = LockstepGoalEnvs(run.env, cfg.n_envs, run.seed * 1000, cfg.episode_length)
+    envs = LockstepGoalEnvs(
+        run.env,
+        cfg.n_envs,
+        run.seed * 1000,
+        cfg.episode_length,
+        env_kwargs=run.env_kwargs,
+        processes=cfg.env_processes,
+    )
     eval_envs = LockstepGoalEnvs(
-        run.env, cfg.n_envs, run.seed * 1000 + EVAL_SEED_OFFSET, cfg.episode_length, "test"
+        run.env,
+        cfg.n_envs,
+        run.seed * 1000 + EVAL_SEED_OFFSET,
+        cfg.episode_length,
+        "test",
+        run.env_kwargs,
+        cfg.env_processes,
     )
     action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
     agent = MacroAgent(envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg)

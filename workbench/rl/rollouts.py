@@ -8,6 +8,7 @@ without pickle). Envs without body poses (the stock Fetch envs) record no poses.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,9 +19,10 @@ POLICY = "policy"
 
 @dataclass
 class RolloutRecorder:
-    """Collects one env's episode, step by step."""
+    """Collects one env's episode, step by step; ``read_poses`` gives the env's body poses
+    (None for envs without them)."""
 
-    env: Any
+    read_poses: Callable[[], np.ndarray | None]
     goal: np.ndarray
     poses: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
@@ -28,15 +30,17 @@ class RolloutRecorder:
     labels: list[str] = field(default_factory=list)
 
     @classmethod
-    def start(cls, env: Any, goal: np.ndarray) -> RolloutRecorder:
-        recorder = cls(env, np.asarray(goal, np.float32))
+    def start(
+        cls, read_poses: Callable[[], np.ndarray | None], goal: np.ndarray
+    ) -> RolloutRecorder:
+        recorder = cls(read_poses, np.asarray(goal, np.float32))
         recorder._pose()
         return recorder
 
     def _pose(self) -> None:
-        poses = getattr(self.env.unwrapped, "poses", None)
+        poses = self.read_poses()
         if poses is not None:
-            self.poses.append(poses())
+            self.poses.append(poses)
 
     def step(self, action: np.ndarray, success: float, label: str = POLICY) -> None:
         self.actions.append(np.asarray(action, np.float32))

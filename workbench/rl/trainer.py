@@ -51,9 +51,22 @@ def train(
     cfg = run.train
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
-    envs = LockstepGoalEnvs(run.env, cfg.n_envs, run.seed * 1000, cfg.episode_length)
+    envs = LockstepGoalEnvs(
+        run.env,
+        cfg.n_envs,
+        run.seed * 1000,
+        cfg.episode_length,
+        env_kwargs=run.env_kwargs,
+        processes=cfg.env_processes,
+    )
     eval_envs = LockstepGoalEnvs(
-        run.env, cfg.n_envs, run.seed * 1000 + EVAL_SEED_OFFSET, cfg.episode_length, "test"
+        run.env,
+        cfg.n_envs,
+        run.seed * 1000 + EVAL_SEED_OFFSET,
+        cfg.episode_length,
+        "test",
+        run.env_kwargs,
+        cfg.env_processes,
     )
     horizon = envs.horizon
     agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
@@ -93,7 +106,7 @@ def train(
             _record(episode, 0, obs)
             # the epoch's first episode of env 0 is recorded for replay, no other
             recorder = (
-                RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
+                RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
                 if round_index == 0
                 else None
             )
@@ -215,7 +228,7 @@ def evaluate(
         obs = envs.reset()
         recording = first is None
         if recording:
-            first = RolloutRecorder.start(envs.envs[0], obs["desired_goal"][0])
+            first = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
         for _ in range(envs.horizon):
             actions = agent.act(obs["observation"], obs["desired_goal"])
             obs, success, _ = envs.step(actions)

@@ -3,14 +3,121 @@
 HER stores whole episodes, so all envs start and end their episodes together; that keeps the
 rollout arrays rectangular and the epoch boundaries on episode boundaries (which makes a resumed
 run continue exactly as an uninterrupted one).
+
+The envs live in this process, or (``processes=True``) each in a process of its own, where
+their physics steps in parallel while this process waits. Each env is seeded the same way in
+both cases and nothing else differs, so the two give the same episodes bit for bit.
 """
 
 from __future__ import annotations
+
+import multiprocessing
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from workbench.envs.registry import make_env
+
+StepResult = tuple[dict[str, np.ndarray], float, dict[str, Any]]
+
+
+def _made(env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> gym.Env:
+    env = make_env(env_id, variant=variant, **kwargs)
+    env.reset(seed=seed)  # creates the env's generator from the run's seed
+    env.action_space.seed(seed)
+    return env
+
+
+def _step(env: gym.Env, action: np.ndarray) -> StepResult:
+    obs, _, _, _, info = env.step(action)
+    return obs, float(info.get("is_success", 0.0)), info
+
+
+def _poses(env: gym.Env) -> np.ndarray | None:
+    poses = getattr(env.unwrapped, "poses", None)
+    return None if poses is None else poses()
+
+
+def _rng_state(env: gym.Env) -> dict:
+    return env.unwrapped.np_random.bit_generator.state
+
+
+def _set_rng_state(env: gym.Env, state: dict) -> None:
+    env.unwrapped.np_random.bit_generator.state = state
+
+
+COMMANDS = {
+    "reset": lambda env, _: env.reset()[0],
+    "step": _step,
+    "poses": lambda env, _: _poses(env),
+    "rng_state": lambda env, _: _rng_state(env),
+    "set_rng_state": _set_rng_state,
+}
+
+
+def _serve(connection: Any, env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> None:
+    """An env's process: runs the commands that arrive until told to close, or until the
+    trainer's end of the pipe closes (the trainer died)."""
+    env = _made(env_id, variant, kwargs, seed)
+    try:
+        while True:
+            command, argument = connection.recv()
+            if command == "close":
+                return
+            connection.send(COMMANDS[command](env, argument))
+    except EOFError:
+        return
+    finally:
+        env.close()
+
+
+class _LocalEnv:
+    """An env in this process; ``send`` runs the command, ``receive`` returns its result."""
+
+    def __init__(self, env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> None:
+        self.env = _made(env_id, variant, kwargs, seed)
+        self._result: Any = None
+
+    def send(self, command: str, argument: Any = None) -> None:
+        self._result = COMMANDS[command](self.env, argument)
+
+    def receive(self) -> Any:
+        return self._result
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class _RemoteEnv:
+    """An env in a process of its own; ``send`` returns at once, ``receive`` waits."""
+
+    def __init__(self, env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> None:
+        context = multiprocessing.get_context("spawn")
+        self.connection, remote = context.Pipe()
+        self.process = context.Process(
+            target=_serve, args=(remote, env_id, variant, kwargs, seed), daemon=True
+        )
+        self.process.start()
+        remote.close()
+
+    def send(self, command: str, argument: Any = None) -> None:
+        self.connection.send((command, argument))
+
+    def receive(self) -> Any:
+        try:
+            return self.connection.recv()
+        except (EOFError, ConnectionError):
+            self.process.join(timeout=5)
+            raise RuntimeError(
+                f"the process of an env died (exit code {self.process.exitcode})"
+            ) from None
+
+    def close(self) -> None:
+        if self.process.is_alive():
+            self.connection.send(("close", None))
+            self.process.join(timeout=10)
+        self.connection.close()
 
 
 class LockstepGoalEnvs:
@@ -21,58 +128,70 @@ class LockstepGoalEnvs:
         seed: int,
         horizon: int | None = None,
         variant: str = "train",
+        env_kwargs: dict[str, object] | None = None,
+        processes: bool = False,
     ) -> None:
-        kwargs = {"max_episode_steps": horizon} if horizon else {}
-        self.envs: list[gym.Env] = [
-            make_env(env_id, variant=variant, **kwargs) for _ in range(n_envs)
-        ]
+        kwargs = {**(env_kwargs or {}), **({"max_episode_steps": horizon} if horizon else {})}
+        # the envs' own copies step; this one answers compute_reward and describes the spaces
+        self.reference = make_env(env_id, variant=variant, **kwargs)
+        handle = _RemoteEnv if processes else _LocalEnv
+        self.handles = [handle(env_id, variant, kwargs, seed + i) for i in range(n_envs)]
         self.info_keys: tuple[str, ...] = tuple(
-            getattr(self.envs[0].unwrapped, "reward_info_keys", ())
+            getattr(self.reference.unwrapped, "reward_info_keys", ())
         )
-        for index, env in enumerate(self.envs):
-            env.reset(seed=seed + index)  # creates each env's generator from the run's seed
-            env.action_space.seed(seed + index)
-        self.horizon = int(horizon or self.envs[0].spec.max_episode_steps)
-        space = self.envs[0].observation_space
+        self.horizon = int(horizon or self.reference.spec.max_episode_steps)
+        space = self.reference.observation_space
         self.obs_dim = space["observation"].shape[0]
         self.goal_dim = space["desired_goal"].shape[0]
-        self.action_dim = self.envs[0].action_space.shape[0]
+        self.action_dim = self.reference.action_space.shape[0]
 
     def __len__(self) -> int:
-        return len(self.envs)
+        return len(self.handles)
+
+    def _all(self, command: str, arguments: list[Any] | None = None) -> list[Any]:
+        """Each env's result of ``command``: sent to every env before any result is awaited,
+        so that envs in processes of their own work in parallel."""
+        for index, handle in enumerate(self.handles):
+            handle.send(command, None if arguments is None else arguments[index])
+        return [handle.receive() for handle in self.handles]
 
     def reset(self) -> dict[str, np.ndarray]:
-        return _stack([env.reset()[0] for env in self.envs])
+        return _stack(self._all("reset"))
 
     def step(
         self, actions: np.ndarray
     ) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, np.ndarray]]:
         """Observations, the envs' ``is_success`` flags and the reward-info values after one
         step of each env."""
-        observations, successes, infos = [], [], []
-        for env, action in zip(self.envs, actions, strict=True):
-            obs, _, _, _, info = env.step(action)
-            observations.append(obs)
-            successes.append(float(info.get("is_success", 0.0)))
-            infos.append(info)
+        results = self._all("step", list(actions))
+        infos = [info for _, _, info in results]
         reward_info = {k: np.array([i[k] for i in infos], np.float32) for k in self.info_keys}
-        return _stack(observations), np.asarray(successes), reward_info
+        return (
+            _stack([obs for obs, _, _ in results]),
+            np.array([s for _, s, _ in results]),
+            (reward_info),
+        )
+
+    def poses(self, index: int) -> np.ndarray | None:
+        """Body poses of env ``index`` for replay (None for envs without them)."""
+        self.handles[index].send("poses")
+        return self.handles[index].receive()
 
     def compute_reward(
         self, achieved: np.ndarray, goal: np.ndarray, info: dict[str, np.ndarray]
     ) -> np.ndarray:
-        return self.envs[0].unwrapped.compute_reward(achieved, goal, info)
+        return self.reference.unwrapped.compute_reward(achieved, goal, info)
 
     def rng_states(self) -> list[dict]:
-        return [env.unwrapped.np_random.bit_generator.state for env in self.envs]
+        return self._all("rng_state")
 
     def set_rng_states(self, states: list[dict]) -> None:
-        for env, state in zip(self.envs, states, strict=True):
-            env.unwrapped.np_random.bit_generator.state = state
+        self._all("set_rng_state", states)
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        for handle in self.handles:
+            handle.close()
+        self.reference.close()
 
 
 def _stack(observations: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
