@@ -162,6 +162,30 @@ def test_successor_and_success_models_fit_synthetic_outcomes():
     assert ((probability >= 0) & (probability <= 1)).all()
 
 
+def test_successor_fitted_on_successes_predicts_them_and_not_the_mean():
+    """Bimodal outcomes: a success leaves the object at the sub-goal, a failure flings it
+    somewhere at random. T fitted on all records predicts a blend; T fitted on the successes
+    predicts where the object ends when the skill works (what a search keeps, u > 0.5)."""
+    records = synthetic_records(2000)
+    failed = records["success"] < 0.5
+    rng = np.random.default_rng(1)
+    records["final"][:, 3:6] = records["subgoal"]
+    records["final"][failed, 3:6] = rng.uniform(-1, 1, (int(failed.sum()), 3))
+    config = SkillModelConfig(
+        successor_hidden=[64, 64],
+        success_hidden=[8],
+        successor_lr=3e-3,
+        max_epochs=40,
+    )
+    _, on_all = fit_skill_model(records, config, seed=0)
+    config.successor_data = "successes"
+    _, on_successes = fit_skill_model(records, config, seed=0)
+    key = "rmse_cm/object/model_on_successes"
+    assert on_successes[key] < 0.4 * on_all[key]  # measured: 9.9 against 38.4 cm
+    assert on_successes["success/auc"] == on_all["success/auc"], "u is fitted on all records"
+    assert "successor_data" not in SkillModelConfig().model_dump(), "old identities hold"
+
+
 def test_roc_auc():
     assert roc_auc(np.array([0, 0, 1, 1]), np.array([0.1, 0.2, 0.3, 0.4])) == 1.0
     assert roc_auc(np.array([0, 1, 0, 1]), np.array([0.5, 0.5, 0.5, 0.5])) == 0.5

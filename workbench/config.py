@@ -20,10 +20,10 @@ import typing
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, model_serializer
 
 from workbench.errors import WorkbenchInputError
 
@@ -34,6 +34,19 @@ class StrictModel(BaseModel):
     """Base of every config section: unknown keys are errors, values are checked on assignment."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+    LATER_FIELDS: ClassVar[tuple[str, ...]] = ()
+    """Fields added after results were cached under this config: left out of its dump while
+    they hold their defaults, so that an identity (a hash of the dump) made before they
+    existed still holds, and the cached result stays valid."""
+
+    @model_serializer(mode="wrap")
+    def _without_later_defaults(self, serialize: Any) -> dict[str, Any]:
+        data = serialize(self)
+        for name in self.LATER_FIELDS:
+            if name in data and getattr(self, name) == type(self).model_fields[name].default:
+                del data[name]
+        return data
 
 
 def definitions_dir(folder: str) -> Path:

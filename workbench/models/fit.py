@@ -1,7 +1,8 @@
 """Fitting a skill's T and u on its recorded outcomes, and scoring them on held-out records.
 
 Records are split once, by a seeded permutation, into train / validation / test. T (L2 on the
-normalised change of state) and u (binary cross-entropy) are fitted separately with Adam; each
+normalised change of state; on all records or on those that succeeded, ``successor_data``) and
+u (binary cross-entropy) are fitted separately with Adam; each
 stops when its validation loss has not improved for ``patience`` epochs and keeps its best
 weights. The test split is scored against two references fitted on the same training split:
 "nothing moves" (s_final = s) and a linear least-squares model of the change of state.
@@ -97,13 +98,19 @@ def fit_skill_model(
     v_targets = model.normalised_delta(v_states, v_finals)
     bce = nn.functional.binary_cross_entropy_with_logits
     note = report or (lambda *_: None)
+    if config.successor_data == "successes":
+        kept, v_kept = success > 0.5, v_success > 0.5
+        t_inputs, t_targets = inputs[kept], targets[kept]
+        v_t_inputs, v_t_targets = v_inputs[v_kept], v_targets[v_kept]
+    else:
+        t_inputs, t_targets, v_t_inputs, v_t_targets = inputs, targets, v_inputs, v_targets
 
     epochs = {
         "successor": _fit(
             model.successor,
-            lambda rows: nn.functional.mse_loss(model.successor(inputs[rows]), targets[rows]),
-            len(inputs),
-            lambda: nn.functional.mse_loss(model.successor(v_inputs), v_targets).item(),
+            lambda rows: nn.functional.mse_loss(model.successor(t_inputs[rows]), t_targets[rows]),
+            len(t_inputs),
+            lambda: nn.functional.mse_loss(model.successor(v_t_inputs), v_t_targets).item(),
             config.successor_lr,
             config,
             generator,

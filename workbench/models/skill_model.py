@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
+from typing import Literal
 
 import torch
 from pydantic import Field
@@ -25,6 +26,15 @@ MODEL_FILE = "skill_model.pt"
 
 class SkillModelConfig(StrictModel):
     """Architecture and fitting of T and u (defaults: the paper; see docs/fidelity.md)."""
+
+    LATER_FIELDS = ("successor_data",)
+
+    successor_data: Literal["all", "successes"] = Field(
+        "all",
+        description="records T is fitted on: all (the paper), or only those that reached their "
+        "sub-goal, the outcomes a search keeps (u > 0.5), so that T predicts them rather "
+        "than the mean of successes and failures",
+    )
 
     successor_hidden: list[int] = Field([1000, 1000, 1000], min_length=1)
     success_hidden: list[int] = Field([50, 100], min_length=1)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, Field, model_serializer, model_validator
+from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from workbench.config import StrictModel
 from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
@@ -26,6 +26,8 @@ SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 
 class TaskRunConfig(StrictModel):
     """One training run of one method on one task with one seed."""
+
+    LATER_FIELDS = ("env_kwargs",)
 
     env: EnvId = Field(description="goal-env id of the task")
     env_kwargs: dict[str, Any] = Field(
@@ -71,15 +73,6 @@ class TaskRunConfig(StrictModel):
         _check_skills_fit(self.method, self.env)
         check_env_kwargs(self.env, self.env_kwargs)
         return self
-
-    @model_serializer(mode="wrap")
-    def _without_empty_env_kwargs(self, serialize: Any) -> dict[str, Any]:
-        """No ``env_kwargs`` key when there are none, so that a run keeps the identity it had
-        before the field existed (its cached result stays valid)."""
-        data = serialize(self)
-        if not data.get("env_kwargs"):
-            data.pop("env_kwargs", None)
-        return data
 
 
 METHOD_SECTIONS = {
