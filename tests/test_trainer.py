@@ -184,3 +184,32 @@ def test_env_processes_is_not_part_of_a_runs_identity():
         return task_run_stage(run).identity({})
 
     assert identity(True) == identity(False)
+
+
+def test_evaluate_a_policy_under_other_env_arguments(tmp_path, capsys):
+    """``workbench evaluate`` finds a policy by stage identity, and the env arguments reach
+    the evaluation envs: an untrained policy never succeeds, unless every end counts."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    identity = "0123456789abcdef"
+    path = tmp_path / "home" / "stages" / identity / POLICY_FILE
+    path.parent.mkdir(parents=True)
+    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    base = ["--home", str(tmp_path / "home"), "evaluate", identity, "--episodes", "4", "--json"]
+    results = []
+    for extra in ([], ["--env-kwarg", "distance_threshold=10"]):
+        code, out, _ = run_cli(base + extra, capsys)
+        assert code == 0
+        results.append(json.loads(out))
+    assert results[0]["success_rate"] == 0.0 and results[1]["success_rate"] == 1.0
+    assert results[1]["env_kwargs"] == {"distance_threshold": 10}
+    code, _, err = run_cli(base[:3] + ["fedcba9876543210"], capsys)
+    assert code == 2 and "no policy file for 'fedcba9876543210'" in err
+    code, _, err = run_cli(base + ["--env-kwarg", "reach=1"], capsys)
+    assert code == 2 and "takes no argument 'reach'" in err

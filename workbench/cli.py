@@ -150,6 +150,52 @@ def train_command(
     _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), stages, 1, False)
 
 
+@app.command("evaluate")
+def evaluate_command(
+    ctx: typer.Context,
+    policy: str = typer.Argument(
+        ..., help="a task run's stage identity, its MLflow run id, or a policy.pt path"
+    ),
+    episodes: int = typer.Option(40, "--episodes", min=1, help="fresh episodes"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seed of the episodes' envs"),
+    variant: str = typer.Option("test", "--variant", help="the env's test or train variant"),
+    env_kwargs: list[str] | None = typer.Option(
+        None,
+        "--env-kwarg",
+        help="KEY=VALUE keyword argument of gym.make (repeatable), e.g. in_hand_probability=0",
+        show_default=False,
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Test success of a trained policy on fresh episodes, under env arguments of your choice
+    (e.g. only the starts with the object on the table)."""
+    import json
+
+    from workbench.config import apply_overrides
+    from workbench.envs.registry import check_env_kwargs
+    from workbench.rl.policy_eval import evaluate_policy, find_policy
+    from workbench.rl.policy_file import read_policy
+
+    if variant not in ("test", "train"):
+        raise WorkbenchInputError(
+            f"invalid value for '--variant': {variant!r} (allowed: test, train)"
+        )
+    path = find_policy(ctx.obj, policy)
+    kwargs = apply_overrides({}, env_kwargs or [])
+    try:
+        check_env_kwargs(read_policy(path)["env"], kwargs)
+    except ValueError as error:
+        raise WorkbenchInputError(str(error)) from None
+    result = evaluate_policy(path, episodes, seed, variant, kwargs)
+    if as_json:
+        print(json.dumps(result))
+    else:
+        Console().print(
+            f"{result['env']} ({variant}, {kwargs or 'default arguments'}): success "
+            f"{result['success_rate']:.3f} over {episodes} episodes"
+        )
+
+
 @app.command("report")
 def report_command(
     ctx: typer.Context,
