@@ -1,7 +1,7 @@
-# HER against HERLASE on Pick and Move and Put A inside B, 2 seeds, 25 epochs: large enough
-# that the difference shows, small enough for a laptop. The skill library is the paper
-# profile's (same settings, so the two share its cached stages); building it the first time
-# takes about 45 minutes on 2 cores, the task runs about 20 more.
+# HER against HERLASE on Pick and Move and Put A inside B, 2 seeds, 15 epochs: large enough
+# that the difference shows (on Pick and Move), small enough for a laptop. The skill library is
+# the paper profile's (same settings, so the two share its cached stages); building it the
+# first time takes about 45 minutes on 2 cores, the task runs under 20 more.
 #   workbench run-pipeline quick --jobs 2
 experiment: quick
 tasks: [workbench/PickAndMove-v0, workbench/PutAInsideB-v0]
@@ -9,7 +9,7 @@ methods: [her, herlase]
 seeds: [0, 1]
 skill_sets: [K1]
 train:
-  epochs: 25
+  epochs: 15
   her: {strategy: future, replay_k: 4}
 lookahead:
   search: {branching_factor: 5, max_height: 3}
