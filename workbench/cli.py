@@ -103,6 +103,15 @@ def run_pipeline_command(
     )
 
 
+def env_kwarg_option(example: str) -> Any:
+    return typer.Option(
+        None,
+        "--env-kwarg",
+        help=f"KEY=VALUE keyword argument of gym.make (repeatable), e.g. {example}",
+        show_default=False,
+    )
+
+
 @app.command("train")
 def train_command(
     ctx: typer.Context,
@@ -117,12 +126,7 @@ def train_command(
         "paper", "--skills-profile", help="profile whose skill library a skill-based method uses"
     ),
     experiment: str = typer.Option("train", "--experiment", help="MLflow experiment"),
-    env_kwargs: list[str] | None = typer.Option(
-        None,
-        "--env-kwarg",
-        help="KEY=VALUE keyword argument of gym.make (repeatable), e.g. in_hand_probability=1",
-        show_default=False,
-    ),
+    env_kwargs: list[str] | None = env_kwarg_option("in_hand_probability=1"),
     overrides: list[str] | None = typer.Argument(
         None,
         help="dotted overrides of the training config, e.g. ddpg.actor_lr=1e-3 "
@@ -159,12 +163,7 @@ def evaluate_command(
     episodes: int = typer.Option(40, "--episodes", min=1, help="fresh episodes"),
     seed: int = typer.Option(0, "--seed", min=0, help="seed of the episodes' envs"),
     variant: str = typer.Option("test", "--variant", help="the env's test or train variant"),
-    env_kwargs: list[str] | None = typer.Option(
-        None,
-        "--env-kwarg",
-        help="KEY=VALUE keyword argument of gym.make (repeatable), e.g. in_hand_probability=0",
-        show_default=False,
-    ),
+    env_kwargs: list[str] | None = env_kwarg_option("in_hand_probability=0"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice

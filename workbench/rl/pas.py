@@ -30,11 +30,11 @@ import torch
 
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import (
-    EVAL_SEED_OFFSET,
     RunContext,
     cycle_schedule,
     restore_progress,
     rng_states,
+    run_envs,
     summarize,
 )
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -259,23 +259,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
     skills, _ = library.select(run.skill_set)
-    envs = LockstepGoalEnvs(
-        run.env,
-        cfg.n_envs,
-        run.seed * 1000,
-        cfg.episode_length,
-        env_kwargs=run.env_kwargs,
-        processes=cfg.env_processes,
-    )
-    eval_envs = LockstepGoalEnvs(
-        run.env,
-        cfg.n_envs,
-        run.seed * 1000 + EVAL_SEED_OFFSET,
-        cfg.episode_length,
-        "test",
-        run.env_kwargs,
-        cfg.env_processes,
-    )
+    envs, eval_envs = run_envs(run)
     action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
     agent = MacroAgent(envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg)
     buffer = MacroBuffer.empty(cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim)

@@ -43,6 +43,24 @@ class RunContext(Protocol):
     def save_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None: ...
 
 
+def run_envs(run: TaskRunConfig) -> tuple[LockstepGoalEnvs, LockstepGoalEnvs]:
+    """A run's training envs and its evaluation envs (the test variant, seeded apart)."""
+    cfg = run.train
+
+    def envs(seed: int, variant: str) -> LockstepGoalEnvs:
+        return LockstepGoalEnvs(
+            run.env,
+            cfg.n_envs,
+            seed,
+            cfg.episode_length,
+            variant,
+            run.env_kwargs,
+            cfg.env_processes,
+        )
+
+    return envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")
+
+
 def train(
     run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None
 ) -> dict[str, float]:
@@ -51,23 +69,7 @@ def train(
     cfg = run.train
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
-    envs = LockstepGoalEnvs(
-        run.env,
-        cfg.n_envs,
-        run.seed * 1000,
-        cfg.episode_length,
-        env_kwargs=run.env_kwargs,
-        processes=cfg.env_processes,
-    )
-    eval_envs = LockstepGoalEnvs(
-        run.env,
-        cfg.n_envs,
-        run.seed * 1000 + EVAL_SEED_OFFSET,
-        cfg.episode_length,
-        "test",
-        run.env_kwargs,
-        cfg.env_processes,
-    )
+    envs, eval_envs = run_envs(run)
     horizon = envs.horizon
     agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
     buffer = HerReplayBuffer(
