@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -115,12 +117,12 @@ def test_grasp_state_availability_offers_only_transfer_when_holding():
     assert "transfer" not in {NAMES[s] for s in tree.skill[1:]}
 
 
-def lookahead_explorer(eps: float) -> tuple[LookaheadExplorer, object]:
+def lookahead_explorer(eps: float, refit: dict | None = None) -> tuple[LookaheadExplorer, object]:
     search, _ = make_search(accept_all=True, max_height=2)
     env = task_env(seed=4)
     rng = np.random.default_rng(0)
     noise = ActionNoiseExplorer(NoiseConfig(), 4, rng)
-    config = LookaheadConfig(eps_start=eps, eps_end=eps)
+    config = LookaheadConfig(eps_start=eps, eps_end=eps, refit=refit)
     success = task_success_test(env.compute_reward, ())
     return LookaheadExplorer(search, config, noise, success, rng, episodes_per_epoch=1), env
 
@@ -148,6 +150,55 @@ def test_herlase_hands_steps_to_skills_until_they_terminate():
     assert "explore/model_error_object_m" in metrics
     explorer.start_episodes(np.array([0]))
     assert not explorer.running
+
+
+def test_herlase_refits_a_skills_models_on_its_executed_calls_and_resumes_them():
+    """Every finished call (sub-goal reached or step limit) is recorded with its start,
+    sub-goal and outcome; every ``every_calls`` of a skill its T and u take Adam steps on them;
+    the explorer's state carries the refitted models and the records."""
+    explorer, env = lookahead_explorer(eps=1.0, refit={"every_calls": 2, "steps": 3})
+    before = [copy.deepcopy(m.state_dict()) for m in explorer.search.models]
+    obs = env._observation()
+    for _ in range(120):
+        batch = {k: v[None] for k, v in obs.items()}
+        obs = env.step(explorer.act(batch, policy, 0.0)[0])[0]
+    recorded = [len(calls["success"]) for calls in explorer.calls]
+    assert sum(recorded) >= 2
+    refits = explorer.metrics()["explore/refits"]
+    assert refits == sum(n // 2 for n in recorded) and refits >= 1
+    changed = [
+        not all(torch.equal(before[i][k], v) for k, v in model.state_dict().items())
+        for i, model in enumerate(explorer.search.models)
+    ]
+    assert changed == [n >= 2 for n in recorded]
+    for calls in explorer.calls:
+        starts, finals = np.asarray(calls["start"]), np.asarray(calls["final"])
+        assert starts.shape[1:] == finals.shape[1:] == (25,)
+    state = explorer.state_dict()
+    restored, _ = lookahead_explorer(eps=1.0, refit={"every_calls": 2, "steps": 3})
+    restored.load_state_dict(state)
+    for model, other in zip(explorer.search.models, restored.search.models, strict=True):
+        for key, value in model.state_dict().items():
+            assert torch.equal(value, other.state_dict()[key]), key
+    assert restored.calls_since_refit == explorer.calls_since_refit
+    assert [len(c["success"]) for c in restored.calls] == recorded
+
+
+def test_refined_successor_model_corrects_itself_on_new_outcomes():
+    from tests.test_skills import synthetic_records
+    from workbench.models.fit import refine_skill_model
+
+    records = synthetic_records(512)
+    model = SkillModel(25, 3, SkillModelConfig(successor_hidden=[32], success_hidden=[8]))
+    states, goals = torch.as_tensor(records["start"]), torch.as_tensor(records["subgoal"])
+
+    def error() -> float:
+        predicted, _ = model.predict(states, goals)
+        return float((predicted - torch.as_tensor(records["final"])).square().mean())
+
+    untrained = error()
+    refine_skill_model(model, records, 300, 64, 3e-3, np.random.default_rng(0))
+    assert error() < 0.3 * untrained
 
 
 def test_herlase_without_planning_acts_with_the_noisy_policy():

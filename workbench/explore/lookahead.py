@@ -15,25 +15,47 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 from pydantic import Field
 
 from workbench.config import StrictModel
 from workbench.envs.robot import ObservationLayout
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.explore.base import Policy
+from workbench.models.fit import refine_skill_model
 from workbench.rl.rollouts import POLICY
 from workbench.search.lookahead import LookaheadSearch, SearchConfig
 from workbench.search.tree import SearchTree
 
 TaskSuccess = Callable[[np.ndarray, np.ndarray], np.ndarray]
+CALL_FIELDS = ("start", "subgoal", "final", "success")  # the fields refine_skill_model reads
+
+
+class RefitConfig(StrictModel):
+    """Refitting each skill's T and u online on its calls executed in the task (beyond the
+    paper, whose named limitation is that the models never change: a scene its skill data never
+    saw, like the high wall, stays mispredicted)."""
+
+    every_calls: int = Field(
+        50, ge=1, description="refit a skill's models after this many more of its finished calls"
+    )
+    steps: int = Field(100, ge=1, description="Adam steps per refit")
+    batch_size: int = Field(64, ge=1, description="executed calls per step")
+    lr: float = Field(1e-4, gt=0, description="Adam learning rate (T's when it was fitted)")
+    capacity: int = Field(5000, ge=1, description="most recent executed calls kept per skill")
 
 
 class LookaheadConfig(StrictModel):
     """HERLASE: when to plan, and the search it plans with."""
 
+    LATER_FIELDS = ("refit",)
+
     eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
     eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
     search: SearchConfig = SearchConfig()
+    refit: RefitConfig | None = Field(
+        None, description="refit T and u online on the executed skill calls (off: the paper)"
+    )
 
 
 @dataclass
@@ -43,6 +65,7 @@ class _Running:
     skill: int
     subgoal: np.ndarray
     predicted: np.ndarray
+    start: np.ndarray
     steps: int = 0
 
 
@@ -56,6 +79,7 @@ class _Counters:
     pruned: int = 0
     object_errors: list[float] = field(default_factory=list)
     gripper_errors: list[float] = field(default_factory=list)
+    refits: int = 0
 
 
 class LookaheadExplorer:
@@ -76,6 +100,12 @@ class LookaheadExplorer:
         self.new_trees: list[tuple[int, SearchTree]] = []
         self.last_labels: list[str] = []
         self.episodes_per_epoch = episodes_per_epoch
+        # per skill: its executed calls (start, sub-goal, final state, sub-goal reached) and
+        # how many finished since its models were last refitted
+        self.calls: list[dict[str, list]] = [
+            {key: [] for key in CALL_FIELDS} for _ in search.skills
+        ]
+        self.calls_since_refit = [0] * len(search.skills)
 
     def epsilon(self, progress: float) -> float:
         cfg = self.config
@@ -125,7 +155,7 @@ class LookaheadExplorer:
         if first is None:
             return
         name, subgoal, predicted = first
-        self.running[env] = _Running(self.search.names.index(name), subgoal, predicted)
+        self.running[env] = _Running(self.search.names.index(name), subgoal, predicted, state)
 
     def _finish(self, env: int, reached_state: np.ndarray | None) -> None:
         running = self.running.pop(env, None)
@@ -136,6 +166,34 @@ class LookaheadExplorer:
             (ObservationLayout.GRIP_POS, self.counters.gripper_errors),
         ):
             errors.append(float(np.linalg.norm(running.predicted[part] - reached_state[part])))
+        if self.config.refit is not None:
+            self._record_call(running, reached_state)
+
+    def _record_call(self, running: _Running, final: np.ndarray) -> None:
+        """Keep a finished call as a record like those T and u were fitted on (a call the
+        task's goal cut short is not one); refit the skill's models every ``every_calls``."""
+        skill = self.search.skills[running.skill]
+        reached = bool(skill.reached(final[None], running.subgoal[None])[0])
+        if not reached and running.steps < skill.spec.step_limit:
+            return
+        refit, calls = self.config.refit, self.calls[running.skill]
+        for key, value in zip(
+            CALL_FIELDS, (running.start, running.subgoal, final, float(reached)), strict=True
+        ):
+            calls[key] = [*calls[key], value][-refit.capacity :]
+        self.calls_since_refit[running.skill] += 1
+        if self.calls_since_refit[running.skill] >= refit.every_calls:
+            records = {key: np.asarray(values, np.float32) for key, values in calls.items()}
+            refine_skill_model(
+                self.search.models[running.skill],
+                records,
+                refit.steps,
+                refit.batch_size,
+                refit.lr,
+                self.rng,
+            )
+            self.calls_since_refit[running.skill] = 0
+            self.counters.refits += 1
 
     def metrics(self) -> dict[str, float]:
         c = self.counters
@@ -148,6 +206,8 @@ class LookaheadExplorer:
             "explore/tree_nodes": c.nodes / max(c.plans, 1),
             "explore/pruned_fraction": c.pruned / max(c.nodes, 1),
         }
+        if self.config.refit is not None:
+            metrics["explore/refits"] = float(c.refits)
         if c.object_errors:
             metrics["explore/model_error_object_m"] = float(np.mean(c.object_errors))
             metrics["explore/model_error_gripper_m"] = float(np.mean(c.gripper_errors))
@@ -162,10 +222,26 @@ class LookaheadExplorer:
         return trees
 
     def state_dict(self) -> dict[str, object]:
-        return {"generator": self.search.generator.get_state()}
+        state: dict[str, object] = {"generator": self.search.generator.get_state()}
+        if self.config.refit is not None:  # the refitted models and what they are fitted on
+            state["models"] = [model.state_dict() for model in self.search.models]
+            state["calls"] = [
+                {key: torch.as_tensor(np.asarray(v, np.float32)) for key, v in calls.items()}
+                for calls in self.calls
+            ]
+            state["calls_since_refit"] = list(self.calls_since_refit)
+        return state
 
     def load_state_dict(self, state: dict[str, object]) -> None:
         self.search.generator.set_state(state["generator"])
+        if "models" in state:
+            for model, weights in zip(self.search.models, state["models"], strict=True):
+                model.load_state_dict(weights)
+            self.calls = [
+                {key: list(values.numpy()) for key, values in calls.items()}
+                for calls in state["calls"]
+            ]
+            self.calls_since_refit = list(state["calls_since_refit"])
 
 
 def task_success_test(compute_reward, info_keys: tuple[str, ...]) -> TaskSuccess:
@@ -179,4 +255,4 @@ def task_success_test(compute_reward, info_keys: tuple[str, ...]) -> TaskSuccess
     return reached
 
 
-__all__ = ["LookaheadConfig", "LookaheadExplorer", "task_success_test"]
+__all__ = ["LookaheadConfig", "LookaheadExplorer", "RefitConfig", "task_success_test"]

@@ -133,6 +133,37 @@ def fit_skill_model(
     return model, metrics
 
 
+def refine_skill_model(
+    model: SkillModel,
+    records: Records,
+    steps: int,
+    batch_size: int,
+    lr: float,
+    generator: np.random.Generator,
+) -> float:
+    """``steps`` further Adam steps of T (L2, as when fitted) and u (cross-entropy) on
+    ``records`` (a skill's outcomes observed since), the normalisation kept as fitted; returns
+    the last step's loss. For correcting a model online in a scene its data never saw."""
+    states, goals, finals, success = _tensors(records, np.arange(len(records["success"])))
+    inputs = model.normalised_inputs(states, goals)
+    targets = model.normalised_delta(states, finals)
+    optimiser = torch.optim.Adam(model.parameters(), lr=lr)
+    loss = torch.zeros(())
+    model.train()
+    for _ in range(steps):
+        rows = generator.integers(0, len(inputs), min(batch_size, len(inputs)))
+        loss = nn.functional.mse_loss(
+            model.successor(inputs[rows]), targets[rows]
+        ) + nn.functional.binary_cross_entropy_with_logits(
+            model.success_logit(inputs[rows]), success[rows]
+        )
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+    model.eval()
+    return float(loss.item())
+
+
 def score(model: SkillModel, records: Records, splits: dict[str, np.ndarray]) -> dict[str, float]:
     """On the test split: RMSE (cm) of the predicted object and gripper positions for T, the
     nothing-moves predictor and a linear model; ROC AUC and Brier score of u (and the Brier
