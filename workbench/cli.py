@@ -171,9 +171,7 @@ def evaluate_command(
     import json
 
     from workbench.config import apply_overrides
-    from workbench.envs.registry import check_env_kwargs
     from workbench.rl.policy_eval import evaluate_policy, find_policy
-    from workbench.rl.policy_file import read_policy
 
     if variant not in ("test", "train"):
         raise WorkbenchInputError(
@@ -181,10 +179,6 @@ def evaluate_command(
         )
     path = find_policy(ctx.obj, policy)
     kwargs = apply_overrides({}, env_kwargs or [])
-    try:
-        check_env_kwargs(read_policy(path)["env"], kwargs)
-    except ValueError as error:
-        raise WorkbenchInputError(str(error)) from None
     result = evaluate_policy(path, episodes, seed, variant, kwargs)
     if as_json:
         print(json.dumps(result))

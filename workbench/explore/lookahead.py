@@ -11,6 +11,7 @@ primitive actions in the HER buffer.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -100,12 +101,14 @@ class LookaheadExplorer:
         self.new_trees: list[tuple[int, SearchTree]] = []
         self.last_labels: list[str] = []
         self.episodes_per_epoch = episodes_per_epoch
-        # per skill: its executed calls (start, sub-goal, final state, sub-goal reached) and
-        # how many finished since its models were last refitted
-        self.calls: list[dict[str, list]] = [
-            {key: [] for key in CALL_FIELDS} for _ in search.skills
-        ]
+        # per skill: its latest executed calls (start, sub-goal, final state, sub-goal
+        # reached) and how many finished since its models were last refitted
+        self.calls = [self._call_buffer() for _ in search.skills] if config.refit else []
         self.calls_since_refit = [0] * len(search.skills)
+
+    def _call_buffer(self, rows: dict[str, np.ndarray] | None = None) -> dict[str, deque]:
+        capacity = self.config.refit.capacity
+        return {key: deque((rows or {}).get(key, ()), maxlen=capacity) for key in CALL_FIELDS}
 
     def epsilon(self, progress: float) -> float:
         cfg = self.config
@@ -180,7 +183,7 @@ class LookaheadExplorer:
         for key, value in zip(
             CALL_FIELDS, (running.start, running.subgoal, final, float(reached)), strict=True
         ):
-            calls[key] = [*calls[key], value][-refit.capacity :]
+            calls[key].append(value)
         self.calls_since_refit[running.skill] += 1
         if self.calls_since_refit[running.skill] >= refit.every_calls:
             records = {key: np.asarray(values, np.float32) for key, values in calls.items()}
@@ -238,7 +241,7 @@ class LookaheadExplorer:
             for model, weights in zip(self.search.models, state["models"], strict=True):
                 model.load_state_dict(weights)
             self.calls = [
-                {key: list(values.numpy()) for key, values in calls.items()}
+                self._call_buffer({key: values.numpy() for key, values in calls.items()})
                 for calls in state["calls"]
             ]
             self.calls_since_refit = list(state["calls_since_refit"])

@@ -11,6 +11,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from workbench.envs.registry import check_env_kwargs
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.rl.policy_file import POLICY_FILE, load_agent
@@ -54,9 +55,14 @@ def evaluate_policy(
     env_kwargs: dict[str, Any],
     n_envs: int = 2,
 ) -> dict[str, Any]:
-    """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env."""
+    """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
+    ``env_kwargs`` are checked against that env before any episode runs."""
     agent, payload = load_agent(path)
     env_id = payload["env"]
+    try:
+        check_env_kwargs(env_id, env_kwargs)
+    except ValueError as error:
+        raise WorkbenchInputError(str(error)) from None
     envs = LockstepGoalEnvs(env_id, n_envs, seed, variant=variant, env_kwargs=env_kwargs)
     if envs.action_dim != payload["dims"][2]:
         envs.close()

@@ -29,9 +29,15 @@ def _made(env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> gym.E
     return env
 
 
+def _reward_info_keys(env: gym.Env) -> tuple[str, ...]:
+    return tuple(getattr(env.unwrapped, "reward_info_keys", ()))
+
+
 def _step(env: gym.Env, action: np.ndarray) -> StepResult:
+    """The observation, ``is_success`` and the info values ``compute_reward`` needs (only
+    those cross a pipe)."""
     obs, _, _, _, info = env.step(action)
-    return obs, float(info.get("is_success", 0.0)), info
+    return obs, float(info.get("is_success", 0.0)), {k: info[k] for k in _reward_info_keys(env)}
 
 
 def _poses(env: gym.Env) -> np.ndarray | None:
@@ -132,13 +138,15 @@ class LockstepGoalEnvs:
         processes: bool = False,
     ) -> None:
         kwargs = {**(env_kwargs or {}), **({"max_episode_steps": horizon} if horizon else {})}
-        # the envs' own copies step; this one answers compute_reward and describes the spaces
-        self.reference = make_env(env_id, variant=variant, **kwargs)
         handle = _RemoteEnv if processes else _LocalEnv
         self.handles = [handle(env_id, variant, kwargs, seed + i) for i in range(n_envs)]
-        self.info_keys: tuple[str, ...] = tuple(
-            getattr(self.reference.unwrapped, "reward_info_keys", ())
+        # answers compute_reward and describes the spaces: the first env when it is in this
+        # process, else a copy that never steps
+        self.reference = (
+            self.handles[0].env if not processes else make_env(env_id, variant=variant, **kwargs)
         )
+        self.processes = processes
+        self.info_keys = _reward_info_keys(self.reference)
         self.horizon = int(horizon or self.reference.spec.max_episode_steps)
         space = self.reference.observation_space
         self.obs_dim = space["observation"].shape[0]
@@ -163,14 +171,9 @@ class LockstepGoalEnvs:
     ) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, np.ndarray]]:
         """Observations, the envs' ``is_success`` flags and the reward-info values after one
         step of each env."""
-        results = self._all("step", list(actions))
-        infos = [info for _, _, info in results]
+        observations, successes, infos = zip(*self._all("step", list(actions)), strict=True)
         reward_info = {k: np.array([i[k] for i in infos], np.float32) for k in self.info_keys}
-        return (
-            _stack([obs for obs, _, _ in results]),
-            np.array([s for _, s, _ in results]),
-            (reward_info),
-        )
+        return _stack(list(observations)), np.array(successes), reward_info
 
     def poses(self, index: int) -> np.ndarray | None:
         """Body poses of env ``index`` for replay (None for envs without them)."""
@@ -191,7 +194,8 @@ class LockstepGoalEnvs:
     def close(self) -> None:
         for handle in self.handles:
             handle.close()
-        self.reference.close()
+        if self.processes:
+            self.reference.close()
 
 
 def _stack(observations: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
