@@ -6,13 +6,24 @@ import numpy as np
 import pytest
 import torch
 
+from tests.scripted_skills import scripted_library
 from tests.test_skills import untrained_skill
 from tests.test_trainer import one_thread  # noqa: F401  (fixture)
 from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.pipeline.profile import TaskRunConfig
-from workbench.rl.config import TrainConfig
+from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
 from workbench.rl.memory_context import InMemoryContext
-from workbench.rl.pas import choose, invert_gradients, macro_columns, run_macro_episode, train_pas
+from workbench.rl.pas import (
+    MacroAgent,
+    MacroConfig,
+    choose,
+    evaluate_pas,
+    hindsight_goals,
+    invert_gradients,
+    macro_columns,
+    run_macro_episode,
+    train_pas,
+)
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.skills.loaded import SkillLibrary
 
@@ -38,6 +49,69 @@ def test_choice_takes_the_best_score_and_its_parameters():
     skill, unit = choose(action, 3)
     assert skill[0] == 1
     np.testing.assert_allclose(unit[0], [1.0, 0.0, 0.5])
+
+
+def macro_agent(**macro) -> MacroAgent:
+    torch.manual_seed(0)
+    return MacroAgent(
+        25, 3, 12, NetworkConfig(), DDPGConfig(), macro=MacroConfig(**macro), n_skills=3
+    )
+
+
+def test_gumbel_softmax_shows_the_critic_a_one_hot_and_trains_the_logits():
+    agent = macro_agent(choice="gumbel_softmax")
+    obs, goal = np.random.default_rng(0).normal(size=(2, 64, 25)), np.zeros((64, 3))
+    explored = agent.explore(obs[0], goal, 0.2, 0.3, np.random.default_rng(1))
+    np.testing.assert_array_equal(np.sort(explored[:, :3], axis=1), [[0, 0, 1]] * 64)
+    assert len(np.unique(explored[:, :3].argmax(1))) == 3, "the choice is sampled"
+    greedy = agent.act(obs[0], goal)
+    np.testing.assert_array_equal(greedy[:, :3].sum(1), 1.0)
+    actions = agent.policy_actions(agent.inputs(obs[1], goal))
+    np.testing.assert_array_equal(actions[:, :3].detach().sum(1), 1.0)
+    agent.critic(agent.inputs(obs[1], goal), actions).mean().backward()
+    logits_grad = agent.actor.head.weight.grad[:3]
+    assert logits_grad.abs().sum() > 0, "gradients reach the logits straight through"
+
+
+def test_chosen_params_hide_the_other_skills_parameters_from_the_critic():
+    agent = macro_agent(choice="scores", critic_params="chosen")
+    raw = torch.tensor([[0.1, 0.7, -0.2, *[0.3] * 3, *[0.5] * 3, *[-0.4] * 3]])
+    view = agent.greedy(raw)[0]
+    np.testing.assert_allclose(view, [0.1, 0.7, -0.2, 0, 0, 0, 0.5, 0.5, 0.5, 0, 0, 0])
+    skill, unit = choose(view[None].numpy(), 3)
+    assert skill[0] == 1
+    np.testing.assert_allclose(unit[0], [0.75] * 3)
+
+
+def test_a_committed_skill_runs_its_steps_whatever_happens():
+    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=3)
+    skills, _ = library().select("K1")
+    rng = np.random.default_rng(0)
+    episode = run_macro_episode(
+        envs, skills, lambda o, g: rng.uniform(-1, 1, (len(o), 12)).astype(np.float32), commit=7
+    )
+    for env in range(2):
+        lengths = [len(t["rewards"]) for t in episode["transitions"] if t["env"] == env]
+        assert lengths == [7] * (envs.horizon // 7) + [envs.horizon % 7]
+    envs.close()
+
+
+def test_future_hindsight_takes_a_goal_reached_at_the_end_of_a_later_call():
+    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=4)
+    skills, _ = library().select("K1")
+    rng = np.random.default_rng(0)
+    episode = run_macro_episode(
+        envs, skills, lambda o, g: rng.uniform(-1, 1, (len(o), 12)).astype(np.float32)
+    )
+    transitions = episode["transitions"]
+    chosen, goals = hindsight_goals(episode, "future", np.random.default_rng(1))
+    assert len(chosen) == len(transitions)
+    for index, (transition, goal) in enumerate(zip(transitions, goals, strict=True)):
+        ends = [t["achieved"][-1] for t in transitions[index:] if t["env"] == transition["env"]]
+        assert any(np.array_equal(goal, end) for end in ends)
+    own_ends = [t["achieved"][-1] for t in transitions]
+    assert any(not np.array_equal(g, end) for g, end in zip(goals, own_ends, strict=True))
+    envs.close()
 
 
 def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
@@ -90,3 +164,33 @@ def test_pas_runs_resume_exactly(method):
         assert buffer_after_one == pytest.approx(macro_steps)
     else:  # failed episodes are stored again, relabelled
         assert buffer_after_one > macro_steps
+
+
+def held_object_run(method: str, epochs: int) -> TaskRunConfig:
+    """Pick and Move with the object in hand, 10-step episodes and a 15 cm threshold: one
+    call, transfer towards the goal, solves it."""
+    train = TrainConfig(epochs=epochs, episode_length=10, updates_per_cycle=8, eval_episodes=20)
+    return TaskRunConfig(
+        env="workbench/PickAndMove-v0",
+        env_kwargs={"in_hand_probability": 1.0, "distance_threshold": 0.15},
+        method=method,
+        train=train,
+    )
+
+
+@pytest.mark.parametrize("method", ["pas", "her_pas"])
+def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
+    run = held_object_run(method, epochs=12)
+    skills = scripted_library()
+    torch.manual_seed(1)
+    agent = MacroAgent(25, 3, 12, NetworkConfig(), DDPGConfig(), macro=run.macro, n_skills=3)
+    envs = LockstepGoalEnvs(
+        run.env, 2, seed=100_000, horizon=10, variant="test", env_kwargs=run.env_kwargs
+    )
+    untrained = evaluate_pas(agent, skills.select("K1")[0], envs, 20)
+    envs.close()
+    ctx = InMemoryContext()
+    train_pas(run, ctx, skills)
+    learned = np.mean([ctx.metrics[epoch]["test/success_rate"] for epoch in range(8, 12)])
+    print(f"{method}: untrained {untrained:.2f}, epochs 9-12 {learned:.2f}")
+    assert learned >= untrained + 0.3, (untrained, learned)

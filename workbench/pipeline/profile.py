@@ -15,6 +15,7 @@ from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import report_runs, time_search, train_task
 from workbench.rl.config import TrainConfig
+from workbench.rl.pas import MACRO_METHODS, MacroConfig
 from workbench.search.lookahead import SearchConfig
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS, check_skill_set
@@ -27,7 +28,7 @@ SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 class TaskRunConfig(StrictModel):
     """One training run of one method on one task with one seed."""
 
-    LATER_FIELDS = ("env_kwargs",)
+    LATER_FIELDS = ("env_kwargs", "macro")
 
     env: EnvId = Field(description="goal-env id of the task")
     env_kwargs: dict[str, Any] = Field(
@@ -47,6 +48,9 @@ class TaskRunConfig(StrictModel):
     param_noise: ParamNoiseConfig | None = Field(
         None, description="parameter noise (her_paramnoise only; default: ParamNoiseConfig())"
     )
+    macro: MacroConfig | None = Field(
+        None, description="the meta-controller (pas and her_pas only; default: MacroConfig())"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -59,8 +63,8 @@ class TaskRunConfig(StrictModel):
         method = data.get("method", "her")
         data = dict(data)
         data["skill_set"] = (data.get("skill_set") or "K1") if method in SKILL_METHODS else None
-        for section, (owner, default) in METHOD_SECTIONS.items():
-            data[section] = (data.get(section) or default()) if method == owner else None
+        for section, (owners, default) in METHOD_SECTIONS.items():
+            data[section] = (data.get(section) or default()) if method in owners else None
         if method == "her_paramnoise":
             train = data.get("train", {})
             train = train.model_dump() if isinstance(train, BaseModel) else dict(train)
@@ -76,8 +80,9 @@ class TaskRunConfig(StrictModel):
 
 
 METHOD_SECTIONS = {
-    "lookahead": ("herlase", LookaheadConfig),
-    "param_noise": ("her_paramnoise", ParamNoiseConfig),
+    "lookahead": (("herlase",), LookaheadConfig),
+    "param_noise": (("her_paramnoise",), ParamNoiseConfig),
+    "macro": (MACRO_METHODS, MacroConfig),
 }
 
 
@@ -159,6 +164,7 @@ class PipelineConfig(StrictModel):
     train: TrainConfig = TrainConfig()
     lookahead: LookaheadConfig = LookaheadConfig()
     param_noise: ParamNoiseConfig = ParamNoiseConfig()
+    macro: MacroConfig = MacroConfig()
     skills: SkillLibraryConfig = SkillLibraryConfig()
 
     @model_validator(mode="after")
@@ -245,6 +251,7 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
                                 train=config.train,
                                 lookahead=config.lookahead,
                                 param_noise=config.param_noise,
+                                macro=config.macro,
                             )
                         )
                         runs.setdefault(stage.name, stage)

@@ -1,20 +1,29 @@
 """PAS and HER-PAS: DDPG over the skills as parameterized macro-actions.
 
-PAS (Hausknecht and Stone, 2016) learns a meta-controller whose action is a vector of one score
-per skill and three parameters per skill in [-1, 1]; the best-scoring skill runs to termination
-(sub-goal reached, its step limit, the task's goal reached, or the episode's end) towards the
-sub-goal its parameters place in its goal space. A macro transition's reward is the sum of the
-low-level rewards over its k steps (as the authors' code sums them), and its target bootstraps
-with gamma^k. The actor's outputs are bounded by inverting gradients: a gradient that pushes an
-output towards a bound is scaled by its distance to that bound (PAS's rule), in place of a tanh.
+PAS (Hausknecht and Stone, 2016) learns a meta-controller whose action is a choice of skill and
+three parameters per skill in [-1, 1]; the chosen skill runs to termination (sub-goal reached,
+its step limit, the task's goal reached, or the episode's end; or a fixed number of steps,
+``commit``) towards the sub-goal its parameters place in its goal space. A macro transition's
+reward is the sum of the low-level rewards over its k steps (as the authors' code sums them),
+and its target bootstraps with gamma^k. The parameters are bounded by inverting gradients (a
+gradient that pushes an output towards a bound is scaled by its distance to that bound, PAS's
+rule) in place of a tanh.
+
+The choice is, by default, the authors' code's: logits per skill, the skill sampled from their
+softmax with the Gumbel trick, and the critic shown the chosen skill's one-hot (gradients
+straight through). ``choice='scores'`` is PAS's: one bounded score per skill, the best one runs,
+the critic shown the scores. The critic sees the chosen skill's parameters only, the others
+zeroed (``critic_params='all'``: every skill's).
 
 HER-PAS adds hindsight at the macro level: every macro transition of an episode that failed is
 stored a second time with the goal the episode reached (g' = s_T), each of its low-level steps
-re-rewarded under g'.
+re-rewarded under g' (``hindsight='future'``: every transition, with a goal reached at the end
+of itself or of a later one).
 
 Budget and evaluation are those of the other methods: an epoch is ``episodes_per_epoch``
-episodes of ``horizon`` low-level steps, with ``updates_per_cycle`` updates after every
-``steps / cycles`` low-level steps; the deterministic meta-controller is tested on
+episodes of ``horizon`` low-level steps, with updates after every ``steps / cycles`` low-level
+steps, as many per macro transition as the other methods make per low-level step
+(``updates_per_cycle`` per cycle's steps); the deterministic meta-controller is tested on
 ``eval_episodes`` fresh episodes.
 """
 
@@ -23,11 +32,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import torch
+from pydantic import Field
 
+from workbench.config import StrictModel
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import (
     RunContext,
@@ -62,16 +73,108 @@ def invert_gradients(actions: torch.Tensor) -> torch.Tensor:
     return actions
 
 
+class MacroConfig(StrictModel):
+    """How the meta-controller chooses its skill and what its critic is shown."""
+
+    choice: Literal["gumbel_softmax", "scores"] = Field(
+        "gumbel_softmax",
+        description="'scores': one bounded score per skill, the best one runs (Hausknecht and "
+        "Stone); 'gumbel_softmax': logits per skill, the skill sampled from their softmax by "
+        "the Gumbel trick, the critic shown its one-hot, gradients straight through (authors' "
+        "code)",
+    )
+    temperature: float = Field(1.0, gt=0, description="Gumbel-softmax temperature")
+    commit: int | None = Field(
+        None,
+        ge=1,
+        description="steps a chosen skill runs for: None runs it until it terminates (sub-goal "
+        "reached, its step limit, the task's goal reached); N runs it N steps, whatever "
+        "happens (authors' code: 10); either way no longer than the episode",
+    )
+    hindsight: Literal["final", "future"] = Field(
+        "final",
+        description="HER-PAS's relabelling: 'final' stores every macro transition of a failed "
+        "episode again with g' = s_T (paper); 'future' stores every macro transition again "
+        "with the goal achieved at the end of itself or of a later one of its episode",
+    )
+    critic_params: Literal["chosen", "all"] = Field(
+        "chosen",
+        description="parameters the critic is shown: the chosen skill's, the others' zeroed, "
+        "or every skill's",
+    )
+
+
 class MacroAgent(DDPGAgent):
-    """DDPG over the parameterized action, its actor bounded by inverting gradients."""
+    """DDPG over the parameterized action: the actor's outputs are the choice part (a score or
+    logit per skill) and each skill's parameters, bounded by inverting gradients; the critic is
+    shown the choice (scores, or the chosen skill's one-hot) and the parameters."""
+
+    def __init__(self, *args, macro: MacroConfig, n_skills: int, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.macro = macro
+        self.n_skills = n_skills
+
+    def critic_view(self, choice: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+        """The action as the critic sees it; ``choice`` the scores or one-hot, ``params`` all
+        skills' parameters."""
+        if self.macro.critic_params == "chosen":
+            mask = torch.nn.functional.one_hot(choice.detach().argmax(1), self.n_skills)
+            if self.macro.choice == "gumbel_softmax":
+                mask = choice  # straight-through: the one-hot forward, softmax gradients back
+            params = (params.view(len(params), self.n_skills, -1) * mask[..., None]).flatten(1)
+        return torch.cat([choice, params], dim=1)
+
+    def greedy(self, raw: torch.Tensor) -> torch.Tensor:
+        """The deterministic action (critic view) of the actor's raw outputs."""
+        choice, params = raw[:, : self.n_skills], raw[:, self.n_skills :].clamp(-1, 1)
+        if self.macro.choice == "gumbel_softmax":
+            choice = torch.nn.functional.one_hot(choice.argmax(1), self.n_skills).float()
+        else:
+            choice = choice.clamp(-1, 1)
+        return self.critic_view(choice, params)
 
     def policy_actions(self, inputs: torch.Tensor) -> torch.Tensor:
-        """Unsquashed actions for the actor's loss; their gradient is inverted at the bounds."""
-        return invert_gradients(self.actor.pre_activation(inputs))
+        """Differentiable actions for the actor's loss: bounded outputs have their gradient
+        inverted at the bounds; a Gumbel-softmax choice is sampled, hard, straight through."""
+        raw = self.actor.pre_activation(inputs)
+        choice, params = raw[:, : self.n_skills], invert_gradients(raw[:, self.n_skills :])
+        if self.macro.choice == "gumbel_softmax":
+            choice = torch.nn.functional.gumbel_softmax(
+                choice, tau=self.macro.temperature, hard=True
+            )
+        else:
+            choice = invert_gradients(choice)
+        return self.critic_view(choice, params)
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        return self.actor.pre_activation(self.inputs(obs, goal)).clamp(-1, 1).numpy()
+        return self.greedy(self.actor.pre_activation(self.inputs(obs, goal))).numpy()
+
+    @torch.inference_mode()
+    def explore(
+        self,
+        obs: np.ndarray,
+        goal: np.ndarray,
+        noise_std: float,
+        random_eps: float,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """A noisy action (critic view): Gaussian noise on scores and parameters, or a
+        Gumbel-sampled skill; with probability ``random_eps`` a uniformly random one."""
+        raw = self.actor.pre_activation(self.inputs(obs, goal)).numpy()
+        n, k = raw.shape[0], self.n_skills
+        noisy = np.clip(raw + noise_std * rng.standard_normal(raw.shape), -1, 1)
+        if self.macro.choice == "gumbel_softmax":
+            logits = raw[:, :k] / self.macro.temperature
+            noisy[:, :k] = np.eye(k)[(logits + rng.gumbel(size=(n, k))).argmax(1)]
+        random = rng.random(n) < random_eps
+        if random.any():
+            uniform = rng.uniform(-1, 1, (int(random.sum()), raw.shape[1]))
+            if self.macro.choice == "gumbel_softmax":
+                uniform[:, :k] = np.eye(k)[rng.integers(0, k, len(uniform))]
+            noisy[random] = uniform
+        tensor = torch.as_tensor(noisy, dtype=torch.float32)
+        return self.critic_view(tensor[:, :k], tensor[:, k:]).numpy()
 
 
 @dataclass
@@ -129,7 +232,7 @@ def macro_update(agent: MacroAgent, batch: MacroBuffer) -> dict[str, float]:
     inputs = agent.inputs(batch.obs, batch.goal)
     next_inputs = agent.inputs(batch.next_obs, batch.goal)
     with torch.no_grad():
-        next_actions = agent.actor_target.pre_activation(next_inputs).clamp(-1, 1)
+        next_actions = agent.greedy(agent.actor_target.pre_activation(next_inputs))
         next_q = agent.critic_target(next_inputs, next_actions)
         target = torch.as_tensor(batch.reward) + torch.as_tensor(batch.discount) * next_q
         target = target.clamp(agent.q_min, agent.q_max)
@@ -156,10 +259,11 @@ def choose(action: np.ndarray, n_skills: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_macro_episode(
-    envs: LockstepGoalEnvs, skills: list[Skill], act, on_step=None
+    envs: LockstepGoalEnvs, skills: list[Skill], act, on_step=None, commit: int | None = None
 ) -> dict[str, object]:
     """One episode in every env, macro-action by macro-action. ``act(obs, goal)`` gives the
-    parameterized actions; ``on_step()`` is called after every low-level step. Returns the
+    parameterized actions; ``on_step()`` is called after every low-level step; a skill runs
+    until it terminates, or ``commit`` steps if given. Returns the
     macro transitions with, per transition, the achieved goals and reward infos of its
     low-level steps (for hindsight), and the envs' success at the end."""
     n, horizon = len(envs), envs.horizon
@@ -210,11 +314,13 @@ def run_macro_episode(
             transition["achieved"].append(obs["achieved_goal"][env].copy())
             transition["info"].append({k: v[env] for k, v in info.items()})
             record[3] = steps + 1
-            done = (
-                skills[skill].terminated(obs["observation"][env], subgoal, record[3], success[env])
-                or t == horizon
-            )
-            if done:
+            if commit is None:
+                done = skills[skill].terminated(
+                    obs["observation"][env], subgoal, record[3], success[env]
+                )
+            else:
+                done = record[3] >= commit
+            if done or t == horizon:
                 transition["next_obs"] = obs["observation"][env].copy()
                 running[env] = None
     final_achieved = obs["achieved_goal"].copy()
@@ -253,6 +359,24 @@ def macro_columns(
     }
 
 
+def hindsight_goals(
+    episode: dict[str, object], strategy: str, rng: np.random.Generator
+) -> tuple[list[dict[str, object]], np.ndarray]:
+    """The macro transitions HER-PAS stores again and their new goals: with ``final``, those
+    of failed episodes, with the goal their episode reached; with ``future``, all, each with the
+    goal achieved at the end of itself or of a later transition of its episode."""
+    transitions = episode["transitions"]
+    if strategy == "final":
+        failed = [t for t in transitions if episode["success"][t["env"]] < 0.5]
+        goals = [episode["final_achieved"][t["env"]] for t in failed]
+        return failed, np.stack(goals) if goals else np.empty((0, 0))
+    goals = []
+    for index, transition in enumerate(transitions):
+        later = [t for t in transitions[index:] if t["env"] == transition["env"]]
+        goals.append(later[rng.integers(len(later))]["achieved"][-1])
+    return transitions, np.stack(goals)
+
+
 def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dict[str, float]:
     """Train PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``) on one task."""
     cfg = run.train
@@ -261,7 +385,15 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
     skills, _ = library.select(run.skill_set)
     envs, eval_envs = run_envs(run)
     action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
-    agent = MacroAgent(envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg)
+    agent = MacroAgent(
+        envs.obs_dim,
+        envs.goal_dim,
+        action_dim,
+        cfg.network,
+        cfg.ddpg,
+        macro=run.macro,
+        n_skills=len(skills),
+    )
     buffer = MacroBuffer.empty(cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim)
     gamma = cfg.ddpg.gamma
 
@@ -273,13 +405,15 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
         start_epoch, env_steps, wall_s, history = restore_progress(state, rng, envs, eval_envs)
 
     rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, envs.horizon)
+    # the replay ratio of the other methods (updates per transition collected), applied to
+    # macro transitions: a macro decision earns updates_per_cycle / (steps per cycle) updates
+    updates_per_decision = cfg.updates_per_cycle * cfg.cycles / (steps_per_env * len(envs))
+    owed_updates = 0.0 if state is None else float(state["owed_updates"])
 
     def explore(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        action = agent.act(obs, goal)
-        action = np.clip(action + cfg.noise.noise_std * rng.standard_normal(action.shape), -1, 1)
-        if rng.random() < cfg.noise.random_eps:
-            action = rng.uniform(-1, 1, action.shape)
-        return action.astype(np.float32)
+        nonlocal owed_updates
+        owed_updates += updates_per_decision
+        return agent.explore(obs, goal, cfg.noise.noise_std, cfg.noise.random_eps, rng)
 
     metrics: dict[str, float] = {}
     for epoch in range(start_epoch, cfg.epochs):
@@ -288,17 +422,19 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
         train_success, macro_steps, step_in_epoch = [], 0, 0
 
         def on_step(losses: list[dict[str, float]] = losses) -> None:
-            nonlocal step_in_epoch
+            nonlocal step_in_epoch, owed_updates
             step_in_epoch += 1
-            if step_in_epoch in cycle_ends and buffer.size:
+            updates = int(owed_updates)
+            if step_in_epoch in cycle_ends and buffer.size and updates:
+                owed_updates -= updates
                 losses.extend(
                     macro_update(agent, buffer.sample(cfg.ddpg.batch_size, rng))
-                    for _ in range(cfg.updates_per_cycle)
+                    for _ in range(updates)
                 )
                 agent.update_targets()
 
         for _ in range(rounds):
-            episode = run_macro_episode(envs, skills, explore, on_step)
+            episode = run_macro_episode(envs, skills, explore, on_step, run.macro.commit)
             transitions = episode["transitions"]
             macro_steps += len(transitions)
             train_success.append(episode["success"])
@@ -307,14 +443,13 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
             agent.obs_norm.update(columns["obs"])
             agent.goal_norm.update(columns["goal"])
             if run.method == "her_pas":
-                failed = [t for t in transitions if episode["success"][t["env"]] < 0.5]
-                if failed:
-                    goals = np.stack([episode["final_achieved"][t["env"]] for t in failed])
-                    relabelled = macro_columns(failed, gamma, goals, envs.compute_reward)
+                chosen, goals = hindsight_goals(episode, run.macro.hindsight, rng)
+                if chosen:
+                    relabelled = macro_columns(chosen, gamma, goals, envs.compute_reward)
                     buffer.add(**relabelled)
                     agent.goal_norm.update(goals)
         env_steps += steps_per_env * len(envs)
-        test_success = evaluate_pas(agent, skills, eval_envs, cfg.eval_episodes)
+        test_success = evaluate_pas(agent, skills, eval_envs, cfg.eval_episodes, run.macro.commit)
         history.append(test_success)
         epoch_s = time.perf_counter() - started
         wall_s += epoch_s
@@ -342,6 +477,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
                 "history": history,
                 "agent": agent.state_dict(),
                 "buffer": buffer.state_dict(),
+                "owed_updates": owed_updates,
                 "rng": rng_states(rng, envs, eval_envs),
             }
         )
@@ -351,11 +487,15 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
 
 
 def evaluate_pas(
-    agent: MacroAgent, skills: list[Skill], envs: LockstepGoalEnvs, episodes: int
+    agent: MacroAgent,
+    skills: list[Skill],
+    envs: LockstepGoalEnvs,
+    episodes: int,
+    commit: int | None = None,
 ) -> float:
     """Success of the deterministic meta-controller at the last step of fresh episodes."""
     successes = [
-        run_macro_episode(envs, skills, agent.act)["success"]
+        run_macro_episode(envs, skills, agent.act, commit=commit)["success"]
         for _ in range(math.ceil(episodes / len(envs)))
     ]
     return float(np.concatenate(successes)[:episodes].mean())
