@@ -85,6 +85,19 @@ def test_skill_based_runs_need_the_skill_library():
     assert her.lookahead is None and her.skill_set is None, "her's identity ignores the search"
 
 
+def test_the_meta_controller_section_belongs_to_pas_and_her_pas_alone():
+    config = load_config(
+        PipelineConfig, "smoke", ["methods=[her, pas, her_pas]", "macro.choice=scores"]
+    )
+    stages = {stage.name: stage for stage in build_stages(config)}
+    her = stages["train/workbench/PickAndMove-v0/her/seed0"]
+    assert her.config.macro is None
+    assert "macro" not in her.config.model_dump(), "her's identity is as before the section"
+    for method in ("pas", "her_pas"):
+        run = stages[f"train/workbench/PickAndMove-v0/{method}-K1/seed0"].config
+        assert run.macro.choice == "scores" and run.lookahead is None
+
+
 BAD_INPUTS = [
     (["run-pipeline", "smoke", "bogus=1"], "unknown key 'bogus'; allowed: experiment, tasks"),
     (
@@ -100,6 +113,12 @@ BAD_INPUTS = [
         "'herlase')",
     ),
     (["run-pipeline", "smoke", "train.her.strategy=past"], "'past' (input should be 'final'"),
+    (
+        ["run-pipeline", "smoke", "macro.choice=argmax"],
+        "invalid value for 'macro.choice': 'argmax' (input should be 'gumbel_softmax' or "
+        "'scores')",
+    ),
+    (["run-pipeline", "smoke", "macro.commit=0"], "'macro.commit': 0 (input should be greater"),
     (["run-pipeline", "smoke", "seeds=[0, 0]"], "listed more than once: 0"),
     (["run-pipeline", "smoke", "seeds=[-1]"], "'seeds.0': -1"),
     (["run-pipeline", "smoke", "train.n_envs=3"], "must be a multiple of n_envs (3)"),
