@@ -115,8 +115,7 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "train.her.strategy=past"], "'past' (input should be 'final'"),
     (
         ["run-pipeline", "smoke", "macro.choice=argmax"],
-        "invalid value for 'macro.choice': 'argmax' (input should be 'gumbel_softmax' or "
-        "'scores')",
+        "invalid value for 'macro.choice': 'argmax' (input should be 'gumbel_softmax' or 'scores')",
     ),
     (["run-pipeline", "smoke", "macro.commit=0"], "'macro.commit': 0 (input should be greater"),
     (["run-pipeline", "smoke", "seeds=[0, 0]"], "listed more than once: 0"),
