@@ -83,13 +83,22 @@ def test_chosen_params_hide_the_other_skills_parameters_from_the_critic():
     np.testing.assert_allclose(unit[0], [0.75] * 3)
 
 
-def test_a_committed_skill_runs_its_steps_whatever_happens():
-    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=3)
+def random_episode(seed: int, commit: int | None = None) -> tuple[LockstepGoalEnvs, dict]:
+    """Two Pick and Move envs and one episode of uniformly random macro-actions in them."""
+    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=seed)
     skills, _ = library().select("K1")
     rng = np.random.default_rng(0)
     episode = run_macro_episode(
-        envs, skills, lambda o, g: rng.uniform(-1, 1, (len(o), 12)).astype(np.float32), commit=7
+        envs,
+        skills,
+        lambda o, g: rng.uniform(-1, 1, (len(o), 12)).astype(np.float32),
+        commit=commit,
     )
+    return envs, episode
+
+
+def test_a_committed_skill_runs_its_steps_whatever_happens():
+    envs, episode = random_episode(seed=3, commit=7)
     for env in range(2):
         lengths = [len(t["rewards"]) for t in episode["transitions"] if t["env"] == env]
         assert lengths == [7] * (envs.horizon // 7) + [envs.horizon % 7]
@@ -97,12 +106,7 @@ def test_a_committed_skill_runs_its_steps_whatever_happens():
 
 
 def test_future_hindsight_takes_a_goal_reached_at_the_end_of_a_later_call():
-    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=4)
-    skills, _ = library().select("K1")
-    rng = np.random.default_rng(0)
-    episode = run_macro_episode(
-        envs, skills, lambda o, g: rng.uniform(-1, 1, (len(o), 12)).astype(np.float32)
-    )
+    envs, episode = random_episode(seed=4)
     transitions = episode["transitions"]
     chosen, goals = hindsight_goals(episode, "future", np.random.default_rng(1))
     assert len(chosen) == len(transitions)
@@ -115,12 +119,7 @@ def test_future_hindsight_takes_a_goal_reached_at_the_end_of_a_later_call():
 
 
 def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
-    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=3)
-    skills, _ = library().select("K1")
-    rng = np.random.default_rng(0)
-    episode = run_macro_episode(
-        envs, skills, lambda o, g: rng.uniform(-1, 1, (len(o), 12)).astype(np.float32)
-    )
+    envs, episode = random_episode(seed=3)
     transitions = episode["transitions"]
     assert sum(len(t["rewards"]) for t in transitions) == 2 * envs.horizon
     columns = macro_columns(transitions, 0.98)
