@@ -39,6 +39,7 @@ import torch
 from pydantic import Field
 
 from workbench.config import StrictModel
+from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import (
     RunContext,
@@ -83,7 +84,12 @@ class MacroConfig(StrictModel):
         "the Gumbel trick, the critic shown its one-hot, gradients straight through (authors' "
         "code)",
     )
-    temperature: float = Field(1.0, gt=0, description="Gumbel-softmax temperature")
+    temperature: float = Field(
+        1.0,
+        gt=0,
+        description="Gumbel-softmax temperature of the actor's straight-through gradient (the "
+        "sampled skill does not depend on it)",
+    )
     commit: int | None = Field(
         None,
         ge=1,
@@ -109,8 +115,18 @@ class MacroAgent(DDPGAgent):
     logit per skill) and each skill's parameters, bounded by inverting gradients; the critic is
     shown the choice (scores, or the chosen skill's one-hot) and the parameters."""
 
-    def __init__(self, *args, macro: MacroConfig, n_skills: int, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(
+        self,
+        obs_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        network: NetworkConfig,
+        config: DDPGConfig,
+        *,
+        macro: MacroConfig,
+        n_skills: int,
+    ) -> None:
+        super().__init__(obs_dim, goal_dim, action_dim, network, config)
         self.macro = macro
         self.n_skills = n_skills
 
@@ -165,8 +181,7 @@ class MacroAgent(DDPGAgent):
         n, k = raw.shape[0], self.n_skills
         noisy = np.clip(raw + noise_std * rng.standard_normal(raw.shape), -1, 1)
         if self.macro.choice == "gumbel_softmax":
-            logits = raw[:, :k] / self.macro.temperature
-            noisy[:, :k] = np.eye(k)[(logits + rng.gumbel(size=(n, k))).argmax(1)]
+            noisy[:, :k] = np.eye(k)[(raw[:, :k] + rng.gumbel(size=(n, k))).argmax(1)]
         random = rng.random(n) < random_eps
         if random.any():
             uniform = rng.uniform(-1, 1, (int(random.sum()), raw.shape[1]))
