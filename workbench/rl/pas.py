@@ -266,7 +266,7 @@ def macro_update(agent: MacroAgent, batch: MacroBuffer) -> dict[str, float]:
 
 
 def choose(action: np.ndarray, n_skills: int) -> tuple[np.ndarray, np.ndarray]:
-    """Skill indices (best score) and their parameters mapped to [0, 1]^3."""
+    """Skill indices (the best score, or the one-hot's) and their parameters mapped to [0, 1]^3."""
     skill = action[:, :n_skills].argmax(axis=1)
     params = action[:, n_skills:].reshape(len(action), n_skills, PARAMS_PER_SKILL)
     unit = (params[np.arange(len(action)), skill] + 1.0) / 2.0
