@@ -193,3 +193,45 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
     learned = np.mean([ctx.metrics[epoch]["test/success_rate"] for epoch in range(8, 12)])
     print(f"{method}: untrained {untrained:.2f}, epochs 9-12 {learned:.2f}")
     assert learned >= untrained + 0.3, (untrained, learned)
+
+
+def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, capsys):
+    """``workbench evaluate`` on a PAS stage: the meta-controller and the skills named in the
+    stage's manifest act (every end counts under a 10 m threshold); a PAS policy file away
+    from its stage folder is refused with the reason."""
+    import json
+    import shutil
+
+    from tests.conftest import run_cli
+    from workbench.models.skill_model import MODEL_FILE, save_skill_model
+    from workbench.pipeline.artifacts import MANIFEST, write_json
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    stages, skills = tmp_path / "home" / "stages", library()
+    inputs = {}
+    for index, name in enumerate(NAMES):
+        skill = skills.skills[name]
+        train, fit = stages / f"{index:016x}", stages / f"{index + 8:016x}"
+        train.mkdir(parents=True)
+        fit.mkdir()
+        checkpoint = {"agent": skill.agent.state_dict(), "history": [], "epoch": 1, "env_steps": 1}
+        dims = (len(skill.spec.state_indices), 3, 4 if skill.spec.controls_gripper else 3)
+        save_policy(train / POLICY_FILE, skill.spec.env_id, dims, TrainConfig(), checkpoint)
+        save_skill_model(fit / MODEL_FILE, name, skills.models[name])
+        inputs |= {f"skills/{name}/train": str(train), f"skills/{name}/fit": str(fit)}
+    run = pas_run("pas", 1)
+    agent = macro_agent()
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 1}
+    identity = "0123456789abcdef"
+    policy = stages / identity / POLICY_FILE
+    policy.parent.mkdir()
+    save_policy(policy, run.env, (25, 3, 12), run.train, checkpoint)
+    write_json(policy.parent / MANIFEST, {"config": run.model_dump(mode="json"), "inputs": inputs})
+    base = ["--home", str(tmp_path / "home"), "evaluate", identity, "--episodes", "4", "--json"]
+    code, out, err = run_cli(base + ["--env-kwarg", "distance_threshold=10"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["success_rate"] == 1.0
+    alone = tmp_path / "policy.pt"
+    shutil.copy(policy, alone)
+    code, _, err = run_cli([*base[:3], str(alone)], capsys)
+    assert code == 2 and "a PAS policy chooses skills and is evaluated from its finished" in err

@@ -14,7 +14,8 @@ from typing import Any
 from workbench.envs.registry import check_env_kwargs
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
-from workbench.rl.policy_file import POLICY_FILE, load_agent
+from workbench.pipeline.artifacts import MANIFEST, read_json
+from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
 from workbench.rl.trainer import evaluate
 from workbench.rl.vec_env import LockstepGoalEnvs
 
@@ -56,22 +57,22 @@ def evaluate_policy(
     n_envs: int = 2,
 ) -> dict[str, Any]:
     """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
-    ``env_kwargs`` are checked against that env before any episode runs."""
-    agent, payload = load_agent(path)
+    ``env_kwargs`` are checked against that env before any episode runs. A PAS or HER-PAS
+    policy (its actions choose skills) is run with the skill library its stage trained with."""
+    payload = read_policy(path)
     env_id = payload["env"]
     try:
         check_env_kwargs(env_id, env_kwargs)
     except ValueError as error:
         raise WorkbenchInputError(str(error)) from None
     envs = LockstepGoalEnvs(env_id, n_envs, seed, variant=variant, env_kwargs=env_kwargs)
-    if envs.action_dim != payload["dims"][2]:
+    try:
+        if envs.action_dim == payload["dims"][2]:
+            success, _ = evaluate(agent_from_payload(payload), envs, episodes)
+        else:
+            success = _evaluate_meta_controller(path, payload, envs, episodes)
+    finally:
         envs.close()
-        raise WorkbenchInputError(
-            f"policy '{path}' acts in {payload['dims'][2]} dimensions, {env_id} in "
-            f"{envs.action_dim}: a PAS policy chooses skills, and is evaluated by its run only"
-        )
-    success, _ = evaluate(agent, envs, episodes)
-    envs.close()
     return {
         "policy": str(path),
         "env": env_id,
@@ -82,3 +83,30 @@ def evaluate_policy(
         "trained_epochs": payload.get("epoch"),
         "success_rate": success,
     }
+
+
+def _evaluate_meta_controller(
+    path: Path, payload: dict[str, Any], envs: LockstepGoalEnvs, episodes: int
+) -> float:
+    """A PAS policy's success: its run's config and skill library come from the manifest of
+    the stage folder it lies in (the library's stages looked up beside it, by identity)."""
+    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.rl.pas import MacroAgent, evaluate_pas
+    from workbench.skills.loaded import SkillLibrary
+
+    manifest = path.parent / MANIFEST
+    if not manifest.is_file():
+        raise WorkbenchInputError(
+            f"policy '{path}' acts in {payload['dims'][2]} dimensions, {payload['env']} in "
+            f"{envs.action_dim}: a PAS policy chooses skills and is evaluated from its "
+            "finished stage folder (its manifest names the skill library); give its stage "
+            "identity or MLflow run id"
+        )
+    stage = read_json(manifest)
+    run = TaskRunConfig.model_validate(stage["config"])
+    inputs = {
+        name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
+    }
+    skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
+    agent = agent_from_payload(payload, MacroAgent, macro=run.macro, n_skills=len(skills))
+    return evaluate_pas(agent, skills, envs, episodes, run.macro.commit)

@@ -50,16 +50,25 @@ def read_policy(path: Path) -> dict[str, Any]:
     return payload
 
 
-def load_agent(path: Path) -> tuple[DDPGAgent, dict[str, Any]]:
-    """The agent stored in a policy file, and the file's contents."""
-    payload = read_policy(path)
+def agent_from_payload(
+    payload: dict[str, Any], agent_class: type[DDPGAgent] = DDPGAgent, **options: Any
+) -> DDPGAgent:
+    """The agent a policy file's contents describe, as ``agent_class`` (built with
+    ``options`` beside the file's sizes and configs)."""
     obs_dim, goal_dim, action_dim = payload["dims"]
-    agent = DDPGAgent(
+    agent = agent_class(
         obs_dim,
         goal_dim,
         action_dim,
         NetworkConfig(**payload["network"]),
         DDPGConfig(**payload["ddpg"]),
+        **options,
     )
     agent.load_state_dict(payload["agent"])
-    return agent, payload
+    return agent
+
+
+def load_agent(path: Path) -> tuple[DDPGAgent, dict[str, Any]]:
+    """The agent stored in a policy file, and the file's contents."""
+    payload = read_policy(path)
+    return agent_from_payload(payload), payload
