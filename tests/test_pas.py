@@ -53,9 +53,7 @@ def test_choice_takes_the_best_score_and_its_parameters():
 
 def macro_agent(**macro) -> MacroAgent:
     torch.manual_seed(0)
-    return MacroAgent(
-        25, 3, 12, NetworkConfig(), DDPGConfig(), macro=MacroConfig(**macro), n_skills=3
-    )
+    return MacroAgent(25, 3, 12, NetworkConfig(), DDPGConfig(), macro=MacroConfig(**macro))
 
 
 def test_gumbel_softmax_shows_the_critic_a_one_hot_and_trains_the_logits():
@@ -182,7 +180,7 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
     run = held_object_run(method, epochs=12)
     skills = scripted_library()
     torch.manual_seed(1)
-    agent = MacroAgent(25, 3, 12, NetworkConfig(), DDPGConfig(), macro=run.macro, n_skills=3)
+    agent = MacroAgent(25, 3, 12, NetworkConfig(), DDPGConfig(), macro=run.macro)
     envs = LockstepGoalEnvs(
         run.env, 2, seed=100_000, horizon=10, variant="test", env_kwargs=run.env_kwargs
     )

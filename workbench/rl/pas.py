@@ -32,14 +32,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
 from pydantic import Field
 
 from workbench.config import StrictModel
-from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import (
     RunContext,
@@ -115,28 +114,20 @@ class MacroAgent(DDPGAgent):
     logit per skill) and each skill's parameters, bounded by inverting gradients; the critic is
     shown the choice (scores, or the chosen skill's one-hot) and the parameters."""
 
-    def __init__(
-        self,
-        obs_dim: int,
-        goal_dim: int,
-        action_dim: int,
-        network: NetworkConfig,
-        config: DDPGConfig,
-        *,
-        macro: MacroConfig,
-        n_skills: int,
-    ) -> None:
-        super().__init__(obs_dim, goal_dim, action_dim, network, config)
+    def __init__(self, *agent_args: Any, macro: MacroConfig, **agent_kwargs: Any) -> None:
+        """``DDPGAgent``'s arguments, its action size n_skills x (1 + PARAMS_PER_SKILL)."""
+        super().__init__(*agent_args, **agent_kwargs)
         self.macro = macro
-        self.n_skills = n_skills
+        self.n_skills = self.actor.head.out_features // (1 + PARAMS_PER_SKILL)
 
     def critic_view(self, choice: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
         """The action as the critic sees it; ``choice`` the scores or one-hot, ``params`` all
         skills' parameters."""
         if self.macro.critic_params == "chosen":
-            mask = torch.nn.functional.one_hot(choice.detach().argmax(1), self.n_skills)
             if self.macro.choice == "gumbel_softmax":
                 mask = choice  # straight-through: the one-hot forward, softmax gradients back
+            else:
+                mask = torch.nn.functional.one_hot(choice.detach().argmax(1), self.n_skills)
             params = (params.view(len(params), self.n_skills, -1) * mask[..., None]).flatten(1)
         return torch.cat([choice, params], dim=1)
 
@@ -376,20 +367,19 @@ def macro_columns(
 
 def hindsight_goals(
     episode: dict[str, object], strategy: str, rng: np.random.Generator
-) -> tuple[list[dict[str, object]], np.ndarray]:
+) -> tuple[list[dict[str, object]], list[np.ndarray]]:
     """The macro transitions HER-PAS stores again and their new goals: with ``final``, those
     of failed episodes, with the goal their episode reached; with ``future``, all, each with the
     goal achieved at the end of itself or of a later transition of its episode."""
     transitions = episode["transitions"]
     if strategy == "final":
         failed = [t for t in transitions if episode["success"][t["env"]] < 0.5]
-        goals = [episode["final_achieved"][t["env"]] for t in failed]
-        return failed, np.stack(goals) if goals else np.empty((0, 0))
+        return failed, [episode["final_achieved"][t["env"]] for t in failed]
     goals = []
     for index, transition in enumerate(transitions):
         later = [t for t in transitions[index:] if t["env"] == transition["env"]]
         goals.append(later[rng.integers(len(later))]["achieved"][-1])
-    return transitions, np.stack(goals)
+    return transitions, goals
 
 
 def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dict[str, float]:
@@ -401,13 +391,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
     envs, eval_envs = run_envs(run)
     action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
     agent = MacroAgent(
-        envs.obs_dim,
-        envs.goal_dim,
-        action_dim,
-        cfg.network,
-        cfg.ddpg,
-        macro=run.macro,
-        n_skills=len(skills),
+        envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=run.macro
     )
     buffer = MacroBuffer.empty(cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim)
     gamma = cfg.ddpg.gamma
@@ -439,14 +423,14 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
         def on_step(losses: list[dict[str, float]] = losses) -> None:
             nonlocal step_in_epoch, owed_updates
             step_in_epoch += 1
+            if step_in_epoch not in cycle_ends or not buffer.size or owed_updates < 1:
+                return
             updates = int(owed_updates)
-            if step_in_epoch in cycle_ends and buffer.size and updates:
-                owed_updates -= updates
-                losses.extend(
-                    macro_update(agent, buffer.sample(cfg.ddpg.batch_size, rng))
-                    for _ in range(updates)
-                )
-                agent.update_targets()
+            owed_updates -= updates
+            losses.extend(
+                macro_update(agent, buffer.sample(cfg.ddpg.batch_size, rng)) for _ in range(updates)
+            )
+            agent.update_targets()
 
         for _ in range(rounds):
             episode = run_macro_episode(envs, skills, explore, on_step, run.macro.commit)
@@ -460,6 +444,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
             if run.method == "her_pas":
                 chosen, goals = hindsight_goals(episode, run.macro.hindsight, rng)
                 if chosen:
+                    goals = np.stack(goals)
                     relabelled = macro_columns(chosen, gamma, goals, envs.compute_reward)
                     buffer.add(**relabelled)
                     agent.goal_norm.update(goals)

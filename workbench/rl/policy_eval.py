@@ -108,5 +108,5 @@ def _evaluate_meta_controller(
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
     }
     skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
-    agent = agent_from_payload(payload, MacroAgent, macro=run.macro, n_skills=len(skills))
+    agent = agent_from_payload(payload, MacroAgent, macro=run.macro)
     return evaluate_pas(agent, skills, envs, episodes, run.macro.commit)
