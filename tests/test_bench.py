@@ -27,6 +27,19 @@ def test_bench_learn_prints_the_curve(capsys):
     assert "epoch   2/2" in err
 
 
+def test_bench_pas_learns_over_oracle_skills_and_prints_the_curve(capsys):
+    args = ["bench", "pas", "--method", "pas", "--epochs", "2", "--json"]
+    args += ["--env-kwarg", "in_hand_probability=1", "--env-kwarg", "distance_threshold=10"]
+    args += ["train.episode_length=5", "train.episodes_per_epoch=2", "train.eval_episodes=2"]
+    code, out, err = run_cli([*args, "macro.choice=scores"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["test_success"] == [1.0, 1.0], "every end counts under a 10 m threshold"
+    assert report["config"]["macro"]["choice"] == "scores" and report["method"] == "pas"
+    assert report["config"]["env_kwargs"] == {"in_hand_probability": 1, "distance_threshold": 10}
+    assert report["machine"]["cores"] >= 1 and "epoch   2/2" in err
+
+
 def test_bench_envs_reports_speed_against_the_physics_limit(capsys):
     args = [
         "bench",

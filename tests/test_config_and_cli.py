@@ -160,6 +160,8 @@ BAD_INPUTS = [
         "env_kwargs for 'workbench/StackAOnB-v0', which no grid trains on",
     ),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
+    (["bench", "pas", "--method", "her"], "invalid value for '--method': 'her' (allowed: pas,"),
+    (["bench", "pas", "macro.commit=0"], "'macro.commit': 0 (input should be greater"),
     (["study", "run", "branching_factor", "space[a.b]c=1"], "override 'space[a.b]c=1' must"),
     (
         ["run-pipeline", "smoke", "experiments={walls: {tasks: [FetchReach-v4]}}"],

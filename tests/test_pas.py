@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from tests.scripted_skills import scripted_library
 from tests.test_skills import untrained_skill
 from tests.test_trainer import one_thread  # noqa: F401  (fixture)
 from workbench.models.skill_model import SkillModel, SkillModelConfig
@@ -26,6 +25,7 @@ from workbench.rl.pas import (
 )
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.skills.loaded import SkillLibrary
+from workbench.skills.scripted import scripted_library
 
 NAMES = ("transit", "grasp", "transfer")
 

@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from workbench.bench.commands import bench_app
+from workbench.bench.commands import bench_app, env_kwarg_option
 from workbench.errors import WorkbenchInputError
 from workbench.home import HOME_ENV, Home
 from workbench.study.cli import study_app, worker_command
@@ -100,15 +100,6 @@ def run_pipeline_command(
         build_stages(config),
         jobs,
         dry_run,
-    )
-
-
-def env_kwarg_option(example: str) -> Any:
-    return typer.Option(
-        None,
-        "--env-kwarg",
-        help=f"KEY=VALUE keyword argument of gym.make (repeatable), e.g. {example}",
-        show_default=False,
     )
 
 

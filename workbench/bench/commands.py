@@ -22,6 +22,15 @@ def check_option(check: Callable[[str], str], value: str, option: str) -> None:
         raise WorkbenchInputError(f"invalid value for '{option}': {value!r} ({error})") from None
 
 
+def env_kwarg_option(example: str) -> Any:
+    return typer.Option(
+        None,
+        "--env-kwarg",
+        help=f"KEY=VALUE keyword argument of gym.make (repeatable), e.g. {example}",
+        show_default=False,
+    )
+
+
 def emit(report: dict[str, Any], as_json: bool, title: str, columns: dict[str, str]) -> None:
     """One JSON object, or a table of ``report["envs"]`` (header -> row key) and the machine."""
     if as_json:
@@ -131,23 +140,65 @@ def bench_learn_command(
 
     train = apply_overrides({"epochs": epochs}, overrides or [])
     run = validate(TaskRunConfig, {"env": env, "seed": seed, "train": train})
+    _report_learning(run, lambda on_epoch: bench_learn(run, on_epoch), as_json)
+
+
+@bench_app.command("pas")
+def bench_pas_command(
+    method: str = typer.Option("her_pas", "--method", help="pas or her_pas"),
+    env: str = typer.Option("workbench/PickAndMove-v0", "--env", help="one of the paper's tasks"),
+    epochs: int = typer.Option(25, "--epochs", min=1, help="training epochs"),
+    seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
+    env_kwargs: list[str] | None = env_kwarg_option("in_hand_probability=1"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object at the end"),
+    overrides: list[str] | None = typer.Argument(
+        None,
+        help="dotted overrides of the task run, e.g. train.episode_length=10 macro.choice=scores",
+        show_default=False,
+    ),
+) -> None:
+    """Test success per epoch of PAS or HER-PAS over oracle skills (the scenes' scripted
+    controllers), so that only the meta-controller learns (no caching, no tracking)."""
+    from workbench.bench.learn import bench_pas
+    from workbench.config import apply_overrides, validate
+    from workbench.pipeline.profile import TaskRunConfig
+
+    if method not in ("pas", "her_pas"):
+        raise WorkbenchInputError(
+            f"invalid value for '--method': {method!r} (allowed: pas, her_pas)"
+        )
+    config = apply_overrides(
+        {"env": env, "method": method, "seed": seed, "train": {"epochs": epochs}}, overrides or []
+    )
+    config["env_kwargs"] = apply_overrides({}, env_kwargs or [])
+    run = validate(TaskRunConfig, config)
+    _report_learning(run, lambda on_epoch: bench_pas(run, on_epoch), as_json)
+
+
+def _report_learning(
+    run: Any, train: Callable[[Callable[[int, dict[str, float]], None]], dict], as_json: bool
+) -> None:
+    """Run ``train(on_epoch)``, a line per epoch, then the report (one JSON object with
+    ``--json``): the machine, the run's config, the test-success curve and the summary."""
     console = Console(stderr=as_json)
     curve: list[float] = []
 
     def on_epoch(epoch: int, metrics: dict[str, float]) -> None:
         curve.append(metrics["test/success_rate"])
         console.print(
-            f"epoch {epoch + 1:>3}/{epochs}  test success {metrics['test/success_rate']:.2f}  "
-            f"train success {metrics['train/success_rate']:.2f}  "
-            f"env steps {int(metrics['env_steps'])}  wall {metrics['time/wall_s']:.0f}s"
+            f"epoch {epoch + 1:>3}/{run.train.epochs}  test success "
+            f"{metrics['test/success_rate']:.2f}  train success "
+            f"{metrics['train/success_rate']:.2f}  env steps {int(metrics['env_steps'])}  "
+            f"wall {metrics['time/wall_s']:.0f}s"
         )
 
-    summary = bench_learn(run, on_epoch)
+    summary = train(on_epoch)
     report = {
         "machine": machine_info(),
-        "env": env,
-        "seed": seed,
-        "config": run.train.model_dump(mode="json"),
+        "env": run.env,
+        "method": run.method,
+        "seed": run.seed,
+        "config": run.model_dump(mode="json"),
         "test_success": curve,
         **summary,
     }

@@ -1,4 +1,5 @@
-"""Test success per epoch of DDPG + HER on one env, for comparison with published curves."""
+"""Test success per epoch of DDPG + HER on one env, for comparison with published curves, and
+of PAS / HER-PAS over oracle skills."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ from collections.abc import Callable
 from workbench.bench.machine import one_torch_thread
 from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.memory_context import InMemoryContext
+from workbench.rl.pas import train_pas
 from workbench.rl.trainer import train
+from workbench.skills.scripted import scripted_library
 
 
 def bench_learn(
@@ -16,3 +19,11 @@ def bench_learn(
     """Train without caching or tracking; ``on_epoch(epoch, metrics)`` after every epoch."""
     with one_torch_thread():
         return train(run, InMemoryContext(on_epoch))
+
+
+def bench_pas(
+    run: TaskRunConfig, on_epoch: Callable[[int, dict[str, float]], None]
+) -> dict[str, float]:
+    """PAS or HER-PAS (``run.method``) over the oracle skills, as ``bench_learn``."""
+    with one_torch_thread():
+        return train_pas(run, InMemoryContext(on_epoch), scripted_library())

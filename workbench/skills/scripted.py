@@ -1,6 +1,7 @@
-"""Oracle skills for tests of the methods built on skills: each acts with the scripted
-controller of its scene (``workbench.envs.scripted``) instead of a trained policy, so that a
-test of the meta-level learner (PAS, HER-PAS) does not depend on training skills first."""
+"""Oracle skills: each acts with the scripted controller of its scene
+(``workbench.envs.scripted``) instead of a trained policy, so that a meta-level learner (PAS,
+HER-PAS) can be tested and benchmarked (``workbench bench pas``) without training skills first,
+and with skills that do not fail."""
 
 from __future__ import annotations
 
