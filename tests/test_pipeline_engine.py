@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -36,6 +37,24 @@ def stage_runs(home, experiment: str, parent_run_id: str) -> dict[str, object]:
         [exp.experiment_id], filter_string=f"tags.mlflow.parentRunId = '{parent_run_id}'"
     )
     return {run.data.tags[STAGE_TAG]: run for run in runs}
+
+
+def test_a_stage_only_finished_stages_read_is_not_run(home, tmp_path):
+    """The data stage's folder is gone (a library imported without its records): the fit it
+    fed is cached, so data is not needed and does not run; a fit that is not cached needs it."""
+    trace = tmp_path / "trace"
+    first = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    shutil.rmtree(home.stages / first.outcomes["data"].identity)
+    again = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    assert again.ok
+    assert [o.status for o in again.outcomes.values()] == ["not needed", "reused"]
+    assert read_trace(trace).count("make_dataset") == 1
+
+    other_fit = run_pipeline(
+        two_stage_pipeline(str(trace), epochs=2), home=home, experiment="e", config={}
+    )
+    assert [o.status for o in other_fit.outcomes.values()] == ["finished", "finished"]
+    assert read_trace(trace).count("make_dataset") == 2
 
 
 def test_second_invocation_reuses_both_stages(home, tmp_path):

@@ -307,19 +307,25 @@ def _run_stages(
 ) -> None:
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
     from workbench.pipeline.profile import REPORT_STAGE
-    from workbench.pipeline.runner import COMPLETED
+    from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
 
     console = Console(stderr=True)
-    identities = stage_identities(stage_order(stages))
+    ordered = stage_order(stages)
+    identities = stage_identities(ordered)
     if dry_run:
         import yaml
 
-        console.print(yaml.safe_dump(config, sort_keys=False))
+        plan_console = Console(width=max(Console().width, 100))
+        plan_console.print(yaml.safe_dump(config, sort_keys=False), markup=False)
+        finished = finished_stages(ordered, identities, home)
+        unneeded = unneeded_stages(ordered, finished)
         plan = Table("stage", "identity", "cached", title=f"{len(stages)} stage(s)")
         for stage in stages:
-            cached = (home.stages / identities[stage.name] / "manifest.json").is_file()
-            plan.add_row(stage.name, identities[stage.name], "yes" if cached else "no")
-        console.print(plan)
+            cached = (
+                "yes" if stage.name in finished else "not needed" if stage.name in unneeded else "no"
+            )
+            plan.add_row(stage.name, identities[stage.name], cached)
+        plan_console.print(plan)
         return
     result = run_pipeline(
         stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console

@@ -18,6 +18,7 @@ STATUS_STYLE = {
     "running": "cyan",
     "finished": "green",
     "reused": "blue",
+    "not needed": "dim blue",
     "failed": "bold red",
     "skipped": "yellow",
 }
@@ -53,7 +54,7 @@ class PipelineProgress:
             self.started[name] = time.monotonic()
         elif status == "finished" and name in self.started:
             self.durations.append(time.monotonic() - self.started[name])
-        line = Text.assemble((f"{status:>8} ", STATUS_STYLE[status]), name)
+        line = Text.assemble((f"{status:>10} ", STATUS_STYLE[status]), name)
         if note:
             line.append(f"  {note}", style="dim")
         self.console.print(line)

@@ -34,7 +34,7 @@ from workbench.tracking import KIND_TAG, PIPELINE_KIND, Tracker
 if TYPE_CHECKING:
     from multiprocessing.synchronize import Event
 
-COMPLETED = ("finished", "reused")
+COMPLETED = ("finished", "reused", "not needed")
 
 ProgressWatcher = Callable[[str, Mapping[str, Any]], bool]
 """Sees every progress event (stage name, fields) of the running stages; returning False
@@ -85,6 +85,30 @@ def stage_identities(ordered: Sequence[Stage]) -> dict[str, str]:
     for stage in ordered:
         identities[stage.name] = stage.identity({n: identities[n] for n in stage.needs})
     return identities
+
+
+def unneeded_stages(ordered: Sequence[Stage], finished: set[str]) -> set[str]:
+    """Unfinished stages whose results nothing left to run reads: every stage that needs one
+    is finished, or is itself not needed. Such a stage is not run (a skill library imported
+    without its outcome records needs no collection while its fitted models are cached)."""
+    users: dict[str, list[str]] = {stage.name: [] for stage in ordered}
+    for stage in ordered:
+        for need in stage.needs:
+            users[need].append(stage.name)
+    unneeded: set[str] = set()
+    for stage in reversed(ordered):
+        dependents = users[stage.name]
+        if (
+            stage.name not in finished
+            and dependents
+            and all(user in finished or user in unneeded for user in dependents)
+        ):
+            unneeded.add(stage.name)
+    return unneeded
+
+
+def finished_stages(ordered: Sequence[Stage], identities: Mapping[str, str], home: Home) -> set[str]:
+    return {s.name for s in ordered if StageFolder(home.stages, identities[s.name]).is_finished()}
 
 
 def run_pipeline(
@@ -199,7 +223,13 @@ class _Scheduler:
         events = context.Queue()
         self.stop = context.Event()
         pending: dict[Future[StageOutcome], str] = {}
-        waiting = list(self.ordered)
+        unneeded = unneeded_stages(
+            self.ordered, finished_stages(self.ordered, self.identities, self.home)
+        )
+        for name in unneeded:
+            self.outcomes[name] = StageOutcome(name, "not needed", self.identities[name])
+            progress.set_status(name, "not needed", "every stage that reads it is cached")
+        waiting = [stage for stage in self.ordered if stage.name not in unneeded]
         with (
             ProcessPoolExecutor(
                 max_workers=self.jobs,
