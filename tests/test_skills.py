@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import run_cli
+from tests.conftest import TINY_LIBRARY, run_cli
 from workbench.envs.registry import make_env
 from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.models.fit import fit_skill_model, roc_auc
@@ -190,23 +190,6 @@ def test_roc_auc():
     assert roc_auc(np.array([0, 0, 1, 1]), np.array([0.1, 0.2, 0.3, 0.4])) == 1.0
     assert roc_auc(np.array([0, 1, 0, 1]), np.array([0.5, 0.5, 0.5, 0.5])) == 0.5
     assert np.isnan(roc_auc(np.ones(3), np.ones(3)))
-
-
-TINY_LIBRARY = [
-    "skills.epochs.transit=1",
-    "skills.epochs.grasp=1",
-    "skills.epochs.transfer=1",
-    "skills.train.episodes_per_epoch=2",
-    "skills.train.cycles=2",
-    "skills.train.updates_per_cycle=2",
-    "skills.train.eval_episodes=2",
-    "skills.final_eval_episodes=2",
-    "skills.collect.records=6",
-    "skills.collect.n_envs=3",
-    "skills.models.successor_hidden=[16]",
-    "skills.models.success_hidden=[8]",
-    "skills.models.max_epochs=2",
-]
 
 
 def test_skills_commands_run_the_library_stages_and_report(tmp_path, capsys):

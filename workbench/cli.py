@@ -259,6 +259,60 @@ skills_app.command("fit")(
 )
 
 
+@skills_app.command("export")
+def skills_export_command(
+    ctx: typer.Context,
+    profile: str = typer.Argument(..., help=SKILLS_PROFILE_HELP),
+    path: Path = typer.Argument(..., help="the bundle to write, a .tar.gz file"),
+    overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+    precision: str = typer.Option(
+        "float32",
+        "--precision",
+        help="float16 halves the skill models' weight matrices and checks that the search "
+        "still chooses the same (recorded in the bundle)",
+    ),
+    with_records: bool = typer.Option(
+        False, "--with-records", help="also the outcome records, to refit T and u elsewhere"
+    ),
+) -> None:
+    """Pack a profile's finished skill library (policies, T and u, manifests, scores) into
+    one file that 'workbench skills import' puts into another home's stage cache."""
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.pipeline.skill_bundle import export_library
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    about = export_library(ctx.obj, config.skills, path, precision, with_records)
+    check = about.get("precision_check")
+    size = path.stat().st_size / 2**20
+    typer.echo(f"wrote {path} ({size:.1f} MiB, {precision})")
+    if check:
+        typer.echo(
+            "search at float16 against float32: first step agrees in "
+            f"{check['first_step_agreement']:.3f} of {int(check['plans'])} plans, "
+            f"identical trees {check['identical_trees']:.3f}, max |du| "
+            f"{check['max_success_prob_difference']:.2g}, max object difference "
+            f"{check['max_object_position_difference_cm']:.2g} cm"
+        )
+
+
+@skills_app.command("import")
+def skills_import_command(
+    ctx: typer.Context,
+    bundle: str = typer.Argument(
+        ..., help="a shipped library's name (paper) or a bundle path from 'skills export'"
+    ),
+) -> None:
+    """Put a skill-library bundle's stages into the home's stage cache under their own
+    identities: pipelines then reuse them instead of training and fitting the skills."""
+    from workbench.pipeline.skill_bundle import import_library
+
+    table = Table("stage", "identity", "status", title="skill library")
+    for stage in import_library(ctx.obj, bundle):
+        table.add_row(stage.name, stage.identity, stage.status)
+    Console().print(table)
+
+
 @skills_app.command("report")
 def skills_report_command(
     ctx: typer.Context,
@@ -322,7 +376,11 @@ def _run_stages(
         plan = Table("stage", "identity", "cached", title=f"{len(stages)} stage(s)")
         for stage in stages:
             cached = (
-                "yes" if stage.name in finished else "not needed" if stage.name in unneeded else "no"
+                "yes"
+                if stage.name in finished
+                else "not needed"
+                if stage.name in unneeded
+                else "no"
             )
             plan.add_row(stage.name, identities[stage.name], cached)
         plan_console.print(plan)

@@ -107,7 +107,9 @@ def unneeded_stages(ordered: Sequence[Stage], finished: set[str]) -> set[str]:
     return unneeded
 
 
-def finished_stages(ordered: Sequence[Stage], identities: Mapping[str, str], home: Home) -> set[str]:
+def finished_stages(
+    ordered: Sequence[Stage], identities: Mapping[str, str], home: Home
+) -> set[str]:
     return {s.name for s in ordered if StageFolder(home.stages, identities[s.name]).is_finished()}
 
 

@@ -1,0 +1,185 @@
+"""Skill-library bundles: export, import into a fresh home, refusal of a bundle that does not
+match, and the shipped paper library seeding a home so that no skill stage runs."""
+
+from __future__ import annotations
+
+import io
+import json
+import tarfile
+
+import pytest
+import torch
+
+from tests.conftest import TINY_LIBRARY, run_cli
+from workbench.cli import main
+from workbench.config import load_config
+from workbench.models.skill_model import MODEL_FILE, load_skill_model
+from workbench.pipeline.bundle import INDEX
+from workbench.pipeline.profile import PipelineConfig, build_stages
+from workbench.pipeline.runner import stage_identities, stage_order
+from workbench.pipeline.skill_bundle import shipped_bundles
+
+# T large enough that float16 applies to some of its matrices (128 x 128)
+LIBRARY = [
+    *(o for o in TINY_LIBRARY if "successor_hidden" not in o),
+    "skills.models.successor_hidden=[128,128]",
+]
+
+
+@pytest.fixture(scope="module")
+def tiny_library(tmp_path_factory):
+    """A home holding the smoke profile's library at a tiny budget, and its float16 bundle."""
+    root = tmp_path_factory.mktemp("library")
+    home, bundle = root / "home", root / "tiny.tar.gz"
+    for args in (
+        ["skills", "fit", "smoke", *LIBRARY],
+        ["skills", "export", "smoke", str(bundle), *LIBRARY, "--precision", "float16"],
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["--home", str(home), *args])
+        assert exit_info.value.code == 0
+    return home, bundle
+
+
+def _plan(out: str) -> dict[str, str]:
+    """Stage name -> its 'cached' cell, from a --dry-run's plan table."""
+    rows = {}
+    for line in out.splitlines():
+        cells = [cell.strip() for cell in line.strip("│ ").split("│")]
+        if len(cells) == 3 and cells[0].startswith(("skills/", "train/", "timing", "report")):
+            rows[cells[0]] = cells[2]
+    return rows
+
+
+def test_imported_library_is_reused_and_its_collection_not_needed(tiny_library, tmp_path, capsys):
+    _, bundle = tiny_library
+    home = str(tmp_path / "fresh")
+    code, out, err = run_cli(["--home", home, "skills", "import", str(bundle)], capsys)
+    assert code == 0, err
+    assert out.count("imported") == 6  # train and fit of three skills; no records
+    with tarfile.open(bundle) as tar:
+        index = json.load(tar.extractfile(INDEX))
+    assert index["precision"] == "float16"
+    assert 0.0 <= index["precision_check"]["first_step_agreement"] <= 1.0
+
+    code, out, err = run_cli(
+        ["--home", home, "run-pipeline", "smoke", "--dry-run", *LIBRARY], capsys
+    )
+    assert code == 0, err
+    plan = _plan(out)
+    skill_rows = {name: cell for name, cell in plan.items() if name.startswith("skills/")}
+    assert len(skill_rows) == 9
+    assert {n for n, c in skill_rows.items() if c == "yes"} == {
+        f"skills/{s}/{step}" for s in ("transit", "grasp", "transfer") for step in ("train", "fit")
+    }
+    assert {c for n, c in skill_rows.items() if n.endswith("/collect")} == {"not needed"}
+
+    for path in sorted((tmp_path / "fresh" / "stages").glob(f"*/{MODEL_FILE}")):
+        weights = torch.load(path, weights_only=True)["weights"]
+        assert weights["successor.2.weight"].dtype == torch.float16
+        assert weights["input_mean"].dtype == torch.float32
+        original = tiny_library[0] / "stages" / path.parent.name / MODEL_FILE
+        (_, half), (_, full) = load_skill_model(path), load_skill_model(original)
+        states, goals = torch.randn(64, full.state_dim), torch.randn(64, 3)
+        (half_final, half_u), (full_final, full_u) = (
+            half.predict(states, goals),
+            full.predict(states, goals),
+        )
+        assert torch.allclose(half_u, full_u, atol=1e-2) and not torch.equal(half_final, full_final)
+
+    code, out, _ = run_cli(["--home", home, "skills", "import", str(bundle)], capsys)
+    assert code == 0 and out.count("already present") == 6
+
+
+def _rewritten(bundle, target, change):
+    """A copy of ``bundle`` with ``change(name, data) -> (name, data)`` applied per member."""
+    with tarfile.open(bundle) as source, tarfile.open(target, "w:gz") as copy:
+        for member in source:
+            name, data = change(member.name, source.extractfile(member).read())
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            copy.addfile(info, io.BytesIO(data))
+    return target
+
+
+def _flip_a_policy_byte(name, data):
+    if name.endswith("policy.pt"):
+        data = data[:-1] + bytes([data[-1] ^ 1])
+    return name, data
+
+
+def _relabel_a_manifest(name, data):
+    if name.endswith("manifest.json") and INDEX not in name:
+        manifest = json.loads(data)
+        manifest["config"]["seed"] = 7
+        data = json.dumps(manifest).encode()
+    return name, data
+
+
+def _escape_the_cache(name, data):
+    return ("../../escaped" if name.endswith("metrics.json") else name), data
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (_flip_a_policy_byte, "does not match its checksum"),
+        (_relabel_a_manifest, "does not match its checksum"),
+        (_escape_the_cache, "does not list as a file"),
+    ],
+)
+def test_a_bundle_that_does_not_match_is_refused_whole(
+    tiny_library, tmp_path, capsys, change, message
+):
+    _, bundle = tiny_library
+    bad = _rewritten(bundle, tmp_path / "bad.tar.gz", change)
+    home = tmp_path / "fresh"
+    code, _, err = run_cli(["--home", str(home), "skills", "import", str(bad)], capsys)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert [p.name for p in (home / "stages").iterdir() if not p.name.startswith(".")] == []
+    assert not (tmp_path / "escaped").exists()
+
+
+def test_a_manifest_whose_identity_was_forged_is_refused(tiny_library, tmp_path, capsys):
+    """Checksums recomputed after the edit: the identity, recomputed from the manifest, is
+    what catches a stage passed off under another stage's identity."""
+    from workbench.pipeline.bundle import write_bundle
+
+    home, _ = tiny_library
+    stages = stage_order(build_stages(load_config(PipelineConfig, "smoke", LIBRARY)))
+    identities = stage_identities(stages)
+    name = "skills/grasp/train"
+    staged = tmp_path / "staged"
+    forged = staged / identities[name]
+    forged.mkdir(parents=True)
+    manifest = json.loads((home / "stages" / identities[name] / "manifest.json").read_text())
+    manifest["config"]["seed"] = 7
+    (forged / "manifest.json").write_text(json.dumps(manifest))
+    bundle = tmp_path / "forged.tar.gz"
+    write_bundle(staged, {name: identities[name]}, bundle, {})
+    code, _, err = run_cli(["--home", str(tmp_path / "h"), "skills", "import", str(bundle)], capsys)
+    assert code == 2 and "with identity" in err, err
+
+
+def test_export_refuses_an_unfinished_library_and_a_bad_precision(tmp_path, capsys):
+    home = str(tmp_path / "empty")
+    target = str(tmp_path / "lib.tar.gz")
+    code, _, err = run_cli(["--home", home, "skills", "export", "paper", target], capsys)
+    assert code == 2 and "skill stages not finished" in err
+    code, _, err = run_cli(
+        ["--home", home, "skills", "export", "paper", target, "--precision", "int8"], capsys
+    )
+    assert code == 2 and "precision 'int8'" in err
+
+
+def test_shipped_paper_library_leaves_no_skill_stage_to_run(tmp_path, capsys):
+    assert "paper" in shipped_bundles(), "pipelines/skills/paper.tar.gz ships with the workbench"
+    home = str(tmp_path / "home")
+    code, _, err = run_cli(["--home", home, "skills", "import", "paper"], capsys)
+    assert code == 0, err
+    code, out, err = run_cli(["--home", home, "run-pipeline", "quick", "--dry-run"], capsys)
+    assert code == 0, err
+    plan = _plan(out)
+    skill_rows = [cell for name, cell in plan.items() if name.startswith("skills/")]
+    assert len(skill_rows) == 9 and set(skill_rows) <= {"yes", "not needed"}
+    assert [cell for name, cell in plan.items() if name.startswith("train/")] == ["no"] * 8

@@ -1,0 +1,223 @@
+"""Stage bundles: finished stages packed into one file, and unpacked into another home's cache.
+
+A bundle is a gzipped tar holding ``bundle.json`` and ``stages/<identity>/...``, the folders of
+finished stages as the cache keeps them. ``bundle.json`` lists, per stage, its identity and the
+SHA-256 and size of every file. Importing checks everything before it moves anything into the
+cache: the member names (regular files under the listed stage folders, nothing else), the
+checksums, and each stage's identity, recomputed from its manifest (function, version, config,
+input identities) exactly as the pipeline computes it. A bundle that fails any check is
+refused whole; a stage already finished in the home is kept as it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import shutil
+import tarfile
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+from workbench.config import stable_hash
+from workbench.errors import WorkbenchInputError
+from workbench.pipeline.artifacts import MANIFEST, StageFolder, atomic_path
+
+BUNDLE_FORMAT = 1
+INDEX = "bundle.json"
+IMPORT_RECORD = "imported.json"
+MAX_INDEX_BYTES = 1 << 20
+
+FileTransform = Callable[[str, Path, Path], bool]
+"""``(stage name, source file, target file) -> handled``: writes ``target`` itself (a smaller
+encoding of the file) and returns True, or returns False to have the file copied as it is."""
+
+
+@dataclass(frozen=True)
+class ImportedStage:
+    name: str
+    identity: str
+    status: str  # imported | already present
+
+
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def stage_folder_copy(
+    name: str, source: Path, target: Path, transform: FileTransform | None = None
+) -> None:
+    """Copy one finished stage folder, passing each file through ``transform``."""
+    for path in sorted(source.rglob("*")):
+        if not path.is_file():
+            continue
+        destination = target / path.relative_to(source)
+        destination.parent.mkdir(parents=True, exist_ok=True)
+        if transform is None or not transform(name, path, destination):
+            shutil.copy2(path, destination)
+
+
+def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Mapping[str, Any]):
+    """Pack the stage folders under ``staged/<identity>`` (stage name -> identity) into the
+    bundle ``path``, atomically; ``about`` goes into ``bundle.json`` as it is."""
+    index: dict[str, Any] = {
+        "format": BUNDLE_FORMAT,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **about,
+        "stages": {},
+    }
+    for name, identity in stages.items():
+        folder = staged / identity
+        index["stages"][name] = {
+            "identity": identity,
+            "files": {
+                path.relative_to(folder).as_posix(): {
+                    "sha256": sha256(path),
+                    "bytes": path.stat().st_size,
+                }
+                for path in sorted(folder.rglob("*"))
+                if path.is_file()
+            },
+        }
+    payload = json.dumps(index, indent=2, sort_keys=True).encode()
+    with atomic_path(path) as temporary, tarfile.open(temporary, "w:gz") as tar:
+        info = tarfile.TarInfo(INDEX)
+        info.size, info.mtime = len(payload), int(time.time())
+        tar.addfile(info, io.BytesIO(payload))
+        for name, identity in stages.items():
+            for relative in index["stages"][name]["files"]:
+                tar.add(staged / identity / relative, f"stages/{identity}/{relative}")
+
+
+def read_index(path: Path) -> dict[str, Any]:
+    """The bundle's ``bundle.json``, checked for shape; a one-line error otherwise."""
+    if not path.is_file():
+        raise WorkbenchInputError(f"bundle '{path}' is not a file")
+    try:
+        with tarfile.open(path, "r:gz") as tar:
+            member = tar.next()
+            if member is None or member.name != INDEX or not member.isfile():
+                raise WorkbenchInputError(f"bundle '{path}' does not start with {INDEX}")
+            if member.size > MAX_INDEX_BYTES:
+                raise WorkbenchInputError(f"bundle '{path}': {INDEX} is over 1 MiB")
+            handle = tar.extractfile(member)
+            index = json.loads(handle.read()) if handle else None
+    except (tarfile.TarError, OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise WorkbenchInputError(
+            f"bundle '{path}' cannot be read ({type(e).__name__}); expected a .tar.gz "
+            "written by 'workbench skills export'"
+        ) from None
+    if not isinstance(index, dict) or index.get("format") != BUNDLE_FORMAT:
+        raise WorkbenchInputError(
+            f"bundle '{path}' has format {index.get('format') if isinstance(index, dict) else '?'}"
+            f"; this workbench reads format {BUNDLE_FORMAT}"
+        )
+    stages = index.get("stages")
+    if not isinstance(stages, dict) or not stages:
+        raise WorkbenchInputError(f"bundle '{path}' lists no stages")
+    for name, entry in stages.items():
+        if not (
+            isinstance(entry, dict)
+            and isinstance(entry.get("identity"), str)
+            and len(entry["identity"]) == 16
+            and all(c in "0123456789abcdef" for c in entry["identity"])
+            and isinstance(entry.get("files"), dict)
+            and MANIFEST in entry["files"]
+        ):
+            raise WorkbenchInputError(f"bundle '{path}': stage '{name}' is listed malformed")
+    return index
+
+
+def import_bundle(path: Path, stages_root: Path) -> list[ImportedStage]:
+    """Unpack the bundle into the stage cache ``stages_root``, all of it or nothing."""
+    index = read_index(path)
+    expected = {
+        f"stages/{entry['identity']}/{relative}": (name, entry["files"][relative])
+        for name, entry in index["stages"].items()
+        for relative in entry["files"]
+    }
+    stages_root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=stages_root, prefix=".import-") as scratch:
+        unpacked = Path(scratch)
+        _extract_listed(path, expected, unpacked)
+        for name, entry in index["stages"].items():
+            _check_stage(path, name, entry, unpacked / "stages" / entry["identity"])
+        results = []
+        for name, entry in index["stages"].items():
+            identity = entry["identity"]
+            folder = StageFolder(stages_root, identity)
+            with folder.lock():
+                if folder.is_finished():
+                    results.append(ImportedStage(name, identity, "already present"))
+                    continue
+                source = unpacked / "stages" / identity
+                record = {"bundle": path.name, "created": index.get("created")}
+                record.update({k: v for k, v in index.items() if k not in ("stages", "format")})
+                (source / IMPORT_RECORD).write_text(json.dumps(record, indent=2, sort_keys=True))
+                os.replace(source, folder.final)
+                results.append(ImportedStage(name, identity, "imported"))
+    return results
+
+
+def _extract_listed(path: Path, expected: Mapping[str, Any], target: Path) -> None:
+    """Extract exactly the listed regular files; any other member refuses the bundle."""
+    seen = set()
+    with tarfile.open(path, "r:gz") as tar:
+        for member in tar:
+            if member.name == INDEX:
+                continue
+            if member.name not in expected or not member.isfile() or member.name in seen:
+                raise WorkbenchInputError(
+                    f"bundle '{path}' holds '{member.name}', which its {INDEX} does not list "
+                    "as a file"
+                )
+            parts = PurePosixPath(member.name).parts
+            if any(part in ("", ".", "..") for part in parts):
+                raise WorkbenchInputError(f"bundle '{path}' holds an unsafe path '{member.name}'")
+            seen.add(member.name)
+            destination = target.joinpath(*parts)
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            source = tar.extractfile(member)
+            assert source is not None
+            with open(destination, "wb") as handle:
+                shutil.copyfileobj(source, handle)
+    missing = sorted(set(expected) - seen)
+    if missing:
+        raise WorkbenchInputError(f"bundle '{path}' lacks '{missing[0]}', which it lists")
+
+
+def _check_stage(path: Path, name: str, entry: Mapping[str, Any], folder: Path) -> None:
+    for relative, listed in entry["files"].items():
+        file = folder / relative
+        if file.stat().st_size != listed.get("bytes") or sha256(file) != listed.get("sha256"):
+            raise WorkbenchInputError(
+                f"bundle '{path}': '{name}/{relative}' does not match its checksum"
+            )
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text())
+        identity = stable_hash(
+            {
+                "function": manifest["function"],
+                "version": manifest["version"],
+                "config": manifest["config"],
+                "inputs": {need: Path(p).name for need, p in manifest["inputs"].items()},
+            }
+        )
+    except (KeyError, TypeError, AttributeError, json.JSONDecodeError) as error:
+        raise WorkbenchInputError(
+            f"bundle '{path}': the manifest of '{name}' is malformed ({type(error).__name__})"
+        ) from None
+    if manifest.get("stage") != name or identity != entry["identity"]:
+        raise WorkbenchInputError(
+            f"bundle '{path}': stage '{name}' is listed as {entry['identity']}, but its "
+            f"manifest is of '{manifest.get('stage')}' with identity {identity}"
+        )
