@@ -117,12 +117,14 @@ def test_grasp_state_availability_offers_only_transfer_when_holding():
     assert "transfer" not in {NAMES[s] for s in tree.skill[1:]}
 
 
-def lookahead_explorer(eps: float, refit: dict | None = None) -> tuple[LookaheadExplorer, object]:
+def lookahead_explorer(
+    eps: float, refit: dict | None = None, commit: int | None = None
+) -> tuple[LookaheadExplorer, object]:
     search, _ = make_search(accept_all=True, max_height=2)
     env = task_env(seed=4)
     rng = np.random.default_rng(0)
     noise = ActionNoiseExplorer(NoiseConfig(), 4, rng)
-    config = LookaheadConfig(eps_start=eps, eps_end=eps, refit=refit)
+    config = LookaheadConfig(eps_start=eps, eps_end=eps, refit=refit, commit=commit)
     success = task_success_test(env.compute_reward, ())
     return LookaheadExplorer(search, config, noise, success, rng, episodes_per_epoch=1), env
 
@@ -150,6 +152,22 @@ def test_herlase_hands_steps_to_skills_until_they_terminate():
     assert "explore/model_error_object_m" in metrics
     explorer.start_episodes(np.array([0]))
     assert not explorer.running
+
+
+def test_committed_skill_runs_exactly_its_steps_whatever_its_termination_says():
+    """The authors' commit_for: 3 steps, then a new plan, even where the skill's own
+    termination (here forced true at every step) would have stopped it at once."""
+    explorer, env = lookahead_explorer(eps=1.0, commit=3)
+    for skill in explorer.search.skills:
+        skill.terminated = lambda *args: np.array(True)
+    obs = env._observation()
+    runs = []
+    for _ in range(7):
+        batch = {k: v[None] for k, v in obs.items()}
+        action = explorer.act(batch, policy, 0.0)
+        runs.append(id(explorer.running[0]))
+        obs = env.step(action[0])[0]
+    assert [runs.index(r) for r in runs] == [0, 0, 0, 3, 3, 3, 6]
 
 
 def test_herlase_refits_a_skills_models_on_its_executed_calls_and_resumes_them():

@@ -27,6 +27,7 @@ from workbench.models.fit import refine_skill_model
 from workbench.rl.rollouts import POLICY
 from workbench.search.lookahead import LookaheadSearch, SearchConfig
 from workbench.search.tree import SearchTree
+from workbench.skills.skill import Skill
 
 TaskSuccess = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CALL_FIELDS = ("start", "subgoal", "final", "success")  # the fields refine_skill_model reads
@@ -49,13 +50,20 @@ class RefitConfig(StrictModel):
 class LookaheadConfig(StrictModel):
     """HERLASE: when to plan, and the search it plans with."""
 
-    LATER_FIELDS = ("refit",)
+    LATER_FIELDS = ("refit", "commit")
 
     eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
     eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
     search: SearchConfig = SearchConfig()
     refit: RefitConfig | None = Field(
         None, description="refit T and u online on the executed skill calls (off: the paper)"
+    )
+    commit: int | None = Field(
+        None,
+        ge=1,
+        description="run the chosen skill for exactly this many steps, ignoring its sub-goal, "
+        "step limit and the task's goal (authors' code: 10, commit_for); default: the paper's "
+        "termination",
     )
 
 
@@ -126,7 +134,7 @@ class LookaheadExplorer:
         for env in list(self.running):
             running = self.running[env]
             skill = self.search.skills[running.skill]
-            if skill.terminated(obs[env], running.subgoal, running.steps, reached[env]):
+            if self._stops(skill, running, obs[env], reached[env]):
                 self._finish(env, obs[env])
         eps = self.epsilon(progress)
         for env in range(len(obs)):
@@ -145,6 +153,11 @@ class LookaheadExplorer:
             for env in range(len(obs))
         ]
         return actions
+
+    def _stops(self, skill: Skill, running: _Running, obs: np.ndarray, reached: bool) -> bool:
+        if self.config.commit is not None:
+            return running.steps >= self.config.commit
+        return bool(skill.terminated(obs, running.subgoal, running.steps, reached))
 
     def _plan(self, env: int, state: np.ndarray, goal: np.ndarray) -> None:
         started = time.perf_counter()

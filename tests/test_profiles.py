@@ -1,0 +1,56 @@
+"""The shipped profiles: the authors-code profile equals docs/fidelity.md's table of the code's
+values, key by key, and every profile resolves."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from workbench.config import available_definitions, load_config
+from workbench.pipeline.profile import PipelineConfig
+
+FIDELITY = Path(__file__).resolve().parent.parent / "docs" / "fidelity.md"
+SECTION = "## The authors' code as a profile"
+
+
+def code_table() -> dict[str, object]:
+    """Key -> value of the table under SECTION in docs/fidelity.md."""
+    text = FIDELITY.read_text()
+    section = text[text.index(SECTION) :].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        match = re.fullmatch(r"\|[^|]+\|[^|]+\| `([^`]+)` \| ([^|]+) \|", line.strip())
+        if match:
+            rows[match.group(1)] = yaml.safe_load(match.group(2).strip())
+    return rows
+
+
+def resolved(config: dict, dotted: str) -> object:
+    """``dotted`` looked up in a dumped config; env_kwargs keys hold the task id whole."""
+    if dotted.startswith("env_kwargs."):
+        task, key = dotted.removeprefix("env_kwargs.").rsplit(".", 1)
+        return config["env_kwargs"][task][key]
+    value = config
+    for part in dotted.split("."):
+        value = value[part]
+    return value
+
+
+def test_authors_code_profile_is_the_code_column_of_fidelity():
+    table = code_table()
+    assert len(table) >= 30, "the table of the code's values was not found or lost rows"
+    config = load_config(PipelineConfig, "authors-code").model_dump(mode="json")
+    differing = {
+        key: (resolved(config, key), value)
+        for key, value in table.items()
+        if resolved(config, key) != value
+    }
+    assert not differing, f"profile value != docs/fidelity.md value: {differing}"
+
+
+@pytest.mark.parametrize("profile", available_definitions())
+def test_every_shipped_profile_resolves(profile):
+    assert load_config(PipelineConfig, profile).experiment
