@@ -213,3 +213,63 @@ def test_evaluate_a_policy_under_other_env_arguments(tmp_path, capsys):
     assert code == 2 and "no policy file for 'fedcba9876543210'" in err
     code, _, err = run_cli(base + ["--env-kwarg", "reach=1"], capsys)
     assert code == 2 and "takes no argument 'reach'" in err
+
+
+def test_evaluate_shows_the_env_arguments_in_effect_and_refuses_a_silent_override(tmp_path, capsys):
+    """On Put A inside B the test variant starts every episode on the table: asking for
+    in-hand starts under it is an error naming both values; --variant train applies the
+    argument alone, --force over the variant; every result names the value the env holds."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.envs.registry import make_env
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    path = tmp_path / POLICY_FILE
+    save_policy(path, "workbench/PutAInsideB-v0", (25, 3, 4), config, checkpoint)
+    base = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "2"]
+    in_hand = ["--env-kwarg", "in_hand_probability=1"]
+
+    code, _, err = run_cli(base + in_hand, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "in_hand_probability=1 conflicts with the test variant" in err
+    assert "sets in_hand_probability=0.0" in err
+
+    def held(variant: str) -> float:
+        env = make_env("workbench/PutAInsideB-v0", variant=variant)
+        return env.unwrapped.task.in_hand_probability
+
+    for extra, expected in (
+        ([], held("test")),
+        (["--variant", "train"], held("train")),
+        (["--variant", "train", *in_hand], 1),
+        ([*in_hand, "--force"], 1),
+    ):
+        code, out, err = run_cli([*base, "--json", *extra], capsys)
+        assert code == 0, err
+        result = json.loads(out)
+        assert result["env_kwargs"]["in_hand_probability"] == expected, extra
+        low, high = result["interval_95"]
+        assert 0.0 <= low <= result["success_rate"] <= high <= 1.0 and high > 0
+    code, out, _ = run_cli(base, capsys)
+    assert code == 0 and "{'in_hand_probability': 0.0}" in out
+    assert held("test") == 0.0 and held("train") == 0.5
+
+
+def test_a_run_logs_the_env_arguments_its_train_and_test_envs_hold():
+    """Trained with in-hand starts on Put A inside B: the training envs hold them, the
+    test envs the variant's table starts, and the logged params say so."""
+    config = TrainConfig(epochs=1, episodes_per_epoch=2, cycles=1, updates_per_cycle=1)
+    run = TaskRunConfig(
+        env="workbench/PutAInsideB-v0",
+        env_kwargs={"in_hand_probability": 1.0},
+        train=config.model_copy(update={"eval_episodes": 2}),
+    )
+    ctx = InMemoryContext()
+    train(run, ctx)
+    logged = ctx.params
+    assert logged["env_kwargs_in_effect.train"] == {"in_hand_probability": 1.0}
+    assert logged["env_kwargs_in_effect.test"] == {"in_hand_probability": 0.0}

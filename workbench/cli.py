@@ -153,30 +153,42 @@ def evaluate_command(
     ),
     episodes: int = typer.Option(40, "--episodes", min=1, help="fresh episodes"),
     seed: int = typer.Option(0, "--seed", min=0, help="seed of the episodes' envs"),
-    variant: str = typer.Option("test", "--variant", help="the env's test or train variant"),
+    variant: str = typer.Option(
+        "test",
+        "--variant",
+        help="test: the paper's test starts (its arguments apply over yours; a conflict is an "
+        "error); train: your arguments alone",
+    ),
     env_kwargs: list[str] | None = env_kwarg_option("in_hand_probability=0"),
+    force: bool = typer.Option(
+        False, "--force", help="apply your --env-kwarg values over the test variant's"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice
-    (e.g. only the starts with the object on the table)."""
+    (e.g. only the starts with the object on the table); prints the arguments in effect."""
     import json
 
     from workbench.config import apply_overrides
+    from workbench.envs.registry import VARIANTS
     from workbench.rl.policy_eval import evaluate_policy, find_policy
 
-    if variant not in ("test", "train"):
+    if variant not in VARIANTS:
         raise WorkbenchInputError(
-            f"invalid value for '--variant': {variant!r} (allowed: test, train)"
+            f"invalid value for '--variant': {variant!r} (allowed: {', '.join(VARIANTS)})"
         )
     path = find_policy(ctx.obj, policy)
     kwargs = apply_overrides({}, env_kwargs or [])
-    result = evaluate_policy(path, episodes, seed, variant, kwargs)
+    result = evaluate_policy(path, episodes, seed, variant, kwargs, force=force)
     if as_json:
         print(json.dumps(result))
     else:
+        low, high = result["interval_95"]
         Console().print(
-            f"{result['env']} ({variant}, {kwargs or 'default arguments'}): success "
-            f"{result['success_rate']:.3f} over {episodes} episodes"
+            f"{result['env']} ({variant}, {result['env_kwargs'] or 'default arguments'}): "
+            f"success {result['success_rate']:.3f} [{low:.2f}, {high:.2f}] over {episodes} "
+            "episodes",
+            markup=False,
         )
 
 

@@ -106,6 +106,37 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, object]) -> dict[str, ob
     return env_kwargs
 
 
+VARIANTS = ("train", "test")
+
+
+def variant_env_kwargs(
+    env_id: str, variant: str, kwargs: dict[str, object], force: bool = False
+) -> dict[str, object]:
+    """The arguments in effect for ``variant``: the test variant's own arguments apply over
+    ``kwargs``, so a user argument it would override is an input error naming the key, the
+    value asked for and the variant's, unless ``force`` (then the user's value applies)."""
+    if variant not in VARIANTS:
+        raise WorkbenchInputError(f"unknown variant '{variant}'; allowed: {', '.join(VARIANTS)}")
+    fixed = TEST_VARIANTS.get(env_id, {}) if variant == "test" else {}
+    if force:
+        return {**fixed, **kwargs}
+    for key, value in fixed.items():
+        if key in kwargs and kwargs[key] != value:
+            raise WorkbenchInputError(
+                f"--env-kwarg {key}={kwargs[key]} conflicts with the test variant of {env_id}, "
+                f"which sets {key}={value}; use --variant train to apply your arguments alone, "
+                "or --force to apply yours over the variant's"
+            )
+    return {**kwargs, **fixed}
+
+
+def env_arguments_in_effect(env: gym.Env, keys: list[str] | tuple[str, ...]) -> dict[str, object]:
+    """The values of ``keys`` as the made env holds them (a workbench task's fields; a stock
+    env's attributes where it has them), read back rather than taken from the request."""
+    holder = getattr(env.unwrapped, "task", env.unwrapped)
+    return {key: getattr(holder, key) for key in keys if hasattr(holder, key)}
+
+
 def make_env(env_id: str, variant: str = "train", **kwargs: object) -> gym.Env:
     """An env by id with ``kwargs`` for ``gym.make``; ``variant='test'`` applies the id's
     test-variant arguments over them, so evaluation keeps the paper's start distribution."""

@@ -91,6 +91,10 @@ class StageContext:
         self.tracker.log_metrics(self.run_id, metrics, step)
         self.progress(step=step, **{k: float(v) for k, v in metrics.items()})
 
+    def log_params(self, params: Mapping[str, Any]) -> None:
+        """Parameters of the stage's run beyond its config (flattened, as MLflow params)."""
+        self.tracker.log_params(self.run_id, params)
+
     def progress(self, **fields: Any) -> None:
         """Send progress fields (``epoch``, ``epochs``, ``success``, ...) to the pipeline's
         display; free to call often."""

@@ -12,12 +12,16 @@ class InMemoryContext:
         self.metrics: dict[int, dict[str, float]] = {}
         self.checkpoint: dict[str, Any] | None = None
         self.arrays: dict[str, dict[str, Any]] = {}
+        self.params: dict[str, Any] = {}
         self.on_epoch = on_epoch
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
         self.metrics[step] = dict(metrics)
         if self.on_epoch is not None:
             self.on_epoch(step, dict(metrics))
+
+    def log_params(self, params: dict[str, Any]) -> None:
+        self.params.update(params)
 
     def progress(self, **fields: Any) -> None:
         pass

@@ -388,7 +388,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
     skills, _ = library.select(run.skill_set)
-    envs, eval_envs = run_envs(run)
+    envs, eval_envs = run_envs(run, ctx)
     action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
     agent = MacroAgent(
         envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=run.macro

@@ -7,11 +7,17 @@ on fresh seeds and as many episodes as asked for.
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Any
 
-from workbench.envs.registry import check_env_kwargs
+from workbench.envs.registry import (
+    TEST_VARIANTS,
+    check_env_kwargs,
+    env_arguments_in_effect,
+    variant_env_kwargs,
+)
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
@@ -55,17 +61,24 @@ def evaluate_policy(
     variant: str,
     env_kwargs: dict[str, Any],
     n_envs: int = 2,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
-    ``env_kwargs`` are checked against that env before any episode runs. A PAS or HER-PAS
-    policy (its actions choose skills) is run with the skill library its stage trained with."""
+    ``env_kwargs`` are checked against that env and the variant before any episode runs (see
+    ``variant_env_kwargs``). The result names the arguments in effect, read back from the
+    env. A PAS or HER-PAS policy (its actions choose skills) is run with the skill library its
+    stage trained with."""
     payload = read_policy(path)
     env_id = payload["env"]
     try:
         check_env_kwargs(env_id, env_kwargs)
     except ValueError as error:
         raise WorkbenchInputError(str(error)) from None
-    envs = LockstepGoalEnvs(env_id, n_envs, seed, variant=variant, env_kwargs=env_kwargs)
+    effective = variant_env_kwargs(env_id, variant, env_kwargs, force)
+    # the variant is applied here, once: the envs are made with the arguments in effect
+    envs = LockstepGoalEnvs(env_id, n_envs, seed, variant="train", env_kwargs=effective)
+    keys = sorted({*effective, *TEST_VARIANTS.get(env_id, {})})
+    in_effect = {**effective, **env_arguments_in_effect(envs.reference, keys)}
     try:
         if envs.action_dim == payload["dims"][2]:
             success, _ = evaluate(agent_from_payload(payload), envs, episodes)
@@ -77,12 +90,25 @@ def evaluate_policy(
         "policy": str(path),
         "env": env_id,
         "variant": variant,
-        "env_kwargs": env_kwargs,
+        "env_kwargs": in_effect,
+        "env_kwargs_asked": env_kwargs,
         "episodes": episodes,
         "seed": seed,
         "trained_epochs": payload.get("epoch"),
         "success_rate": success,
+        "successes": round(success * episodes),
+        "interval_95": list(wilson_interval(round(success * episodes), episodes)),
     }
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default)."""
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = (
+        z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    )
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def _evaluate_meta_controller(

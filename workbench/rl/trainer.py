@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import torch
 
+from workbench.envs.registry import TEST_VARIANTS, env_arguments_in_effect
 from workbench.explore import make_explorer
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer
@@ -34,6 +35,8 @@ class RunContext(Protocol):
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None: ...
 
+    def log_params(self, params: dict[str, Any]) -> None: ...
+
     def progress(self, **fields: Any) -> None: ...
 
     def save_checkpoint(self, state: dict[str, Any]) -> None: ...
@@ -43,8 +46,12 @@ class RunContext(Protocol):
     def save_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None: ...
 
 
-def run_envs(run: TaskRunConfig) -> tuple[LockstepGoalEnvs, LockstepGoalEnvs]:
-    """A run's training envs and its evaluation envs (the test variant, seeded apart)."""
+def run_envs(
+    run: TaskRunConfig, ctx: RunContext | None = None
+) -> tuple[LockstepGoalEnvs, LockstepGoalEnvs]:
+    """A run's training envs and its evaluation envs (the test variant, seeded apart); the
+    env arguments in effect in each, read back from the envs, are logged to ``ctx`` as the
+    params ``env_kwargs_in_effect.train`` and ``.test``."""
     cfg = run.train
 
     def envs(seed: int, variant: str) -> LockstepGoalEnvs:
@@ -58,7 +65,19 @@ def run_envs(run: TaskRunConfig) -> tuple[LockstepGoalEnvs, LockstepGoalEnvs]:
             cfg.env_processes,
         )
 
-    return envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")
+    made = envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")
+    if ctx is not None:
+        keys = sorted({*run.env_kwargs, *TEST_VARIANTS.get(run.env, {})})
+        ctx.log_params(
+            {
+                f"env_kwargs_in_effect.{variant}": {
+                    **run.env_kwargs,
+                    **env_arguments_in_effect(vector.reference, keys),
+                }
+                for variant, vector in zip(("train", "test"), made, strict=True)
+            }
+        )
+    return made
 
 
 def train(
@@ -69,7 +88,7 @@ def train(
     cfg = run.train
     torch.manual_seed(run.seed)
     rng = np.random.default_rng(run.seed)
-    envs, eval_envs = run_envs(run)
+    envs, eval_envs = run_envs(run, ctx)
     horizon = envs.horizon
     agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
     buffer = HerReplayBuffer(
