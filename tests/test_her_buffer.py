@@ -81,3 +81,21 @@ def test_buffer_overwrites_oldest_episodes_and_round_trips():
     copy = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward)
     copy.load_state_dict(buffer.state_dict())
     assert np.array_equal(copy.obs, buffer.obs) and copy.next_slot == buffer.next_slot
+
+
+def test_marked_samples_come_from_the_marked_steps_only_and_survive_a_checkpoint():
+    buffer = buffer_with_tagged_episodes("future")
+    assert buffer.sample_marked(8, np.random.default_rng(0)) is None, "nothing marked yet"
+    marked = np.zeros((2, HORIZON), bool)
+    marked[0, 3:5] = marked[1, 7] = True
+    obs = np.zeros((2, HORIZON + 1, 2), np.float32)
+    obs[..., 0] = np.array([10, 11])[:, None]
+    obs[..., 1] = np.arange(HORIZON + 1)
+    achieved = np.zeros((2, HORIZON + 1, 3), np.float32)
+    goal = np.zeros((2, HORIZON, 3), np.float32)
+    buffer.add_episodes(obs, achieved, goal, np.zeros((2, HORIZON, 1), np.float32), None, marked)
+    restored = HerReplayBuffer(16, HORIZON, 2, 3, 1, fetch_reward, "future", 4)
+    restored.load_state_dict(buffer.state_dict())
+    batch = restored.sample_marked(600, np.random.default_rng(1))
+    drawn = {tuple(pair) for pair in batch.obs.astype(int).tolist()}
+    assert drawn == {(10, 3), (10, 4), (11, 7)}

@@ -403,3 +403,60 @@ def test_herlase_training_records_rollouts_with_labels_and_trees():
     assert record["labels"][first_step] == NAMES[first_tree["skill"][first_tree["path"][0]]]
     test_record = ctx.arrays["rollouts/epoch0000_test.npz"]
     assert set(test_record["labels"]) == {"policy"} and test_record["poses"].shape[0] == 51
+
+
+def test_imitation_clones_skill_steps_into_the_task_policy():
+    """With lookahead.imitation, a HERLASE run's updates carry a cloning term on the steps its
+    skills executed (logged as train/bc_loss); without the Q-filter every such step is kept."""
+    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.rl.config import TrainConfig
+    from workbench.rl.memory_context import InMemoryContext
+    from workbench.rl.trainer import train
+    from workbench.skills.loaded import SkillLibrary
+
+    library = SkillLibrary(
+        {name: untrained_skill(name) for name in NAMES},
+        {name: ScriptedModel(accept_all=True) for name in NAMES},
+    )
+    run = TaskRunConfig(
+        env="workbench/PickAndMove-v0",
+        method="herlase",
+        train=TrainConfig(
+            epochs=2, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2
+        ),
+        lookahead={"imitation": {"q_filter": False, "batch_size": 16}},
+    )
+    ctx = InMemoryContext()
+    train(run, ctx, library)
+    metrics = ctx.metrics[1]  # the first epoch's updates ran before any episode was stored
+    assert metrics["train/bc_loss"] > 0 and metrics["train/bc_kept_fraction"] == 1.0
+    assert ctx.checkpoint["buffer"]["marked"].any()
+
+
+def test_cloning_pulls_the_actor_to_demonstrated_actions_where_the_critic_prefers_them():
+    from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
+    from workbench.rl.ddpg import DDPGAgent
+    from workbench.rl.her_buffer import Batch
+
+    torch.manual_seed(0)
+    agent = DDPGAgent(4, 3, 2, NetworkConfig(), DDPGConfig(actor_lr=1e-2))
+    rng = np.random.default_rng(0)
+    demo = Batch(
+        obs=rng.normal(size=(64, 4)).astype(np.float32),
+        goal=rng.normal(size=(64, 3)).astype(np.float32),
+        action=np.full((64, 2), 0.7, np.float32),
+        reward=np.zeros(64, np.float32),
+        next_obs=rng.normal(size=(64, 4)).astype(np.float32),
+    )
+    filtered = DDPGAgent(4, 3, 2, NetworkConfig(), DDPGConfig())
+    # a critic that rates every action by -|a + 0.7|: the demonstrated 0.7 always loses to
+    # the untrained actor's actions near 0, so the filter keeps none of them
+    filtered.critic.forward = lambda inputs, actions, frozen=False: -(actions + 0.7).abs().sum(-1)
+    assert filtered._cloning_loss(demo, q_filter=True)[1] == 0.0
+    assert filtered._cloning_loss(demo, q_filter=False)[1] == 1.0
+
+    before = np.abs(agent.act(demo.obs, demo.goal) - 0.7).mean()
+    for _ in range(50):
+        agent.update(demo, demo, ImitationConfig(weight=10.0, q_filter=False))
+    after = np.abs(agent.act(demo.obs, demo.goal) - 0.7).mean()
+    assert after < 0.3 * before

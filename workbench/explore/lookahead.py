@@ -24,6 +24,7 @@ from workbench.envs.robot import ObservationLayout
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.explore.base import Policy
 from workbench.models.fit import refine_skill_model
+from workbench.rl.config import ImitationConfig
 from workbench.rl.rollouts import POLICY
 from workbench.search.lookahead import LookaheadSearch, SearchConfig
 from workbench.search.tree import SearchTree
@@ -50,13 +51,18 @@ class RefitConfig(StrictModel):
 class LookaheadConfig(StrictModel):
     """HERLASE: when to plan, and the search it plans with."""
 
-    LATER_FIELDS = ("refit", "commit")
+    LATER_FIELDS = ("refit", "commit", "imitation")
 
     eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
     eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
     search: SearchConfig = SearchConfig()
     refit: RefitConfig | None = Field(
         None, description="refit T and u online on the executed skill calls (off: the paper)"
+    )
+    imitation: ImitationConfig | None = Field(
+        None,
+        description="clone the skills' executed actions into the task policy, Q-filtered "
+        "(beyond the paper; off by default)",
     )
     commit: int | None = Field(
         None,

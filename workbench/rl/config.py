@@ -59,6 +59,20 @@ class NoiseConfig(StrictModel):
     noise_std: float = Field(0.2, ge=0, description="std of Gaussian noise on policy actions")
 
 
+class ImitationConfig(StrictModel):
+    """A behaviour-cloning term on the actor for the steps the look-ahead's skills executed,
+    Q-filtered as Nair et al. (2018) do with demonstrations: the actor is pulled towards a
+    skill's action only where the critic rates that action above the actor's own."""
+
+    weight: float = Field(
+        1.0, gt=0, description="weight of the squared action error in the actor's loss"
+    )
+    batch_size: int = Field(128, ge=1, description="skill-executed transitions per update")
+    q_filter: bool = Field(
+        True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
+    )
+
+
 class TrainConfig(StrictModel):
     """One DDPG + HER training run: epochs x cycles x (env steps, then updates)."""
 

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from workbench.rl.config import DDPGConfig, NetworkConfig
+from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
 from workbench.rl.her_buffer import Batch
 from workbench.rl.networks import Actor, Critic
 from workbench.rl.normalizer import RunningNormalizer
@@ -62,8 +62,14 @@ class DDPGAgent:
         inputs = self.inputs(obs, goal)
         return self.critic(inputs, torch.as_tensor(action, dtype=torch.float32)).numpy()
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One gradient step of critic and actor on a relabelled batch.
+    def update(
+        self,
+        batch: Batch,
+        demos: Batch | None = None,
+        imitation: ImitationConfig | None = None,
+    ) -> dict[str, float]:
+        """One gradient step of critic and actor on a relabelled batch; with ``demos`` (and
+        ``imitation``) the actor's loss also clones their actions (see ``ImitationConfig``).
 
         The actor's loss goes through the critic with detached weights, so one
         backward pass yields the critic's TD gradient and the actor's policy gradient and no
@@ -82,6 +88,11 @@ class DDPGAgent:
         policy_actions = self.actor(inputs)
         policy_q = self.critic(inputs, policy_actions, frozen=True)
         actor_loss = -policy_q.mean() + self.config.action_l2 * policy_actions.square().mean()
+        extra: dict[str, float] = {}
+        if demos is not None and imitation is not None:
+            cloning, kept = self._cloning_loss(demos, imitation.q_filter)
+            actor_loss = actor_loss + imitation.weight * cloning
+            extra = {"bc_loss": cloning.item(), "bc_kept_fraction": kept}
 
         self.optim.zero_grad(set_to_none=True)
         (critic_loss + actor_loss).backward()
@@ -90,7 +101,22 @@ class DDPGAgent:
             "critic_loss": critic_loss.item(),
             "actor_loss": actor_loss.item(),
             "q_mean": q.detach().mean().item(),
+            **extra,
         }
+
+    def _cloning_loss(self, demos: Batch, q_filter: bool) -> tuple[torch.Tensor, float]:
+        """Squared error of the actor's action against each demonstrated one, kept where the
+        critic rates the demonstrated action higher (all of them without the filter)."""
+        inputs = self.inputs(demos.obs, demos.goal)
+        demo_actions = torch.as_tensor(demos.action)
+        actions = self.actor(inputs)
+        if q_filter:
+            with torch.no_grad():
+                keep = (self.critic(inputs, demo_actions) > self.critic(inputs, actions)).float()
+        else:
+            keep = torch.ones(len(demo_actions))
+        error = (actions - demo_actions).square().sum(-1)
+        return (keep * error).mean(), keep.mean().item()
 
     @torch.no_grad()
     def update_targets(self) -> None:

@@ -7,6 +7,9 @@ same episode: at a uniformly chosen later step t' in (t, T] for ``future``, at T
 Rewards are recomputed for every sample with the env's vectorised ``compute_reward``; envs
 whose success test needs more than the goal (contact, say) name per-step ``info_keys``, which
 are stored with each step and passed back to it.
+
+Each step may also be *marked* (the look-ahead's skills chose its action): ``sample_marked``
+draws relabelled transitions from the marked steps alone, for an imitation loss on them.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ class HerReplayBuffer:
         self.goal = np.zeros((capacity_episodes, horizon, goal_dim), np.float32)
         self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
         self.info = {key: np.zeros((capacity_episodes, horizon), np.float32) for key in info_keys}
+        self.marked = np.zeros((capacity_episodes, horizon), bool)
         self.size = 0
         self.next_slot = 0
 
@@ -62,15 +66,17 @@ class HerReplayBuffer:
         goal: np.ndarray,
         action: np.ndarray,
         info: dict[str, np.ndarray] | None = None,
+        marked: np.ndarray | None = None,
     ) -> None:
         """Episodes as arrays of shape [n, T+1, .] (obs, achieved), [n, T, .] (goal, action)
-        and [n, T] (each info key, as seen after step t); the oldest ones are overwritten when
-        full."""
+        and [n, T] (each info key, as seen after step t; ``marked``, the marked steps); the
+        oldest ones are overwritten when full."""
         slots = (self.next_slot + np.arange(len(obs))) % self.capacity
         self.obs[slots], self.achieved[slots] = obs, achieved
         self.goal[slots], self.action[slots] = goal, action
         for key, values in self.info.items():
             values[slots] = (info or {})[key]
+        self.marked[slots] = False if marked is None else marked
         self.next_slot = int(slots[-1] + 1) % self.capacity
         self.size = min(self.size + len(obs), self.capacity)
 
@@ -78,6 +84,16 @@ class HerReplayBuffer:
         episodes = rng.integers(0, self.size, batch_size)
         return self.relabel(
             self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng
+        )
+
+    def sample_marked(self, batch_size: int, rng: np.random.Generator) -> Batch | None:
+        """Relabelled transitions drawn uniformly from the marked steps; None while none is."""
+        flat = np.flatnonzero(self.marked[: self.size])
+        if not len(flat):
+            return None
+        episodes, steps = np.divmod(flat[rng.integers(0, len(flat), batch_size)], self.horizon)
+        return self.relabel(
+            self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng, steps
         )
 
     def relabel(
@@ -89,11 +105,13 @@ class HerReplayBuffer:
         info: dict[str, np.ndarray],
         episodes: np.ndarray,
         rng: np.random.Generator,
+        steps: np.ndarray | None = None,
     ) -> Batch:
-        """One transition of each listed episode of the given episode arrays, at a uniform step,
-        with HER relabelling. Only the sampled elements are read."""
+        """One transition of each listed episode of the given episode arrays, at a uniform step
+        (or at ``steps``), with HER relabelling. Only the sampled elements are read."""
         n = len(episodes)
-        steps = rng.integers(0, self.horizon, n)
+        if steps is None:
+            steps = rng.integers(0, self.horizon, n)
         goals = goal[episodes, steps]
         relabel = rng.random(n) < self.relabel_p
         if self.strategy == "future":
@@ -121,6 +139,7 @@ class HerReplayBuffer:
             "goal": torch.from_numpy(self.goal[:n].copy()),
             "action": torch.from_numpy(self.action[:n].copy()),
             "info": {k: torch.from_numpy(v[:n].copy()) for k, v in self.info.items()},
+            "marked": torch.from_numpy(self.marked[:n].copy()),
             "next_slot": self.next_slot,
         }
 
@@ -134,5 +153,7 @@ class HerReplayBuffer:
         self.action[:n] = state["action"].numpy()
         for key, values in self.info.items():
             values[:n] = state["info"][key].numpy()
+        if "marked" in state:  # checkpoints written before marks existed hold none
+            self.marked[:n] = state["marked"].numpy()
         self.size = n
         self.next_slot = int(state["next_slot"])

@@ -18,9 +18,10 @@ import torch
 
 from workbench.envs.registry import TEST_VARIANTS, env_arguments_in_effect
 from workbench.explore import make_explorer
+from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.her_buffer import HerReplayBuffer
-from workbench.rl.rollouts import RolloutRecorder
+from workbench.rl.her_buffer import Batch, HerReplayBuffer
+from workbench.rl.rollouts import POLICY, RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
@@ -113,6 +114,7 @@ def train(
             buffer.load_state_dict(state["buffer"])
         start_epoch, env_steps, wall_s, history = restore_progress(state, rng, envs, eval_envs)
 
+    imitation = run.lookahead.imitation if run.lookahead is not None else None
     rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, horizon)
     metrics: dict[str, float] = {}
     for epoch in range(start_epoch, cfg.epochs):
@@ -142,12 +144,16 @@ def train(
                     trees += [(t, tree) for env, tree in planned if env == 0]
                     recorder.step(actions[0], success[0], explorer.labels()[0])
                 _record(episode, t + 1, obs)
+                episode["marked"][:, t] = [label != POLICY for label in explorer.labels()]
                 for key, values in info.items():
                     episode["info"][key][:, t] = values
                 step_in_epoch += 1
                 if step_in_epoch in cycle_ends and buffer.size:
                     losses += [
-                        agent.update(buffer.sample(cfg.ddpg.batch_size, rng))
+                        agent.update(
+                            buffer.sample(cfg.ddpg.batch_size, rng),
+                            *_demonstrations(buffer, imitation, rng),
+                        )
                         for _ in range(cfg.updates_per_cycle)
                     ]
                     agent.update_targets()
@@ -173,8 +179,8 @@ def train(
             "time/env_steps_per_s": steps_per_env * len(envs) / epoch_s,
             "time/train_env_steps_per_s": steps_per_env * len(envs) / train_s,
             **{
-                f"train/{k}": float(np.mean([m[k] for m in losses]))
-                for k in (losses[:1] or [{}])[0]
+                f"train/{k}": float(np.mean([m[k] for m in losses if k in m]))
+                for k in dict.fromkeys(k for m in losses for k in m)
             },
         }
         ctx.log_metrics(metrics, step=epoch)
@@ -195,6 +201,15 @@ def train(
     envs.close()
     eval_envs.close()
     return summarize(history, metrics)
+
+
+def _demonstrations(
+    buffer: HerReplayBuffer, imitation: ImitationConfig | None, rng: np.random.Generator
+) -> tuple[Batch | None, ImitationConfig | None]:
+    """The skill-executed batch and the imitation settings of one update (none without)."""
+    if imitation is None:
+        return None, None
+    return buffer.sample_marked(imitation.batch_size, rng), imitation
 
 
 def cycle_schedule(cfg: Any, horizon: int) -> tuple[int, int, set[int]]:
@@ -276,6 +291,7 @@ def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[st
         "desired_goal": np.zeros((n, horizon + 1, envs.goal_dim), np.float32),
         "action": np.zeros((n, horizon, envs.action_dim), np.float32),
         "info": {key: np.zeros((n, horizon), np.float32) for key in envs.info_keys},
+        "marked": np.zeros((n, horizon), bool),
     }
 
 
@@ -294,7 +310,7 @@ def _store(
     of them (as the HER baselines do, so goal statistics cover the relabelled goals)."""
     obs, achieved = episode["observation"], episode["achieved_goal"]
     goal, action = episode["desired_goal"][:, :-1], episode["action"]
-    buffer.add_episodes(obs, achieved, goal, action, episode["info"])
+    buffer.add_episodes(obs, achieved, goal, action, episode["info"], episode["marked"])
     episodes = np.repeat(np.arange(len(obs)), buffer.horizon)
     samples = buffer.relabel(obs, achieved, goal, action, episode["info"], episodes, rng)
     agent.obs_norm.update(samples.obs)
