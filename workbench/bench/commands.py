@@ -266,3 +266,67 @@ def bench_search_command(
     console = Console()
     console.print(table)
     console.print(report["machine"])
+
+
+@bench_app.command("grasp-gap")
+def bench_grasp_gap_command(
+    ctx: typer.Context,
+    profile: str = typer.Option("quick", "--profile", help="profile whose task run to train"),
+    env: str = typer.Option("workbench/PutAInsideB-v0", "--env", help="one of the paper's tasks"),
+    method: str = typer.Option("herlase", "--method", help="her or herlase"),
+    seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
+    offline_factor: float = typer.Option(
+        10.0, "--offline-factor", min=0.0, help="offline updates, in multiples of the run's"
+    ),
+    episodes: int = typer.Option(40, "--episodes", min=1, help="test episodes per start kind"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object at the end"),
+    overrides: list[str] | None = typer.Argument(
+        None, help="dotted overrides of the profile, e.g. train.epochs=5", show_default=False
+    ),
+) -> None:
+    """What stops the task policy from learning the table starts its exploration solves: one
+    number per hypothesis (data, values and actions, updates, start split) from one run."""
+    from workbench.bench.grasp_gap import grasp_gap
+    from workbench.config import load_config
+    from workbench.envs.registry import TASK_ENVS
+    from workbench.pipeline.profile import PipelineConfig, TaskRunConfig
+    from workbench.skills.report import load_library
+
+    if env not in TASK_ENVS:
+        raise WorkbenchInputError(
+            f"invalid value for '--env': {env!r} (allowed: {', '.join(TASK_ENVS)})"
+        )
+    if method not in ("her", "herlase"):
+        raise WorkbenchInputError(
+            f"invalid value for '--method': {method!r} (allowed: her, herlase)"
+        )
+    config = load_config(PipelineConfig, profile, overrides or [])
+    run = TaskRunConfig(
+        env=env,
+        env_kwargs=config.env_kwargs.get(env, {}),
+        method=method,
+        seed=seed,
+        train=config.train,
+        lookahead=config.lookahead,
+    )
+    library = load_library(ctx.obj, config.skills) if method == "herlase" else None
+    console = Console(stderr=as_json)
+
+    def on_epoch(epoch: int, metrics: dict[str, float]) -> None:
+        console.print(
+            f"epoch {epoch + 1:>3}/{run.train.epochs}  test {metrics['test/success_rate']:.2f}"
+            f"  train {metrics['train/success_rate']:.2f}  wall {metrics['time/wall_s']:.0f}s"
+        )
+
+    report = {
+        "machine": machine_info(),
+        "env": env,
+        "method": method,
+        "seed": seed,
+        "config": run.model_dump(mode="json"),
+        **grasp_gap(run, library, on_epoch, offline_factor, episodes),
+    }
+    if as_json:
+        print(json.dumps(report))
+    else:
+        console.print_json(json.dumps({k: v for k, v in report.items() if k != "config"}))

@@ -19,6 +19,21 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+VECTOR_EXTENSIONS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "amx_tile")
+
+
+def cpu_vector_extensions() -> list[str]:
+    """The vector extensions the CPU reports (results differ between them, not only speeds)."""
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.is_file():
+        return []
+    for line in cpuinfo.read_text().splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            return [name for name in VECTOR_EXTENSIONS if name in flags]
+    return []
+
+
 def machine_info() -> dict[str, object]:
     def version(package: str) -> str:
         try:
@@ -28,6 +43,7 @@ def machine_info() -> dict[str, object]:
 
     return {
         "cpu": cpu_model(),
+        "cpu_vector_extensions": cpu_vector_extensions(),
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "torch": version("torch"),

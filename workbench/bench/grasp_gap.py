@@ -1,0 +1,174 @@
+"""The grasp gap, measured: what stops a task policy from learning the table starts its
+exploration solves. One training run of a profile's task run (in memory, not cached), then one
+number per hypothesis:
+
+- **data**: how many table-start episodes in the replay buffer lift the object, and solve the
+  task, per epoch, beside the share of steps the skills executed (the epsilon schedule);
+- **values and actions**: on the grasp states of those episodes (fingers open around the
+  object resting on the table, the executed action closing them), how often the learned policy
+  closes too, and the critic's Q of the executed action against the policy's own;
+- **updates**: the success from table starts and from in-hand starts before and after
+  ``offline_factor`` times the run's updates on the final buffer, with no new data;
+- **start distribution**: those two successes are the split the test variant mixes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+
+from workbench.bench.machine import one_torch_thread
+from workbench.envs.robot import ObservationLayout
+from workbench.pipeline.profile import TaskRunConfig
+from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.her_buffer import HerReplayBuffer
+from workbench.rl.memory_context import InMemoryContext
+from workbench.rl.trainer import evaluate, train
+from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.search.lookahead import HELD_OBJECT_DISTANCE
+from workbench.skills.loaded import SkillLibrary
+
+LIFTED = 0.03  # object this far above where it started: lifted
+AROUND = 0.02  # gripper this close to the object: around it
+OPEN = 0.03  # each finger opened further than the block's half-width (0.025): open
+
+
+def grasp_gap(
+    run: TaskRunConfig,
+    skills: SkillLibrary | None,
+    on_epoch: Callable[[int, dict[str, float]], None],
+    offline_factor: float = 10.0,
+    episodes: int = 40,
+) -> dict[str, Any]:
+    """Train ``run``, then measure the hypotheses above on its buffer and policy."""
+    with one_torch_thread():
+        epochs: list[dict[str, float]] = []
+
+        def record(epoch: int, metrics: dict[str, float]) -> None:
+            epochs.append(metrics)
+            on_epoch(epoch, metrics)
+
+        ctx = InMemoryContext(record)
+        summary = train(run, ctx, skills)
+        state = ctx.checkpoint
+        assert state is not None and "buffer" in state, "grasp_gap needs train.save_buffer"
+        envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + 300_000, env_kwargs=run.env_kwargs)
+        agent = DDPGAgent(*state["dims"], run.train.network, run.train.ddpg)
+        agent.load_state_dict(state["agent"])
+        buffer = HerReplayBuffer(
+            len(state["buffer"]["obs"]),
+            envs.horizon,
+            envs.obs_dim,
+            envs.goal_dim,
+            envs.action_dim,
+            envs.compute_reward,
+            run.train.her.strategy,
+            run.train.her.replay_k,
+            envs.info_keys,
+        )
+        buffer.load_state_dict(state["buffer"])
+        envs.close()
+        data = _data(buffer, run.train.episodes_per_epoch, epochs)
+        grasps = _grasp_states(buffer, agent)
+        before = _split_success(agent, run, episodes)
+        updates = int(offline_factor * run.train.epochs * run.train.cycles)
+        rng = np.random.default_rng(run.seed + 7)
+        for _ in range(updates):
+            for _ in range(run.train.updates_per_cycle):
+                agent.update(buffer.sample(run.train.ddpg.batch_size, rng))
+            agent.update_targets()
+        after = _split_success(agent, run, episodes)
+    return {
+        "summary": summary,
+        "data": data,
+        "grasp_states": grasps,
+        "updates": {
+            "offline_updates": updates * run.train.updates_per_cycle,
+            "run_updates": run.train.epochs * run.train.cycles * run.train.updates_per_cycle,
+            "success_before": before,
+            "success_after_offline": after,
+        },
+    }
+
+
+def _table_starts(buffer: HerReplayBuffer) -> np.ndarray:
+    n = buffer.size
+    gap = np.linalg.norm(buffer.obs[:n, 0, ObservationLayout.OBJECT_REL], axis=-1)
+    return gap >= HELD_OBJECT_DISTANCE
+
+
+def _data(
+    buffer: HerReplayBuffer, episodes_per_epoch: int, epochs: list[dict[str, float]]
+) -> dict[str, Any]:
+    """Per epoch: table starts, and the fractions of them that lift the object and solve."""
+    n = buffer.size
+    table = _table_starts(buffer)
+    height = buffer.obs[:n, :, ObservationLayout.OBJECT_POS][..., 2]
+    lifted = (height.max(axis=1) - height[:, 0]) > LIFTED
+    info = {key: values[:n, -1] for key, values in buffer.info.items()}
+    solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
+    epoch_of = np.arange(n) // episodes_per_epoch
+    rows = []
+    for epoch in range(int(epoch_of.max()) + 1):
+        mine = (epoch_of == epoch) & table
+        rows.append(
+            {
+                "epoch": epoch + 1,
+                "table_starts": int(mine.sum()),
+                "lifted_fraction": float(lifted[mine].mean()) if mine.any() else 0.0,
+                "solved_fraction": float(solved[mine].mean()) if mine.any() else 0.0,
+                "skill_step_fraction": epochs[epoch].get("explore/skill_step_fraction", 0.0),
+                "test_success": epochs[epoch]["test/success_rate"],
+            }
+        )
+    return {
+        "episodes": int(n),
+        "table_starts": int(table.sum()),
+        "table_starts_lifted": int((table & lifted).sum()),
+        "table_starts_solved": int((table & solved).sum()),
+        "skill_steps_of_table_starts": int(buffer.marked[:n][table].sum()),
+        "per_epoch": rows,
+    }
+
+
+@torch.inference_mode()
+def _grasp_states(buffer: HerReplayBuffer, agent: DDPGAgent) -> dict[str, float]:
+    """The steps of lifting table-start episodes where the executed action closed the open
+    fingers around the resting object: does the policy close too, and which does Q prefer?"""
+    n = buffer.size
+    obs, action, goal = buffer.obs[:n, :-1], buffer.action[:n], buffer.goal[:n]
+    height = buffer.obs[:n, :, ObservationLayout.OBJECT_POS][..., 2]
+    lifted = (height.max(axis=1) - height[:, 0]) > LIFTED
+    episodes = _table_starts(buffer) & lifted
+    around = np.linalg.norm(obs[..., ObservationLayout.OBJECT_REL], axis=-1) < AROUND
+    open_fingers = obs[..., ObservationLayout.FINGERS].mean(-1) > OPEN
+    resting = (height[:, :-1] - height[:, :1]) < 0.005
+    closing = action[..., 3] < 0
+    mask = episodes[:, None] & around & open_fingers & resting & closing
+    if not mask.any():
+        return {"states": 0.0}
+    s, g, a = obs[mask], goal[mask], action[mask]
+    policy = agent.act(s, g)
+    q_executed = agent.q_value(s, g, a)
+    q_policy = agent.q_value(s, g, policy)
+    return {
+        "states": float(mask.sum()),
+        "policy_closes_fraction": float((policy[:, 3] < 0).mean()),
+        "q_executed": float(q_executed.mean()),
+        "q_policy": float(q_policy.mean()),
+        "q_prefers_executed_fraction": float((q_executed > q_policy).mean()),
+    }
+
+
+def _split_success(agent: DDPGAgent, run: TaskRunConfig, episodes: int) -> dict[str, float]:
+    """Deterministic success from table starts and from in-hand starts, on fresh seeds."""
+    result = {}
+    for label, probability in (("table", 0.0), ("in_hand", 1.0)):
+        kwargs = {**run.env_kwargs, "in_hand_probability": probability}
+        envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + 400_000, env_kwargs=kwargs)
+        result[label] = evaluate(agent, envs, episodes)[0]
+        envs.close()
+    return result
