@@ -169,3 +169,21 @@ def test_env_kwargs_reach_training_envs_and_the_test_variant_keeps_its_own():
     assert not any(holding(obs) for _ in range(5) for obs in test.reset()["observation"])
     train.close()
     test.close()
+
+
+@pytest.mark.parametrize("env_id", list(WORKBENCH_ENVS))
+def test_stable_baselines3_check_env_passes(env_id):
+    """SB3's checker passes its object array of info dicts to compute_reward, among others."""
+    env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make_env(env_id)
+    env_checker.check_env(env.unwrapped, warn=False)
+    env.close()
+
+
+def test_gym_make_registers_the_ids_through_the_module_prefix():
+    """As gymnasium 1.x does for plugins: 'module:id' imports the module, which registers."""
+    import subprocess
+    import sys
+
+    code = "import gymnasium as gym; gym.make('workbench.envs:workbench/PickAndMove-v0').reset()"
+    assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0

@@ -163,6 +163,12 @@ def evaluate_command(
     force: bool = typer.Option(
         False, "--force", help="apply your --env-kwarg values over the test variant's"
     ),
+    video: Path | None = typer.Option(
+        None,
+        "--video",
+        help="folder for an MP4 of every episode, also logged to the policy's MLflow run "
+        "(headless: MUJOCO_GL=egl)",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice
@@ -177,9 +183,13 @@ def evaluate_command(
         raise WorkbenchInputError(
             f"invalid value for '--variant': {variant!r} (allowed: {', '.join(VARIANTS)})"
         )
+    if video is not None and video.exists() and not video.is_dir():
+        raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
     path = find_policy(ctx.obj, policy)
     kwargs = apply_overrides({}, env_kwargs or [])
-    result = evaluate_policy(path, episodes, seed, variant, kwargs, force=force)
+    result = evaluate_policy(path, episodes, seed, variant, kwargs, force=force, video=video)
+    if video is not None:
+        result["videos_logged_to"] = _log_videos(ctx.obj, path, video)
     if as_json:
         print(json.dumps(result))
     else:
@@ -190,6 +200,26 @@ def evaluate_command(
             "episodes",
             markup=False,
         )
+        if video is not None:
+            Console().print(f"videos: {len(result['videos'])} MP4 files in {video}", markup=False)
+
+
+def _log_videos(home: Home, policy: Path, folder: Path) -> str | None:
+    """The videos as artifacts (``videos/``) of the MLflow run of the policy's stage, when the
+    policy lies in a finished stage folder whose run this home's tracking store holds."""
+    import json
+
+    from workbench.tracking import Tracker
+
+    manifest = policy.parent / "manifest.json"
+    if not manifest.is_file():
+        return None
+    run_id = json.loads(manifest.read_text()).get("run_id")
+    tracker = Tracker(home.tracking_uri, home.artifact_root)
+    if not run_id or not tracker.run_exists(run_id):
+        return None
+    tracker.log_artifacts(run_id, folder, "videos")
+    return run_id
 
 
 @app.command("report")

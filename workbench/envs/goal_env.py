@@ -18,11 +18,37 @@ from gymnasium_robotics.core import GoalEnv
 from workbench.envs.robot import FetchArm
 from workbench.envs.tasks import Task, make_task
 
+# a view of the table from the front right, the robot on the left
+DEFAULT_CAMERA = {
+    "distance": 1.5,
+    "azimuth": 150.0,
+    "elevation": -25.0,
+    "lookat": (1.3, 0.75, 0.45),
+}
+
 
 class TaskEnv(GoalEnv):
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # frames per second at the default 75 substeps of 2 ms (0.15 s per step)
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": round(1 / 0.15, 3),
+    }
 
-    def __init__(self, task: str | Task = "pick_and_move", substeps: int = 75, **task_kwargs: Any):
+    def __init__(
+        self,
+        task: str | Task = "pick_and_move",
+        substeps: int = 75,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+        **task_kwargs: Any,
+    ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode {render_mode!r}; allowed: {', '.join(self.metadata['render_modes'])}"
+            )
+        self.render_mode, self.size = render_mode, (width, height)
+        self._renderer: Any = None
         self.task = make_task(task, **task_kwargs) if isinstance(task, str) else task
         self.arm = FetchArm(self.task.scene, substeps)
         self.reward_info_keys = self.task.reward_info_keys
@@ -54,6 +80,8 @@ class TaskEnv(GoalEnv):
         self.goal = np.asarray(self.task.sample_goal(self.arm, self.np_random), dtype=np.float64)
         self.arm.show_target(self.goal)
         obs = self._observation()
+        if self.render_mode == "human":
+            self.render()
         return obs, self._info(obs)
 
     def _info(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -66,7 +94,26 @@ class TaskEnv(GoalEnv):
         obs = self._observation()
         info = self._info(obs)
         reward = float(self.compute_reward(obs["achieved_goal"], self.goal, info))
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, False, False, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (``rgb_array``) or a window (``human``), with MuJoCo's renderer as
+        gymnasium's MuJoCo envs use it; without a display set ``MUJOCO_GL=egl``."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+
+            camera = {**DEFAULT_CAMERA, "lookat": np.array(DEFAULT_CAMERA["lookat"])}
+            self._renderer = MujocoRenderer(self.arm.model, self.arm.data, camera, *self.size)
+        return self._renderer.render(self.render_mode)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
     def compute_reward(
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any
@@ -89,13 +136,17 @@ class TaskEnv(GoalEnv):
 
 
 def batched_info(info: Any) -> dict[str, np.ndarray]:
-    """``info`` as one dict of arrays: a dict, a list of per-sample dicts (as Stable-Baselines3
-    passes them), or None."""
+    """``info`` as one dict of arrays: a dict, a list or object array of per-sample dicts (as
+    Stable-Baselines3 passes them), or None."""
     if info is None:
         return {}
     if isinstance(info, Mapping):
         return {k: np.asarray(v) for k, v in info.items()}
+    if isinstance(info, np.ndarray) and info.dtype == object:  # SB3's array of info dicts
+        info = list(info.ravel())
     if isinstance(info, Sequence) and not isinstance(info, str):
         keys = info[0].keys() if len(info) else ()
         return {k: np.asarray([sample[k] for sample in info]) for k in keys}
-    raise TypeError(f"info must be a dict, a list of dicts or None, not {type(info).__name__}")
+    raise TypeError(
+        f"info must be a dict, a list or array of dicts, or None, not {type(info).__name__}"
+    )

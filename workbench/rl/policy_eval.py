@@ -62,12 +62,13 @@ def evaluate_policy(
     env_kwargs: dict[str, Any],
     n_envs: int = 2,
     force: bool = False,
+    video: Path | None = None,
 ) -> dict[str, Any]:
     """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
     ``env_kwargs`` are checked against that env and the variant before any episode runs (see
     ``variant_env_kwargs``). The result names the arguments in effect, read back from the
     env. A PAS or HER-PAS policy (its actions choose skills) is run with the skill library its
-    stage trained with."""
+    stage trained with. With ``video`` (a folder) every episode is also written as an MP4."""
     payload = read_policy(path)
     env_id = payload["env"]
     try:
@@ -76,7 +77,9 @@ def evaluate_policy(
         raise WorkbenchInputError(str(error)) from None
     effective = variant_env_kwargs(env_id, variant, env_kwargs, force)
     # the variant is applied here, once: the envs are made with the arguments in effect
-    envs = LockstepGoalEnvs(env_id, n_envs, seed, variant="train", env_kwargs=effective)
+    envs = LockstepGoalEnvs(
+        env_id, n_envs, seed, variant="train", env_kwargs=effective, video=video
+    )
     keys = sorted({*effective, *TEST_VARIANTS.get(env_id, {})})
     in_effect = {**effective, **env_arguments_in_effect(envs.reference, keys)}
     try:
@@ -98,6 +101,7 @@ def evaluate_policy(
         "success_rate": success,
         "successes": round(success * episodes),
         "interval_95": list(wilson_interval(round(success * episodes), episodes)),
+        "videos": sorted(str(p) for p in video.glob("*.mp4")) if video is not None else [],
     }
 
 

@@ -12,18 +12,27 @@ both cases and nothing else differs, so the two give the same episodes bit for b
 from __future__ import annotations
 
 import multiprocessing
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from workbench.envs.registry import make_env
+from workbench.envs.video import EpisodeVideos
 
 StepResult = tuple[dict[str, np.ndarray], float, dict[str, Any]]
 
 
-def _made(env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> gym.Env:
-    env = make_env(env_id, variant=variant, **kwargs)
+def _made(
+    env_id: str, variant: str, kwargs: dict[str, Any], seed: int, video: str | None = None
+) -> gym.Env:
+    """The env, seeded; with ``video`` (a folder), rendered into one MP4 per episode."""
+    if video is None:
+        env = make_env(env_id, variant=variant, **kwargs)
+    else:
+        rendered = make_env(env_id, variant=variant, render_mode="rgb_array", **kwargs)
+        env = EpisodeVideos(rendered, Path(video), prefix=f"seed{seed}-")
     env.reset(seed=seed)  # creates the env's generator from the run's seed
     env.action_space.seed(seed)
     return env
@@ -62,10 +71,17 @@ COMMANDS = {
 }
 
 
-def _serve(connection: Any, env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> None:
+def _serve(
+    connection: Any,
+    env_id: str,
+    variant: str,
+    kwargs: dict[str, Any],
+    seed: int,
+    video: str | None = None,
+) -> None:
     """An env's process: runs the commands that arrive until told to close, or until the
     trainer's end of the pipe closes (the trainer died)."""
-    env = _made(env_id, variant, kwargs, seed)
+    env = _made(env_id, variant, kwargs, seed, video)
     try:
         while True:
             command, argument = connection.recv()
@@ -81,8 +97,15 @@ def _serve(connection: Any, env_id: str, variant: str, kwargs: dict[str, Any], s
 class _LocalEnv:
     """An env in this process; ``send`` runs the command, ``receive`` returns its result."""
 
-    def __init__(self, env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> None:
-        self.env = _made(env_id, variant, kwargs, seed)
+    def __init__(
+        self,
+        env_id: str,
+        variant: str,
+        kwargs: dict[str, Any],
+        seed: int,
+        video: str | None = None,
+    ) -> None:
+        self.env = _made(env_id, variant, kwargs, seed, video)
         self._result: Any = None
 
     def send(self, command: str, argument: Any = None) -> None:
@@ -98,11 +121,18 @@ class _LocalEnv:
 class _RemoteEnv:
     """An env in a process of its own; ``send`` returns at once, ``receive`` waits."""
 
-    def __init__(self, env_id: str, variant: str, kwargs: dict[str, Any], seed: int) -> None:
+    def __init__(
+        self,
+        env_id: str,
+        variant: str,
+        kwargs: dict[str, Any],
+        seed: int,
+        video: str | None = None,
+    ) -> None:
         context = multiprocessing.get_context("spawn")
         self.connection, remote = context.Pipe()
         self.process = context.Process(
-            target=_serve, args=(remote, env_id, variant, kwargs, seed), daemon=True
+            target=_serve, args=(remote, env_id, variant, kwargs, seed, video), daemon=True
         )
         self.process.start()
         remote.close()
@@ -136,10 +166,13 @@ class LockstepGoalEnvs:
         variant: str = "train",
         env_kwargs: dict[str, object] | None = None,
         processes: bool = False,
+        video: Path | None = None,
     ) -> None:
+        """``video``: a folder that receives an MP4 of every episode of every env."""
         kwargs = {**(env_kwargs or {}), **({"max_episode_steps": horizon} if horizon else {})}
         handle = _RemoteEnv if processes else _LocalEnv
-        self.handles = [handle(env_id, variant, kwargs, seed + i) for i in range(n_envs)]
+        folder = None if video is None else str(video)
+        self.handles = [handle(env_id, variant, kwargs, seed + i, folder) for i in range(n_envs)]
         # answers compute_reward and describes the spaces: the first env when it is in this
         # process, else a copy that never steps
         self.reference = (
