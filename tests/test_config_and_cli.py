@@ -123,7 +123,7 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "train.n_envs=3"], "must be a multiple of n_envs (3)"),
     (["run-pipeline", "smoke", "train.epochs"], "override 'train.epochs' must look like"),
     (["run-pipeline", "smoke", "experiment.name=x"], "'experiment' is a value"),
-    (["run-pipeline", "nope"], "unknown profile 'nope'; available: her-fetch, paper, quick, smoke"),
+    (["run-pipeline", "nope"], "unknown profile 'nope'; available: authors-code, her-fetch, paper"),
     (
         ["run-pipeline", "smoke", "skill_sets=[K4]"],
         "unknown skill set 'K4'; allowed: K1 = {transit, grasp, transfer}, K2 = {grasp, "
@@ -145,6 +145,22 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "--frobnicate"], "No such option: --frobnicate"),
     (["train", "--env", "Nope-v0"], "'env': 'Nope-v0' (unknown env id"),
     (["train", "--env", "FetchReach-v4", "ddpg.gamma=1.5"], "'train.ddpg.gamma': 1.5"),
+    (["train", "--env", "FetchReach-v4", "train.ddpg.gamma=1.5"], "'train.ddpg.gamma': 1.5"),
+    (
+        [
+            "train",
+            "--env",
+            "workbench/PickAndMove-v0",
+            "--method",
+            "herlase",
+            "lookahead.search.branching_factor=0",
+        ],
+        "'lookahead.search.branching_factor': 0 (input should be greater",
+    ),
+    (["config", "smoke", "train.epochs=0"], "'train.epochs': 0 (input should be greater"),
+    (["config", "nope"], "unknown profile 'nope'"),
+    (["skills", "import", "nope"], "unknown skill library 'nope'; shipped: paper"),
+    (["skills", "import", "missing.tar.gz"], "bundle 'missing.tar.gz' is not a file"),
     (["bench", "train", "--env", "Nope-v0"], "invalid value for '--env': 'Nope-v0'"),
     (
         ["train", "--env", "workbench/PickAndMove-v0", "--env-kwarg", "in_hand=1"],
@@ -224,3 +240,30 @@ def test_help_lists_the_commands(capsys):
     code, out, _ = run_cli(["--help"], capsys)
     assert code == 0
     assert "run-pipeline" in out and "train" in out
+
+
+def test_config_prints_the_resolved_profile_and_its_keys(capsys):
+    import yaml
+
+    code, out, _ = run_cli(["config", "quick", "train.epochs=3"], capsys)
+    assert code == 0 and yaml.safe_load(out)["train"]["epochs"] == 3
+    code, out, _ = run_cli(["config", "quick", "--keys"], capsys)
+    lines = {line.split(":")[0]: line for line in out.splitlines()}
+    assert "train.epochs: int = 15  (default 50)  # epochs of training" in lines["train.epochs"]
+    assert lines["lookahead.refit.every_calls"].startswith("lookahead.refit.every_calls: int")
+    assert "'uniform' | 'state_biased'" in lines["lookahead.search.goal_sampling"]
+
+
+def test_train_takes_run_pipelines_namespace_and_dry_runs(tmp_path, capsys):
+    import yaml
+
+    home = str(tmp_path / "home")
+    args = ["--home", home, "train", "--env", "workbench/PickAndMove-v0", "--method", "herlase"]
+    overrides = ["lookahead.search.branching_factor=3", "train.her.strategy=future"]
+    code, out, err = run_cli([*args, *overrides, "her.replay_k=4", "--dry-run"], capsys)
+    assert code == 0, err
+    resolved = yaml.safe_load(out.split("\n\n")[0])
+    assert resolved["lookahead"]["search"]["branching_factor"] == 3
+    assert resolved["train"]["her"] == {"strategy": "future", "replay_k": 4}
+    assert "train/workbench/PickAndMove-v0/herlase-K1/seed0" in out
+    assert not (tmp_path / "home" / "stages").exists(), "a dry run writes nothing"

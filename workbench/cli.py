@@ -6,6 +6,7 @@ line on stderr with exit status 2, and nothing is written to MLflow.
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -103,12 +104,40 @@ def run_pipeline_command(
     )
 
 
+@app.command("config")
+def config_command(
+    profile: str = typer.Argument(..., help="profile name (pipelines/NAME.yaml) or YAML path"),
+    overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+    keys: bool = typer.Option(
+        False, "--keys", help="every key with its type, value, default and description"
+    ),
+) -> None:
+    """Print a profile's resolved config as YAML (the overrides applied), or list its keys."""
+    import yaml
+
+    from workbench.config import describe_keys, load_config
+    from workbench.pipeline.profile import PipelineConfig
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    dumped = config.model_dump(mode="json")
+    if not keys:
+        typer.echo(yaml.safe_dump(dumped, sort_keys=False), nl=False)
+        return
+    for row in describe_keys(PipelineConfig, dumped):
+        value = "" if row["value"] is None else f" = {json.dumps(row['value'])}"
+        default = "" if row["default"] is None else f"  (default {json.dumps(row['default'])})"
+        about = f"  # {row['description']}" if row["description"] else ""
+        typer.echo(f"{row['key']}: {row['type']}{value}{default}{about}")
+
+
 @app.command("train")
 def train_command(
     ctx: typer.Context,
     env: str = typer.Option(..., "--env", help="goal-env id, e.g. FetchReach-v4"),
     method: str = typer.Option("her", "--method", help="exploration / learning method"),
-    epochs: int | None = typer.Option(None, "--epochs", min=1, help="training epochs"),
+    epochs: int | None = typer.Option(
+        None, "--epochs", min=1, help="training epochs (train.epochs)", show_default="50"
+    ),
     seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
     skill_set: str | None = typer.Option(
         None, "--skill-set", help="skills of a skill-based method: K1, K2 or K3", show_default="K1"
@@ -120,29 +149,41 @@ def train_command(
     env_kwargs: list[str] | None = env_kwarg_option("in_hand_probability=1"),
     overrides: list[str] | None = typer.Argument(
         None,
-        help="dotted overrides of the training config, e.g. ddpg.actor_lr=1e-3 "
-        "her.strategy=future her.replay_k=4",
+        help="dotted overrides of the task run, as run-pipeline's: train.her.strategy=future "
+        "lookahead.search.branching_factor=3 macro.choice=scores param_noise.initial_std=0.05 "
+        "(a key outside those sections is train's: her.replay_k=4)",
         show_default=False,
+    ),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="print the resolved run config and the stage plan, run nothing"
     ),
 ) -> None:
     """Train one method on one env as a pipeline stage (reused once it finished); a
     skill-based method runs the skill library's stages first where they are not cached."""
-    from workbench.config import apply_overrides, load_config, validate
+    from workbench.config import load_config, parse_override, validate, with_values
     from workbench.pipeline.profile import (
+        RUN_SECTIONS,
         PipelineConfig,
         TaskRunConfig,
         task_run_stage,
         with_library,
     )
 
-    train = apply_overrides({} if epochs is None else {"epochs": epochs}, overrides or [])
-    run = {"env": env, "method": method, "seed": seed, "skill_set": skill_set, "train": train}
-    run["env_kwargs"] = apply_overrides({}, env_kwargs or [])
-    config = validate(TaskRunConfig, run)
+    run: dict[str, Any] = {"env": env, "method": method, "seed": seed, "skill_set": skill_set}
+    if epochs is not None:
+        run["train"] = {"epochs": epochs}
+    values = []
+    for text in overrides or []:
+        parts, value = parse_override(text)
+        values.append((parts if parts[0] in RUN_SECTIONS else ["train", *parts], value))
+    for text in env_kwargs or []:
+        parts, value = parse_override(text)
+        values.append((["env_kwargs", *parts], value))
+    config = validate(TaskRunConfig, with_values(run, values))
     stages = [task_run_stage(config)]
     if stages[0].needs:
         stages = with_library(stages, load_config(PipelineConfig, skills_profile).skills)
-    _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), stages, 1, False)
+    _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), stages, 1, dry_run)
 
 
 @app.command("evaluate")

@@ -222,6 +222,53 @@ def _unwrap(annotation: Any) -> Any:
     return None
 
 
+def describe_keys(
+    model: type[BaseModel], values: Mapping[str, Any] | None, prefix: str = ""
+) -> list[dict[str, Any]]:
+    """Every key of ``model`` (nested sections included, also those that are off by default)
+    with its type, the value in ``values`` (a dumped config), its default and description."""
+    rows: list[dict[str, Any]] = []
+    for name, field in model.model_fields.items():
+        if field.exclude:
+            continue
+        key = f"{prefix}{name}"
+        value = values.get(name) if isinstance(values, Mapping) else None
+        default = None if field.is_required() else field.get_default(call_default_factory=True)
+        if isinstance(default, BaseModel):
+            default = default.model_dump(mode="json")
+        section = _unwrap(field.annotation)
+        rows.append(
+            {
+                "key": key,
+                "type": _type_name(field.annotation),
+                "value": None if section is not None and isinstance(value, dict) else value,
+                "default": None if section is not None and isinstance(default, dict) else default,
+                "description": field.description or "",
+            }
+        )
+        if section is not None and typing.get_origin(field.annotation) not in (list, dict):
+            rows += describe_keys(section, value if isinstance(value, Mapping) else {}, f"{key}.")
+    return rows
+
+
+def _type_name(annotation: Any) -> str:
+    """A readable type: constraints and validators dropped, Literal values listed."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Annotated:
+        return _type_name(args[0])
+    if origin is typing.Literal:
+        return " | ".join(repr(arg) for arg in args)
+    if origin in (typing.Union, types.UnionType):
+        return " | ".join(_type_name(arg) for arg in args)
+    if origin in (list, dict, tuple):
+        return f"{origin.__name__}[{', '.join(_type_name(arg) for arg in args)}]"
+    if annotation is type(None):
+        return "None"
+    if isinstance(annotation, type):
+        return annotation.__name__
+    return str(annotation).replace("typing.", "")
+
+
 def _is_model(obj: Any) -> bool:
     return isinstance(obj, type) and issubclass(obj, BaseModel)
 

@@ -79,6 +79,9 @@ class TaskRunConfig(StrictModel):
         return self
 
 
+# the sections of a task run that `workbench train` overrides take by their names
+RUN_SECTIONS = ("train", "lookahead", "param_noise", "macro", "env_kwargs")
+
 METHOD_SECTIONS = {
     "lookahead": (("herlase",), LookaheadConfig),
     "param_noise": (("her_paramnoise",), ParamNoiseConfig),
