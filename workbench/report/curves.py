@@ -13,6 +13,7 @@ import pandas as pd
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 SUCCESS = "test/success_rate"
+ENV_STEPS = "env_steps"
 THRESHOLDS = (0.5, 0.8)
 
 
@@ -35,19 +36,22 @@ def success_curves(tracker: Tracker, experiment: str) -> pd.DataFrame:
 
 def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.DataFrame:
     """The curves of the given (run id, tags with task, method, seed, skill_set) pairs."""
-    rows = [
-        {
-            "task": tags["task"],
-            "method": method_label(tags),
-            "seed": int(tags["seed"]),
-            "epoch": step + 1,
-            "success": value,
-            "run_id": run_id,
-        }
-        for run_id, tags in runs
-        for step, value in tracker.metric_history(run_id, SUCCESS)
-    ]
-    columns = ["task", "method", "seed", "epoch", "success", "run_id"]
+    rows = []
+    for run_id, tags in runs:
+        steps = dict(tracker.metric_history(run_id, ENV_STEPS))
+        rows += [
+            {
+                "task": tags["task"],
+                "method": method_label(tags),
+                "seed": int(tags["seed"]),
+                "epoch": step + 1,
+                "success": value,
+                "env_steps": steps.get(step, float("nan")),
+                "run_id": run_id,
+            }
+            for step, value in tracker.metric_history(run_id, SUCCESS)
+        ]
+    columns = ["task", "method", "seed", "epoch", "success", "env_steps", "run_id"]
     # a run killed between logging an epoch and checkpointing it logs that epoch again when it
     # resumes (the same value: resumption is exact); one point per epoch remains
     curves = pd.DataFrame(rows, columns=columns).drop_duplicates(["run_id", "epoch"], keep="last")

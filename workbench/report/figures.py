@@ -12,8 +12,24 @@ matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt
 import pandas as pd
 from matplotlib.colors import to_hex
+from matplotlib.ticker import MaxNLocator
 
 from workbench.report.curves import mean_band
+
+METHOD_NAMES = {
+    "her": "HER",
+    "her_paramnoise": "HER + ParamNoise",
+    "pas": "PAS",
+    "her_pas": "HER-PAS",
+    "herlase": "HERLASE",
+}
+
+
+def method_name(label: str) -> str:
+    """A figure's name of a method label (``herlase-K1`` -> ``HERLASE (K1)``)."""
+    method, _, skill_set = label.partition("-")
+    name = METHOD_NAMES.get(method, method)
+    return f"{name} ({skill_set})" if skill_set else name
 
 
 def method_colours(methods: list[str]) -> dict[str, str]:
@@ -24,7 +40,13 @@ def method_colours(methods: list[str]) -> dict[str, str]:
 
 
 def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
-    """Writes ``stem``.png and ``stem``.svg; returns their paths."""
+    """Writes ``stem``.png and ``stem``.svg; returns their paths. Where the curves hold env
+    steps, each panel has an env-steps axis on top (the median steps per epoch of its runs)."""
+    steps_per_epoch = (
+        (curves["env_steps"] / curves["epoch"]).groupby(curves["task"]).median().dropna()
+        if "env_steps" in curves
+        else pd.Series(dtype=float)
+    )
     tasks = sorted(curves["task"].unique())
     methods = sorted(curves["method"].unique())
     colours = method_colours(methods)
@@ -42,10 +64,22 @@ def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
             )
         axis.set_title(task.removeprefix("workbench/"))
         axis.set_xlabel("epoch")
+        axis.xaxis.set_major_locator(MaxNLocator(integer=True))
         axis.set_ylim(-2, 102)
         axis.grid(alpha=0.3)
+        steps = steps_per_epoch.get(task)
+        if steps:
+            scale = steps / 1000
+            top = axis.secondary_xaxis(
+                "top", functions=(lambda e, s=scale: e * s, lambda k, s=scale: k / s)
+            )
+            top.set_xlabel("env steps (thousands)", fontsize="small")
     axes[0][0].set_ylabel("test success (%)")
-    handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
+    seeds = curves.groupby("method")["seed"].nunique()
+    handles = [
+        plt.Line2D([], [], color=colours[m], label=f"{method_name(m)}, n = {seeds[m]}")
+        for m in methods
+    ]
     columns = min(len(methods), 3 * len(tasks))  # about three labels fit under a panel
     rows = -(-len(methods) // columns)
     fig.legend(handles=handles, loc="lower center", ncol=columns, fontsize="small")

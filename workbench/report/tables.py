@@ -20,9 +20,14 @@ def _cell(row: pd.Series, column: str) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "never"
     low, high = row[f"{column}_low"], row[f"{column}_high"]
-    text = f"{value:.2f} [{low:.2f}, {high:.2f}]"
+    counted = row[f"{column}_reached"] if column.startswith("epochs_to") else row["seeds"]
+    digits = 1 if column.startswith("epochs_to") else 2
+    # an interval over one seed says nothing: it is left out
+    text = f"{value:.{digits}f}" + (
+        f" [{low:.{digits}f}, {high:.{digits}f}]" if counted > 1 else ""
+    )
     if column.startswith("epochs_to"):
-        text = f"{value:.1f} [{low:.1f}, {high:.1f}] ({row[f'{column}_reached']}/{row['seeds']})"
+        text += f" ({row[f'{column}_reached']}/{row['seeds']})"
     return text
 
 
