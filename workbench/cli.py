@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from workbench.bench.commands import bench_app, env_kwarg_option
-from workbench.errors import WorkbenchInputError
+from workbench.errors import MAX_JOBS, WorkbenchInputError
 from workbench.home import HOME_ENV, Home
 from workbench.study.cli import study_app, worker_command
 
@@ -67,7 +67,7 @@ def run_pipeline_command(
     ctx: typer.Context,
     profile: str = typer.Argument(..., help="profile name (pipelines/NAME.yaml) or YAML path"),
     overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
-    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="stages run in parallel"),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, max=MAX_JOBS, help="stages run in parallel"),
     dry_run: bool = typer.Option(
         False, "--dry-run", help="print the resolved config and the stage plan, run nothing"
     ),
@@ -322,7 +322,9 @@ def _skills_options(until: str, summary: str):
         overrides: list[str] | None = typer.Argument(
             None, help="dotted overrides, e.g. skills.epochs.grasp=50", show_default=False
         ),
-        jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="stages run in parallel"),
+        jobs: int = typer.Option(
+            1, "--jobs", "-j", min=1, max=MAX_JOBS, help="stages run in parallel"
+        ),
         dry_run: bool = typer.Option(False, "--dry-run", help="print the plan, run nothing"),
     ) -> None:
         _skill_command(ctx, until, profile, overrides, jobs, dry_run)
@@ -445,6 +447,7 @@ def _run_stages(
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
     from workbench.pipeline.profile import REPORT_STAGE
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
+    from workbench.tracking import redacted
 
     console = Console(stderr=True)
     ordered = stage_order(stages)
@@ -486,7 +489,7 @@ def _run_stages(
     if report is not None and report.status in COMPLETED:
         folder = publish_report(home, experiment, report.identity, result.run_id)
         console.print(f"report: {folder / 'report.md'}")
-    console.print(f"MLflow: {home.tracking_uri}  parent run {result.run_id}")
+    console.print(f"MLflow: {redacted(home.tracking_uri)}  parent run {result.run_id}")
     if not result.ok:
         raise typer.Exit(1)
 

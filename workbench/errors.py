@@ -6,3 +6,7 @@ class WorkbenchInputError(ValueError):
 
     The message is one line naming the bad value and what is allowed.
     """
+
+
+MAX_JOBS = 64
+"""The most worker processes one command starts (each a training run with its envs)."""

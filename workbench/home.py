@@ -12,8 +12,11 @@ Layout::
 from __future__ import annotations
 
 import os
+import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
+
+from workbench.errors import WorkbenchInputError
 
 HOME_ENV = "WORKBENCH_HOME"
 DEFAULT_HOME = "workbench-home"
@@ -28,8 +31,15 @@ class Home:
     @classmethod
     def resolve(cls, path: str | os.PathLike[str] | None = None) -> Home:
         """The home given explicitly, else ``$WORKBENCH_HOME``, else ``./workbench-home``."""
-        chosen = path or os.environ.get(HOME_ENV) or DEFAULT_HOME
-        return cls(Path(chosen).expanduser().resolve())
+        chosen = os.environ.get(HOME_ENV, DEFAULT_HOME) if path is None else path
+        if not str(chosen).strip():
+            raise WorkbenchInputError(
+                f"the home is empty (--home or {HOME_ENV}); give a folder, e.g. {DEFAULT_HOME}"
+            )
+        root = Path(chosen).expanduser().resolve()
+        if root.exists() and not root.is_dir():
+            raise WorkbenchInputError(f"home '{root}' is a file, not a folder")
+        return cls(root)
 
     @property
     def stages(self) -> Path:
@@ -52,7 +62,8 @@ class Home:
     @property
     def tracking_uri(self) -> str:
         """``MLFLOW_TRACKING_URI`` when set (a shared server), else the home's sqlite database."""
-        return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{self.root / 'mlflow.db'}"
+        database = urllib.parse.quote(str(self.root / "mlflow.db"))  # '?', '%' are the path's
+        return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{database}"
 
     def create(self) -> Home:
         for folder in (self.root, self.stages, self.artifacts, self.optuna):

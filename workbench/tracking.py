@@ -10,10 +10,14 @@ worker processes can log to different runs of the same store at once.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import socket
 import time
+import urllib.error
+import urllib.parse
+import urllib.request
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -21,6 +25,8 @@ from typing import Any
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+
+from workbench.errors import WorkbenchInputError
 
 STAGE_TAG = "workbench.stage"
 HASH_TAG = "workbench.hash"
@@ -57,14 +63,50 @@ def _chunks(items: list[Any], size: int) -> Iterator[list[Any]]:
         yield items[start : start + size]
 
 
+def redacted(uri: str) -> str:
+    """``uri`` with any password replaced by ``***``, for printing and logging."""
+    parts = urllib.parse.urlsplit(uri)
+    if parts.password is None:
+        return uri
+    host = parts.netloc.rpartition("@")[2]
+    return urllib.parse.urlunsplit(parts._replace(netloc=f"{parts.username}:***@{host}"))
+
+
 def _now_ms() -> int:
     return int(time.time() * 1000)
+
+
+REACH_TIMEOUT_S = 10
+
+
+@functools.cache
+def check_reachable(tracking_uri: str) -> None:
+    """A tracking server that does not answer is a one-line input error within seconds (MLflow
+    itself retries for minutes), naming the server without its password."""
+    parts = urllib.parse.urlsplit(tracking_uri)
+    if parts.scheme not in ("http", "https"):
+        return
+    host = parts.netloc.rpartition("@")[2]
+    probe = urllib.parse.urlunsplit(
+        (parts.scheme, host, parts.path.rstrip("/") + "/health", "", "")
+    )
+    try:
+        urllib.request.urlopen(probe, timeout=REACH_TIMEOUT_S).close()
+    except urllib.error.HTTPError:
+        return  # it answered: a server without /health is still a server
+    except (OSError, ValueError) as error:
+        reason = getattr(error, "reason", error)
+        raise WorkbenchInputError(
+            f"MLflow tracking server {redacted(tracking_uri)} cannot be reached "
+            f"({type(reason).__name__}: {reason}); check MLFLOW_TRACKING_URI"
+        ) from None
 
 
 class Tracker:
     """Runs, params, metrics, tags and artifacts in one MLflow tracking store."""
 
     def __init__(self, tracking_uri: str, artifact_root: Path | None = None) -> None:
+        check_reachable(tracking_uri)
         self.tracking_uri = tracking_uri
         self.artifact_root = artifact_root
         self.client = MlflowClient(tracking_uri)

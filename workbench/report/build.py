@@ -16,7 +16,7 @@ from workbench.pipeline.profile import MAIN_FIGURE, TIMING_STAGE
 from workbench.report.curves import method_label, success_curves, summary_table
 from workbench.report.figures import success_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
-from workbench.tracking import STAGE_TAG, Tracker
+from workbench.tracking import STAGE_TAG, Tracker, redacted
 
 MAIN_FIGURE_FILE = "success"
 
@@ -98,7 +98,8 @@ def build_report(home: Home, config: object) -> dict[str, Path]:
     curves = success_curves(tracker, config.experiment)
     if curves.empty:
         raise WorkbenchInputError(
-            f"experiment '{config.experiment}' holds no finished task runs in {home.tracking_uri}"
+            f"experiment '{config.experiment}' holds no finished task runs in "
+            f"{redacted(home.tracking_uri)}"
         )
     timed = [
         run

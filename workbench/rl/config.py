@@ -36,7 +36,12 @@ class DDPGConfig(StrictModel):
     action_l2: float = Field(1.0, ge=0, description="weight of the actor's squared-action penalty")
     clip_target: bool = Field(True, description="clip target Q to [-1/(1-gamma), 0]")
     obs_clip: float = Field(5.0, gt=0, description="normalised inputs are clipped to +-obs_clip")
-    buffer_size: int = Field(1_000_000, ge=1, description="replay capacity in transitions")
+    buffer_size: int = Field(
+        1_000_000,
+        ge=1,
+        le=20_000_000,  # 20 M transitions of a 25-D task take about 5 GB
+        description="replay capacity in transitions",
+    )
 
 
 class HERConfig(StrictModel):
@@ -77,7 +82,7 @@ class TrainConfig(StrictModel):
     """One DDPG + HER training run: epochs x cycles x (env steps, then updates)."""
 
     epochs: int = Field(
-        50, ge=1, description="epochs of training; test success is logged after each"
+        50, ge=1, le=100_000, description="epochs of training; test success is logged after each"
     )
     episodes_per_epoch: int = Field(
         16, ge=1, description="environment interaction per epoch, in episodes (paper: 16)"

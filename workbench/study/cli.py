@@ -9,6 +9,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from workbench.errors import MAX_JOBS
 from workbench.study.storage import HEARTBEAT_INTERVAL_S
 
 study_app = typer.Typer(
@@ -40,7 +41,9 @@ def study_run_command(
     n_trials: int | None = typer.Option(
         None, "--n-trials", min=1, help="trials to run here (default: until the budget is spent)"
     ),
-    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="trials run side by side here"),
+    jobs: int = typer.Option(
+        1, "--jobs", "-j", min=1, max=MAX_JOBS, help="trials run side by side here"
+    ),
     heartbeat: int = typer.Option(HEARTBEAT_INTERVAL_S, "--heartbeat", min=1, help=HEARTBEAT_HELP),
 ) -> None:
     """Create the study (or join it, if it holds the same definition) and run its trials."""

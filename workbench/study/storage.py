@@ -24,6 +24,7 @@ from optuna.storages.journal import JournalFileBackend
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.tracking import redacted
 
 JOURNAL_FILE = "studies.journal"
 RDB_SCHEMES = ("postgresql", "postgresql+psycopg", "sqlite", "mysql+pymysql")
@@ -48,7 +49,8 @@ def open_storage(
     scheme = url.partition("://")[0]
     if scheme not in RDB_SCHEMES or "://" not in url:
         raise WorkbenchInputError(
-            f"storage '{url}' is not a database URL; allowed schemes: {', '.join(RDB_SCHEMES)} "
+            f"storage '{redacted(url)}' is not a database URL; allowed schemes: "
+            f"{', '.join(RDB_SCHEMES)} "
             "(or no --storage for the home's journal file)"
         )
     if scheme == "postgresql":
