@@ -47,7 +47,7 @@ OVERRIDES_HELP = "dotted overrides, e.g. train.epochs=5 train.ddpg.actor_lr=1e-3
 @app.callback()
 def _root(
     ctx: typer.Context,
-    home: Path | None = typer.Option(
+    home: str | None = typer.Option(
         None,
         "--home",
         envvar=HOME_ENV,
