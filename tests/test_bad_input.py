@@ -1,0 +1,70 @@
+"""Bad input found by probing: each gets one line and exit status 2, and nothing escapes the
+home or reveals a password."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import run_cli
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("train.ddpg.actor_lr=inf", "'train.ddpg.actor_lr': 'inf' (input should be a finite"),
+        ("train.noise.noise_std=.nan", "'train.noise.noise_std': nan (input should be a finite"),
+        ("lookahead.search.final_weight=.inf", "(input should be a finite number)"),
+        ("train.ddpg.batch_size=true", "'batch_size' takes a number, not true"),
+        ("train.epochs=1000000000000", "(input should be less than or equal to 100000)"),
+        ("train.ddpg.buffer_size=1000000000000000", "less than or equal to 20000000"),
+    ],
+)
+def test_numbers_a_machine_cannot_meet_are_refused(override, message, tmp_path, capsys):
+    home = tmp_path / "home"
+    code, _, err = run_cli(["--home", str(home), "run-pipeline", "smoke", override], capsys)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not home.exists(), "nothing is written for a refused config"
+
+
+def test_jobs_beyond_the_bound_are_refused(capsys):
+    code, _, err = run_cli(["run-pipeline", "smoke", "--jobs", "10000", "--dry-run"], capsys)
+    assert code == 2 and "--jobs" in err and "64" in err
+
+
+def test_an_empty_home_or_a_file_as_home_is_refused(tmp_path, capsys):
+    code, _, err = run_cli(["--home", "", "config", "smoke"], capsys)
+    assert code == 2 and "the home is empty" in err
+    file = tmp_path / "file"
+    file.write_text("")
+    code, _, err = run_cli(["--home", str(file), "config", "smoke"], capsys)
+    assert code == 2 and "is a file, not a folder" in err
+
+
+def test_the_homes_database_stays_inside_a_home_whose_name_looks_like_a_uri(tmp_path):
+    from mlflow import MlflowClient
+
+    from workbench.home import Home
+
+    for name in ("x?mode=ro", "a%41b"):
+        home = Home.resolve(tmp_path / name).create()
+        MlflowClient(home.tracking_uri).search_experiments()
+        assert (home.root / "mlflow.db").is_file(), name
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a%41b", "x?mode=ro"]
+
+
+def test_an_unreachable_tracking_server_fails_fast_without_its_password(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://alice:S3cret@127.0.0.1:9")
+    args = ["--home", str(tmp_path / "h"), "train", "--env", "FetchReach-v4", "--epochs", "1"]
+    code, out, err = run_cli(args, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "cannot be reached" in err and "alice:***@127.0.0.1:9" in err
+    assert "S3cret" not in err + out
+
+
+def test_redacted_hides_only_the_password():
+    from workbench.tracking import redacted
+
+    assert redacted("postgresql://bob:pw@db:5432/x") == "postgresql://bob:***@db:5432/x"
+    assert redacted("sqlite:////tmp/h/mlflow.db") == "sqlite:////tmp/h/mlflow.db"
