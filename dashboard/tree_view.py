@@ -4,7 +4,9 @@ Every node is drawn twice, at its predicted gripper position (spheres) and at it
 object position (cubes): a transit edge moves only the gripper, a transfer edge both. Edges are
 coloured by the skill of their child, pruned nodes and edges are dimmed, node size grows with
 the success probability u, and the chosen path is drawn over the tree, thicker and gold. The
-root is the real state the search started from.
+root is the real state the search started from. A pruned node has no predicted state (T is not
+asked about it): it is drawn where its skill was sent, the sub-goal in place of its parent's
+gripper (transit) or object and gripper (grasp, transfer).
 """
 
 from __future__ import annotations
@@ -61,8 +63,22 @@ class TreeView:
         return marked
 
 
+def drawn_states(tree: SearchTree) -> np.ndarray:
+    """Each node's state as drawn: predicted, or for a node without one (pruned) its parent's
+    with the sub-goal where the skill would have put it."""
+    state = np.array(tree.state, dtype=np.float32)
+    for node in range(1, len(tree)):  # parents come before their children
+        if np.isnan(state[node]).any():
+            state[node] = state[int(tree.parent[node])]
+            subgoal = tree.subgoal[node]
+            state[node, ObservationLayout.GRIP_POS] = subgoal
+            if tree.skill_names[tree.skill[node]] != "transit":
+                state[node, ObservationLayout.OBJECT_POS] = subgoal
+    return state
+
+
 def tree_view(tree: SearchTree) -> TreeView:
-    state = np.asarray(tree.state, dtype=np.float32)
+    state = drawn_states(tree)
     edges = tree.edges()
     children = edges[:, 1]
     skill_colors = np.array(
@@ -100,7 +116,9 @@ def describe_node(tree: SearchTree, node: int) -> str:
         f"- skill: **{tree.skill_names[tree.skill[node]]}**",
         f"- sub-goal: ({subgoal})",
         f"- u (success probability): {tree.success_prob[node]:.3f}",
-        f"- Q: {tree.q[node]:.3f}, value: {tree.value[node]:.3f}",
+        f"- Q: {tree.q[node]:.3f}, value: {tree.value[node]:.3f}"
+        if not tree.pruned[node]
+        else "- pruned by u: T and Q not evaluated (drawn at its sub-goal)",
         f"- utility: {'- (not a leaf)' if np.isnan(utility) else f'{utility:.3f}'}",
         f"- {'pruned' if tree.pruned[node] else 'expanded'}"
         f"{', on the chosen path' if node in tree.path else ''}",

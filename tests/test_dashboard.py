@@ -113,8 +113,12 @@ def test_tree_view_has_a_point_per_node_a_segment_per_edge_and_marks_the_path(
     view = tree_view(tree)
     count = len(tree)
     assert view.gripper.shape == view.object.shape == (count, 3)
-    np.testing.assert_allclose(view.gripper, tree.state[:, ObservationLayout.GRIP_POS])
-    np.testing.assert_allclose(view.object, tree.state[:, ObservationLayout.OBJECT_POS])
+    kept = ~tree.pruned
+    np.testing.assert_allclose(view.gripper[kept], tree.state[kept, ObservationLayout.GRIP_POS])
+    np.testing.assert_allclose(view.object[kept], tree.state[kept, ObservationLayout.OBJECT_POS])
+    # a pruned node has no predicted state: it is drawn at its sub-goal
+    assert np.isnan(tree.state[~kept]).all() and np.isfinite(view.gripper).all()
+    np.testing.assert_allclose(view.gripper[~kept], tree.subgoal[~kept])
     segments = view.segments(view.gripper)
     assert segments.shape == (count - 1, 2, 3)
     for (parent, child), segment in zip(tree.edges(), segments, strict=True):

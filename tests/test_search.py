@@ -21,18 +21,23 @@ NAMES = ("transit", "grasp", "transfer")
 
 class ScriptedModel(SkillModel):
     """T moves the object to the sub-goal; u is 1 where sub-goal x > 1.3 (else 0), or 1. Counts
-    its calls and the rows it was given."""
+    the calls of u and of T and the rows each was given."""
 
     def __init__(self, accept_all: bool) -> None:
         super().__init__(25, 3, SkillModelConfig(successor_hidden=[4], success_hidden=[4]))
-        self.calls: list[int] = []
+        self.calls: list[int] = []  # rows per call of u
+        self.successor_calls: list[int] = []  # rows per call of T
         self.accept_x = -np.inf if accept_all else 1.3
 
-    def predict(self, states, subgoals):
+    def success_probability(self, states, subgoals):
         self.calls.append(len(states))
+        return (subgoals[:, 0] > self.accept_x).float()
+
+    def final_states(self, states, subgoals):
+        self.successor_calls.append(len(states))
         finals = states.clone()
         finals[:, 3:6] = subgoals
-        return finals, (subgoals[:, 0] > self.accept_x).float()
+        return finals
 
 
 def make_search(accept_all=False, **overrides) -> tuple[LookaheadSearch, list[ScriptedModel]]:
@@ -52,9 +57,19 @@ def test_one_batched_model_call_per_skill_per_level():
     tree = search.plan(*start_state())
     assert len(tree) == 1 + 4 + 16 + 64
     for model in models:
-        assert len(model.calls) <= 3  # one per level at most
+        assert len(model.calls) <= 3 and len(model.successor_calls) <= 3  # one per level
     assert sum(sum(model.calls) for model in models) == 4 + 16 + 64
     np.testing.assert_array_equal(np.bincount(tree.depth), [1, 4, 16, 64])
+
+
+def test_successor_model_is_asked_only_about_the_children_u_keeps():
+    search, models = make_search()  # u prunes every sub-goal with x <= 1.3
+    tree = search.plan(*start_state())
+    kept = ~tree.pruned[1:]
+    assert kept.any() and not kept.all()
+    assert sum(sum(m.successor_calls) for m in models) == kept.sum()
+    assert np.isnan(tree.state[1:][~kept]).all() and np.isnan(tree.q[1:][~kept]).all()
+    assert np.isfinite(tree.state[1:][kept]).all() and np.isfinite(tree.success_prob).all()
 
 
 def test_pruned_children_are_recorded_and_not_expanded():
@@ -94,7 +109,7 @@ def test_authors_last_leaf_choice_and_every_child_pruned():
     assert tree.path[-1] == leaves[-1]
     search, _ = make_search(success_threshold=0.99, max_height=1)
     for model in search.models:
-        model.predict = lambda s, g: (s, torch.zeros(len(s)))
+        model.success_probability = lambda s, g: torch.zeros(len(s))
     tree = search.plan(*start_state())
     assert tree.first_step is None and len(tree.path) == 0
 
@@ -263,11 +278,14 @@ class ToyModel:
     def __init__(self, axes: list[int]) -> None:
         self.axes = axes
 
-    def predict(self, states, subgoals):
+    def success_probability(self, states, subgoals):
+        return torch.ones(len(states))
+
+    def final_states(self, states, subgoals):
         finals = states.clone()
         for axis in self.axes:
             finals[:, 3 + axis] = subgoals[:, axis]
-        return finals, torch.ones(len(states))
+        return finals
 
 
 def toy_search(value_weight: float, **overrides) -> LookaheadSearch:
@@ -317,11 +335,16 @@ def reference_plan(search: LookaheadSearch, sampled: SearchTree, goal: np.ndarra
             k = int(sampled.skill[child])
             state = torch.as_tensor(out["state"][node])[None]
             goal_k = torch.as_tensor(sampled.subgoal[child])[None]
-            final, u = search.models[k].predict(state, goal_k)
-            q = float(search.skills[k].q_value(state, goal_k)[0])
-            out["state"][child] = final[0].numpy()
-            out["value"][child] = out["value"][node] + cfg.value_weight * q
+            u = search.models[k].success_probability(state, goal_k)
             out["pruned"][child] = bool(u[0] <= cfg.success_threshold)
+            if out["pruned"][child]:  # T and Q are not asked about a pruned child
+                out["state"][child] = np.full_like(out["state"][node], np.nan)
+                out["value"][child] = np.nan
+            else:
+                final = search.models[k].final_states(state, goal_k)
+                q = float(search.skills[k].q_value(state, goal_k)[0])
+                out["state"][child] = final[0].numpy()
+                out["value"][child] = out["value"][node] + cfg.value_weight * q
             if not out["pruned"][child]:
                 kept_children.append(child)
                 expand(child)
@@ -342,7 +365,7 @@ def test_batched_search_equals_the_node_by_node_reference(value_weight):
     reference = reference_plan(search, tree, goal)
     for node in range(1, len(tree)):
         np.testing.assert_allclose(tree.state[node], reference["state"][node], atol=1e-6)
-        assert tree.value[node] == pytest.approx(reference["value"][node], abs=1e-5)
+        assert tree.value[node] == pytest.approx(reference["value"][node], abs=1e-5, nan_ok=True)
         assert tree.pruned[node] == reference["pruned"][node]
     leaves = reference["leaf_utility"]
     assert set(np.flatnonzero(~np.isnan(tree.utility))) == set(leaves)

@@ -99,9 +99,19 @@ class SkillModel(nn.Module):
         self, states: torch.Tensor, subgoals: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Predicted final states ``[n, state_dim]`` and success probabilities ``[n]``."""
+        return self.final_states(states, subgoals), self.success_probability(states, subgoals)
+
+    @torch.inference_mode()
+    def success_probability(self, states: torch.Tensor, subgoals: torch.Tensor) -> torch.Tensor:
+        """u alone, ``[n]``: the search asks T only about the children u keeps."""
         inputs = self.normalised_inputs(states.float(), subgoals.float())
-        delta = self.successor(inputs) * self.delta_std + self.delta_mean
-        return states + delta, torch.sigmoid(self.success_logit(inputs))
+        return torch.sigmoid(self.success_logit(inputs))
+
+    @torch.inference_mode()
+    def final_states(self, states: torch.Tensor, subgoals: torch.Tensor) -> torch.Tensor:
+        """T alone: the predicted final states ``[n, state_dim]``."""
+        inputs = self.normalised_inputs(states.float(), subgoals.float())
+        return states + self.successor(inputs) * self.delta_std + self.delta_mean
 
 
 def save_skill_model(path: Path, skill: str, model: SkillModel) -> None:

@@ -2,10 +2,11 @@
 
 The tree grows a whole level at a time: every open node gets ``branching_factor`` children,
 (skill, sub-goal) pairs sampled with replacement; per skill, one batched call of its success
-model, successor model and critic scores all of that level's children of that skill. Children
-with u <= ``success_threshold`` are pruned; the others are expanded at the next level, up to
-``max_height`` levels. A leaf (an unpruned node with no unpruned child) has utility
-``value_weight * (sum of the edge values Q^k(s, g_k, pi^k(s, g_k)) on its path) +
+model scores all of that level's children of that skill, then one call of its successor model
+and critic scores those u keeps. Children with u <= ``success_threshold`` are pruned (recorded
+with their u, without a predicted state, Q or value: NaN); the others are expanded at the
+next level, up to ``max_height`` levels. A leaf (an unpruned node with no unpruned child) has
+utility ``value_weight * (sum of the edge values Q^k(s, g_k, pi^k(s, g_k)) on its path) +
 final_weight * r_final``, r_final being minus the distance between the leaf's predicted
 achieved goal and the task's goal. The search returns the whole tree and the path to the best
 leaf.
@@ -104,8 +105,9 @@ class LookaheadSearch:
             parent_states = open_states.repeat_interleave(cfg.branching_factor, dim=0)
             skills = self._sample_skills(parent_states)
             n = len(parents)
-            subgoals, finals = torch.zeros(n, 3), torch.zeros_like(parent_states)
-            probs, q = torch.zeros(n), torch.zeros(n)
+            subgoals = torch.zeros(n, 3)
+            finals = torch.full_like(parent_states, float("nan"))  # a pruned child's stays NaN
+            probs, q = torch.zeros(n), torch.full((n,), float("nan"))
             task_goals = goal_t.expand(n, 3)
             for index, (skill, model) in enumerate(zip(self.skills, self.models, strict=True)):
                 rows = torch.nonzero(skills == index).squeeze(1)
@@ -113,10 +115,14 @@ class LookaheadSearch:
                     continue
                 s = parent_states[rows]
                 g = skill.spec.sample_goals(s, task_goals[rows], cfg.goal_sampling, self.generator)
-                finals[rows], probs[rows] = model.predict(s, g)
-                subgoals[rows], q[rows] = g, skill.q_value(s, g)
-            values = open_values.repeat_interleave(cfg.branching_factor) + cfg.value_weight * q
+                subgoals[rows], probs[rows] = g, model.success_probability(s, g)
+                keep = probs[rows] > cfg.success_threshold
+                if keep.any():  # T and the critic only for the children u keeps
+                    kept = rows[keep]
+                    finals[kept] = model.final_states(s[keep], g[keep])
+                    q[kept] = skill.q_value(s[keep], g[keep])
             pruned = probs <= cfg.success_threshold
+            values = open_values.repeat_interleave(cfg.branching_factor) + cfg.value_weight * q
             ids = torch.arange(size, size + n)
             size += n
             for key, value in (

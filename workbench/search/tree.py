@@ -14,9 +14,11 @@ class SearchTree:
 
     ``state`` is the real (root) or predicted state, ``success_prob`` u and ``q`` the skill
     critic's edge value of the node's edge, ``value`` the weighted sum of edge values from the
-    root, ``utility`` the leaf utility (value plus the weighted final reward; NaN where the node
-    is not a leaf). ``path`` lists the chosen path's nodes from the first skill to its leaf; it
-    is empty when every child of the root was pruned.
+    root (a pruned node has u alone: its ``state``, ``q`` and ``value`` are NaN, T and the
+    critic being asked only about the kept children), ``utility`` the leaf utility (value plus
+    the weighted final reward; NaN where the node is not a leaf). ``path`` lists the chosen
+    path's nodes from the first skill to its leaf; it is empty when every child of the root
+    was pruned.
     """
 
     skill_names: tuple[str, ...]
