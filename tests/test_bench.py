@@ -61,3 +61,33 @@ def test_bench_envs_reports_speed_against_the_physics_limit(capsys):
     assert row["scripted_success"] == 1.0
     reference = report["envs"]["reference"]
     assert reference["env"] == "FetchPickAndPlace-v4" and reference["normalised_to_substeps"] == 75
+
+
+def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
+    """Three stored episodes: in hand; on the table and never touched; on the table, lifted
+    to the goal. The diagnosis counts one table start lifted and solved of two."""
+    import numpy as np
+
+    from workbench.bench.grasp_gap import _data
+    from workbench.envs import make_env
+    from workbench.envs.robot import ObservationLayout
+    from workbench.rl.her_buffer import HerReplayBuffer
+
+    env = make_env("workbench/PickAndMove-v0").unwrapped
+    horizon = 4
+    obs = np.zeros((3, horizon + 1, 25), np.float32)
+    obs[:, :, ObservationLayout.OBJECT_POS] = [1.3, 0.75, 0.425]
+    obs[1:, 0, ObservationLayout.OBJECT_REL] = [0.0, 0.0, 0.1]  # gripper 10 cm above
+    obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525  # lifted 10 cm
+    achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
+    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, horizon, 1))
+    buffer = HerReplayBuffer(8, horizon, 25, 3, 4, env.compute_reward)
+    buffer.add_episodes(obs, achieved, goal, np.zeros((3, horizon, 4), np.float32))
+    epochs = [{"test/success_rate": 0.0, "explore/skill_step_fraction": 0.5}]
+    data = _data(buffer, episodes_per_epoch=3, epochs=epochs)
+    assert (data["table_starts"], data["table_starts_lifted"], data["table_starts_solved"]) == (
+        2,
+        1,
+        1,
+    )
+    assert data["per_epoch"][0]["lifted_fraction"] == 0.5
