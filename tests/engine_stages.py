@@ -14,8 +14,8 @@ import torch
 from pydantic import Field
 
 from workbench.config import StrictModel
+from workbench.files import atomic_path
 from workbench.pipeline import StageContext
-from workbench.pipeline.artifacts import atomic_path
 
 TRUE_WEIGHTS = np.array([1.0, -2.0, 0.5])
 

@@ -19,7 +19,7 @@ from torch import nn
 
 from workbench.config import StrictModel
 from workbench.errors import WorkbenchInputError
-from workbench.pipeline.artifacts import atomic_path
+from workbench.files import atomic_path
 
 MODEL_FILE = "skill_model.pt"
 

@@ -26,7 +26,8 @@ from typing import Any
 
 from workbench.config import stable_hash
 from workbench.errors import WorkbenchInputError
-from workbench.pipeline.artifacts import MANIFEST, StageFolder, atomic_path
+from workbench.files import atomic_path
+from workbench.pipeline.artifacts import MANIFEST, StageFolder
 
 BUNDLE_FORMAT = 1
 INDEX = "bundle.json"

@@ -17,7 +17,7 @@ from pydantic import BaseModel
 
 from workbench.config import stable_hash
 from workbench.errors import WorkbenchInputError
-from workbench.pipeline.artifacts import atomic_path
+from workbench.files import atomic_path
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue

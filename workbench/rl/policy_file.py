@@ -13,7 +13,7 @@ from typing import Any
 import torch
 
 from workbench.errors import WorkbenchInputError
-from workbench.pipeline.artifacts import atomic_path
+from workbench.files import atomic_path
 from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.ddpg import DDPGAgent
 

@@ -1,0 +1,1 @@
+"""Batched look-ahead tree search over skills and their fitted models."""

@@ -1,0 +1,1 @@
+"""The skill library: skills, their specs, outcome collection and the loaded library."""

@@ -1,0 +1,1 @@
+"""Optuna studies and distributed task runs."""
