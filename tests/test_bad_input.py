@@ -68,3 +68,8 @@ def test_redacted_hides_only_the_password():
 
     assert redacted("postgresql://bob:pw@db:5432/x") == "postgresql://bob:***@db:5432/x"
     assert redacted("sqlite:////tmp/h/mlflow.db") == "sqlite:////tmp/h/mlflow.db"
+
+
+def test_dashboard_refuses_an_address_it_cannot_listen_on(capsys):
+    code, _, err = run_cli(["dashboard", "--host", "999.1.1.1"], capsys)
+    assert code == 2 and "--host '999.1.1.1' is no address this machine can listen on" in err

@@ -295,9 +295,27 @@ def dashboard_command(
 ) -> None:
     """Browse the home's task runs in the browser: 3D rollout replay, search trees, success
     curves (viser)."""
+    _check_listen_address(host)
     from dashboard.app import serve
 
     serve(ctx.obj, host, port)
+
+
+def _check_listen_address(host: str) -> None:
+    """An address this machine can listen on (an IP of one of its interfaces, or a name that
+    resolves to one), checked in a second, before the server starts."""
+    import socket
+
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.settimeout(1)
+            probe.bind((host, 0))
+    except (OSError, UnicodeError, OverflowError) as error:
+        raise WorkbenchInputError(
+            f"--host '{host}' is no address this machine can listen on ({error}); "
+            "use 127.0.0.1 (the default) or one of this machine's addresses"
+        ) from None
 
 
 SKILLS_PROFILE_HELP = "profile whose 'skills' section to use (pipelines/NAME.yaml) or YAML path"
