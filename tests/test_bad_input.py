@@ -73,3 +73,25 @@ def test_redacted_hides_only_the_password():
 def test_dashboard_refuses_an_address_it_cannot_listen_on(capsys):
     code, _, err = run_cli(["dashboard", "--host", "999.1.1.1"], capsys)
     assert code == 2 and "--host '999.1.1.1' is no address this machine can listen on" in err
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b'a: &a ["x", "x"]\nb: &b [*a, *a]\nc: [*b, *b]\n', "YAML aliases (*a) are not allowed"),
+        (b"\xff\xfe\x00garbage\xe9", "is not UTF-8 text"),
+        (b"{x: " * 500 + b"1" + b"}" * 500, "nests deeper than 32 levels"),
+        (b"tasks: [\n", "is not valid YAML"),
+    ],
+)
+def test_hostile_profiles_get_one_line(content, message, tmp_path, capsys):
+    profile = tmp_path / "p.yaml"
+    profile.write_bytes(content)
+    code, _, err = run_cli(["run-pipeline", str(profile), "--dry-run"], capsys)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_folder_named_as_a_profile_is_said_to_be_one(tmp_path, capsys):
+    (tmp_path / "p.yaml").mkdir()
+    code, _, err = run_cli(["run-pipeline", str(tmp_path / "p.yaml")], capsys)
+    assert code == 2 and "is a folder, not a YAML file" in err

@@ -84,6 +84,8 @@ def find_definition(name: str, folder: str = "pipelines", kind: str = "profile")
     """A definition by name (``paper``) or by path (``my/profile.yaml``)."""
     as_path = Path(name)
     if as_path.suffix in (".yaml", ".yml") or len(as_path.parts) > 1:
+        if as_path.is_dir():
+            raise WorkbenchInputError(f"{kind} '{name}' is a folder, not a YAML file")
         if not as_path.is_file():
             raise WorkbenchInputError(f"{kind} file '{name}' does not exist")
         return as_path
@@ -96,13 +98,55 @@ def find_definition(name: str, folder: str = "pipelines", kind: str = "profile")
     return candidate
 
 
+MAX_PROFILE_BYTES = 1 << 20
+MAX_PROFILE_DEPTH = 32
+
+
+class _ProfileLoader(yaml.SafeLoader):
+    """Safe YAML without aliases: an anchor reused by aliases can expand a few hundred bytes
+    into gigabytes (the "billion laughs")."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise WorkbenchInputError(
+                f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) are not "
+                "allowed in a profile; write the values out"
+            )
+        return super().compose_node(parent, index)
+
+
+def _depth(value: Any) -> int:
+    if isinstance(value, dict):
+        return 1 + max((_depth(v) for v in value.values()), default=0)
+    if isinstance(value, list):
+        return 1 + max((_depth(v) for v in value), default=0)
+    return 0
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
+    """A profile's mapping; too large, too deep, aliased, not UTF-8 or not YAML: one line."""
+    size = path.stat().st_size
+    if size > MAX_PROFILE_BYTES:
+        raise WorkbenchInputError(f"profile '{path}' is {size} bytes; the limit is 1 MiB")
     try:
-        document = yaml.safe_load(path.read_text())
+        document = yaml.load(path.read_text(encoding="utf-8"), Loader=_ProfileLoader)
+    except WorkbenchInputError as error:
+        raise WorkbenchInputError(f"profile '{path}' {error}") from None
+    except UnicodeDecodeError as error:
+        raise WorkbenchInputError(
+            f"profile '{path}' is not UTF-8 text (byte {error.start}); save it as UTF-8"
+        ) from None
+    except RecursionError:
+        raise WorkbenchInputError(
+            f"profile '{path}' nests deeper than {MAX_PROFILE_DEPTH} levels"
+        ) from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark else ""
         raise WorkbenchInputError(f"profile '{path}'{where} is not valid YAML") from None
+    if _depth(document) > MAX_PROFILE_DEPTH:
+        raise WorkbenchInputError(f"profile '{path}' nests deeper than {MAX_PROFILE_DEPTH} levels")
     if document is None:
         return {}
     if not isinstance(document, dict):
