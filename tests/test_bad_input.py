@@ -95,3 +95,23 @@ def test_a_folder_named_as_a_profile_is_said_to_be_one(tmp_path, capsys):
     (tmp_path / "p.yaml").mkdir()
     code, _, err = run_cli(["run-pipeline", str(tmp_path / "p.yaml")], capsys)
     assert code == 2 and "is a folder, not a YAML file" in err
+
+
+def test_two_processes_opening_a_new_home_at_once_both_succeed(tmp_path):
+    """MLflow's schema creation races on a new sqlite store; the home creates it under a lock."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from workbench.home import Home; from workbench.tracking import Tracker; "
+        "home = Home.resolve(sys.argv[1]).create(); "
+        "Tracker(home.tracking_uri, home.artifact_root).experiment('e')"
+    )
+    for attempt in range(3):
+        home = tmp_path / f"home{attempt}"
+        processes = [
+            subprocess.Popen([sys.executable, "-c", code, str(home)], stderr=subprocess.PIPE)
+            for _ in range(2)
+        ]
+        errors = [p.communicate(timeout=120)[1].decode() for p in processes]
+        assert [p.returncode for p in processes] == [0, 0], errors

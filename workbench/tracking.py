@@ -10,6 +10,7 @@ worker processes can log to different runs of the same store at once.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import logging
 import os
@@ -102,11 +103,25 @@ def check_reachable(tracking_uri: str) -> None:
         ) from None
 
 
+@functools.cache
+def initialise_store(tracking_uri: str) -> None:
+    """Create a local sqlite store's schema under a file lock: MLflow's own schema creation
+    races when two processes open a new home at once (``_alembic_tmp_experiments``)."""
+    if not tracking_uri.startswith("sqlite:///"):
+        return
+    database = Path(urllib.parse.unquote(tracking_uri.removeprefix("sqlite:///")))
+    database.parent.mkdir(parents=True, exist_ok=True)
+    with open(database.with_name(database.name + ".lock"), "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        MlflowClient(tracking_uri).search_experiments(max_results=1)
+
+
 class Tracker:
     """Runs, params, metrics, tags and artifacts in one MLflow tracking store."""
 
     def __init__(self, tracking_uri: str, artifact_root: Path | None = None) -> None:
         check_reachable(tracking_uri)
+        initialise_store(tracking_uri)
         self.tracking_uri = tracking_uri
         self.artifact_root = artifact_root
         self.client = MlflowClient(tracking_uri)
@@ -118,7 +133,13 @@ class Tracker:
         if found is not None:
             return found.experiment_id
         location = (self.artifact_root / name).as_uri() if self.artifact_root else None
-        return self.client.create_experiment(name, artifact_location=location)
+        try:
+            return self.client.create_experiment(name, artifact_location=location)
+        except Exception:  # another process created it meanwhile (backend-specific errors)
+            found = self.client.get_experiment_by_name(name)
+            if found is None:
+                raise
+            return found.experiment_id
 
     def start_run(
         self,
