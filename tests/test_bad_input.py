@@ -115,3 +115,23 @@ def test_two_processes_opening_a_new_home_at_once_both_succeed(tmp_path):
         ]
         errors = [p.communicate(timeout=120)[1].decode() for p in processes]
         assert [p.returncode for p in processes] == [0, 0], errors
+
+
+@pytest.mark.parametrize("name", ["../elsewhere", "/tmp/absolute", ".."])
+def test_an_experiment_named_like_a_path_keeps_its_artifacts_in_the_home(name, tmp_path):
+    from workbench.errors import WorkbenchInputError
+    from workbench.home import Home
+    from workbench.tracking import Tracker
+
+    home = Home.resolve(tmp_path / "home").create()
+    tracker = Tracker(home.tracking_uri, home.artifact_root)
+    if name == "..":
+        with pytest.raises(WorkbenchInputError, match="is not allowed"):
+            tracker.experiment(name)
+        return
+    experiment = tracker.client.get_experiment(tracker.experiment(name))
+    location = experiment.artifact_location.removeprefix("file://")
+    assert (
+        location.startswith(str(home.artifacts) + "/")
+        and "/" not in location[len(str(home.artifacts)) + 1 :]
+    )

@@ -132,7 +132,12 @@ class Tracker:
         found = self.client.get_experiment_by_name(name)
         if found is not None:
             return found.experiment_id
-        location = (self.artifact_root / name).as_uri() if self.artifact_root else None
+        location = None
+        if self.artifact_root is not None:
+            folder = urllib.parse.quote(name, safe="")  # one path component: never '../x'
+            if folder in ("", ".", ".."):
+                raise WorkbenchInputError(f"experiment name {name!r} is not allowed")
+            location = (self.artifact_root / folder).as_uri()
         try:
             return self.client.create_experiment(name, artifact_location=location)
         except Exception:  # another process created it meanwhile (backend-specific errors)
