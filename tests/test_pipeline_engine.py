@@ -260,3 +260,25 @@ def test_mlflow_tracking_uri_overrides_the_home_database(home, tmp_path, monkeyp
     client = MlflowClient(elsewhere)
     runs = client.search_runs([client.get_experiment_by_name("remote").experiment_id])
     assert len(runs) == 3, "the parent and both stages are tracked at MLFLOW_TRACKING_URI"
+
+
+def test_a_resumed_stage_logs_no_step_twice(home, tmp_path):
+    """A kill after an epoch's metrics were logged and before its checkpoint: the resumed
+    stage repeats that epoch, and the repeat is not logged again."""
+    from workbench.pipeline.stage import StageContext
+    from workbench.tracking import Tracker
+
+    tracker = Tracker(home.create().tracking_uri, home.artifact_root)
+    run_id = tracker.start_run(tracker.experiment("e"), "stage")
+
+    def context() -> StageContext:
+        return StageContext("stage", None, {}, tmp_path, tmp_path, run_id, tracker)
+
+    first = context()
+    for epoch in (0, 1):
+        first.log_metrics({"loss": 1.0 - epoch / 10}, step=epoch)
+    resumed = context()  # resumed from the checkpoint of epoch 0: epoch 1 runs again
+    for epoch in (1, 2):
+        resumed.log_metrics({"loss": 1.0 - epoch / 10, "new": 1.0}, step=epoch)
+    assert [step for step, _ in tracker.metric_history(run_id, "loss")] == [0, 1, 2]
+    assert [step for step, _ in tracker.metric_history(run_id, "new")] == [1, 2]

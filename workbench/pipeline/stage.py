@@ -82,14 +82,28 @@ class StageContext:
     tracker: Tracker
     events: Queue[dict[str, Any]] | None = None
     stop: Event | None = None
+    _last_steps: dict[str, int] = field(default_factory=dict)
 
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
         """Log one step's metrics (one batched request) and show them in the live progress;
-        raises :class:`StageStopped` instead when the pipeline asked its stages to stop."""
+        raises :class:`StageStopped` instead when the pipeline asked its stages to stop.
+
+        Idempotent per (key, step): a stage resumed from a checkpoint taken before its last
+        logged step (a kill between logging an epoch and checkpointing it) repeats that step
+        exactly, and its metrics are not logged a second time."""
         if self.stop is not None and self.stop.is_set():
             raise StageStopped(self.name)
-        self.tracker.log_metrics(self.run_id, metrics, step)
+        new = {key: value for key, value in metrics.items() if step > self._last_step(key)}
+        if new:
+            self.tracker.log_metrics(self.run_id, new, step)
+            self._last_steps.update(dict.fromkeys(new, step))
         self.progress(step=step, **{k: float(v) for k, v in metrics.items()})
+
+    def _last_step(self, key: str) -> int:
+        if key not in self._last_steps:
+            history = self.tracker.metric_history(self.run_id, key)
+            self._last_steps[key] = max((s for s, _ in history), default=-1)
+        return self._last_steps[key]
 
     def log_params(self, params: Mapping[str, Any]) -> None:
         """Parameters of the stage's run beyond its config (flattened, as MLflow params)."""
