@@ -90,11 +90,13 @@ def test_changed_config_recomputes_only_downstream(home, tmp_path):
     assert read_trace(trace).count("make_dataset") == 1
 
 
-def start_two_stage_pipeline(home, trace, epochs: int, pause: float) -> subprocess.Popen:
+def start_two_stage_pipeline(
+    home, trace, epochs: int, pause: float, siblings: int = 0
+) -> subprocess.Popen:
     """The two-stage pipeline in a process (and session) of its own."""
     command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace)]
     return subprocess.Popen(
-        [*command, str(epochs), str(pause)],
+        [*command, str(epochs), str(pause), str(siblings)],
         cwd=REPO,
         start_new_session=True,
         stdout=subprocess.DEVNULL,
@@ -173,13 +175,15 @@ def test_workers_die_with_a_killed_pipeline(home, tmp_path):
 
 def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(home, tmp_path):
     """SIGINT to the pipeline process only (not its group, as Ctrl-C would): the running stage
-    stops at its next logged epoch, keeps its checkpoint, and every run is closed as KILLED."""
+    stops at its next logged epoch, keeps its checkpoint, the stages queued behind it never
+    start, and every run is closed as KILLED."""
     trace = tmp_path / "trace"
-    process = start_two_stage_pipeline(home, trace, epochs=40, pause=0.2)
+    process = start_two_stage_pipeline(home, trace, epochs=40, pause=0.2, siblings=2)
     try:
         wait_for_trace(process, trace, "fit epoch 1")
         os.kill(process.pid, signal.SIGINT)
         assert process.wait(timeout=120) != 0
+        assert not list(tmp_path.glob("trace.sib*")), "a queued stage started after the stop"
         lines = len(read_trace(trace))
         time.sleep(1.0)
         assert len(read_trace(trace)) == lines, "nothing runs on after the pipeline ended"

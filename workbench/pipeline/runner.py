@@ -244,6 +244,7 @@ class _Scheduler:
             while waiting or pending:
                 if self.stop.is_set():  # stopped by the watcher or interrupted
                     waiting = self._skip_all(waiting, progress)
+                    self._cancel_queued(pending, progress)
                 waiting = self._dispatch(waiting, pool, pending, progress)
                 if not pending:
                     continue
@@ -293,6 +294,17 @@ class _Scheduler:
             )
             progress.set_status(stage.name, "skipped", "the pipeline was stopped")
         return []
+
+    def _cancel_queued(
+        self, pending: dict[Future[StageOutcome], str], progress: PipelineProgress
+    ) -> None:
+        """Stages handed to the pool that no worker has started yet never start."""
+        for future in [f for f in pending if f.cancel()]:
+            name = pending.pop(future)
+            self.outcomes[name] = StageOutcome(
+                name, "skipped", self.identities[name], error="the pipeline was stopped"
+            )
+            progress.set_status(name, "skipped", "the pipeline was stopped")
 
     def _did_not_complete(self, name: str) -> bool:
         outcome = self.outcomes.get(name)

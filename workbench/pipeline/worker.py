@@ -84,6 +84,8 @@ def _emit(name: str, event: str, **fields: Any) -> None:
 
 
 def execute_stage(job: StageJob) -> StageOutcome:
+    if _stop is not None and _stop.is_set():  # stopped while this stage waited for a worker
+        return StageOutcome(job.stage.name, "stopped", job.identity, error="stopped")
     folder = StageFolder(job.stages_root, job.identity)
     tracker = Tracker(job.tracking_uri, job.artifact_root)
     with folder.lock():
