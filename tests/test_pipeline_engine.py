@@ -286,3 +286,35 @@ def test_a_resumed_stage_logs_no_step_twice(home, tmp_path):
         resumed.log_metrics({"loss": 1.0 - epoch / 10, "new": 1.0}, step=epoch)
     assert [step for step, _ in tracker.metric_history(run_id, "loss")] == [0, 1, 2]
     assert [step for step, _ in tracker.metric_history(run_id, "new")] == [1, 2]
+
+
+def test_a_copied_home_writes_only_into_itself(home, tmp_path):
+    """cp -r HOME COPY, then a pipeline in the copy: the original stays byte-identical, and
+    the copy's runs, old and new, keep their artifacts in the copy."""
+    import hashlib
+
+    from workbench.home import Home
+
+    trace = str(tmp_path / "trace")
+    run_pipeline(two_stage_pipeline(trace, epochs=2), home=home, experiment="e", config={})
+
+    def snapshot(root) -> dict[str, str]:
+        return {
+            str(path.relative_to(root)): hashlib.sha256(path.read_bytes()).hexdigest()
+            for path in sorted(root.rglob("*"))
+            if path.is_file()
+        }
+
+    before = snapshot(home.root)
+    copy = Home.resolve(tmp_path / "copy")
+    shutil.copytree(home.root, copy.root)
+    result = run_pipeline(two_stage_pipeline(trace, epochs=3), home=copy, experiment="e", config={})
+    assert result.ok
+    assert snapshot(home.root) == before, "the original home changed"
+    client = MlflowClient(copy.tracking_uri)
+    experiment = client.get_experiment_by_name("e")
+    assert experiment.artifact_location.startswith(copy.artifacts.as_uri())
+    runs = client.search_runs([experiment.experiment_id])
+    assert len(runs) >= 4 and all(
+        r.info.artifact_uri.startswith(copy.artifacts.as_uri()) for r in runs
+    )

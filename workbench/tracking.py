@@ -10,6 +10,7 @@ worker processes can log to different runs of the same store at once.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import functools
 import logging
@@ -114,6 +115,35 @@ def initialise_store(tracking_uri: str) -> None:
     with open(database.with_name(database.name + ".lock"), "w") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX)
         MlflowClient(tracking_uri).search_experiments(max_results=1)
+        follow_moved_home(database)
+
+
+ROOT_RECORD = "mlflow.root"
+
+
+def follow_moved_home(database: Path) -> None:
+    """MLflow stores absolute artifact locations. A home copied or moved elsewhere would go on
+    writing into the original's ``mlartifacts/``: the folder the database was last opened in
+    is recorded beside it, and when it differs, the locations of experiments and runs under
+    the old home's ``mlartifacts/`` are rewritten to the new one's (the copy's files are
+    there)."""
+    import sqlite3
+
+    root = database.parent.resolve()
+    record = root / ROOT_RECORD
+    previous = record.read_text().strip() if record.is_file() else None
+    if previous is not None and previous != str(root):
+        old = (Path(previous) / "mlartifacts").as_uri() + "/"
+        new = (root / "mlartifacts").as_uri() + "/"
+        with contextlib.closing(sqlite3.connect(database)) as connection, connection:
+            for table, column in (("experiments", "artifact_location"), ("runs", "artifact_uri")):
+                connection.execute(
+                    f"UPDATE {table} SET {column} = ? || substr({column}, ?) "
+                    f"WHERE substr({column}, 1, ?) = ?",
+                    (new, len(old) + 1, len(old), old),
+                )
+    if previous != str(root):
+        record.write_text(str(root))
 
 
 class Tracker:
