@@ -25,7 +25,7 @@ from tests.engine_stages import (
     two_stage_pipeline,
 )
 from workbench.pipeline import Stage, run_pipeline
-from workbench.tracking import ERROR_TAG, REUSED_FROM_TAG, STAGE_TAG
+from workbench.tracking import ERROR_TAG, STAGE_TAG, Tracker
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -70,9 +70,14 @@ def test_second_invocation_reuses_both_stages(home, tmp_path):
     assert read_trace(trace) == ran, "a reused stage must not run again"
     assert second.outcomes["fit"].metrics == first.outcomes["fit"].metrics
 
-    runs = stage_runs(home, "e", second.run_id)
-    assert set(runs) == {"data", "fit"}
-    assert runs["fit"].data.tags[REUSED_FROM_TAG] == first.outcomes["fit"].run_id
+    assert stage_runs(home, "e", second.run_id) == {}, "a reused stage adds no MLflow run"
+    client = MlflowClient(home.tracking_uri)
+    reused = Tracker(home.tracking_uri).read_dict(second.run_id, "reused.json")
+    assert {name: entry["run_id"] for name, entry in reused.items()} == {
+        name: outcome.run_id for name, outcome in first.outcomes.items()
+    }
+    assert client.get_run(second.run_id).data.tags["workbench.reused"] == "2"
+    assert second.outcomes["fit"].run_id == first.outcomes["fit"].run_id
     weights = json.loads(
         (home.stages / first.outcomes["fit"].identity / "weights.json").read_text()
     )

@@ -20,7 +20,7 @@ from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 from tests.conftest import run_cli
 from workbench.config import load_config
 from workbench.pipeline.profile import PipelineConfig, build_stages
-from workbench.tracking import KIND_TAG, REUSED_FROM_TAG, STAGE_TAG
+from workbench.tracking import KIND_TAG, STAGE_TAG, Tracker
 
 
 def _task_run_checkpointed(home, client: MlflowClient) -> bool:
@@ -80,11 +80,12 @@ def test_smoke_pipeline_survives_sigkill_resumes_reports_and_is_reused(home, cap
     assert code == 0, err
     assert "resuming from checkpoint" in err, "the killed task run resumed"
     experiment = client.get_experiment_by_name("smoke").experiment_id
-    second = _stage_runs(client, experiment, _latest_pipeline_run(client, experiment))
-    assert {r.data.tags[STAGE_TAG] for r in second} == stages
-    assert {r.info.status for r in second} == {"FINISHED"}
-    reused = {r.data.tags[STAGE_TAG] for r in second if REUSED_FROM_TAG in r.data.tags}
+    second_parent = _latest_pipeline_run(client, experiment)
+    second = _stage_runs(client, experiment, second_parent)
+    reused = set(Tracker(home.tracking_uri).read_dict(second_parent, "reused.json"))
     assert reused == set(finished_before), "exactly the stages finished before the kill"
+    assert {r.data.tags[STAGE_TAG] for r in second} == stages - reused, "reuse adds no run"
+    assert {r.info.status for r in second} == {"FINISHED"}
     assert _finished_folders(home).keys() == stages
     assert not list(home.stages.glob("*.partial")), "no partial result is left behind"
     for path in home.stages.rglob("*"):  # every artifact reads back, without pickle
@@ -119,6 +120,7 @@ def test_smoke_pipeline_survives_sigkill_resumes_reports_and_is_reused(home, cap
 
     code, _, err = run_cli(["--home", str(home.root), "run-pipeline", "smoke"], capsys)
     assert code == 0, err
-    third = _stage_runs(client, experiment, _latest_pipeline_run(client, experiment))
-    assert all(REUSED_FROM_TAG in r.data.tags for r in third)
-    assert {r.data.tags[STAGE_TAG] for r in third} == stages, "the third invocation reuses all"
+    third_parent = _latest_pipeline_run(client, experiment)
+    assert _stage_runs(client, experiment, third_parent) == [], "reuse adds no MLflow run"
+    third = Tracker(home.tracking_uri).read_dict(third_parent, "reused.json")
+    assert set(third) == stages, "the third invocation reuses all"

@@ -34,7 +34,8 @@ STAGE_TAG = "workbench.stage"
 HASH_TAG = "workbench.hash"
 KIND_TAG = "workbench.kind"
 ERROR_TAG = "workbench.error"
-REUSED_FROM_TAG = "workbench.reused_from"
+REUSED_FROM_TAG = "workbench.reused_from"  # reuse records of earlier versions (read only)
+REUSED_COUNT_TAG = "workbench.reused"  # on a pipeline's run: how many stages it reused
 HOST_TAG = "workbench.host"
 PID_TAG = "workbench.pid"
 PIPELINE_KIND = "pipeline"
@@ -230,6 +231,15 @@ class Tracker:
 
     def log_dict(self, run_id: str, payload: Mapping[str, Any], artifact_file: str) -> None:
         self.client.log_dict(run_id, dict(payload), artifact_file)
+
+    def read_dict(self, run_id: str, artifact_file: str) -> Any:
+        """A JSON artifact of a run (as ``log_dict`` wrote it)."""
+        import json
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as folder:
+            path = self.client.download_artifacts(run_id, artifact_file, folder)
+            return json.loads(Path(path).read_text())
 
     def log_artifacts(self, run_id: str, local_dir: Path, artifact_path: str | None = None) -> None:
         self.client.log_artifacts(run_id, str(local_dir), artifact_path)

@@ -29,12 +29,13 @@ from workbench.pipeline.worker import (
     init_worker,
     record_reuse,
 )
-from workbench.tracking import KIND_TAG, PIPELINE_KIND, Tracker
+from workbench.tracking import KIND_TAG, PIPELINE_KIND, REUSED_COUNT_TAG, Tracker
 
 if TYPE_CHECKING:
     from multiprocessing.synchronize import Event
 
 COMPLETED = ("finished", "reused", "not needed")
+REUSED_FILE = "reused.json"  # on the parent run: reused stage -> identity, producing run
 
 ProgressWatcher = Callable[[str, Mapping[str, Any]], bool]
 """Sees every progress event (stage name, fields) of the running stages; returning False
@@ -154,6 +155,14 @@ def run_pipeline(
     except KeyboardInterrupt:
         tracker.finish(parent, status="KILLED", error="interrupted")
         raise
+    reused = {
+        name: {"identity": o.identity, "run_id": o.run_id}
+        for name, o in outcomes.items()
+        if o.status == "reused"
+    }
+    if reused:
+        tracker.set_tags(parent, {REUSED_COUNT_TAG: len(reused)})
+        tracker.log_dict(parent, reused, REUSED_FILE)
     result = PipelineResult(parent, outcomes, scheduler.stopped)
     if result.stopped:
         tracker.finish(parent, status="KILLED", error="stopped by its watcher")

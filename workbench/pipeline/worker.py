@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.stage import Stage, StageContext, StageStopped
-from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
+from workbench.tracking import HASH_TAG, STAGE_TAG, Tracker
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue
@@ -95,24 +95,11 @@ def execute_stage(job: StageJob) -> StageOutcome:
 
 
 def record_reuse(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOutcome:
-    """A nested run that points at the run which produced the cached result."""
+    """A reused stage adds no MLflow run: its outcome names the run that produced the cached
+    result (the pipeline's parent run lists what it reused, ``reused.json``)."""
     manifest = folder.manifest()
-    run_id = tracker.start_run(
-        job.experiment_id,
-        job.stage.name,
-        tags={
-            STAGE_TAG: job.stage.name,
-            HASH_TAG: job.identity,
-            REUSED_FROM_TAG: manifest.get("run_id", ""),
-            **job.stage.tags,
-        },
-        parent_run_id=job.parent_run_id,
-    )
     metrics = manifest.get("metrics", {})
-    if metrics:
-        tracker.log_metrics(run_id, metrics, step=0)
-    tracker.finish(run_id)
-    return StageOutcome(job.stage.name, "reused", job.identity, run_id, metrics)
+    return StageOutcome(job.stage.name, "reused", job.identity, manifest.get("run_id"), metrics)
 
 
 def _open_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> tuple[str, bool]:

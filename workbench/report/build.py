@@ -12,7 +12,9 @@ import pandas as pd
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
-from workbench.pipeline.profile import MAIN_FIGURE, TIMING_STAGE
+from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.profile import MAIN_FIGURE, TIMING_STAGE, PipelineConfig, build_stages
+from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.report.curves import method_label, success_curves, summary_table
 from workbench.report.figures import success_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
@@ -90,12 +92,29 @@ def grid_curves(curves: pd.DataFrame, grids: Mapping[str, object]) -> dict[str, 
     return figures
 
 
-def build_report(home: Home, config: object) -> dict[str, Path]:
+def cached_task_runs(
+    home: Home, config: PipelineConfig, tracker: Tracker
+) -> dict[str, tuple[str, dict[str, str]]]:
+    """The profile's task runs finished in the home's stage cache, by identity: the run that
+    produced each (when this tracking store holds it) and the stage's tags."""
+    stages = build_stages(config)
+    identities = stage_identities(stage_order(stages))
+    runs = {}
+    for stage in stages:
+        folder = StageFolder(home.stages, identities[stage.name])
+        if stage.name.startswith("train/") and folder.is_finished():
+            run_id = folder.manifest().get("run_id")
+            if run_id and tracker.run_exists(run_id):
+                runs[folder.identity] = (run_id, {k: str(v) for k, v in stage.tags.items()})
+    return runs
+
+
+def build_report(home: Home, config: PipelineConfig) -> dict[str, Path]:
     """``reports/<experiment>/`` under the home, from MLflow alone, for a ``PipelineConfig``:
     every finished task run of its experiment that belongs to one of its grids, and the
     latest finished timing stage's figures."""
     tracker = Tracker(home.tracking_uri, home.artifact_root)
-    curves = success_curves(tracker, config.experiment)
+    curves = success_curves(tracker, config.experiment, cached_task_runs(home, config, tracker))
     if curves.empty:
         raise WorkbenchInputError(
             f"experiment '{config.experiment}' holds no finished task runs in "

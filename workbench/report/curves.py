@@ -1,8 +1,9 @@
 """Test-success curves of a profile's task runs, read from MLflow, and their summaries.
 
-A stage reused from the cache is tracked as a run without a curve that names the run it reused
-(``workbench.reused_from``); curves are read from that run. Runs with the same stage identity
-are one curve.
+A reused stage adds no run; a profile's report also reads the runs that produced its cached
+stages (``cached``). Homes of earlier versions hold reuse records that name the run they
+reused (``workbench.reused_from``); curves are read from that run. Runs with the same stage
+identity are one curve.
 """
 
 from __future__ import annotations
@@ -22,10 +23,15 @@ def method_label(tags: dict[str, str]) -> str:
     return f"{tags['method']}-{skill_set}" if skill_set else tags["method"]
 
 
-def success_curves(tracker: Tracker, experiment: str) -> pd.DataFrame:
-    """One row per (run, epoch) of every finished task run of ``experiment``: task, method
-    (with its skill set), seed, epoch, success."""
-    runs: dict[str, tuple[str, dict[str, str]]] = {}
+def success_curves(
+    tracker: Tracker,
+    experiment: str,
+    cached: dict[str, tuple[str, dict[str, str]]] | None = None,
+) -> pd.DataFrame:
+    """One row per (run, epoch) of every finished task run of ``experiment``, and of the
+    ``cached`` runs (stage identity -> producing run id and tags: stages this experiment's
+    pipelines reused from elsewhere): task, method (with its skill set), seed, epoch, success."""
+    runs: dict[str, tuple[str, dict[str, str]]] = dict(cached or {})
     for run in tracker.finished_runs(experiment, STAGE_TAG):
         tags = run.data.tags
         identity = tags.get(HASH_TAG, run.info.run_id)
