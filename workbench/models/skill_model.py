@@ -130,12 +130,15 @@ HALF_PRECISION_MIN_ELEMENTS = 4096
 
 
 def write_half_precision(source: Path, target: Path) -> None:
-    """A copy of the saved skill model ``source`` with its weight matrices stored as float16
-    (T's 1000 x 1000 layers are nearly all of a library's bytes); loading casts them back to
-    float32. Normalisation buffers and small tensors keep float32."""
+    """A copy of the saved skill model ``source`` with T's weight matrices stored as float16
+    (its 1000 x 1000 layers are nearly all of a library's bytes); loading casts them back to
+    float32. u (which decides the pruning), the normalisation buffers and small tensors keep
+    float32."""
     payload = torch.load(source, map_location="cpu", weights_only=True)
     payload["weights"] = {
-        key: value.half() if value.numel() >= HALF_PRECISION_MIN_ELEMENTS else value
+        key: value.half()
+        if key.startswith("successor.") and value.numel() >= HALF_PRECISION_MIN_ELEMENTS
+        else value
         for key, value in payload["weights"].items()
     }
     with atomic_path(target) as temporary:

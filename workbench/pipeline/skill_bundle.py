@@ -21,7 +21,13 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.models.skill_model import MODEL_FILE, write_half_precision
 from workbench.pipeline.artifacts import StageFolder
-from workbench.pipeline.bundle import ImportedStage, import_bundle, stage_folder_copy, write_bundle
+from workbench.pipeline.bundle import (
+    ImportedStage,
+    import_bundle,
+    read_index,
+    stage_folder_copy,
+    write_bundle,
+)
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.pipeline.skill_stages import skill_stages
 from workbench.search.agreement import search_agreement
@@ -111,4 +117,7 @@ def _library(root: Path, identities: dict[str, str]) -> SkillLibrary:
 
 
 def import_library(home: Home, name: str) -> list[ImportedStage]:
-    return import_bundle(find_bundle(name), home.create().stages)
+    """Import a shipped or saved bundle; a bad one is refused before the home is touched."""
+    path = find_bundle(name)
+    read_index(path)
+    return import_bundle(path, home.create().stages)

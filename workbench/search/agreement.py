@@ -64,7 +64,9 @@ def search_agreement(
         if same_shape and np.array_equal(a.path, b.path):
             identical += 1
             du = max(du, float(np.abs(a.success_prob - b.success_prob).max()))
-            dpos = max(dpos, float(np.abs(a.state[:, OBJECT] - b.state[:, OBJECT]).max()) * 100)
+            moved = np.abs(a.state[:, OBJECT] - b.state[:, OBJECT])  # NaN where pruned
+            if np.isfinite(moved).any():
+                dpos = max(dpos, float(np.nanmax(moved)) * 100)
     return {
         "plans": float(plans),
         "first_step_agreement": first / plans,
