@@ -492,15 +492,18 @@ def _run_stages(
     result = run_pipeline(
         stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console
     )
-    summary = Table("stage", "status", "test success", "time", "run id", title="pipeline")
+    # short stage labels; the identity (what `evaluate` takes) folds rather than being cut
+    summary = Table("stage", "status", "success", "time", "identity", title="pipeline")
+    for column in summary.columns:
+        column.overflow = "fold"
     for name, outcome in result.outcomes.items():
         success = outcome.metrics.get("final/test_success_rate")
         summary.add_row(
-            name,
+            short_stage_label(name),
             outcome.status,
             "" if success is None else f"{success:.2f}",
             f"{outcome.seconds:.0f}s" if outcome.status == "finished" else "",
-            outcome.run_id or "",
+            outcome.identity,
         )
     console.print(summary)
     report = result.outcomes.get(REPORT_STAGE)
@@ -510,6 +513,16 @@ def _run_stages(
     console.print(f"MLflow: {redacted(home.tracking_uri)}  parent run {result.run_id}")
     if not result.ok:
         raise typer.Exit(1)
+
+
+def short_stage_label(name: str) -> str:
+    """``train/workbench/PickAndMove-v0/herlase-K1/seed0`` -> ``PickAndMove herlase-K1 s0``;
+    other stage names as they are."""
+    parts = name.split("/")
+    if parts[0] != "train" or len(parts) < 4 or not parts[-1].startswith("seed"):
+        return name
+    env = parts[-3].removesuffix("-v0").removesuffix("-v4")
+    return f"{env} {parts[-2]} s{parts[-1].removeprefix('seed')}"
 
 
 def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> Path:
