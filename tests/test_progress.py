@@ -25,3 +25,20 @@ def test_time_left_scales_running_stages_and_counts_queued_ones(monkeypatch):
     progress.set_status("b", "finished")  # 200 s: the mean of the finished stages
     progress.update("a", {"epoch": 9, "epochs": 10})
     assert progress.seconds_left() == pytest.approx((300 / 9 + 2 * 200) / 2)
+
+
+def test_an_epoch_line_says_how_long_its_stage_has_left(monkeypatch):
+    from io import StringIO
+
+    from rich.console import Console
+
+    now = [0.0]
+    monkeypatch.setattr(progress_module.time, "monotonic", lambda: now[0])
+    output = StringIO()
+    progress = PipelineProgress(["train/x"], Console(file=output, width=200), jobs=1)
+    progress.set_status("train/x", "running")
+    for epoch in (1, 2):
+        now[0] += 30.0
+        progress.update("train/x", {"epoch": epoch, "epochs": 10, "success": 0.5})
+    assert progress.stage_seconds_left("train/x") == pytest.approx(240.0)
+    assert "epoch 2/10  success 0.50  about 4 min left" in output.getvalue()

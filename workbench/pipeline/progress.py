@@ -68,7 +68,24 @@ class PipelineProgress:
                 epoch += f"/{int(fields['epochs'])}"
             success = fields.get("success")
             tail = "" if success is None else f"  success {success:.2f}"
+            left = self.stage_seconds_left(name)
+            if left is not None:
+                tail += f"  about {_duration(left)} left"
             self.console.print(Text.assemble(("   epoch ", "dim"), name, f"  {epoch}{tail}"))
+
+    def stage_seconds_left(self, name: str) -> float | None:
+        """The stage's elapsed time scaled by its epochs to go (from this start: a resumed
+        stage counts the epochs it ran since)."""
+        fields = self.fields[name]
+        epoch, epochs = fields.get("epoch"), fields.get("epochs")
+        started = self.started.get(name)
+        if not epoch or not epochs or started is None:
+            return None
+        first = fields.setdefault("first_epoch", epoch - 1)
+        done = epoch - first
+        if done <= 0:
+            return None
+        return (time.monotonic() - started) / done * (epochs - epoch)
 
     def render(self) -> Group:
         counts = Counter(self.status.values())
