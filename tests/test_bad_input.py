@@ -135,3 +135,29 @@ def test_an_experiment_named_like_a_path_keeps_its_artifacts_in_the_home(name, t
         location.startswith(str(home.artifacts) + "/")
         and "/" not in location[len(str(home.artifacts)) + 1 :]
     )
+
+
+def test_a_new_home_is_private_and_an_unwritable_one_is_one_line(tmp_path, capsys):
+    import stat
+
+    from workbench.home import Home
+
+    home = Home.resolve(tmp_path / "new" / "home").create()
+    assert stat.S_IMODE(home.root.stat().st_mode) == 0o700
+    # /proc refuses new folders to every user, root included (CI runs as root)
+    code, _, err = run_cli(["--home", "/proc/1/workbench-home", "run-pipeline", "smoke"], capsys)
+    assert code == 2 and "cannot be written" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["evaluate", "0123456789abcdef0123456789abcdef"], "no MLflow run"),
+        (["report", "quick"], "has no runs"),
+    ],
+)
+def test_failing_reads_create_no_database(args, message, tmp_path, capsys):
+    home = tmp_path / "home"
+    code, _, err = run_cli(["--home", str(home), *args], capsys)
+    assert code == 2 and message in err
+    assert not (home / "mlflow.db").exists()

@@ -65,7 +65,23 @@ class Home:
         database = urllib.parse.quote(str(self.root / "mlflow.db"))  # '?', '%' are the path's
         return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{database}"
 
+    def has_tracking_store(self) -> bool:
+        """A tracking server is configured, or the home's database exists (reading must not
+        create an empty one)."""
+        return bool(os.environ.get("MLFLOW_TRACKING_URI")) or (self.root / "mlflow.db").is_file()
+
     def create(self) -> Home:
-        for folder in (self.root, self.stages, self.artifacts, self.optuna):
-            folder.mkdir(parents=True, exist_ok=True)
+        """The home's folders; a new home is private (0700: it holds the tracking database
+        and, with --storage, database URLs). A home that cannot be written is an input error."""
+        try:
+            if not self.root.exists():
+                self.root.mkdir(parents=True)
+                self.root.chmod(0o700)
+            for folder in (self.stages, self.artifacts, self.optuna):
+                folder.mkdir(exist_ok=True)
+        except OSError as error:
+            raise WorkbenchInputError(
+                f"home '{self.root}' cannot be written ({error.strerror or error}); "
+                "choose another with --home"
+            ) from None
         return self

@@ -113,6 +113,10 @@ def build_report(home: Home, config: PipelineConfig) -> dict[str, Path]:
     """``reports/<experiment>/`` under the home, from MLflow alone, for a ``PipelineConfig``:
     every finished task run of its experiment that belongs to one of its grids, and the
     latest finished timing stage's figures."""
+    if not home.has_tracking_store():
+        raise WorkbenchInputError(
+            f"experiment '{config.experiment}' has no runs: {home.root} holds none"
+        )
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     curves = success_curves(tracker, config.experiment, cached_task_runs(home, config, tracker))
     if curves.empty:

@@ -37,6 +37,8 @@ def find_policy(home: Home, reference: str) -> Path:
 
         from workbench.tracking import HASH_TAG
 
+        if not home.has_tracking_store():
+            raise WorkbenchInputError(f"no MLflow run '{reference}' in {home.root} (no runs yet)")
         try:
             run = MlflowClient(home.tracking_uri).get_run(reference)
         except Exception:
