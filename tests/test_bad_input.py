@@ -153,7 +153,7 @@ def test_a_new_home_is_private_and_an_unwritable_one_is_one_line(tmp_path, capsy
     ("args", "message"),
     [
         (["evaluate", "0123456789abcdef0123456789abcdef"], "no MLflow run"),
-        (["report", "quick"], "has no runs"),
+        (["report", "quick"], "holds no finished task runs"),
     ],
 )
 def test_failing_reads_create_no_database(args, message, tmp_path, capsys):
