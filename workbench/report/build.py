@@ -115,7 +115,8 @@ def build_report(home: Home, config: PipelineConfig) -> dict[str, Path]:
     latest finished timing stage's figures."""
     if not home.has_tracking_store():
         raise WorkbenchInputError(
-            f"experiment '{config.experiment}' has no runs: {home.root} holds none"
+            f"experiment '{config.experiment}' holds no finished task runs: {home.root} "
+            "holds no runs at all"
         )
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     curves = success_curves(tracker, config.experiment, cached_task_runs(home, config, tracker))
