@@ -4,6 +4,8 @@ home or reveals a password."""
 from __future__ import annotations
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.conftest import run_cli
 
@@ -161,3 +163,37 @@ def test_failing_reads_create_no_database(args, message, tmp_path, capsys):
     code, _, err = run_cli(["--home", str(home), *args], capsys)
     assert code == 2 and message in err
     assert not (home / "mlflow.db").exists()
+
+
+KEYS = [
+    "train.epochs", "train.ddpg.actor_lr", "train.ddpg.batch_size", "train.her.strategy",
+    "lookahead.search.branching_factor", "lookahead.eps_end", "seeds", "methods", "tasks",
+    "skills.collect.records", "macro.commit", "train", "experiment", "nonsense.key", "env_kwargs",
+]  # fmt: skip
+VALUES = [
+    "0", "-1", "1e400", "inf", ".nan", "true", "null", "[]", "{}", "[0, 0]", "abc", "'5'",
+    "{a: 1}", "[[[]]]", "1.5", "99999999999999999999", "\x00", "é", "*a", "&a 1", "[herlase]",
+]  # fmt: skip
+
+
+@given(
+    overrides=st.lists(
+        st.tuples(st.sampled_from(KEYS), st.sampled_from(VALUES) | st.text(max_size=8)),
+        min_size=1,
+        max_size=3,
+    )
+)
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_fuzzed_overrides_are_accepted_or_refused_in_one_line(overrides, tmp_path_factory, capsys):
+    home = tmp_path_factory.mktemp("fuzz") / "home"
+    texts = [f"{key}={value}" for key, value in overrides]
+    code, out, err = run_cli(
+        ["--home", str(home), "run-pipeline", "smoke", *texts, "--dry-run"], capsys
+    )
+    assert code in (0, 2), (texts, err)
+    assert "Traceback" not in out + err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: ")
+    assert not home.exists(), "a dry run or a refused config writes nothing"
