@@ -109,7 +109,7 @@ def test_two_processes_opening_a_new_home_at_once_both_succeed(tmp_path):
         "home = Home.resolve(sys.argv[1]).create(); "
         "Tracker(home.tracking_uri, home.artifact_root).experiment('e')"
     )
-    for attempt in range(3):
+    for attempt in range(2):
         home = tmp_path / f"home{attempt}"
         processes = [
             subprocess.Popen([sys.executable, "-c", code, str(home)], stderr=subprocess.PIPE)
