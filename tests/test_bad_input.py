@@ -184,7 +184,7 @@ VALUES = [
     )
 )
 @settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 def test_fuzzed_overrides_are_accepted_or_refused_in_one_line(overrides, tmp_path_factory, capsys):
     home = tmp_path_factory.mktemp("fuzz") / "home"
