@@ -28,9 +28,10 @@ from workbench.rl.her_buffer import HerReplayBuffer
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import evaluate, train
 from workbench.rl.vec_env import LockstepGoalEnvs
-from workbench.search.lookahead import HELD_OBJECT_DISTANCE
 from workbench.skills.loaded import SkillLibrary
 
+TABLE_START = 0.08  # object this far from the grip site at the start: on the table (measured
+# on resets: in-hand starts 0.1-3.3 cm, table starts 14-40 cm)
 LIFTED = 0.03  # object this far above where it started: lifted
 AROUND = 0.02  # gripper this close to the object: around it
 OPEN = 0.03  # each finger opened further than the block's half-width (0.025): open
@@ -97,7 +98,7 @@ def grasp_gap(
 def _table_starts(buffer: HerReplayBuffer) -> np.ndarray:
     n = buffer.size
     gap = np.linalg.norm(buffer.obs[:n, 0, ObservationLayout.OBJECT_REL], axis=-1)
-    return gap >= HELD_OBJECT_DISTANCE
+    return gap >= TABLE_START
 
 
 def _data(
