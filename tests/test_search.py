@@ -128,8 +128,30 @@ def test_grasp_state_availability_offers_only_transfer_when_holding():
     held = task_env("workbench/Transfer-v0", seed=0)._observation()["observation"]
     tree = search.plan(held.astype(np.float32), np.zeros(3, np.float32))
     assert {NAMES[s] for s in tree.skill[1:]} == {"transfer"}
-    tree = search.plan(*start_state())
+    on_table = task_env("workbench/PutAInsideB-v0", seed=0)  # the test variant's table starts
+    on_table.task.in_hand_probability = 0.0
+    on_table.reset(seed=0)
+    state = on_table._observation()["observation"].astype(np.float32)
+    tree = search.plan(state, on_table.goal.astype(np.float32))
     assert "transfer" not in {NAMES[s] for s in tree.skill[1:]}
+
+
+def test_held_means_fingers_closed_on_a_near_object():
+    """In hand with the block off-centre (up to 3.4 cm from the grip site) is held; open
+    fingers around the object (the grasp scene's start) are not."""
+    from workbench.envs import make_env
+    from workbench.search.lookahead import holds_object
+
+    in_hand = make_env("workbench/PutAInsideB-v0", in_hand_probability=1.0)
+    held = []
+    for seed in range(10):
+        obs = in_hand.reset(seed=seed)[0]["observation"]
+        held.append(obs)
+    around = [
+        task_env("workbench/Grasp-v0", seed=s)._observation()["observation"] for s in range(5)
+    ]
+    assert holds_object(torch.as_tensor(np.array(held))).all()
+    assert not holds_object(torch.as_tensor(np.array(around))).any()
 
 
 def lookahead_explorer(

@@ -31,7 +31,11 @@ from workbench.search.tree import SearchTree
 from workbench.skills.library import GoalSampling
 from workbench.skills.skill import Skill
 
-HELD_OBJECT_DISTANCE = 0.02  # object centre this close to the grip site: in hand
+# In hand: the object's centre within 4 cm of the grip site (measured on in-hand starts: 0.3-3.4
+# cm, the block is held off-centre) and both fingers closed on it (each 1.5-3.5 cm open for
+# the 2.5 cm half-width block; 5 cm is fully open, as around an object not yet grasped).
+HELD_OBJECT_DISTANCE = 0.04
+HELD_FINGERS = (0.015, 0.035)
 
 
 class SearchConfig(StrictModel):
@@ -189,4 +193,7 @@ class LookaheadSearch:
 
 def holds_object(states: torch.Tensor) -> torch.Tensor:
     """Whether the object is between the closed fingers, read off task observations."""
-    return states[:, ObservationLayout.OBJECT_REL].norm(dim=1) < HELD_OBJECT_DISTANCE
+    near = states[:, ObservationLayout.OBJECT_REL].norm(dim=1) < HELD_OBJECT_DISTANCE
+    fingers = states[:, ObservationLayout.FINGERS]
+    closed_on_it = ((fingers > HELD_FINGERS[0]) & (fingers < HELD_FINGERS[1])).all(dim=1)
+    return near & closed_on_it
