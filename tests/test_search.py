@@ -417,11 +417,12 @@ def test_bench_search_reports_each_branching_factor():
         assert row["episode_ratio"] > 0 and row["seconds_per_episode"] > 0
 
 
-def test_herlase_training_records_rollouts_with_labels_and_trees():
+def tiny_herlase_run(epochs: int, lookahead: dict | None = None):
+    """A HERLASE run of 2 episodes per epoch over untrained skills and accepting models; its
+    in-memory context."""
     from workbench.pipeline.profile import TaskRunConfig
     from workbench.rl.config import TrainConfig
     from workbench.rl.memory_context import InMemoryContext
-    from workbench.rl.rollouts import trees_of
     from workbench.rl.trainer import train
     from workbench.skills.loaded import SkillLibrary
 
@@ -433,11 +434,19 @@ def test_herlase_training_records_rollouts_with_labels_and_trees():
         env="workbench/PickAndMove-v0",
         method="herlase",
         train=TrainConfig(
-            epochs=1, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2
+            epochs=epochs, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2
         ),
+        lookahead=lookahead,
     )
     ctx = InMemoryContext()
     train(run, ctx, library)
+    return ctx
+
+
+def test_herlase_training_records_rollouts_with_labels_and_trees():
+    from workbench.rl.rollouts import trees_of
+
+    ctx = tiny_herlase_run(epochs=1)
     record = ctx.arrays["rollouts/epoch0000_train.npz"]
     n_bodies = task_env().arm.model.nbody
     assert record["poses"].shape == (51, n_bodies, 7) and record["actions"].shape == (50, 4)
@@ -453,26 +462,7 @@ def test_herlase_training_records_rollouts_with_labels_and_trees():
 def test_imitation_clones_skill_steps_into_the_task_policy():
     """With lookahead.imitation, a HERLASE run's updates carry a cloning term on the steps its
     skills executed (logged as train/bc_loss); without the Q-filter every such step is kept."""
-    from workbench.pipeline.profile import TaskRunConfig
-    from workbench.rl.config import TrainConfig
-    from workbench.rl.memory_context import InMemoryContext
-    from workbench.rl.trainer import train
-    from workbench.skills.loaded import SkillLibrary
-
-    library = SkillLibrary(
-        {name: untrained_skill(name) for name in NAMES},
-        {name: ScriptedModel(accept_all=True) for name in NAMES},
-    )
-    run = TaskRunConfig(
-        env="workbench/PickAndMove-v0",
-        method="herlase",
-        train=TrainConfig(
-            epochs=2, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2
-        ),
-        lookahead={"imitation": {"q_filter": False, "batch_size": 16}},
-    )
-    ctx = InMemoryContext()
-    train(run, ctx, library)
+    ctx = tiny_herlase_run(epochs=2, lookahead={"imitation": {"q_filter": False, "batch_size": 16}})
     metrics = ctx.metrics[1]  # the first epoch's updates ran before any episode was stored
     assert metrics["train/bc_loss"] > 0 and metrics["train/bc_kept_fraction"] == 1.0
     assert ctx.checkpoint["buffer"]["marked"].any()
