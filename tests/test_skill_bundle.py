@@ -89,6 +89,12 @@ def test_imported_library_is_reused_and_its_collection_not_needed(tiny_library, 
 
     code, out, _ = run_cli(["--home", home, "skills", "import", str(bundle)], capsys)
     assert code == 0 and out.count("already present") == 6
+    # without the records, the report gives the scores the fit stages wrote
+    code, out, err = run_cli(
+        ["--home", home, "skills", "report", "smoke", "--json", *LIBRARY], capsys
+    )
+    assert code == 0, err
+    assert all("rmse_cm/object/model" in row for row in json.loads(out)["skills"].values())
 
 
 def _rewritten(bundle, target, change):

@@ -21,10 +21,15 @@ from workbench.skills.loaded import SkillLibrary
 
 
 def finished_library(home: Home, config: SkillLibraryConfig) -> dict[str, StageFolder]:
-    """The cache folders of the library's stages for ``config``, all of them finished."""
+    """The cache folders of the library's stages for ``config``: every train and fit stage
+    finished (the collect stages may be absent, as after ``workbench skills import``)."""
     identities = stage_identities(stage_order(skill_stages(config)))
     folders = {name: StageFolder(home.stages, identity) for name, identity in identities.items()}
-    missing = [name for name, folder in folders.items() if not folder.is_finished()]
+    missing = [
+        name
+        for name, folder in folders.items()
+        if not folder.is_finished() and not name.endswith("/collect")
+    ]
     if missing:
         raise WorkbenchInputError(
             f"skill stages not finished for this config: {', '.join(missing)}; "
@@ -55,12 +60,15 @@ def skills_report(home: Home, config: SkillLibraryConfig) -> dict[str, Any]:
     skills: dict[str, dict[str, Any]] = {}
     for skill in SKILLS:
         trained = folders[skill_stage_name(skill, "train")].manifest().get("metrics", {})
-        fitted = held_out_scores(
-            folders[skill_stage_name(skill, "collect")].final,
-            folders[skill_stage_name(skill, "fit")].final,
-            config,
+        collect, fit = (
+            folders[skill_stage_name(skill, "collect")],
+            folders[skill_stage_name(skill, "fit")],
         )
-        collected = folders[skill_stage_name(skill, "collect")].manifest().get("metrics", {})
+        if collect.is_finished():
+            fitted = held_out_scores(collect.final, fit.final, config)
+            collected = collect.manifest().get("metrics", {})
+        else:  # records not kept: the scores the fit stage wrote when it ran
+            fitted, collected = read_json(fit.final / MODEL_METRICS), {}
         skills[skill] = {
             "test_success": trained.get("final/test_success_eval"),
             "eval_episodes": trained.get("final/eval_episodes"),
