@@ -67,13 +67,11 @@ def drawn_states(tree: SearchTree) -> np.ndarray:
     """Each node's state as drawn: predicted, or for a node without one (pruned) its parent's
     with the sub-goal where the skill would have put it."""
     state = np.array(tree.state, dtype=np.float32)
-    for node in range(1, len(tree)):  # parents come before their children
-        if np.isnan(state[node]).any():
-            state[node] = state[int(tree.parent[node])]
-            subgoal = tree.subgoal[node]
-            state[node, ObservationLayout.GRIP_POS] = subgoal
-            if tree.skill_names[tree.skill[node]] != "transit":
-                state[node, ObservationLayout.OBJECT_POS] = subgoal
+    missing = np.flatnonzero(np.isnan(state).any(axis=1))  # pruned: their parents are kept
+    state[missing] = state[tree.parent[missing]]
+    state[missing, ObservationLayout.GRIP_POS] = tree.subgoal[missing]
+    carries = [tree.skill_names[tree.skill[node]] != "transit" for node in missing]
+    state[missing[carries], ObservationLayout.OBJECT_POS] = tree.subgoal[missing[carries]]
     return state
 
 

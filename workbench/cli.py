@@ -217,13 +217,8 @@ def evaluate_command(
     import json
 
     from workbench.config import apply_overrides
-    from workbench.envs.registry import VARIANTS
     from workbench.rl.policy_eval import evaluate_policy, find_policy
 
-    if variant not in VARIANTS:
-        raise WorkbenchInputError(
-            f"invalid value for '--variant': {variant!r} (allowed: {', '.join(VARIANTS)})"
-        )
     if video is not None and video.exists() and not video.is_dir():
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
     path = find_policy(ctx.obj, policy)
@@ -248,14 +243,13 @@ def evaluate_command(
 def _log_videos(home: Home, policy: Path, folder: Path) -> str | None:
     """The videos as artifacts (``videos/``) of the MLflow run of the policy's stage, when the
     policy lies in a finished stage folder whose run this home's tracking store holds."""
-    import json
-
+    from workbench.pipeline.artifacts import MANIFEST, read_json
     from workbench.tracking import Tracker
 
-    manifest = policy.parent / "manifest.json"
+    manifest = policy.parent / MANIFEST
     if not manifest.is_file():
         return None
-    run_id = json.loads(manifest.read_text()).get("run_id")
+    run_id = read_json(manifest).get("run_id")
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     if not run_id or not tracker.run_exists(run_id):
         return None

@@ -101,14 +101,19 @@ def _table_starts(buffer: HerReplayBuffer) -> np.ndarray:
     return gap >= TABLE_START
 
 
+def _object_heights(buffer: HerReplayBuffer) -> tuple[np.ndarray, np.ndarray]:
+    """Per stored episode, the object's height at every step, and whether it was lifted."""
+    height = buffer.obs[: buffer.size, :, ObservationLayout.OBJECT_POS][..., 2]
+    return height, (height.max(axis=1) - height[:, 0]) > LIFTED
+
+
 def _data(
     buffer: HerReplayBuffer, episodes_per_epoch: int, epochs: list[dict[str, float]]
 ) -> dict[str, Any]:
     """Per epoch: table starts, and the fractions of them that lift the object and solve."""
     n = buffer.size
     table = _table_starts(buffer)
-    height = buffer.obs[:n, :, ObservationLayout.OBJECT_POS][..., 2]
-    lifted = (height.max(axis=1) - height[:, 0]) > LIFTED
+    _, lifted = _object_heights(buffer)
     info = {key: values[:n, -1] for key, values in buffer.info.items()}
     solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
     epoch_of = np.arange(n) // episodes_per_epoch
@@ -141,8 +146,7 @@ def _grasp_states(buffer: HerReplayBuffer, agent: DDPGAgent) -> dict[str, float]
     fingers around the resting object: does the policy close too, and which does Q prefer?"""
     n = buffer.size
     obs, action, goal = buffer.obs[:n, :-1], buffer.action[:n], buffer.goal[:n]
-    height = buffer.obs[:n, :, ObservationLayout.OBJECT_POS][..., 2]
-    lifted = (height.max(axis=1) - height[:, 0]) > LIFTED
+    height, lifted = _object_heights(buffer)
     episodes = _table_starts(buffer) & lifted
     around = np.linalg.norm(obs[..., ObservationLayout.OBJECT_REL], axis=-1) < AROUND
     open_fingers = obs[..., ObservationLayout.FINGERS].mean(-1) > OPEN

@@ -130,11 +130,14 @@ def variant_env_kwargs(
     return {**kwargs, **fixed}
 
 
-def env_arguments_in_effect(env: gym.Env, keys: list[str] | tuple[str, ...]) -> dict[str, object]:
-    """The values of ``keys`` as the made env holds them (a workbench task's fields; a stock
-    env's attributes where it has them), read back rather than taken from the request."""
+def env_arguments_in_effect(env: gym.Env, asked: dict[str, object]) -> dict[str, object]:
+    """The arguments ``asked`` for and those of the env's test variant, with the values the
+    made env holds (a workbench task's fields; a stock env's attributes where it has them),
+    read back rather than taken from the request."""
     holder = getattr(env.unwrapped, "task", env.unwrapped)
-    return {key: getattr(holder, key) for key in keys if hasattr(holder, key)}
+    variant = TEST_VARIANTS.get(env.spec.id, {}) if env.spec is not None else {}
+    keys = sorted({*asked, *variant})
+    return {**asked, **{key: getattr(holder, key) for key in keys if hasattr(holder, key)}}
 
 
 def make_env(env_id: str, variant: str = "train", **kwargs: object) -> gym.Env:

@@ -34,9 +34,9 @@ INDEX = "bundle.json"
 IMPORT_RECORD = "imported.json"
 MAX_INDEX_BYTES = 1 << 20
 
-FileTransform = Callable[[str, Path, Path], bool]
-"""``(stage name, source file, target file) -> handled``: writes ``target`` itself (a smaller
-encoding of the file) and returns True, or returns False to have the file copied as it is."""
+FileTransform = Callable[[Path, Path], bool]
+"""``(source file, target file) -> handled``: writes ``target`` itself (a smaller encoding of
+the file) and returns True, or returns False to have the file copied as it is."""
 
 
 @dataclass(frozen=True)
@@ -54,16 +54,14 @@ def sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def stage_folder_copy(
-    name: str, source: Path, target: Path, transform: FileTransform | None = None
-) -> None:
+def stage_folder_copy(source: Path, target: Path, transform: FileTransform | None = None) -> None:
     """Copy one finished stage folder, passing each file through ``transform``."""
     for path in sorted(source.rglob("*")):
         if not path.is_file():
             continue
         destination = target / path.relative_to(source)
         destination.parent.mkdir(parents=True, exist_ok=True)
-        if transform is None or not transform(name, path, destination):
+        if transform is None or not transform(path, destination):
             shutil.copy2(path, destination)
 
 
@@ -161,8 +159,8 @@ def import_bundle(path: Path, stages_root: Path) -> list[ImportedStage]:
                     results.append(ImportedStage(name, identity, "already present"))
                     continue
                 source = unpacked / "stages" / identity
-                record = {"bundle": path.name, "created": index.get("created")}
-                record.update({k: v for k, v in index.items() if k not in ("stages", "format")})
+                about = {k: v for k, v in index.items() if k not in ("stages", "format")}
+                record = {"bundle": path.name, **about}
                 (source / IMPORT_RECORD).write_text(json.dumps(record, indent=2, sort_keys=True))
                 os.replace(source, folder.final)
                 results.append(ImportedStage(name, identity, "imported"))

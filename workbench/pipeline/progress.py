@@ -33,6 +33,7 @@ class PipelineProgress:
         self.status = dict.fromkeys(stage_names, "queued")
         self.fields: dict[str, dict[str, Any]] = {name: {} for name in stage_names}
         self.started: dict[str, float] = {}
+        self.first_epoch: dict[str, int] = {}  # the epoch a stage started (or resumed) from
         self.durations: list[float] = []
         self._live = Live(
             get_renderable=self.render,
@@ -81,8 +82,7 @@ class PipelineProgress:
         started = self.started.get(name)
         if not epoch or not epochs or started is None:
             return None
-        first = fields.setdefault("first_epoch", epoch - 1)
-        done = epoch - first
+        done = epoch - self.first_epoch.setdefault(name, epoch - 1)
         if done <= 0:
             return None
         return (time.monotonic() - started) / done * (epochs - epoch)

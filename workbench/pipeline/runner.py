@@ -288,7 +288,7 @@ class _Scheduler:
             elif any(n not in self.outcomes for n in stage.needs):
                 still_waiting.append(stage)
             elif folder.is_finished():
-                outcome = record_reuse(self.tracker, self.job(stage), folder)
+                outcome = record_reuse(self.job(stage), folder)
                 self.outcomes[stage.name] = outcome
                 progress.set_status(stage.name, "reused", f"cached {outcome.identity}")
             else:

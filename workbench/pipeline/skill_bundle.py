@@ -94,7 +94,7 @@ def export_library(
         "precision": precision,
     }
 
-    def halve(name: str, source: Path, target: Path) -> bool:
+    def halve(source: Path, target: Path) -> bool:
         if precision == "float16" and source.name == MODEL_FILE:
             write_half_precision(source, target)
             return True
@@ -102,8 +102,8 @@ def export_library(
 
     with tempfile.TemporaryDirectory() as scratch:
         staged = Path(scratch)
-        for name, identity in identities.items():
-            stage_folder_copy(name, home.stages / identity, staged / identity, halve)
+        for identity in identities.values():
+            stage_folder_copy(home.stages / identity, staged / identity, halve)
         if precision == "float16":
             about["precision_check"] = search_agreement(
                 _library(home.stages, identities), _library(staged, identities), plans

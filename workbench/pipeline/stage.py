@@ -82,7 +82,7 @@ class StageContext:
     tracker: Tracker
     events: Queue[dict[str, Any]] | None = None
     stop: Event | None = None
-    _last_steps: dict[str, int] = field(default_factory=dict)
+    _last_steps: dict[str, int] = field(default_factory=dict, init=False, repr=False)
 
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
         """Log one step's metrics (one batched request) and show them in the live progress;

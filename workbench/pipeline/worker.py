@@ -90,11 +90,11 @@ def execute_stage(job: StageJob) -> StageOutcome:
     tracker = Tracker(job.tracking_uri, job.artifact_root)
     with folder.lock():
         if folder.is_finished():  # another pipeline on the same home finished it meanwhile
-            return record_reuse(tracker, job, folder)
+            return record_reuse(job, folder)
         return _run_locked(tracker, job, folder)
 
 
-def record_reuse(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOutcome:
+def record_reuse(job: StageJob, folder: StageFolder) -> StageOutcome:
     """A reused stage adds no MLflow run: its outcome names the run that produced the cached
     result (the pipeline's parent run lists what it reused, ``reused.json``)."""
     manifest = folder.manifest()

@@ -56,6 +56,7 @@ class HerReplayBuffer:
         self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
         self.info = {key: np.zeros((capacity_episodes, horizon), np.float32) for key in info_keys}
         self.marked = np.zeros((capacity_episodes, horizon), bool)
+        self._marked_steps: np.ndarray | None = None  # flat indices, until the marks change
         self.size = 0
         self.next_slot = 0
 
@@ -77,6 +78,7 @@ class HerReplayBuffer:
         for key, values in self.info.items():
             values[slots] = (info or {})[key]
         self.marked[slots] = False if marked is None else marked
+        self._marked_steps = None
         self.next_slot = int(slots[-1] + 1) % self.capacity
         self.size = min(self.size + len(obs), self.capacity)
 
@@ -88,7 +90,9 @@ class HerReplayBuffer:
 
     def sample_marked(self, batch_size: int, rng: np.random.Generator) -> Batch | None:
         """Relabelled transitions drawn uniformly from the marked steps; None while none is."""
-        flat = np.flatnonzero(self.marked[: self.size])
+        if self._marked_steps is None:  # once per change of the marks, not per update
+            self._marked_steps = np.flatnonzero(self.marked[: self.size])
+        flat = self._marked_steps
         if not len(flat):
             return None
         episodes, steps = np.divmod(flat[rng.integers(0, len(flat), batch_size)], self.horizon)
@@ -155,5 +159,6 @@ class HerReplayBuffer:
             values[:n] = state["info"][key].numpy()
         if "marked" in state:  # checkpoints written before marks existed hold none
             self.marked[:n] = state["marked"].numpy()
+        self._marked_steps = None
         self.size = n
         self.next_slot = int(state["next_slot"])

@@ -12,12 +12,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from workbench.envs.registry import (
-    TEST_VARIANTS,
-    check_env_kwargs,
-    env_arguments_in_effect,
-    variant_env_kwargs,
-)
+from workbench.envs.registry import check_env_kwargs, env_arguments_in_effect, variant_env_kwargs
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
@@ -82,8 +77,7 @@ def evaluate_policy(
     envs = LockstepGoalEnvs(
         env_id, n_envs, seed, variant="train", env_kwargs=effective, video=video
     )
-    keys = sorted({*effective, *TEST_VARIANTS.get(env_id, {})})
-    in_effect = {**effective, **env_arguments_in_effect(envs.reference, keys)}
+    in_effect = env_arguments_in_effect(envs.reference, effective)
     try:
         if envs.action_dim == payload["dims"][2]:
             success, _ = evaluate(agent_from_payload(payload), envs, episodes)

@@ -16,11 +16,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import torch
 
-from workbench.envs.registry import TEST_VARIANTS, env_arguments_in_effect
+from workbench.envs.registry import env_arguments_in_effect
 from workbench.explore import make_explorer
-from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.her_buffer import Batch, HerReplayBuffer
+from workbench.rl.her_buffer import HerReplayBuffer
 from workbench.rl.rollouts import POLICY, RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
@@ -68,13 +67,11 @@ def run_envs(
 
     made = envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")
     if ctx is not None:
-        keys = sorted({*run.env_kwargs, *TEST_VARIANTS.get(run.env, {})})
         ctx.log_params(
             {
-                f"env_kwargs_in_effect.{variant}": {
-                    **run.env_kwargs,
-                    **env_arguments_in_effect(vector.reference, keys),
-                }
+                f"env_kwargs_in_effect.{variant}": env_arguments_in_effect(
+                    vector.reference, run.env_kwargs
+                )
                 for variant, vector in zip(("train", "test"), made, strict=True)
             }
         )
@@ -140,11 +137,12 @@ def train(
                 planned = explorer.take_trees()
                 episode["action"][:, t] = actions
                 obs, success, info = envs.step(actions)
+                labels = explorer.labels()
                 if recorder is not None:
                     trees += [(t, tree) for env, tree in planned if env == 0]
-                    recorder.step(actions[0], success[0], explorer.labels()[0])
+                    recorder.step(actions[0], success[0], labels[0])
                 _record(episode, t + 1, obs)
-                episode["marked"][:, t] = [label != POLICY for label in explorer.labels()]
+                episode["marked"][:, t] = [label != POLICY for label in labels]
                 for key, values in info.items():
                     episode["info"][key][:, t] = values
                 step_in_epoch += 1
@@ -152,7 +150,8 @@ def train(
                     losses += [
                         agent.update(
                             buffer.sample(cfg.ddpg.batch_size, rng),
-                            *_demonstrations(buffer, imitation, rng),
+                            buffer.sample_marked(imitation.batch_size, rng) if imitation else None,
+                            imitation,
                         )
                         for _ in range(cfg.updates_per_cycle)
                     ]
@@ -201,15 +200,6 @@ def train(
     envs.close()
     eval_envs.close()
     return summarize(history, metrics)
-
-
-def _demonstrations(
-    buffer: HerReplayBuffer, imitation: ImitationConfig | None, rng: np.random.Generator
-) -> tuple[Batch | None, ImitationConfig | None]:
-    """The skill-executed batch and the imitation settings of one update (none without)."""
-    if imitation is None:
-        return None, None
-    return buffer.sample_marked(imitation.batch_size, rng), imitation
 
 
 def cycle_schedule(cfg: Any, horizon: int) -> tuple[int, int, set[int]]:

@@ -12,6 +12,7 @@ both cases and nothing else differs, so the two give the same episodes bit for b
 from __future__ import annotations
 
 import multiprocessing
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,18 +25,27 @@ from workbench.envs.video import EpisodeVideos
 StepResult = tuple[dict[str, np.ndarray], float, dict[str, Any]]
 
 
-def _made(
-    env_id: str, variant: str, kwargs: dict[str, Any], seed: int, video: str | None = None
-) -> gym.Env:
-    """The env, seeded; with ``video`` (a folder), rendered into one MP4 per episode."""
-    if video is None:
-        env = make_env(env_id, variant=variant, **kwargs)
-    else:
-        rendered = make_env(env_id, variant=variant, render_mode="rgb_array", **kwargs)
-        env = EpisodeVideos(rendered, Path(video), prefix=f"seed{seed}-")
-    env.reset(seed=seed)  # creates the env's generator from the run's seed
-    env.action_space.seed(seed)
-    return env
+@dataclass(frozen=True)
+class EnvRecipe:
+    """How each env of a vector is made (picklable, for env processes): the id, its variant,
+    the keyword arguments of ``gym.make``, and a folder for one MP4 per episode, if any."""
+
+    env_id: str
+    variant: str
+    kwargs: dict[str, Any]
+    video: str | None = None
+
+    def make(self, seed: int) -> gym.Env:
+        if self.video is None:
+            env = make_env(self.env_id, variant=self.variant, **self.kwargs)
+        else:
+            rendered = make_env(
+                self.env_id, variant=self.variant, render_mode="rgb_array", **self.kwargs
+            )
+            env = EpisodeVideos(rendered, Path(self.video), prefix=f"seed{seed}-")
+        env.reset(seed=seed)  # creates the env's generator from the run's seed
+        env.action_space.seed(seed)
+        return env
 
 
 def _reward_info_keys(env: gym.Env) -> tuple[str, ...]:
@@ -71,17 +81,10 @@ COMMANDS = {
 }
 
 
-def _serve(
-    connection: Any,
-    env_id: str,
-    variant: str,
-    kwargs: dict[str, Any],
-    seed: int,
-    video: str | None = None,
-) -> None:
+def _serve(connection: Any, recipe: EnvRecipe, seed: int) -> None:
     """An env's process: runs the commands that arrive until told to close, or until the
     trainer's end of the pipe closes (the trainer died)."""
-    env = _made(env_id, variant, kwargs, seed, video)
+    env = recipe.make(seed)
     try:
         while True:
             command, argument = connection.recv()
@@ -97,15 +100,8 @@ def _serve(
 class _LocalEnv:
     """An env in this process; ``send`` runs the command, ``receive`` returns its result."""
 
-    def __init__(
-        self,
-        env_id: str,
-        variant: str,
-        kwargs: dict[str, Any],
-        seed: int,
-        video: str | None = None,
-    ) -> None:
-        self.env = _made(env_id, variant, kwargs, seed, video)
+    def __init__(self, recipe: EnvRecipe, seed: int) -> None:
+        self.env = recipe.make(seed)
         self._result: Any = None
 
     def send(self, command: str, argument: Any = None) -> None:
@@ -121,19 +117,10 @@ class _LocalEnv:
 class _RemoteEnv:
     """An env in a process of its own; ``send`` returns at once, ``receive`` waits."""
 
-    def __init__(
-        self,
-        env_id: str,
-        variant: str,
-        kwargs: dict[str, Any],
-        seed: int,
-        video: str | None = None,
-    ) -> None:
+    def __init__(self, recipe: EnvRecipe, seed: int) -> None:
         context = multiprocessing.get_context("spawn")
         self.connection, remote = context.Pipe()
-        self.process = context.Process(
-            target=_serve, args=(remote, env_id, variant, kwargs, seed, video), daemon=True
-        )
+        self.process = context.Process(target=_serve, args=(remote, recipe, seed), daemon=True)
         self.process.start()
         remote.close()
 
@@ -171,8 +158,8 @@ class LockstepGoalEnvs:
         """``video``: a folder that receives an MP4 of every episode of every env."""
         kwargs = {**(env_kwargs or {}), **({"max_episode_steps": horizon} if horizon else {})}
         handle = _RemoteEnv if processes else _LocalEnv
-        folder = None if video is None else str(video)
-        self.handles = [handle(env_id, variant, kwargs, seed + i, folder) for i in range(n_envs)]
+        recipe = EnvRecipe(env_id, variant, kwargs, None if video is None else str(video))
+        self.handles = [handle(recipe, seed + i) for i in range(n_envs)]
         # answers compute_reward and describes the spaces: the first env when it is in this
         # process, else a copy that never steps
         self.reference = (
