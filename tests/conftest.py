@@ -1,9 +1,17 @@
 from __future__ import annotations
 
+import numpy as np
 import pytest
+import torch
 
 from workbench.cli import main
+from workbench.envs import make_env
 from workbench.home import Home
+from workbench.models.skill_model import SkillModel, SkillModelConfig
+from workbench.rl.config import DDPGConfig, NetworkConfig
+from workbench.rl.ddpg import DDPGAgent
+from workbench.skills.library import SKILLS
+from workbench.skills.skill import Skill
 
 # the skill library's stages at a budget of seconds (dotted overrides of a profile's skills)
 TINY_LIBRARY = [
@@ -41,3 +49,51 @@ def read_trace(path) -> list[str]:
         return path.read_text().splitlines()
     except FileNotFoundError:
         return []
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread per test process, as the trainer runs (and faster on 2 cores)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def untrained_skill(name: str, seed: int = 0) -> Skill:
+    """A skill with fresh (untrained) networks."""
+    spec = SKILLS[name]
+    torch.manual_seed(seed)
+    action_dim = 4 if spec.controls_gripper else 3
+    agent = DDPGAgent(len(spec.state_indices), 3, action_dim, NetworkConfig(), DDPGConfig())
+    return Skill(spec, agent)
+
+
+def task_env(env_id: str = "workbench/PickAndMove-v0", seed: int = 0):
+    env = make_env(env_id).unwrapped
+    env.reset(seed=seed)
+    return env
+
+
+NAMES = ("transit", "grasp", "transfer")
+
+
+class ScriptedModel(SkillModel):
+    """T moves the object to the sub-goal; u is 1 where sub-goal x > 1.3 (else 0), or 1. Counts
+    the calls of u and of T and the rows each was given."""
+
+    def __init__(self, accept_all: bool) -> None:
+        super().__init__(25, 3, SkillModelConfig(successor_hidden=[4], success_hidden=[4]))
+        self.calls: list[int] = []  # rows per call of u
+        self.successor_calls: list[int] = []  # rows per call of T
+        self.accept_x = -np.inf if accept_all else 1.3
+
+    def success_probability(self, states, subgoals):
+        self.calls.append(len(states))
+        return (subgoals[:, 0] > self.accept_x).float()
+
+    def final_states(self, states, subgoals):
+        self.successor_calls.append(len(states))
+        finals = states.clone()
+        finals[:, 3:6] = subgoals
+        return finals

@@ -267,3 +267,13 @@ def test_train_takes_run_pipelines_namespace_and_dry_runs(tmp_path, capsys):
     assert resolved["train"]["her"] == {"strategy": "future", "replay_k": 4}
     assert "train/workbench/PickAndMove-v0/herlase-K1/seed0" in out
     assert not (tmp_path / "home" / "stages").exists(), "a dry run writes nothing"
+
+
+def test_skill_epochs_given_in_skills_train_are_refused_not_ignored(tmp_path, capsys):
+    home = tmp_path / "home"
+    args = ["--home", str(home), "run-pipeline", "smoke", "skills.train.epochs=3", "--dry-run"]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2
+    assert "skills.train.epochs=3 would be ignored" in err
+    assert "skills.epochs.transit" in err and len(err.strip().splitlines()) == 1
+    assert not home.exists()

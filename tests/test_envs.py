@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 from workbench.envs import make_env
-from workbench.envs.registry import WORKBENCH_ENVS
+from workbench.envs.registry import TASK_ENVS, WORKBENCH_ENVS
 from workbench.envs.scene import Container, SceneSpec
-from workbench.envs.scripted import ScriptedController, scripted_controller
-from workbench.envs.tasks import make_task
+from workbench.envs.scripted import ScriptedController
+from workbench.envs.tasks import TASKS, make_task
 from workbench.errors import WorkbenchInputError
 
 ENV_IDS = list(WORKBENCH_ENVS)
@@ -29,8 +30,7 @@ def scripted_episode(env, controller, seed: int) -> tuple[list, float]:
 
 
 def controller_for(env_id: str, env):
-    task_name = WORKBENCH_ENVS[env_id][0]
-    return scripted_controller(task_name, getattr(env.unwrapped.task, "container", None))
+    return env.unwrapped.task.scripted_controller()
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -187,3 +187,17 @@ def test_gym_make_registers_the_ids_through_the_module_prefix():
 
     code = "import gymnasium as gym; gym.make('workbench.envs:workbench/PickAndMove-v0').reset()"
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_a_task_class_is_its_own_registration(name):
+    """Id, time limit, kind and test variant come from the task class alone."""
+    task = TASKS[name]
+    spec = gym.spec(task.env_id)
+    assert spec.max_episode_steps == task.episode_steps
+    assert spec.kwargs == {"task": name}
+    assert (task.env_id in TASK_ENVS) != task.skill_scene
+    made = make_env(task.env_id, variant="test").unwrapped.task
+    assert isinstance(made, task)
+    for key, value in task.test_variant.items():
+        assert getattr(made, key) == value

@@ -99,3 +99,19 @@ def test_marked_samples_come_from_the_marked_steps_only_and_survive_a_checkpoint
     batch = restored.sample_marked(600, np.random.default_rng(1))
     drawn = {tuple(pair) for pair in batch.obs.astype(int).tolist()}
     assert drawn == {(10, 3), (10, 4), (11, 7)}
+
+
+def test_marked_samples_relabelled_always_take_a_goal_their_episode_achieved_later():
+    buffer = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward, "future", 4)
+    marked = np.zeros((1, HORIZON), bool)
+    marked[0, 2] = True
+    achieved = np.zeros((1, HORIZON + 1, 3), np.float32)
+    achieved[0, :, 0] = np.arange(HORIZON + 1)  # the achieved goal's x is its step
+    goal = np.full((1, HORIZON, 3), -1.0, np.float32)  # the task's goal, never achieved
+    obs = np.zeros((1, HORIZON + 1, 2), np.float32)
+    buffer.add_episodes(obs, achieved, goal, np.zeros((1, HORIZON, 1), np.float32), None, marked)
+    rng = np.random.default_rng(0)
+    always = buffer.sample_marked(400, rng, relabel_p=1.0).goal[:, 0]
+    assert always.min() >= 3 and always.max() <= HORIZON, "achieved after the marked step"
+    replayed = buffer.sample_marked(400, rng).goal[:, 0]
+    assert 0.1 < (replayed == -1).mean() < 0.3, "the task's goal kept with p = 1 / (1 + k)"

@@ -1,28 +1,17 @@
 """The dependency direction: the learner and what it stands on (rl, explore, search, models,
-skills, envs) import nothing from the layers above (pipeline, study, bench, report, cli).
-The imports that still reach up are listed, to be removed, never added to."""
+skills, envs) import nothing from the layers above (pipeline, study, bench, report, cli), not
+even for type checking."""
 
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "workbench"
 LOWER = ("rl", "explore", "search", "models", "skills", "envs")
 UPPER = ("workbench.pipeline", "workbench.study", "workbench.bench", "workbench.report")
 UPPER_MODULES = ("workbench.cli",)
-
-STILL_REACHING_UP = {
-    ("rl/pas.py", "workbench.pipeline.profile"),
-    ("rl/policy_eval.py", "workbench.pipeline.artifacts"),
-    ("rl/policy_eval.py", "workbench.pipeline.profile"),
-    ("rl/trainer.py", "workbench.pipeline.profile"),
-    ("explore/__init__.py", "workbench.pipeline.profile"),
-    ("skills/report.py", "workbench.pipeline.artifacts"),
-    ("skills/report.py", "workbench.pipeline.runner"),
-    ("skills/report.py", "workbench.pipeline.skill_stages"),
-    ("skills/report.py", "workbench.pipeline.stages"),
-}
 
 
 def upward_imports() -> set[tuple[str, str]]:
@@ -42,9 +31,15 @@ def upward_imports() -> set[tuple[str, str]]:
     return found
 
 
-def test_lower_layers_reach_up_no_further_than_listed():
-    found = upward_imports()
-    assert not found - STILL_REACHING_UP, (
-        f"new imports from an upper layer: {found - STILL_REACHING_UP}"
-    )
-    assert not STILL_REACHING_UP - found, f"gone, remove from the list: {STILL_REACHING_UP - found}"
+def test_lower_layers_reach_up_nowhere():
+    assert upward_imports() == set()
+
+
+def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
+    """The walk finds an upward import where one is written (the check itself can fail)."""
+    package = tmp_path / "workbench"
+    for layer in LOWER:
+        (package / layer).mkdir(parents=True)
+    (package / "rl" / "reaching.py").write_text("from workbench.pipeline.profile import X\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
+    assert upward_imports() == {("rl/reaching.py", "workbench.pipeline.profile")}

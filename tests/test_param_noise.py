@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_trainer import one_thread  # noqa: F401  (fixture)
-from workbench.explore.param_noise import ParamNoiseConfig, ParamNoiseExplorer
-from workbench.pipeline.profile import TaskRunConfig
+from workbench.explore.config import ParamNoiseConfig
+from workbench.explore.param_noise import ParamNoiseExplorer
 from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
+from workbench.run_config import TaskRunConfig
 
 
 def explorer(**config) -> ParamNoiseExplorer:

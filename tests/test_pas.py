@@ -6,15 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_skills import untrained_skill
-from tests.test_trainer import one_thread  # noqa: F401  (fixture)
+from tests.conftest import untrained_skill
 from workbench.models.skill_model import SkillModel, SkillModelConfig
-from workbench.pipeline.profile import TaskRunConfig
-from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
+from workbench.rl.config import DDPGConfig, MacroConfig, NetworkConfig, TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.pas import (
     MacroAgent,
-    MacroConfig,
     choose,
     evaluate_pas,
     hindsight_goals,
@@ -24,6 +21,7 @@ from workbench.rl.pas import (
     train_pas,
 )
 from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
 from workbench.skills.scripted import scripted_library
 

@@ -8,36 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_skills import task_env, untrained_skill
+from tests.conftest import NAMES, ScriptedModel, task_env, untrained_skill
 from workbench.explore.action_noise import ActionNoiseExplorer
-from workbench.explore.lookahead import LookaheadConfig, LookaheadExplorer, task_success_test
+from workbench.explore.config import LookaheadConfig
+from workbench.explore.lookahead import LookaheadExplorer, task_success_test
 from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.rl.config import NoiseConfig
-from workbench.search.lookahead import LookaheadSearch, SearchConfig
+from workbench.search.config import SearchConfig
+from workbench.search.lookahead import LookaheadSearch
 from workbench.search.tree import SearchTree
-
-NAMES = ("transit", "grasp", "transfer")
-
-
-class ScriptedModel(SkillModel):
-    """T moves the object to the sub-goal; u is 1 where sub-goal x > 1.3 (else 0), or 1. Counts
-    the calls of u and of T and the rows each was given."""
-
-    def __init__(self, accept_all: bool) -> None:
-        super().__init__(25, 3, SkillModelConfig(successor_hidden=[4], success_hidden=[4]))
-        self.calls: list[int] = []  # rows per call of u
-        self.successor_calls: list[int] = []  # rows per call of T
-        self.accept_x = -np.inf if accept_all else 1.3
-
-    def success_probability(self, states, subgoals):
-        self.calls.append(len(states))
-        return (subgoals[:, 0] > self.accept_x).float()
-
-    def final_states(self, states, subgoals):
-        self.successor_calls.append(len(states))
-        finals = states.clone()
-        finals[:, 3:6] = subgoals
-        return finals
 
 
 def make_search(accept_all=False, **overrides) -> tuple[LookaheadSearch, list[ScriptedModel]]:
@@ -420,10 +399,10 @@ def test_bench_search_reports_each_branching_factor():
 def tiny_herlase_run(epochs: int, lookahead: dict | None = None):
     """A HERLASE run of 2 episodes per epoch over untrained skills and accepting models; its
     in-memory context."""
-    from workbench.pipeline.profile import TaskRunConfig
     from workbench.rl.config import TrainConfig
     from workbench.rl.memory_context import InMemoryContext
     from workbench.rl.trainer import train
+    from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
 
     library = SkillLibrary(

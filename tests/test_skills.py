@@ -8,32 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import TINY_LIBRARY, run_cli
-from workbench.envs.registry import make_env
+from tests.conftest import TINY_LIBRARY, run_cli, task_env, untrained_skill
 from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.models.fit import fit_skill_model, roc_auc
 from workbench.models.skill_model import SkillModelConfig
-from workbench.rl.config import DDPGConfig, NetworkConfig
-from workbench.rl.ddpg import DDPGAgent
 from workbench.skills.collect import RECORD_FIELDS, CollectConfig, collect_outcomes
 from workbench.skills.library import SKILLS
-from workbench.skills.skill import Skill
 
 SKILL_TASKS = {"transit": Transit(), "grasp": Grasp(), "transfer": Transfer()}
-
-
-def untrained_skill(name: str, seed: int = 0) -> Skill:
-    spec = SKILLS[name]
-    torch.manual_seed(seed)
-    action_dim = 4 if spec.controls_gripper else 3
-    agent = DDPGAgent(len(spec.state_indices), 3, action_dim, NetworkConfig(), DDPGConfig())
-    return Skill(spec, agent)
-
-
-def task_env(env_id: str = "workbench/PickAndMove-v0", seed: int = 0):
-    env = make_env(env_id).unwrapped
-    env.reset(seed=seed)
-    return env
 
 
 @pytest.mark.parametrize("name", list(SKILLS))

@@ -10,26 +10,17 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 from mlflow import MlflowClient
 
-from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
+from workbench.run_config import TaskRunConfig
 from workbench.tracking import STAGE_TAG
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:

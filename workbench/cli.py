@@ -79,6 +79,7 @@ def run_pipeline_command(
     ),
 ) -> None:
     """Run a profile's stage graph: finished stages are reused, interrupted ones resumed."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig, build_stages
 
@@ -113,6 +114,7 @@ def config_command(
     ),
 ) -> None:
     """Print a profile's resolved config as YAML (the overrides applied), or list its keys."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     import yaml
 
     from workbench.config import describe_keys, load_config
@@ -160,14 +162,10 @@ def train_command(
 ) -> None:
     """Train one method on one env as a pipeline stage (reused once it finished); a
     skill-based method runs the skill library's stages first where they are not cached."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config, parse_override, validate, with_values
-    from workbench.pipeline.profile import (
-        RUN_SECTIONS,
-        PipelineConfig,
-        TaskRunConfig,
-        task_run_stage,
-        with_library,
-    )
+    from workbench.pipeline.profile import PipelineConfig, task_run_stage, with_library
+    from workbench.run_config import RUN_SECTIONS, TaskRunConfig
 
     run: dict[str, Any] = {"env": env, "method": method, "seed": seed, "skill_set": skill_set}
     if epochs is not None:
@@ -214,10 +212,12 @@ def evaluate_command(
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice
     (e.g. only the starts with the object on the table); prints the arguments in effect."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     import json
 
     from workbench.config import apply_overrides
-    from workbench.rl.policy_eval import evaluate_policy, find_policy
+    from workbench.envs.phases import APPROACH_STEPS, PHASES
+    from workbench.pipeline.evaluate import evaluate_policy, find_policy
 
     if video is not None and video.exists() and not video.is_dir():
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
@@ -236,6 +236,16 @@ def evaluate_command(
             "episodes",
             markup=False,
         )
+        if result["phases"] is not None:
+            phases = result["phases"]
+            got = ", ".join(f"{name} {phases[name]:.3f}" for name in PHASES)
+            Console().print(
+                f"episodes that got this far: {got}; closest approach (median) "
+                f"{100 * phases['closest_approach_m']:.1f} cm; first {APPROACH_STEPS} steps "
+                f"head to the object {phases['heading_to_object']:+.2f}, to the goal "
+                f"{phases['heading_to_goal']:+.2f} (mean cosine)",
+                markup=False,
+            )
         if video is not None:
             Console().print(f"videos: {len(result['videos'])} MP4 files in {video}", markup=False)
 
@@ -243,6 +253,7 @@ def evaluate_command(
 def _log_videos(home: Home, policy: Path, folder: Path) -> str | None:
     """The videos as artifacts (``videos/``) of the MLflow run of the policy's stage, when the
     policy lies in a finished stage folder whose run this home's tracking store holds."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline.artifacts import MANIFEST, read_json
     from workbench.tracking import Tracker
 
@@ -265,9 +276,10 @@ def report_command(
 ) -> None:
     """Success curves (PNG, SVG, CSV), summary tables and the timing table of a profile's
     runs, from MLflow alone (every finished run of its experiment that fits its grids)."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
-    from workbench.report.build import build_report
+    from workbench.pipeline.report import build_report
 
     config = load_config(PipelineConfig, profile, overrides or [])
     written = build_report(ctx.obj, config)
@@ -290,6 +302,7 @@ def dashboard_command(
     """Browse the home's task runs in the browser: 3D rollout replay, search trees, success
     curves (viser)."""
     _check_listen_address(host)
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from dashboard.app import serve
 
     serve(ctx.obj, host, port)
@@ -298,6 +311,7 @@ def dashboard_command(
 def _check_listen_address(host: str) -> None:
     """An address this machine can listen on (an IP of one of its interfaces, or a name that
     resolves to one), checked in a second, before the server starts."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     import socket
 
     try:
@@ -316,6 +330,7 @@ SKILLS_PROFILE_HELP = "profile whose 'skills' section to use (pipelines/NAME.yam
 
 
 def _skill_command(ctx: typer.Context, until: str, profile: str, overrides, jobs, dry_run) -> None:
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.skill_stages import skill_stages
@@ -374,6 +389,7 @@ def skills_export_command(
 ) -> None:
     """Pack a profile's finished skill library (policies, T and u, manifests, scores) into
     one file that 'workbench skills import' puts into another home's stage cache."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.skill_bundle import export_library
@@ -402,6 +418,7 @@ def skills_import_command(
 ) -> None:
     """Put a skill-library bundle's stages into the home's stage cache under their own
     identities: pipelines then reuse them instead of training and fitting the skills."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline.skill_bundle import import_library
 
     table = Table("stage", "identity", "status", title="skill library")
@@ -418,11 +435,12 @@ def skills_report_command(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Per skill: test success, and T's and u's held-out scores against the references."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     import json
 
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
-    from workbench.skills.report import skills_report
+    from workbench.pipeline.skill_report import skills_report
 
     config = load_config(PipelineConfig, profile, overrides or [])
     report = skills_report(ctx.obj, config.skills)
@@ -456,6 +474,7 @@ def _run_stages(
     jobs: int,
     dry_run: bool,
 ) -> None:
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
     from workbench.pipeline.profile import REPORT_STAGE
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
@@ -522,6 +541,7 @@ def short_stage_label(name: str) -> str:
 def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> Path:
     """The report stage's output, copied to ``HOME/reports/<experiment>/`` and logged as
     artifacts (``report/``) of the pipeline's parent run."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     import shutil
 
     from workbench.report.build import report_folder

@@ -63,6 +63,7 @@ def bench_train_command(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Env steps per second with one update per step, ours against SB3 when it is installed."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.train_speed import bench_train
     from workbench.envs.registry import check_env_id
 
@@ -97,6 +98,7 @@ def bench_envs_command(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Env steps/s (one process and all cores) against the physics limit; scripted success."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.env_speed import bench_envs
     from workbench.envs.registry import WORKBENCH_ENVS, check_env_id
 
@@ -134,9 +136,10 @@ def bench_learn_command(
     ),
 ) -> None:
     """Test success per epoch of DDPG + HER (no caching, no tracking)."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.learn import bench_learn
     from workbench.config import apply_overrides, validate
-    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.run_config import TaskRunConfig
 
     train = apply_overrides({"epochs": epochs}, overrides or [])
     run = validate(TaskRunConfig, {"env": env, "seed": seed, "train": train})
@@ -159,9 +162,10 @@ def bench_pas_command(
 ) -> None:
     """Test success per epoch of PAS or HER-PAS over oracle skills (the scenes' scripted
     controllers), so that only the meta-controller learns (no caching, no tracking)."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.learn import bench_pas
     from workbench.config import apply_overrides, validate
-    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.run_config import TaskRunConfig
 
     if method not in ("pas", "her_pas"):
         raise WorkbenchInputError(
@@ -223,11 +227,12 @@ def bench_search_command(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Planning time per episode against the branching factor, on the fitted skill models."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.search_speed import bench_search
     from workbench.config import load_config
     from workbench.envs.registry import TASK_ENVS
     from workbench.pipeline.profile import PipelineConfig
-    from workbench.skills.report import load_library
+    from workbench.pipeline.skill_report import load_library
 
     if env not in TASK_ENVS:
         raise WorkbenchInputError(
@@ -286,11 +291,13 @@ def bench_grasp_gap_command(
 ) -> None:
     """What stops the task policy from learning the table starts its exploration solves: one
     number per hypothesis (data, values and actions, updates, start split) from one run."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.grasp_gap import grasp_gap
     from workbench.config import load_config
     from workbench.envs.registry import TASK_ENVS
-    from workbench.pipeline.profile import PipelineConfig, TaskRunConfig
-    from workbench.skills.report import load_library
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.pipeline.skill_report import load_library
+    from workbench.run_config import TaskRunConfig
 
     if env not in TASK_ENVS:
         raise WorkbenchInputError(

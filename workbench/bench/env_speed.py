@@ -13,7 +13,6 @@ import numpy as np
 
 from workbench.envs import make_env
 from workbench.envs.registry import WORKBENCH_ENVS
-from workbench.envs.scripted import scripted_controller
 
 REFERENCE_ENV = "FetchPickAndPlace-v4"
 # Fresh worker processes: forking a process that already runs torch's and MLflow's threads can
@@ -85,8 +84,7 @@ def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:
 
 def scripted_success(env_id: str, episodes: int, first_seed: int = 0) -> float:
     env = make_env(env_id, variant="test")
-    task_name = WORKBENCH_ENVS[env_id][0]
-    controller = scripted_controller(task_name, getattr(env.unwrapped.task, "container", None))
+    controller = env.unwrapped.task.scripted_controller()
     wins = 0.0
     for seed in range(first_seed, first_seed + episodes):
         obs, _ = env.reset(seed=seed)

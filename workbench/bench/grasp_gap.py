@@ -22,12 +22,12 @@ import torch
 
 from workbench.bench.machine import one_torch_thread
 from workbench.envs.robot import ObservationLayout
-from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import evaluate, train
 from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
 
 TABLE_START = 0.08  # object this far from the grip site at the start: on the table (measured

@@ -13,13 +13,14 @@ import time
 import numpy as np
 
 from workbench.bench.machine import one_torch_thread
-from workbench.explore import make_explorer
 from workbench.explore.base import Explorer
-from workbench.explore.lookahead import LookaheadConfig
+from workbench.explore.config import LookaheadConfig
+from workbench.explore.make import make_explorer
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.vec_env import LockstepGoalEnvs
-from workbench.search.lookahead import SearchConfig
+from workbench.run_config import TaskRunConfig
+from workbench.search.config import SearchConfig
 from workbench.skills.loaded import SkillLibrary
 
 PAPER_SECONDS_PER_EPISODE = {5: 17, 10: 71, 15: 286}
@@ -33,7 +34,6 @@ def bench_search(
     episodes: int,
     seed: int = 0,
 ) -> dict[str, object]:
-    from workbench.pipeline.profile import TaskRunConfig
 
     with one_torch_thread():
         envs = LockstepGoalEnvs(env_id, 1, seed)

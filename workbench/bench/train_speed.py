@@ -14,10 +14,10 @@ import time
 from typing import Any
 
 from workbench.bench.machine import one_torch_thread
-from workbench.pipeline.profile import TaskRunConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
+from workbench.run_config import TaskRunConfig
 
 UPDATES_PER_CYCLE = 40
 

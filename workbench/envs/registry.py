@@ -11,34 +11,23 @@ from functools import cache
 
 import gymnasium as gym
 
+from workbench.envs.tasks import TASKS, make_task
 from workbench.errors import WorkbenchInputError
 
 # gymnasium-robotics' sparse-reward Fetch envs on the maintained MuJoCo bindings (the v1 ids
 # need mujoco-py; the Dense ones break the [-1/(1-gamma), 0] target clipping of HER).
 STOCK_GOAL_ENVS = ("FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4")
 
-# id -> (task name, episode steps)
-WORKBENCH_ENVS = {
-    "workbench/Transit-v0": ("transit", 20),
-    "workbench/Grasp-v0": ("grasp", 20),
-    "workbench/Transfer-v0": ("transfer", 10),
-    "workbench/PickAndMove-v0": ("pick_and_move", 50),
-    "workbench/PutAInsideB-v0": ("put_a_inside_b", 50),
-    "workbench/PutAInsideBHighWall-v0": ("put_a_inside_b_high_wall", 50),
-    "workbench/StackAOnB-v0": ("stack_a_on_b", 50),
-    "workbench/TakeAOutOfB-v0": ("take_a_out_of_b", 50),
-}
+# id -> (task name, episode steps), from each task class's own registration
+WORKBENCH_ENVS = {task.env_id: (name, task.episode_steps) for name, task in TASKS.items()}
 
-SKILL_SCENES = ("workbench/Transit-v0", "workbench/Grasp-v0", "workbench/Transfer-v0")
+SKILL_SCENES = tuple(task.env_id for task in TASKS.values() if task.skill_scene)
 TASK_ENVS = tuple(env for env in WORKBENCH_ENVS if env not in SKILL_SCENES)
 """The paper's tasks: the envs a skill-based method can explore (their state is the skills')."""
 
 # Training starts half of the episodes with the object in hand (the authors' code); the test
-# variant does not.
-TEST_VARIANTS: dict[str, dict[str, object]] = {
-    "workbench/PutAInsideB-v0": {"in_hand_probability": 0.0},
-    "workbench/PutAInsideBHighWall-v0": {"in_hand_probability": 0.0},
-}
+# variant of a task whose class says so does not.
+TEST_VARIANTS = {task.env_id: task.test_variant for task in TASKS.values() if task.test_variant}
 
 
 @cache
@@ -83,8 +72,6 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, object]) -> dict[str, ob
         return env_kwargs
     if env_id in WORKBENCH_ENVS:
         from dataclasses import fields
-
-        from workbench.envs.tasks import TASKS, make_task
 
         task = WORKBENCH_ENVS[env_id][0]
         allowed = [f.name for f in fields(TASKS[task]) if f.init and f.name not in FIXED_FIELDS]

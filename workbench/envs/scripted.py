@@ -8,6 +8,7 @@ footprint; without one it goes straight, which the raised wall blocks.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,13 +16,15 @@ import numpy as np
 from workbench.envs.robot import POSITION_SCALE
 from workbench.envs.scene import TABLE_TOP_Z, Container
 
+Controller = Callable[[dict[str, np.ndarray]], np.ndarray]
+"""A goal observation -> an action."""
+
 CARRY_Z = TABLE_TOP_Z + 0.12  # clears the container's low walls with an object in hand
 OPEN, CLOSE = 1.0, -1.0
 PRESS = 0.004
 LOW_GOAL_Z = TABLE_TOP_Z + 0.08  # goals below: placed from above, clearing walls and objects
 # The arm's links reach further from the grip site along x (wrist, gripper body) than along y.
 CLEARANCE_X, CLEARANCE_Y = 0.14, 0.05
-PLACING_TASKS = ("put_a_inside_b", "put_a_inside_b_high_wall", "stack_a_on_b")
 
 
 def move_towards(grip: np.ndarray, target: np.ndarray, grip_command: float) -> np.ndarray:
@@ -140,15 +143,3 @@ def transit_controller(observation: dict[str, np.ndarray]) -> np.ndarray:
 def transfer_controller(observation: dict[str, np.ndarray]) -> np.ndarray:
     """Carry the held object to the goal (the fingers stay as they are)."""
     return ScriptedController()(observation)[:3]
-
-
-def scripted_controller(task_name: str, container: Container | None = None):
-    """The controller for a task of ``workbench.envs.tasks.TASKS``."""
-    if task_name == "transit":
-        return transit_controller
-    if task_name == "transfer":
-        return transfer_controller
-    release = task_name in PLACING_TASKS
-    if container is not None and container.high_wall_height is not None:
-        return ScriptedController(Footprint.of_raised_wall(container), release_on_goal=release)
-    return ScriptedController(release_on_goal=release)

@@ -13,11 +13,19 @@ for the other are listed in docs/fidelity.md.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from workbench.envs.robot import FetchArm
 from workbench.envs.scene import TABLE_TOP_Z, Container, SceneSpec
+from workbench.envs.scripted import (
+    Controller,
+    Footprint,
+    ScriptedController,
+    transfer_controller,
+    transit_controller,
+)
 from workbench.errors import WorkbenchInputError
 
 TABLE_XY_LOW = np.array([1.10, 0.50])
@@ -79,7 +87,19 @@ def gripper_at_object(arm: FetchArm, object_xy: np.ndarray) -> None:
 
 @dataclass
 class Task:
-    """Base of all tasks: gripper starts at home, object0 is the thing to move."""
+    """Base of all tasks: gripper starts at home, object0 is the thing to move.
+
+    A task class is its own registration: ``env_id`` (registered with gymnasium by
+    ``workbench.envs.registry``, ``episode_steps`` as its time limit), ``test_variant`` (the
+    arguments of the start distribution the paper evaluates on), ``skill_scene`` (a skill's
+    training scene rather than a task) and its scripted controller (``scripted_controller``).
+    """
+
+    env_id: ClassVar[str]
+    test_variant: ClassVar[dict[str, object]] = {}
+    skill_scene: ClassVar[bool] = False
+    releases_on_goal: ClassVar[bool] = False
+    """Its goals rest on something, so the scripted controller lets go there."""
 
     episode_steps: int = 50
     distance_threshold: float = 0.03
@@ -110,6 +130,15 @@ class Task:
     def success(self, achieved: np.ndarray, goal: np.ndarray, info: dict) -> np.ndarray:
         return (_distance(achieved, goal) < self.distance_threshold).astype(np.float32)
 
+    def scripted_controller(self) -> Controller:
+        """A controller that solves the task from its goal observation alone (a test oracle):
+        pick, carry (around a raised wall), and let go where the goal rests on something."""
+        container = getattr(self, "container", None)
+        if container is not None and container.high_wall_height is not None:
+            obstacle = Footprint.of_raised_wall(container)
+            return ScriptedController(obstacle, release_on_goal=self.releases_on_goal)
+        return ScriptedController(release_on_goal=self.releases_on_goal)
+
 
 # ---- skills -------------------------------------------------------------------------------
 
@@ -117,6 +146,9 @@ class Task:
 @dataclass
 class Transit(Task):
     """Move the gripper to a 3-D point; gripper-only state, no gripper control."""
+
+    env_id: ClassVar[str] = "workbench/Transit-v0"
+    skill_scene: ClassVar[bool] = True
 
     episode_steps: int = 20
     distance_threshold: float = 0.02
@@ -136,10 +168,16 @@ class Transit(Task):
     def sample_goal(self, arm: FetchArm, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(arm.workspace.low, arm.workspace.high)
 
+    def scripted_controller(self) -> Controller:
+        return transit_controller
+
 
 @dataclass
 class Grasp(Task):
     """Start with the open gripper around the object; lift it to a height above the table."""
+
+    env_id: ClassVar[str] = "workbench/Grasp-v0"
+    skill_scene: ClassVar[bool] = True
 
     episode_steps: int = 20
     lift_range: tuple[float, float] = (0.03, 0.10)
@@ -162,6 +200,9 @@ class Transfer(Task):
     stay closed on the object (an action abstraction, as transit's; with grip control the
     untrained policy's grip of ~0 releases the object at once and the skill barely learns)."""
 
+    env_id: ClassVar[str] = "workbench/Transfer-v0"
+    skill_scene: ClassVar[bool] = True
+
     episode_steps: int = 10
     action_dim: int = 3
     goal_low: tuple[float, float, float] = (1.15, 0.55, TABLE_TOP_Z + 0.03)
@@ -173,6 +214,9 @@ class Transfer(Task):
     def sample_goal(self, arm: FetchArm, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(self.goal_low, self.goal_high)
 
+    def scripted_controller(self) -> Controller:
+        return transfer_controller
+
 
 # ---- tasks --------------------------------------------------------------------------------
 
@@ -180,6 +224,8 @@ class Transfer(Task):
 @dataclass
 class PickAndMove(Task):
     """Reach the object, grasp it, move it to a 3-D target."""
+
+    env_id: ClassVar[str] = "workbench/PickAndMove-v0"
 
     in_hand_probability: float = 0.5
     min_separation: float = 0.25
@@ -212,6 +258,10 @@ class PickAndMove(Task):
 class PutAInsideB(Task):
     """Put the object inside the fixed container: xy within ``xy_threshold`` of its centre and
     less than ``height_threshold`` above its floor."""
+
+    env_id: ClassVar[str] = "workbench/PutAInsideB-v0"
+    test_variant: ClassVar[dict[str, object]] = {"in_hand_probability": 0.0}
+    releases_on_goal: ClassVar[bool] = True
 
     xy_threshold: float = 0.05
     height_threshold: float = 0.02
@@ -255,6 +305,8 @@ class PutAInsideBHighWall(PutAInsideB):
     """Put A inside B with the container's high-y wall too high to pass over (higher than the
     workspace ceiling); the object starts on that side, so the wall stands in the way."""
 
+    env_id: ClassVar[str] = "workbench/PutAInsideBHighWall-v0"
+
     container: Container = field(default_factory=lambda: Container(high_wall_height=0.35))
 
     def _start_region(self) -> tuple[np.ndarray, np.ndarray]:
@@ -268,6 +320,9 @@ class PutAInsideBHighWall(PutAInsideB):
 @dataclass
 class StackAOnB(Task):
     """Put the object on the fixed box B: within the threshold of B's top centre, touching B."""
+
+    env_id: ClassVar[str] = "workbench/StackAOnB-v0"
+    releases_on_goal: ClassVar[bool] = True
 
     b_position: tuple[float, float] = (1.3, 0.95)
     in_hand_probability: float = 0.0
@@ -303,6 +358,8 @@ class StackAOnB(Task):
 @dataclass
 class TakeAOutOfB(Task):
     """The object starts inside the container; move it to a 3-D target outside."""
+
+    env_id: ClassVar[str] = "workbench/TakeAOutOfB-v0"
 
     container: Container = CONTAINER
     target_height: tuple[float, float] = (HALF, 0.20)

@@ -2,24 +2,26 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from workbench.explore.base import Policy
+from workbench.explore.base import Explorer, Policy
 from workbench.rl.config import NoiseConfig
-from workbench.rl.rollouts import POLICY
+
+if TYPE_CHECKING:
+    from workbench.rl.ddpg import DDPGAgent
+    from workbench.rl.vec_env import LockstepGoalEnvs
+    from workbench.run_config import TaskRunConfig
 
 
-class ActionNoiseExplorer:
+class ActionNoiseExplorer(Explorer):
     def __init__(self, config: NoiseConfig, action_dim: int, rng: np.random.Generator) -> None:
         self.config = config
         self.action_dim = action_dim
         self.rng = rng
         self.random_actions = 0
         self.actions = 0
-        self.last_batch = 0
-
-    def start_episodes(self, env_indices: np.ndarray) -> None:
-        pass  # holds nothing across steps
 
     def act(
         self, observations: dict[str, np.ndarray], policy: Policy, progress: float
@@ -40,14 +42,13 @@ class ActionNoiseExplorer:
         self.random_actions = self.actions = 0
         return {"explore/rate": rate}
 
-    def labels(self) -> list[str]:
-        return [POLICY] * self.last_batch
 
-    def take_trees(self) -> list[tuple[int, object]]:
-        return []
-
-    def state_dict(self) -> dict[str, object]:
-        return {}
-
-    def load_state_dict(self, state: dict[str, object]) -> None:
-        pass
+def explorer_for_run(
+    run: TaskRunConfig,
+    envs: LockstepGoalEnvs,
+    agent: DDPGAgent,
+    rng: np.random.Generator,
+    skills: object = None,
+) -> ActionNoiseExplorer:
+    """HER's explorer of a task run (``METHODS["her"]``)."""
+    return ActionNoiseExplorer(run.train.noise, envs.action_dim, rng)

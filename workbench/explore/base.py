@@ -3,21 +3,31 @@
 The trainer steps several envs together; at each step it hands the explorer the batch of goal
 observations and the current deterministic policy, and executes the actions it returns. The
 trainer never knows which strategy it runs: action noise (HER), parameter noise or look-ahead
-search over skills (HERLASE) plug in here.
+search over skills (HERLASE) plug in here, each a subclass of ``Explorer`` built from a task
+run by the builder ``workbench.methods.METHODS`` names.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
+from typing import Any
 
 import numpy as np
+
+from workbench.rl.rollouts import POLICY
+from workbench.search.tree import SearchTree
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Deterministic policy: (observations [n, obs_dim], goals [n, goal_dim]) -> actions in [-1, 1]."""
 
 
-class Explorer(Protocol):
+class Explorer:
+    """An exploration strategy. Subclasses implement ``act`` and ``metrics``; the defaults
+    suit a strategy that holds nothing across steps and plans nothing."""
+
+    last_batch = 0
+    """Envs in the last ``act`` call (what the default ``labels`` labels)."""
+
     def start_episodes(self, env_indices: np.ndarray) -> None:
         """Episodes begin in these envs (a skill held from a previous episode is dropped)."""
 
@@ -28,17 +38,24 @@ class Explorer(Protocol):
 
         ``progress`` is the fraction of training done, for schedules.
         """
+        raise NotImplementedError
 
     def metrics(self) -> dict[str, float]:
         """What the explorer did since the last call, for the epoch's log (``explore/*``):
         at least ``explore/rate``, the fraction of actions that were exploratory."""
+        raise NotImplementedError
 
     def labels(self) -> list[str]:
         """What chose each env's last action: ``"policy"`` or the name of a skill."""
+        return [POLICY] * self.last_batch
 
-    def take_trees(self) -> list[tuple[int, object]]:
+    def take_trees(self) -> list[tuple[int, SearchTree]]:
         """(env, SearchTree) of the searches run since the last call (none for most)."""
+        return []
 
-    def state_dict(self) -> dict[str, object]: ...
+    def state_dict(self) -> dict[str, Any]:
+        """What a checkpoint keeps to resume exactly (nothing for most)."""
+        return {}
 
-    def load_state_dict(self, state: dict[str, object]) -> None: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores ``state_dict``'s state."""

@@ -14,63 +14,29 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from pydantic import Field
 
-from workbench.config import StrictModel
 from workbench.envs.robot import ObservationLayout
 from workbench.explore.action_noise import ActionNoiseExplorer
-from workbench.explore.base import Policy
+from workbench.explore.base import Explorer, Policy
+from workbench.explore.config import LookaheadConfig
 from workbench.models.fit import refine_skill_model
-from workbench.rl.config import ImitationConfig
 from workbench.rl.rollouts import POLICY
-from workbench.search.lookahead import LookaheadSearch, SearchConfig
+from workbench.search.lookahead import LookaheadSearch
 from workbench.search.tree import SearchTree
 from workbench.skills.skill import Skill
 
+if TYPE_CHECKING:
+    from workbench.rl.ddpg import DDPGAgent
+    from workbench.rl.vec_env import LockstepGoalEnvs
+    from workbench.run_config import TaskRunConfig
+    from workbench.skills.loaded import SkillLibrary
+
 TaskSuccess = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CALL_FIELDS = ("start", "subgoal", "final", "success")  # the fields refine_skill_model reads
-
-
-class RefitConfig(StrictModel):
-    """Refitting each skill's T and u online on its calls executed in the task (beyond the
-    paper, whose named limitation is that the models never change: a scene its skill data never
-    saw, like the high wall, stays mispredicted)."""
-
-    every_calls: int = Field(
-        50, ge=1, description="refit a skill's models after this many more of its finished calls"
-    )
-    steps: int = Field(100, ge=1, description="Adam steps per refit")
-    batch_size: int = Field(64, ge=1, description="executed calls per step")
-    lr: float = Field(1e-4, gt=0, description="Adam learning rate (T's when it was fitted)")
-    capacity: int = Field(5000, ge=1, description="most recent executed calls kept per skill")
-
-
-class LookaheadConfig(StrictModel):
-    """HERLASE: when to plan, and the search it plans with."""
-
-    LATER_FIELDS = ("refit", "commit", "imitation")
-
-    eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
-    eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
-    search: SearchConfig = SearchConfig()
-    refit: RefitConfig | None = Field(
-        None, description="refit T and u online on the executed skill calls (off: the paper)"
-    )
-    imitation: ImitationConfig | None = Field(
-        None,
-        description="clone the skills' executed actions into the task policy, Q-filtered "
-        "(beyond the paper; off by default)",
-    )
-    commit: int | None = Field(
-        None,
-        ge=1,
-        description="run the chosen skill for exactly this many steps, ignoring its sub-goal, "
-        "step limit and the task's goal (authors' code: 10, commit_for); default: the paper's "
-        "termination",
-    )
 
 
 @dataclass
@@ -97,7 +63,7 @@ class _Counters:
     refits: int = 0
 
 
-class LookaheadExplorer:
+class LookaheadExplorer(Explorer):
     def __init__(
         self,
         search: LookaheadSearch,
@@ -121,6 +87,7 @@ class LookaheadExplorer:
         self.calls_since_refit = [0] * len(search.skills)
 
     def _call_buffer(self, rows: dict[str, np.ndarray] | None = None) -> dict[str, deque]:
+        assert self.config.refit is not None, "only refitting keeps the calls"
         capacity = self.config.refit.capacity
         return {key: deque((rows or {}).get(key, ()), maxlen=capacity) for key in CALL_FIELDS}
 
@@ -163,7 +130,9 @@ class LookaheadExplorer:
     def _stops(self, skill: Skill, running: _Running, obs: np.ndarray, reached: bool) -> bool:
         if self.config.commit is not None:
             return running.steps >= self.config.commit
-        return bool(skill.terminated(obs, running.subgoal, running.steps, reached))
+        return bool(
+            skill.terminated(obs, running.subgoal, np.asarray(running.steps), np.asarray(reached))
+        )
 
     def _plan(self, env: int, state: np.ndarray, goal: np.ndarray) -> None:
         started = time.perf_counter()
@@ -199,6 +168,7 @@ class LookaheadExplorer:
         if not reached and running.steps < skill.spec.step_limit:
             return
         refit, calls = self.config.refit, self.calls[running.skill]
+        assert refit is not None, "only refitting keeps the calls"
         for key, value in zip(
             CALL_FIELDS, (running.start, running.subgoal, final, float(reached)), strict=True
         ):
@@ -243,8 +213,8 @@ class LookaheadExplorer:
         trees, self.new_trees = self.new_trees, []
         return trees
 
-    def state_dict(self) -> dict[str, object]:
-        state: dict[str, object] = {"generator": self.search.generator.get_state()}
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"generator": self.search.generator.get_state()}
         if self.config.refit is not None:  # the refitted models and what they are fitted on
             state["models"] = [model.state_dict() for model in self.search.models]
             state["calls"] = [
@@ -254,7 +224,7 @@ class LookaheadExplorer:
             state["calls_since_refit"] = list(self.calls_since_refit)
         return state
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         self.search.generator.set_state(state["generator"])
         if "models" in state:
             for model, weights in zip(self.search.models, state["models"], strict=True):
@@ -277,4 +247,28 @@ def task_success_test(compute_reward, info_keys: tuple[str, ...]) -> TaskSuccess
     return reached
 
 
-__all__ = ["LookaheadConfig", "LookaheadExplorer", "RefitConfig", "task_success_test"]
+def explorer_for_run(
+    run: TaskRunConfig,
+    envs: LockstepGoalEnvs,
+    agent: DDPGAgent,
+    rng: np.random.Generator,
+    skills: SkillLibrary | None = None,
+) -> LookaheadExplorer:
+    """HERLASE's explorer of a task run (``METHODS["herlase"]``): look-ahead search over the
+    run's skill set of ``skills``, HER's action noise between the skills' calls."""
+    if skills is None:
+        raise ValueError(f"method '{run.method}' needs a fitted skill library")
+    lookahead, skill_set = run.lookahead, run.skill_set
+    assert lookahead is not None and skill_set is not None, "a herlase run carries both"
+    chosen, models = skills.select(skill_set)
+    search = LookaheadSearch(
+        chosen, models, lookahead.search, torch.Generator().manual_seed(run.seed)
+    )
+    return LookaheadExplorer(
+        search,
+        lookahead,
+        ActionNoiseExplorer(run.train.noise, envs.action_dim, rng),
+        task_success_test(envs.compute_reward, envs.info_keys),
+        rng,
+        run.train.episodes_per_epoch,
+    )

@@ -12,38 +12,21 @@ it and grows otherwise.
 from __future__ import annotations
 
 import copy
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from pydantic import Field
 
-from workbench.config import StrictModel
-from workbench.explore.base import Policy
+from workbench.explore.base import Explorer, Policy
+from workbench.explore.config import ParamNoiseConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.rollouts import POLICY
+
+if TYPE_CHECKING:
+    from workbench.rl.vec_env import LockstepGoalEnvs
+    from workbench.run_config import TaskRunConfig
 
 
-class ParamNoiseConfig(StrictModel):
-    initial_std: float = Field(
-        0.02,
-        gt=0,
-        description="initial sigma of the weight noise (0.1 already moves the LayerNorm actor's "
-        "actions by ~0.4 on FetchReach)",
-    )
-    target_delta: float = Field(
-        0.2, gt=0, description="target distance between perturbed and unperturbed actions"
-    )
-    adaptation: float = Field(1.01, gt=1, description="sigma's multiplicative adaptation step")
-    random_eps: float = Field(
-        0.3,
-        ge=0,
-        le=1,
-        description="probability of a uniform random action on top, as HER's (without it the "
-        "perturbed actor alone did not learn FetchReach in 4 epochs)",
-    )
-
-
-class ParamNoiseExplorer:
+class ParamNoiseExplorer(Explorer):
     def __init__(
         self,
         agent: DDPGAgent,
@@ -108,13 +91,7 @@ class ParamNoiseExplorer:
             "explore/param_noise_distance": self.distance,
         }
 
-    def labels(self) -> list[str]:
-        return [POLICY] * self.last_batch
-
-    def take_trees(self) -> list[tuple[int, object]]:
-        return []
-
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         """sigma, the generator, and the last episode's perturbed actor and inputs (the next
         episode's start adapts sigma on them)."""
         seen = torch.cat(self.seen) if self.seen else torch.zeros(0)
@@ -126,8 +103,21 @@ class ParamNoiseExplorer:
             "perturbed": perturbed,
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         self.std = float(state["std"])
         self.generator.set_state(state["generator"])
         self.seen = [state["seen"]] if len(state["seen"]) else []
         self.perturbed.load_state_dict(state["perturbed"])
+
+
+def explorer_for_run(
+    run: TaskRunConfig,
+    envs: LockstepGoalEnvs,
+    agent: DDPGAgent,
+    rng: np.random.Generator,
+    skills: object = None,
+) -> ParamNoiseExplorer:
+    """HER + ParamNoise's explorer of a task run (``METHODS["her_paramnoise"]``)."""
+    assert run.param_noise is not None, "a her_paramnoise run carries its section"
+    generator = torch.Generator().manual_seed(run.seed)
+    return ParamNoiseExplorer(agent, run.param_noise, envs.action_dim, rng, generator)

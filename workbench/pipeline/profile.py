@@ -2,99 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from collections.abc import Iterator
+from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, Field, model_validator
+from pydantic import AfterValidator, Field, model_validator
 
 from workbench.config import StrictModel
-from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
-from workbench.explore import SKILL_METHODS
-from workbench.explore.lookahead import LookaheadConfig
-from workbench.explore.param_noise import ParamNoiseConfig
+from workbench.envs.registry import check_env_kwargs
+from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
+from workbench.methods import SKILL_METHODS, Method
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import report_runs, time_search, train_task
-from workbench.rl.config import TrainConfig
-from workbench.rl.pas import MACRO_METHODS, MacroConfig
-from workbench.search.lookahead import SearchConfig
+from workbench.report.build import MAIN_FIGURE
+from workbench.rl.config import MacroConfig, TrainConfig
+from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit
+from workbench.search.config import SearchConfig
 from workbench.skills.config import SkillLibraryConfig
-from workbench.skills.library import SKILLS, check_skill_set
-
-EnvId = Annotated[str, AfterValidator(check_env_id)]
-Method = Literal["her", "her_paramnoise", "pas", "her_pas", "herlase"]
-SkillSet = Annotated[str, AfterValidator(check_skill_set)]
-
-
-class TaskRunConfig(StrictModel):
-    """One training run of one method on one task with one seed."""
-
-    LATER_FIELDS = ("env_kwargs", "macro")
-
-    env: EnvId = Field(description="goal-env id of the task")
-    env_kwargs: dict[str, Any] = Field(
-        {},
-        description="keyword arguments of gym.make for the task, e.g. in_hand_probability: "
-        "1.0; the test variant's own arguments apply over them",
-    )
-    method: Method = Field("her", description="exploration / learning method")
-    seed: int = Field(0, ge=0, description="seeds torch, numpy and the envs")
-    skill_set: SkillSet | None = Field(
-        None, description="skills a skill-based method explores with (default K1)"
-    )
-    train: TrainConfig = TrainConfig()
-    lookahead: LookaheadConfig | None = Field(
-        None, description="HERLASE's planning (herlase only; default: LookaheadConfig())"
-    )
-    param_noise: ParamNoiseConfig | None = Field(
-        None, description="parameter noise (her_paramnoise only; default: ParamNoiseConfig())"
-    )
-    macro: MacroConfig | None = Field(
-        None, description="the meta-controller (pas and her_pas only; default: MacroConfig())"
-    )
-
-    @model_validator(mode="before")
-    @classmethod
-    def _method_sections(cls, data: Any) -> Any:
-        """Sections of other methods are dropped, so they do not enter the run's identity;
-        her_paramnoise trains LayerNorm networks (Plappert et al.: the perturbation of a
-        normalised layer stays meaningful)."""
-        if not isinstance(data, dict):
-            return data
-        method = data.get("method", "her")
-        data = dict(data)
-        data["skill_set"] = (data.get("skill_set") or "K1") if method in SKILL_METHODS else None
-        for section, (owners, default) in METHOD_SECTIONS.items():
-            data[section] = (data.get(section) or default()) if method in owners else None
-        if method == "her_paramnoise":
-            train = data.get("train", {})
-            train = train.model_dump() if isinstance(train, BaseModel) else dict(train)
-            train["network"] = {**train.get("network", {}), "layer_norm": True}
-            data["train"] = train
-        return data
-
-    @model_validator(mode="after")
-    def _skills_fit_the_task(self) -> TaskRunConfig:
-        _check_skills_fit(self.method, self.env)
-        check_env_kwargs(self.env, self.env_kwargs)
-        return self
-
-
-# the sections of a task run that `workbench train` overrides take by their names
-RUN_SECTIONS = ("train", "lookahead", "param_noise", "macro", "env_kwargs")
-
-METHOD_SECTIONS = {
-    "lookahead": (("herlase",), LookaheadConfig),
-    "param_noise": (("her_paramnoise",), ParamNoiseConfig),
-    "macro": (MACRO_METHODS, MacroConfig),
-}
-
-
-def _check_skills_fit(method: str, env: str) -> None:
-    if method in SKILL_METHODS and env not in TASK_ENVS:
-        raise ValueError(
-            f"method '{method}' explores with the skills, which need one of the paper's tasks, "
-            f"not '{env}'; allowed: {', '.join(TASK_ENVS)}"
-        )
+from workbench.skills.library import SKILLS
 
 
 def _no_repeats(values: list) -> list:
@@ -121,8 +46,17 @@ class RunGrid(StrictModel):
     def _skill_methods_on_tasks(self) -> RunGrid:
         for method in self.methods:
             for task in self.tasks:
-                _check_skills_fit(method, task)
+                check_skills_fit(method, task)
         return self
+
+    def cells(self) -> Iterator[tuple[str, str, str | None, int]]:
+        """(task, method, skill set, seed) of every run, a skill set only for a skill-based
+        method (seeds: those filled in by ``PipelineConfig.grids``)."""
+        for task in self.tasks:
+            for method in self.methods:
+                for skill_set in self.skill_sets if method in SKILL_METHODS else [None]:
+                    for seed in self.seeds or []:
+                        yield task, method, skill_set, seed
 
 
 class TimingConfig(StrictModel):
@@ -138,7 +72,7 @@ class TimingConfig(StrictModel):
 
     @model_validator(mode="after")
     def _a_task(self) -> TimingConfig:
-        _check_skills_fit("herlase", self.task)
+        check_skills_fit("herlase", self.task)
         return self
 
 
@@ -174,7 +108,7 @@ class PipelineConfig(StrictModel):
     def _skill_methods_on_tasks(self) -> PipelineConfig:
         for method in self.methods:
             for task in self.tasks:
-                _check_skills_fit(method, task)
+                check_skills_fit(method, task)
         if MAIN_FIGURE in self.experiments:
             raise ValueError(f"'{MAIN_FIGURE}' names the main grid; name the experiment otherwise")
         tasks = {task for grid in self.grids().values() for task in grid.tasks}
@@ -197,33 +131,19 @@ class PipelineConfig(StrictModel):
         }
 
 
-MAIN_FIGURE = "main"
-
-
 LIBRARY_OUTPUTS = tuple(skill_stage_name(s, step) for s in SKILLS for step in ("train", "fit"))
 
 
 def task_run_stage(run: TaskRunConfig) -> Stage:
     """The stage of one task run; a skill-based method's run needs the skill library."""
-    uses_skills = run.method in SKILL_METHODS
-    label = f"{run.method}-{run.skill_set}" if uses_skills else run.method
     return Stage(
-        name=f"train/{run.env}/{label}/seed{run.seed}",
+        name=f"train/{run.env}/{run.label}/seed{run.seed}",
         run=train_task,
         config=run,
-        needs=LIBRARY_OUTPUTS if uses_skills else (),
-        tags=run_tags(run),
+        needs=LIBRARY_OUTPUTS if run.method in SKILL_METHODS else (),
+        tags=run.tags(),
         version=2,  # 2: policy.pt describes itself (workbench.rl.policy_file)
     )
-
-
-def run_tags(run: TaskRunConfig) -> dict[str, str]:
-    """The MLflow tags of a task run's stage: task, method, seed, and the skill set of a
-    skill-based method (what the report and the dashboard group runs by)."""
-    tags = {"task": run.env, "method": run.method, "seed": str(run.seed)}
-    if run.skill_set is not None:
-        tags["skill_set"] = run.skill_set
-    return tags
 
 
 def with_library(stages: list[Stage], library: SkillLibraryConfig) -> list[Stage]:
@@ -240,25 +160,22 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
     figures: dict[str, list[str]] = {}
     for name, grid in config.grids().items():
         figures[name] = []
-        for task in grid.tasks:
-            for method in grid.methods:
-                for skill_set in grid.skill_sets if method in SKILL_METHODS else [None]:
-                    for seed in grid.seeds:
-                        stage = task_run_stage(
-                            TaskRunConfig(
-                                env=task,
-                                env_kwargs=config.env_kwargs.get(task, {}),
-                                method=method,
-                                seed=seed,
-                                skill_set=skill_set,
-                                train=config.train,
-                                lookahead=config.lookahead,
-                                param_noise=config.param_noise,
-                                macro=config.macro,
-                            )
-                        )
-                        runs.setdefault(stage.name, stage)
-                        figures[name].append(stage.name)
+        for task, method, skill_set, seed in grid.cells():
+            stage = task_run_stage(
+                TaskRunConfig(
+                    env=task,
+                    env_kwargs=config.env_kwargs.get(task, {}),
+                    method=method,
+                    seed=seed,
+                    skill_set=skill_set,
+                    train=config.train,
+                    lookahead=config.lookahead,
+                    param_noise=config.param_noise,
+                    macro=config.macro,
+                )
+            )
+            runs.setdefault(stage.name, stage)
+            figures[name].append(stage.name)
     stages = list(runs.values())
     if config.timing is not None:
         stages.append(timing_stage(config.timing, config.lookahead.search))

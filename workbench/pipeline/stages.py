@@ -3,10 +3,27 @@ engine (config in, artifacts out, metrics and checkpoints through the stage cont
 
 from __future__ import annotations
 
-from typing import Any
+import numpy as np
 
-from workbench.pipeline.artifacts import write_json
+from workbench.bench.machine import machine_info
+from workbench.bench.search_speed import bench_search
+from workbench.config import stable_hash
+from workbench.methods import METHODS, load_entry_point
+from workbench.models.fit import fit_skill_model
+from workbench.models.skill_model import MODEL_FILE, save_skill_model
+from workbench.pipeline.artifacts import MANIFEST, read_json, write_json
 from workbench.pipeline.stage import StageContext
+from workbench.report.build import write_report
+from workbench.report.curves import run_curves
+from workbench.report.tables import timing_metrics
+from workbench.rl.policy_file import POLICY_FILE, load_agent, save_policy
+from workbench.rl.trainer import evaluate
+from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.run_config import TaskRunConfig
+from workbench.skills.collect import collect_outcomes, summarize_records
+from workbench.skills.library import SKILLS
+from workbench.skills.loaded import SkillLibrary
+from workbench.skills.skill import Skill
 
 RECORDS_FILE = "records.npz"
 RECORDS_MANIFEST = "records.json"
@@ -17,21 +34,14 @@ SKILL_FINAL_EVAL_SEED = 200_000
 def train_task(ctx: StageContext) -> dict[str, float]:
     """Train a policy (``TaskRunConfig``) on a task or a skill's scene; outputs ``policy.pt``
     (see ``workbench.rl.policy_file``): the last epoch's agent and the test-success history."""
-    from workbench.skills.loaded import SkillLibrary
-
     skills = SkillLibrary.from_stage_outputs(ctx.inputs) if ctx.inputs else None
     return _train(ctx, ctx.config, skills)
 
 
-def _train(ctx: StageContext, run: Any, skills: Any = None) -> dict[str, float]:
-    from workbench.rl.pas import MACRO_METHODS, train_pas
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
-    from workbench.rl.trainer import train
-
-    if run.method in MACRO_METHODS:
-        summary = train_pas(run, ctx, skills)
-    else:
-        summary = train(run, ctx, skills)
+def _train(
+    ctx: StageContext, run: TaskRunConfig, skills: SkillLibrary | None = None
+) -> dict[str, float]:
+    summary = load_entry_point(METHODS[run.method].trainer)(run, ctx, skills)
     final = ctx.load_checkpoint()
     save_policy(ctx.output / POLICY_FILE, run.env, tuple(final["dims"]), run.train, final)
     return summary
@@ -40,12 +50,6 @@ def _train(ctx: StageContext, run: Any, skills: Any = None) -> dict[str, float]:
 def train_skill(ctx: StageContext) -> dict[str, float]:
     """Train one skill (``SkillTrainRun``) on its scene, then score its deterministic policy on
     ``final_eval_episodes`` fresh test episodes (``final/test_success_eval``)."""
-    from workbench.pipeline.profile import TaskRunConfig
-    from workbench.rl.policy_file import POLICY_FILE, load_agent
-    from workbench.rl.trainer import evaluate
-    from workbench.rl.vec_env import LockstepGoalEnvs
-    from workbench.skills.library import SKILLS
-
     config = ctx.config
     run = TaskRunConfig(env=SKILLS[config.skill].env_id, seed=config.seed, train=config.train)
     summary = _train(ctx, run)
@@ -62,12 +66,6 @@ def train_skill(ctx: StageContext) -> dict[str, float]:
 def collect_skill(ctx: StageContext) -> dict[str, float]:
     """Record outcomes of one skill (``SkillCollectRun``); outputs ``records.npz`` and the
     manifest ``records.json`` (counts, success fraction, the collection config's hash)."""
-    import numpy as np
-
-    from workbench.config import stable_hash
-    from workbench.rl.policy_file import POLICY_FILE
-    from workbench.skills.collect import collect_outcomes, summarize_records
-    from workbench.skills.skill import Skill
 
     config = ctx.config
     library = [
@@ -103,10 +101,6 @@ def collect_skill(ctx: StageContext) -> dict[str, float]:
 def fit_skill(ctx: StageContext) -> dict[str, float]:
     """Fit one skill's T and u (``SkillFitRun``) on its records; outputs ``skill_model.pt`` and
     the held-out metrics ``metrics.json``."""
-    import numpy as np
-
-    from workbench.models.fit import fit_skill_model
-    from workbench.models.skill_model import MODEL_FILE, save_skill_model
 
     config = ctx.config
     (folder,) = ctx.inputs.values()
@@ -128,11 +122,6 @@ def fit_skill(ctx: StageContext) -> dict[str, float]:
 def time_search(ctx: StageContext) -> dict[str, float]:
     """The branching-factor timing table (``TimingRun``) on the fitted skill library; outputs
     ``timing.json`` (with the machine) and returns ``timing/B<b>/<field>`` metrics."""
-    from workbench.bench.machine import machine_info
-    from workbench.bench.search_speed import bench_search
-    from workbench.report.tables import timing_metrics
-    from workbench.skills.loaded import SkillLibrary
-
     config = ctx.config
     library = SkillLibrary.from_stage_outputs(ctx.inputs)
     timing = config.timing
@@ -146,17 +135,12 @@ def time_search(ctx: StageContext) -> dict[str, float]:
 def report_runs(ctx: StageContext) -> dict[str, float]:
     """The report (``ReportRun``) of exactly the task runs this stage needs, written into
     its output: figures, tables, curves (``workbench.report.build``)."""
-    from workbench.pipeline.artifacts import MANIFEST, read_json
-    from workbench.pipeline.profile import TaskRunConfig, run_tags
-    from workbench.report.build import write_report
-    from workbench.report.curves import run_curves
-
     config = ctx.config
     manifests = {name: read_json(folder / MANIFEST) for name, folder in ctx.inputs.items()}
 
     def run_of(name: str) -> tuple[str, dict[str, str]]:
         run = TaskRunConfig.model_validate(manifests[name]["config"])
-        return manifests[name]["run_id"], run_tags(run)
+        return manifests[name]["run_id"], run.tags()
 
     figures = {
         name: run_curves(ctx.tracker, [run_of(stage) for stage in stages])

@@ -1,7 +1,7 @@
 """The report of a profile: per figure (the main grid, and each further grid such as the
 skill-set or high-wall experiment) the success plot and the summary table; the timing table;
 every curve as CSV. Written by the pipeline's `report` stage from exactly its task runs, and by
-`workbench report PROFILE` from whatever the experiment holds in MLflow."""
+`workbench report PROFILE` (``workbench.pipeline.report``) from what MLflow holds."""
 
 from __future__ import annotations
 
@@ -12,14 +12,12 @@ import pandas as pd
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
-from workbench.pipeline.artifacts import StageFolder
-from workbench.pipeline.profile import MAIN_FIGURE, TIMING_STAGE, PipelineConfig, build_stages
-from workbench.pipeline.runner import stage_identities, stage_order
-from workbench.report.curves import method_label, success_curves, summary_table
+from workbench.report.curves import summary_table
 from workbench.report.figures import success_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
-from workbench.tracking import STAGE_TAG, Tracker, redacted
 
+MAIN_FIGURE = "main"
+"""The name of a profile's main grid and its figure."""
 MAIN_FIGURE_FILE = "success"
 
 
@@ -71,65 +69,3 @@ def write_report(
     written["report"] = folder / "report.md"
     written["report"].write_text("\n".join(sections))
     return written
-
-
-def grid_curves(curves: pd.DataFrame, grids: Mapping[str, object]) -> dict[str, pd.DataFrame]:
-    """The curves of each grid (``RunGrid``-like: tasks, methods, skill_sets, seeds)."""
-    from workbench.explore import SKILL_METHODS
-
-    figures = {}
-    for name, grid in grids.items():
-        labels = {
-            method_label({"method": method, "skill_set": skill_set})
-            for method in grid.methods
-            for skill_set in (grid.skill_sets if method in SKILL_METHODS else [None])
-        }
-        figures[name] = curves[
-            curves["task"].isin(grid.tasks)
-            & curves["method"].isin(labels)
-            & curves["seed"].isin(grid.seeds)
-        ]
-    return figures
-
-
-def cached_task_runs(
-    home: Home, config: PipelineConfig, tracker: Tracker
-) -> dict[str, tuple[str, dict[str, str]]]:
-    """The profile's task runs finished in the home's stage cache, by identity: the run that
-    produced each (when this tracking store holds it) and the stage's tags."""
-    stages = build_stages(config)
-    identities = stage_identities(stage_order(stages))
-    runs = {}
-    for stage in stages:
-        folder = StageFolder(home.stages, identities[stage.name])
-        if stage.name.startswith("train/") and folder.is_finished():
-            run_id = folder.manifest().get("run_id")
-            if run_id and tracker.run_exists(run_id):
-                runs[folder.identity] = (run_id, {k: str(v) for k, v in stage.tags.items()})
-    return runs
-
-
-def build_report(home: Home, config: PipelineConfig) -> dict[str, Path]:
-    """``reports/<experiment>/`` under the home, from MLflow alone, for a ``PipelineConfig``:
-    every finished task run of its experiment that belongs to one of its grids, and the
-    latest finished timing stage's figures."""
-    if not home.has_tracking_store():
-        raise WorkbenchInputError(
-            f"experiment '{config.experiment}' holds no finished task runs: {home.root} "
-            "holds no runs at all"
-        )
-    tracker = Tracker(home.tracking_uri, home.artifact_root)
-    curves = success_curves(tracker, config.experiment, cached_task_runs(home, config, tracker))
-    if curves.empty:
-        raise WorkbenchInputError(
-            f"experiment '{config.experiment}' holds no finished task runs in "
-            f"{redacted(home.tracking_uri)}"
-        )
-    timed = [
-        run
-        for run in tracker.finished_runs(config.experiment, STAGE_TAG)
-        if run.data.tags[STAGE_TAG] == TIMING_STAGE
-    ]
-    timing = max(timed, key=lambda run: run.info.start_time).data.metrics if timed else None
-    folder = report_folder(home, config.experiment)
-    return write_report(folder, config.experiment, grid_curves(curves, config.grids()), timing)

@@ -14,21 +14,14 @@ import pandas as pd
 from matplotlib.colors import to_hex
 from matplotlib.ticker import MaxNLocator
 
+from workbench.methods import METHODS
 from workbench.report.curves import mean_band
-
-METHOD_NAMES = {
-    "her": "HER",
-    "her_paramnoise": "HER + ParamNoise",
-    "pas": "PAS",
-    "her_pas": "HER-PAS",
-    "herlase": "HERLASE",
-}
 
 
 def method_name(label: str) -> str:
     """A figure's name of a method label (``herlase-K1`` -> ``HERLASE (K1)``)."""
     method, _, skill_set = label.partition("-")
-    name = METHOD_NAMES.get(method, method)
+    name = METHODS[method].label if method in METHODS else method
     return f"{name} ({skill_set})" if skill_set else name
 
 

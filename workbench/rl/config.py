@@ -69,12 +69,22 @@ class ImitationConfig(StrictModel):
     Q-filtered as Nair et al. (2018) do with demonstrations: the actor is pulled towards a
     skill's action only where the critic rates that action above the actor's own."""
 
+    LATER_FIELDS = ("goals",)
+
     weight: float = Field(
         1.0, gt=0, description="weight of the squared action error in the actor's loss"
     )
     batch_size: int = Field(128, ge=1, description="skill-executed transitions per update")
     q_filter: bool = Field(
         True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
+    )
+    goals: Literal["replayed", "achieved"] = Field(
+        "replayed",
+        description="the goal a cloned step is conditioned on: 'replayed', relabelled as the "
+        "replay buffer relabels (the task's goal kept with probability 1 / (1 + replay_k)); "
+        "'achieved', always one its episode achieved later (hindsight behaviour cloning, as "
+        "goal-conditioned supervised learning: a skill's actions lead to where the object "
+        "went, not to the task's goal)",
     )
 
 
@@ -118,3 +128,39 @@ class TrainConfig(StrictModel):
                 f"n_envs ({self.n_envs})"
             )
         return self
+
+
+class MacroConfig(StrictModel):
+    """How the meta-controller chooses its skill and what its critic is shown."""
+
+    choice: Literal["gumbel_softmax", "scores"] = Field(
+        "gumbel_softmax",
+        description="'scores': one bounded score per skill, the best one runs (Hausknecht and "
+        "Stone); 'gumbel_softmax': logits per skill, the skill sampled from their softmax by "
+        "the Gumbel trick, the critic shown its one-hot, gradients straight through (authors' "
+        "code)",
+    )
+    temperature: float = Field(
+        1.0,
+        gt=0,
+        description="Gumbel-softmax temperature of the actor's straight-through gradient (the "
+        "sampled skill does not depend on it)",
+    )
+    commit: int | None = Field(
+        None,
+        ge=1,
+        description="steps a chosen skill runs for: None runs it until it terminates (sub-goal "
+        "reached, its step limit, the task's goal reached); N runs it N steps, whatever "
+        "happens (authors' code: 10); either way no longer than the episode",
+    )
+    hindsight: Literal["final", "future"] = Field(
+        "final",
+        description="HER-PAS's relabelling: 'final' stores every macro transition of a failed "
+        "episode again with g' = s_T (paper); 'future' stores every macro transition again "
+        "with the goal achieved at the end of itself or of a later one of its episode",
+    )
+    critic_params: Literal["chosen", "all"] = Field(
+        "chosen",
+        description="parameters the critic is shown: the chosen skill's, the others' zeroed, "
+        "or every skill's",
+    )

@@ -78,16 +78,18 @@ class DDPGAgent:
         inputs = self.inputs(batch.obs, batch.goal)
         next_inputs = self.inputs(batch.next_obs, batch.goal)
         with torch.no_grad():
-            next_q = self.critic_target(next_inputs, self.actor_target(next_inputs))
+            next_q = self.critic_target(next_inputs, self.target_actions(next_inputs))
             target = torch.clamp(
-                torch.as_tensor(batch.reward) + self.config.gamma * next_q, self.q_min, self.q_max
+                torch.as_tensor(batch.reward) + self.discounts(batch) * next_q,
+                self.q_min,
+                self.q_max,
             )
         q = self.critic(inputs, torch.as_tensor(batch.action))
         critic_loss = nn.functional.mse_loss(q, target)
 
-        policy_actions = self.actor(inputs)
+        policy_actions = self.policy_actions(inputs)
         policy_q = self.critic(inputs, policy_actions, frozen=True)
-        actor_loss = -policy_q.mean() + self.config.action_l2 * policy_actions.square().mean()
+        actor_loss = -policy_q.mean() + self.action_penalty(policy_actions)
         extra: dict[str, float] = {}
         if demos is not None and imitation is not None:
             cloning, kept = self._cloning_loss(demos, imitation.q_filter)
@@ -103,6 +105,22 @@ class DDPGAgent:
             "q_mean": q.detach().mean().item(),
             **extra,
         }
+
+    def target_actions(self, next_inputs: torch.Tensor) -> torch.Tensor:
+        """The target actor's actions, as the TD target's critic sees them."""
+        return self.actor_target(next_inputs)
+
+    def policy_actions(self, inputs: torch.Tensor) -> torch.Tensor:
+        """The actor's actions, as the actor's loss shows them to the critic."""
+        return self.actor(inputs)
+
+    def discounts(self, batch: Batch) -> float | torch.Tensor:
+        """The TD target's discount of each transition: gamma for one-step transitions."""
+        return self.config.gamma
+
+    def action_penalty(self, actions: torch.Tensor) -> torch.Tensor | float:
+        """The actor loss's L2 penalty on its (pre-noise) actions."""
+        return self.config.action_l2 * actions.square().mean()
 
     def _cloning_loss(self, demos: Batch, q_filter: bool) -> tuple[torch.Tensor, float]:
         """Squared error of the actor's action against each demonstrated one, kept where the

@@ -88,8 +88,11 @@ class HerReplayBuffer:
             self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng
         )
 
-    def sample_marked(self, batch_size: int, rng: np.random.Generator) -> Batch | None:
-        """Relabelled transitions drawn uniformly from the marked steps; None while none is."""
+    def sample_marked(
+        self, batch_size: int, rng: np.random.Generator, relabel_p: float | None = None
+    ) -> Batch | None:
+        """Relabelled transitions drawn uniformly from the marked steps (each relabelled with
+        probability ``relabel_p``, by default the buffer's); None while none is."""
         if self._marked_steps is None:  # once per change of the marks, not per update
             self._marked_steps = np.flatnonzero(self.marked[: self.size])
         flat = self._marked_steps
@@ -97,7 +100,15 @@ class HerReplayBuffer:
             return None
         episodes, steps = np.divmod(flat[rng.integers(0, len(flat), batch_size)], self.horizon)
         return self.relabel(
-            self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng, steps
+            self.obs,
+            self.achieved,
+            self.goal,
+            self.action,
+            self.info,
+            episodes,
+            rng,
+            steps,
+            relabel_p,
         )
 
     def relabel(
@@ -110,14 +121,16 @@ class HerReplayBuffer:
         episodes: np.ndarray,
         rng: np.random.Generator,
         steps: np.ndarray | None = None,
+        relabel_p: float | None = None,
     ) -> Batch:
         """One transition of each listed episode of the given episode arrays, at a uniform step
-        (or at ``steps``), with HER relabelling. Only the sampled elements are read."""
+        (or at ``steps``), with HER relabelling (with probability ``relabel_p``, by default
+        the buffer's). Only the sampled elements are read."""
         n = len(episodes)
         if steps is None:
             steps = rng.integers(0, self.horizon, n)
         goals = goal[episodes, steps]
-        relabel = rng.random(n) < self.relabel_p
+        relabel = rng.random(n) < (self.relabel_p if relabel_p is None else relabel_p)
         if self.strategy == "future":
             later = steps + 1 + (rng.random(n) * (self.horizon - steps)).astype(int)
         else:

@@ -32,17 +32,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from pydantic import Field
 
-from workbench.config import StrictModel
+from workbench.rl.config import MacroConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import (
     RunContext,
+    close_epoch,
     cycle_schedule,
+    epoch_metrics,
+    progress_state,
     restore_progress,
     rng_states,
     run_envs,
@@ -51,7 +53,7 @@ from workbench.rl.trainer import (
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
-    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
     from workbench.skills.skill import Skill
 
@@ -71,42 +73,6 @@ def invert_gradients(actions: torch.Tensor) -> torch.Tensor:
 
     actions.register_hook(scale)
     return actions
-
-
-class MacroConfig(StrictModel):
-    """How the meta-controller chooses its skill and what its critic is shown."""
-
-    choice: Literal["gumbel_softmax", "scores"] = Field(
-        "gumbel_softmax",
-        description="'scores': one bounded score per skill, the best one runs (Hausknecht and "
-        "Stone); 'gumbel_softmax': logits per skill, the skill sampled from their softmax by "
-        "the Gumbel trick, the critic shown its one-hot, gradients straight through (authors' "
-        "code)",
-    )
-    temperature: float = Field(
-        1.0,
-        gt=0,
-        description="Gumbel-softmax temperature of the actor's straight-through gradient (the "
-        "sampled skill does not depend on it)",
-    )
-    commit: int | None = Field(
-        None,
-        ge=1,
-        description="steps a chosen skill runs for: None runs it until it terminates (sub-goal "
-        "reached, its step limit, the task's goal reached); N runs it N steps, whatever "
-        "happens (authors' code: 10); either way no longer than the episode",
-    )
-    hindsight: Literal["final", "future"] = Field(
-        "final",
-        description="HER-PAS's relabelling: 'final' stores every macro transition of a failed "
-        "episode again with g' = s_T (paper); 'future' stores every macro transition again "
-        "with the goal achieved at the end of itself or of a later one of its episode",
-    )
-    critic_params: Literal["chosen", "all"] = Field(
-        "chosen",
-        description="parameters the critic is shown: the chosen skill's, the others' zeroed, "
-        "or every skill's",
-    )
 
 
 class MacroAgent(DDPGAgent):
@@ -152,6 +118,16 @@ class MacroAgent(DDPGAgent):
         else:
             choice = invert_gradients(choice)
         return self.critic_view(choice, params)
+
+    def target_actions(self, next_inputs: torch.Tensor) -> torch.Tensor:
+        return self.greedy(self.actor_target.pre_activation(next_inputs))
+
+    def discounts(self, batch: MacroBuffer) -> torch.Tensor:
+        """gamma^k of each macro transition of k low-level steps."""
+        return torch.as_tensor(batch.discount)
+
+    def action_penalty(self, actions: torch.Tensor) -> float:
+        return 0.0  # the parameters are bounded by inverting gradients, not penalised
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -231,29 +207,6 @@ class MacroBuffer:
 
 
 MACRO_FIELDS = ("obs", "goal", "action", "reward", "discount", "next_obs")
-
-
-def macro_update(agent: MacroAgent, batch: MacroBuffer) -> dict[str, float]:
-    """One DDPG step on macro transitions: target R + gamma^k Q'(s', mu'(s')), clipped."""
-    inputs = agent.inputs(batch.obs, batch.goal)
-    next_inputs = agent.inputs(batch.next_obs, batch.goal)
-    with torch.no_grad():
-        next_actions = agent.greedy(agent.actor_target.pre_activation(next_inputs))
-        next_q = agent.critic_target(next_inputs, next_actions)
-        target = torch.as_tensor(batch.reward) + torch.as_tensor(batch.discount) * next_q
-        target = target.clamp(agent.q_min, agent.q_max)
-    q = agent.critic(inputs, torch.as_tensor(batch.action))
-    critic_loss = torch.nn.functional.mse_loss(q, target)
-    actions = agent.policy_actions(inputs)
-    actor_loss = -agent.critic(inputs, actions, frozen=True).mean()
-    agent.optim.zero_grad(set_to_none=True)
-    (critic_loss + actor_loss).backward()
-    agent.optim.step()
-    return {
-        "critic_loss": critic_loss.item(),
-        "actor_loss": actor_loss.item(),
-        "q_mean": q.mean().item(),
-    }
 
 
 def choose(action: np.ndarray, n_skills: int) -> tuple[np.ndarray, np.ndarray]:
@@ -428,7 +381,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
             updates = int(owed_updates)
             owed_updates -= updates
             losses.extend(
-                macro_update(agent, buffer.sample(cfg.ddpg.batch_size, rng)) for _ in range(updates)
+                agent.update(buffer.sample(cfg.ddpg.batch_size, rng)) for _ in range(updates)
             )
             agent.update_targets()
 
@@ -449,38 +402,27 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
                     buffer.add(**relabelled)
                     agent.goal_norm.update(goals)
         env_steps += steps_per_env * len(envs)
+        train_s = time.perf_counter() - started
         test_success = evaluate_pas(agent, skills, eval_envs, cfg.eval_episodes, run.macro.commit)
         history.append(test_success)
         epoch_s = time.perf_counter() - started
         wall_s += epoch_s
-        metrics = {
-            "test/success_rate": test_success,
-            "train/success_rate": float(np.mean(np.concatenate(train_success))),
-            "explore/macro_steps_per_episode": macro_steps / (rounds * len(envs)),
-            "env_steps": float(env_steps),
-            "time/epoch_s": epoch_s,
-            "time/wall_s": wall_s,
-            "time/env_steps_per_s": steps_per_env * len(envs) / epoch_s,
-            **{
-                f"train/{k}": float(np.mean([m[k] for m in losses]))
-                for k in (losses[:1] or [{}])[0]
-            },
-        }
-        ctx.log_metrics(metrics, step=epoch)
-        ctx.progress(epoch=epoch + 1, epochs=cfg.epochs, success=test_success)
-        ctx.save_checkpoint(
-            {
-                "dims": [envs.obs_dim, envs.goal_dim, action_dim],
-                "epoch": epoch + 1,
-                "env_steps": env_steps,
-                "wall_s": wall_s,
-                "history": history,
-                "agent": agent.state_dict(),
-                "buffer": buffer.state_dict(),
-                "owed_updates": owed_updates,
-                "rng": rng_states(rng, envs, eval_envs),
-            }
+        metrics = epoch_metrics(
+            test_success,
+            float(np.mean(np.concatenate(train_success))),
+            {"explore/macro_steps_per_episode": macro_steps / (rounds * len(envs))},
+            losses,
+            env_steps,
+            steps_per_env * len(envs),
+            (train_s, epoch_s, wall_s),
         )
+        checkpoint = {
+            **progress_state(epoch, env_steps, wall_s, history, agent, envs),
+            "buffer": buffer.state_dict(),
+            "owed_updates": owed_updates,
+            "rng": rng_states(rng, envs, eval_envs),
+        }
+        close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
     envs.close()
     eval_envs.close()
     return summarize(history, metrics)

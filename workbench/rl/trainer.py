@@ -17,14 +17,15 @@ import numpy as np
 import torch
 
 from workbench.envs.registry import env_arguments_in_effect
-from workbench.explore import make_explorer
+from workbench.explore.make import make_explorer
+from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.her_buffer import HerReplayBuffer
+from workbench.rl.her_buffer import Batch, HerReplayBuffer
 from workbench.rl.rollouts import POLICY, RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
-    from workbench.pipeline.profile import TaskRunConfig
+    from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
 
 EVAL_SEED_OFFSET = 100_000
@@ -150,7 +151,7 @@ def train(
                     losses += [
                         agent.update(
                             buffer.sample(cfg.ddpg.batch_size, rng),
-                            buffer.sample_marked(imitation.batch_size, rng) if imitation else None,
+                            marked_batch(buffer, imitation, rng),
                             imitation,
                         )
                         for _ in range(cfg.updates_per_cycle)
@@ -168,38 +169,95 @@ def train(
         history.append(test_success)
         epoch_s = time.perf_counter() - started
         wall_s += epoch_s
-        metrics = {
-            "test/success_rate": test_success,
-            "train/success_rate": float(np.mean(train_success)),
-            **explorer.metrics(),
-            "env_steps": float(env_steps),
-            "time/epoch_s": epoch_s,
-            "time/wall_s": wall_s,
-            "time/env_steps_per_s": steps_per_env * len(envs) / epoch_s,
-            "time/train_env_steps_per_s": steps_per_env * len(envs) / train_s,
-            **{
-                f"train/{k}": float(np.mean([m[k] for m in losses if k in m]))
-                for k in dict.fromkeys(k for m in losses for k in m)
-            },
-        }
-        ctx.log_metrics(metrics, step=epoch)
-        ctx.progress(epoch=epoch + 1, epochs=cfg.epochs, success=test_success)
+        metrics = epoch_metrics(
+            test_success,
+            float(np.mean(train_success)),
+            explorer.metrics(),
+            losses,
+            env_steps,
+            steps_per_env * len(envs),
+            (train_s, epoch_s, wall_s),
+        )
         checkpoint = {
-            "dims": [envs.obs_dim, envs.goal_dim, envs.action_dim],
-            "epoch": epoch + 1,
-            "env_steps": env_steps,
-            "wall_s": wall_s,
-            "history": history,
-            "agent": agent.state_dict(),
+            **progress_state(epoch, env_steps, wall_s, history, agent, envs),
             "explorer": explorer.state_dict(),
             "rng": rng_states(rng, envs, eval_envs),
         }
         if cfg.save_buffer:
             checkpoint["buffer"] = buffer.state_dict()
-        ctx.save_checkpoint(checkpoint)
+        close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
     envs.close()
     eval_envs.close()
     return summarize(history, metrics)
+
+
+def marked_batch(
+    buffer: HerReplayBuffer, imitation: ImitationConfig | None, rng: np.random.Generator
+) -> Batch | None:
+    """The skill-executed transitions the imitation term clones, with its goals (or None)."""
+    if imitation is None:
+        return None
+    relabel_p = 1.0 if imitation.goals == "achieved" else None
+    return buffer.sample_marked(imitation.batch_size, rng, relabel_p)
+
+
+def epoch_metrics(
+    test_success: float,
+    train_success: float,
+    explored: dict[str, float],
+    losses: list[dict[str, float]],
+    env_steps: int,
+    epoch_steps: int,
+    seconds: tuple[float, float, float],
+) -> dict[str, float]:
+    """An epoch's log: successes, what the explorer did (``explore/*``), budget, speed, and the
+    mean of each loss over the epoch's updates; ``seconds`` are the epoch's training time, its
+    whole time and the run's wall time so far."""
+    train_s, epoch_s, wall_s = seconds
+    return {
+        "test/success_rate": test_success,
+        "train/success_rate": train_success,
+        **explored,
+        "env_steps": float(env_steps),
+        "time/epoch_s": epoch_s,
+        "time/wall_s": wall_s,
+        "time/env_steps_per_s": epoch_steps / epoch_s,
+        "time/train_env_steps_per_s": epoch_steps / train_s,
+        **{
+            f"train/{k}": float(np.mean([m[k] for m in losses if k in m]))
+            for k in dict.fromkeys(k for m in losses for k in m)
+        },
+    }
+
+
+def progress_state(
+    epoch: int,
+    env_steps: int,
+    wall_s: float,
+    history: list[float],
+    agent: DDPGAgent,
+    envs: LockstepGoalEnvs,
+) -> dict[str, Any]:
+    """The part of a checkpoint every trainer saves after ``epoch`` (``restore_progress``
+    reads it back)."""
+    return {
+        "dims": [envs.obs_dim, envs.goal_dim, agent.actor.head.out_features],
+        "epoch": epoch + 1,
+        "env_steps": env_steps,
+        "wall_s": wall_s,
+        "history": history,
+        "agent": agent.state_dict(),
+    }
+
+
+def close_epoch(
+    ctx: RunContext, epoch: int, epochs: int, metrics: dict[str, float], checkpoint: dict
+) -> None:
+    """Logs the epoch's metrics, shows its progress, then saves its checkpoint (a kill between
+    the two repeats the epoch, whose metrics the context logs once per step)."""
+    ctx.log_metrics(metrics, step=epoch)
+    ctx.progress(epoch=epoch + 1, epochs=epochs, success=metrics["test/success_rate"])
+    ctx.save_checkpoint(checkpoint)
 
 
 def cycle_schedule(cfg: Any, horizon: int) -> tuple[int, int, set[int]]:
@@ -244,23 +302,35 @@ def restore_progress(
 
 
 def evaluate(
-    agent: DDPGAgent, envs: LockstepGoalEnvs, episodes: int
+    agent: DDPGAgent,
+    envs: LockstepGoalEnvs,
+    episodes: int,
+    seen: list[dict[str, np.ndarray]] | None = None,
 ) -> tuple[float, RolloutRecorder]:
     """Success rate of the deterministic policy at the last step of fresh episodes, and the
-    record of the first one."""
+    record of the first one; ``seen``, where given, gets each episode's observations and
+    desired goals ([steps + 1, dim] each)."""
     successes: list[np.ndarray] = []
     first = None
     for _ in range(math.ceil(episodes / len(envs))):
         obs = envs.reset()
+        steps = [obs]
         recording = first is None
         if recording:
             first = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
         for _ in range(envs.horizon):
             actions = agent.act(obs["observation"], obs["desired_goal"])
             obs, success, _ = envs.step(actions)
+            steps.append(obs)
             if recording:
                 first.step(actions[0], success[0])
         successes.append(success)
+        if seen is not None:
+            keys = ("observation", "desired_goal")
+            batch = {key: np.stack([step[key] for step in steps], axis=1) for key in keys}
+            seen += [{key: batch[key][env] for key in keys} for env in range(len(envs))]
+    if seen is not None:
+        del seen[episodes:]
     return float(np.concatenate(successes)[:episodes].mean()), first
 
 

@@ -12,7 +12,8 @@ import torch
 
 from workbench.envs.registry import make_env
 from workbench.envs.robot import ObservationLayout
-from workbench.search.lookahead import LookaheadSearch, SearchConfig
+from workbench.search.config import SearchConfig
+from workbench.search.lookahead import LookaheadSearch
 from workbench.skills.loaded import SkillLibrary
 
 OBJECT = ObservationLayout.OBJECT_POS

@@ -18,49 +18,15 @@ code) or 1 (the paper), ``choose="last_leaf"`` (the code's bug: the last leaf, n
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 import torch
-from pydantic import Field
 
-from workbench.config import StrictModel
+from workbench.envs.phases import HELD_FINGERS, HELD_OBJECT_DISTANCE
 from workbench.envs.robot import ObservationLayout
 from workbench.models.skill_model import SkillModel
+from workbench.search.config import SearchConfig
 from workbench.search.tree import SearchTree
-from workbench.skills.library import GoalSampling
 from workbench.skills.skill import Skill
-
-# In hand: the object's centre within 4 cm of the grip site (measured on in-hand starts: 0.3-3.4
-# cm, the block is held off-centre) and both fingers closed on it (each 1.5-3.5 cm open for
-# the 2.5 cm half-width block; 5 cm is fully open, as around an object not yet grasped).
-HELD_OBJECT_DISTANCE = 0.04
-HELD_FINGERS = (0.015, 0.035)
-
-
-class SearchConfig(StrictModel):
-    """Shape and scoring of the look-ahead tree."""
-
-    branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
-    max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
-    success_threshold: float = Field(
-        0.5, ge=0, lt=1, description="children with u <= this are pruned"
-    )
-    value_weight: float = Field(
-        0.0,
-        ge=0,
-        description="weight of the skill critics' edge values (paper: 1; authors' code: 0)",
-    )
-    final_weight: float = Field(1.0, ge=0, description="weight of r_final = -distance to goal")
-    goal_sampling: GoalSampling = Field(
-        "uniform", description="sub-goals uniform over each goal space, or the authors' biased"
-    )
-    availability: Literal["any", "grasp_state"] = Field(
-        "any", description="which skills may be sampled: any, or the authors' rule by grasp"
-    )
-    choose: Literal["best_leaf", "last_leaf"] = Field(
-        "best_leaf", description="path to the max-utility leaf, or the authors' last leaf"
-    )
 
 
 class LookaheadSearch:

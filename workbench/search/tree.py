@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,6 @@ class SearchTree:
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> SearchTree:
-        fields = {key: np.asarray(value) for key, value in arrays.items()}
+        fields: dict[str, Any] = {key: np.asarray(value) for key, value in arrays.items()}
         fields["skill_names"] = tuple(str(name) for name in fields["skill_names"])
         return cls(**fields)

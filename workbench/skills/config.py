@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from workbench.config import StrictModel
 from workbench.models.skill_model import SkillModelConfig
@@ -38,3 +38,15 @@ class SkillLibraryConfig(StrictModel):
     )
     collect: CollectConfig = CollectConfig()
     models: SkillModelConfig = SkillModelConfig()
+
+    @model_validator(mode="after")
+    def _epochs_per_skill(self) -> SkillLibraryConfig:
+        """Each skill's epochs come from ``skills.epochs``; a value given in ``skills.train``
+        would be replaced without a word, so it is refused (the default, which a dumped and
+        reloaded config carries, passes)."""
+        if self.train.epochs != TrainConfig.model_fields["epochs"].default:
+            raise ValueError(
+                f"skills.train.epochs={self.train.epochs} would be ignored: each skill's epochs "
+                "are skills.epochs.transit, skills.epochs.grasp and skills.epochs.transfer"
+            )
+        return self

@@ -19,7 +19,6 @@ from typing import Literal
 
 import torch
 
-from workbench.envs.registry import WORKBENCH_ENVS
 from workbench.envs.robot import ObservationLayout, Workspace
 from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.errors import WorkbenchInputError
@@ -117,15 +116,10 @@ def _range(part: slice) -> tuple[int, ...]:
     return tuple(range(part.start, part.stop))
 
 
-def _env_id(task: str) -> str:
-    (env_id,) = [env for env, (name, _) in WORKBENCH_ENVS.items() if name == task]
-    return env_id
-
-
 SKILLS: dict[str, SkillSpec] = {
     "transit": SkillSpec(
         name="transit",
-        env_id=_env_id("transit"),
+        env_id=Transit.env_id,
         state_indices=_range(ObservationLayout.GRIP_POS) + _range(ObservationLayout.GRIP_VEL),
         achieved=ObservationLayout.GRIP_POS,
         controls_gripper=False,
@@ -136,7 +130,7 @@ SKILLS: dict[str, SkillSpec] = {
     ),
     "grasp": SkillSpec(
         name="grasp",
-        env_id=_env_id("grasp"),
+        env_id=Grasp.env_id,
         state_indices=tuple(range(ObservationLayout.SIZE)),
         achieved=ObservationLayout.OBJECT_POS,
         controls_gripper=True,
@@ -146,7 +140,7 @@ SKILLS: dict[str, SkillSpec] = {
     ),
     "transfer": SkillSpec(
         name="transfer",
-        env_id=_env_id("transfer"),
+        env_id=Transfer.env_id,
         state_indices=tuple(range(ObservationLayout.SIZE)),
         achieved=ObservationLayout.OBJECT_POS,
         controls_gripper=False,

@@ -47,6 +47,7 @@ def study_run_command(
     heartbeat: int = typer.Option(HEARTBEAT_INTERVAL_S, "--heartbeat", min=1, help=HEARTBEAT_HELP),
 ) -> None:
     """Create the study (or join it, if it holds the same definition) and run its trials."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.study.definition import load_study_definition
     from workbench.study.runner import StudyTarget, create_study, load, log_study_artifacts
     from workbench.study.runner import run_study as run
@@ -69,6 +70,7 @@ def study_show_command(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Trials, the best trial and the parameters' importances."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.study.runner import StudyTarget, load, stored_sweep
 
     sweep = stored_sweep(ctx.obj, storage, name)
@@ -88,6 +90,7 @@ def worker_command(
     until its budget is spent: a study's, or a pipeline's task runs (`run-pipeline
     --storage`). Runs on any machine that reaches the storage; share the MLflow store too
     (MLFLOW_TRACKING_URI) to see every trial in one place."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.study.runner import (
         StudyTarget,
         load,
@@ -104,6 +107,7 @@ def worker_command(
 
 
 def _print_study(study, as_json: bool) -> None:
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.cli import cell_text
     from workbench.study.runner import importances, study_table
 

@@ -17,7 +17,7 @@ from pydantic import Field, model_validator
 
 from workbench.config import StrictModel, load_config, validate, with_values
 from workbench.errors import WorkbenchInputError
-from workbench.pipeline.profile import TaskRunConfig
+from workbench.run_config import TaskRunConfig
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -176,7 +176,7 @@ class StudyDefinition(StrictModel):
         return min(self.n_trials, math.prod(len(v) for v in grid_of(self.space).values()))
 
     def trial_runner(self, home: Home, study_run_id: str, console: Console) -> TrialRunner:
-        from workbench.study.trial import TrialRunner
+        from workbench.study.trial import TrialRunner  # circular: trial imports this module
 
         return TrialRunner(self, home, study_run_id, console=console)
 

@@ -23,9 +23,10 @@ from pydantic import Field
 from workbench.config import StrictModel
 from workbench.pipeline import run_pipeline
 from workbench.pipeline.profile import PipelineConfig, build_stages, timing_stage, with_library
+from workbench.pipeline.report import build_report
 from workbench.pipeline.stage import Stage
 from workbench.study.trial import MLFLOW_RUN_ATTR, TRIAL_KIND, TrialFailed
-from workbench.tracking import KIND_TAG
+from workbench.tracking import KIND_TAG, Tracker
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -113,7 +114,7 @@ def enqueue_task_runs(study: optuna.Study, runs: PipelineRuns) -> list[str]:
 def wait_for_trials(study: optuna.Study, work: Callable[[], object], poll_s: float = 5.0) -> None:
     """Until no trial waits or runs: run waiting trials here (``work``), else wait for the
     other workers' (failing and retrying those whose heartbeat stopped)."""
-    from workbench.study.runner import retry_abandoned_trials
+    from workbench.study.runner import retry_abandoned_trials  # circular: runner imports this
 
     while True:
         retry_abandoned_trials(study)
@@ -130,7 +131,7 @@ def run_on_workers(home: Home, config: PipelineConfig, storage_url: str, jobs: i
     """The pipeline's task runs as trials in ``storage_url``: enqueued, run here in ``jobs``
     processes and by any worker that joins, until all have ended. Returns one row per run, of
     its last trial (a retried run's retry)."""
-    from workbench.study.runner import StudyTarget, create_study, run_study
+    from workbench.study.runner import StudyTarget, create_study, run_study  # circular, as above
 
     runs = PipelineRuns(config=config)
     study = create_study(home, runs, storage_url)
@@ -149,9 +150,6 @@ def finish_here(home: Home, runs: PipelineRuns, study_run_id: str) -> None:
     """After the task runs: the timing table on this machine, then the report from MLflow
     (the runs' outputs are spread over the workers' homes; their curves are all in MLflow),
     written under the home and attached to the study's run."""
-    from workbench.report.build import build_report
-    from workbench.tracking import Tracker
-
     config = runs.config
     if config.timing is not None:
         timing = timing_stage(config.timing, config.lookahead.search)

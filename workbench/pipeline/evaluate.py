@@ -12,13 +12,25 @@ import re
 from pathlib import Path
 from typing import Any
 
-from workbench.envs.registry import check_env_kwargs, env_arguments_in_effect, variant_env_kwargs
+import numpy as np
+
+from workbench.envs.phases import closest_approach, episode_phases, heading
+from workbench.envs.registry import (
+    TASK_ENVS,
+    check_env_kwargs,
+    env_arguments_in_effect,
+    variant_env_kwargs,
+)
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
+from workbench.rl.pas import MacroAgent, evaluate_pas
 from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
 from workbench.rl.trainer import evaluate
 from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.run_config import TaskRunConfig
+from workbench.skills.loaded import SkillLibrary
+from workbench.tracking import HASH_TAG
 
 STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
@@ -29,8 +41,6 @@ def find_policy(home: Home, reference: str) -> Path:
     or the MLflow run id of a task run's stage."""
     if MLFLOW_RUN_ID.fullmatch(reference):
         from mlflow import MlflowClient
-
-        from workbench.tracking import HASH_TAG
 
         if not home.has_tracking_store():
             raise WorkbenchInputError(f"no MLflow run '{reference}' in {home.root} (no runs yet)")
@@ -78,9 +88,13 @@ def evaluate_policy(
         env_id, n_envs, seed, variant="train", env_kwargs=effective, video=video
     )
     in_effect = env_arguments_in_effect(envs.reference, effective)
+    seen: list[dict[str, np.ndarray]] | None = [] if env_id in TASK_ENVS else None
+    phases = None
     try:
         if envs.action_dim == payload["dims"][2]:
-            success, _ = evaluate(agent_from_payload(payload), envs, episodes)
+            success, _ = evaluate(agent_from_payload(payload), envs, episodes, seen)
+            if seen is not None:
+                phases = _phases(seen, success)
         else:
             success = _evaluate_meta_controller(path, payload, envs, episodes)
     finally:
@@ -97,7 +111,25 @@ def evaluate_policy(
         "success_rate": success,
         "successes": round(success * episodes),
         "interval_95": list(wilson_interval(round(success * episodes), episodes)),
+        "phases": phases,
         "videos": sorted(str(p) for p in video.glob("*.mp4")) if video is not None else [],
+    }
+
+
+def _phases(seen: list[dict[str, np.ndarray]], success: float) -> dict[str, float]:
+    """The fraction of episodes that reached, held and lifted the object (``episode_phases``)
+    beside the success rate; the median closest approach (m) and where the gripper headed
+    over the first steps (mean cosines, ``heading``)."""
+    observations = np.stack([episode["observation"] for episode in seen])
+    goals = np.stack([episode["desired_goal"] for episode in seen])
+    phases = episode_phases(observations, np.zeros(len(seen), bool))
+    headed = heading(observations, goals)
+    return {
+        **{name: float(got.mean()) for name, got in phases.items()},
+        "solved": success,
+        "closest_approach_m": float(np.median(closest_approach(observations))),
+        "heading_to_object": float(headed["to_object"].mean()),
+        "heading_to_goal": float(headed["to_goal"].mean()),
     }
 
 
@@ -116,9 +148,6 @@ def _evaluate_meta_controller(
 ) -> float:
     """A PAS policy's success: its run's config and skill library come from the manifest of
     the stage folder it lies in (the library's stages looked up beside it, by identity)."""
-    from workbench.pipeline.profile import TaskRunConfig
-    from workbench.rl.pas import MacroAgent, evaluate_pas
-    from workbench.skills.loaded import SkillLibrary
 
     manifest = path.parent / MANIFEST
     if not manifest.is_file():

@@ -1,0 +1,56 @@
+"""The method table: every entry has all its parts and trains one tiny epoch, so a new method
+without its explorer, trainer or config section fails here rather than in a run."""
+
+from __future__ import annotations
+
+from typing import get_args
+
+import pytest
+
+from tests.conftest import NAMES, ScriptedModel, untrained_skill
+from workbench.methods import METHODS, SECTIONS, Method, load_entry_point
+from workbench.pipeline.profile import PipelineConfig, build_stages
+from workbench.report.figures import method_name
+from workbench.rl.config import TrainConfig
+from workbench.rl.memory_context import InMemoryContext
+from workbench.run_config import TaskRunConfig
+from workbench.skills.loaded import SkillLibrary
+
+TINY = TrainConfig(epochs=1, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2)
+
+
+def test_the_method_names_are_the_tables():
+    assert get_args(Method) == tuple(METHODS)
+
+
+def test_every_owned_section_is_a_task_run_field_and_a_profile_section():
+    for section in SECTIONS:
+        assert section in TaskRunConfig.model_fields
+        assert section in PipelineConfig.model_fields
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_every_method_trains_one_tiny_epoch(method):
+    spec = METHODS[method]
+    run = TaskRunConfig(env="workbench/PickAndMove-v0", method=method, train=TINY)
+    assert {s for s in SECTIONS if getattr(run, s) is not None} == set(spec.sections)
+    assert (run.skill_set is not None) == spec.uses_skills
+    assert run.train.network.layer_norm == spec.layer_norm
+    library = SkillLibrary(
+        {name: untrained_skill(name) for name in NAMES},
+        {name: ScriptedModel(accept_all=True) for name in NAMES},
+    )
+    ctx = InMemoryContext()
+    summary = load_entry_point(spec.trainer)(run, ctx, library if spec.uses_skills else None)
+    assert 0.0 <= summary["final/test_success_rate"] <= 1.0
+    assert list(ctx.metrics) == [0] and "test/success_rate" in ctx.metrics[0]
+    assert ctx.load_checkpoint()["epoch"] == 1
+    assert method_name(run.label).startswith(spec.label)
+
+
+@pytest.mark.parametrize("method", [m for m, spec in METHODS.items() if spec.uses_skills])
+def test_a_skill_based_method_needs_the_library_stages(method):
+    config = PipelineConfig(experiment="e", tasks=["workbench/PickAndMove-v0"], methods=[method])
+    (run,) = [stage for stage in build_stages(config) if stage.name.startswith("train/")]
+    assert run.needs and all(need.startswith("skills/") for need in run.needs)
+    assert run.name == f"train/workbench/PickAndMove-v0/{method}-K1/seed0"

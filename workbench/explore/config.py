@@ -1,0 +1,72 @@
+"""The explorers' configs: what a profile's ``lookahead`` and ``param_noise`` sections hold.
+
+Kept apart from the explorers themselves so that the run schema (``workbench.run_config``) can
+take them without importing the search, the models or torch.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from workbench.config import StrictModel
+from workbench.rl.config import ImitationConfig
+from workbench.search.config import SearchConfig
+
+
+class RefitConfig(StrictModel):
+    """Refitting each skill's T and u online on its calls executed in the task (beyond the
+    paper, whose named limitation is that the models never change: a scene its skill data never
+    saw, like the high wall, stays mispredicted)."""
+
+    every_calls: int = Field(
+        50, ge=1, description="refit a skill's models after this many more of its finished calls"
+    )
+    steps: int = Field(100, ge=1, description="Adam steps per refit")
+    batch_size: int = Field(64, ge=1, description="executed calls per step")
+    lr: float = Field(1e-4, gt=0, description="Adam learning rate (T's when it was fitted)")
+    capacity: int = Field(5000, ge=1, description="most recent executed calls kept per skill")
+
+
+class LookaheadConfig(StrictModel):
+    """HERLASE: when to plan, and the search it plans with."""
+
+    LATER_FIELDS = ("refit", "commit", "imitation")
+
+    eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
+    eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
+    search: SearchConfig = SearchConfig()
+    refit: RefitConfig | None = Field(
+        None, description="refit T and u online on the executed skill calls (off: the paper)"
+    )
+    imitation: ImitationConfig | None = Field(
+        None,
+        description="clone the skills' executed actions into the task policy, Q-filtered "
+        "(beyond the paper; off by default)",
+    )
+    commit: int | None = Field(
+        None,
+        ge=1,
+        description="run the chosen skill for exactly this many steps, ignoring its sub-goal, "
+        "step limit and the task's goal (authors' code: 10, commit_for); default: the paper's "
+        "termination",
+    )
+
+
+class ParamNoiseConfig(StrictModel):
+    initial_std: float = Field(
+        0.02,
+        gt=0,
+        description="initial sigma of the weight noise (0.1 already moves the LayerNorm actor's "
+        "actions by ~0.4 on FetchReach)",
+    )
+    target_delta: float = Field(
+        0.2, gt=0, description="target distance between perturbed and unperturbed actions"
+    )
+    adaptation: float = Field(1.01, gt=1, description="sigma's multiplicative adaptation step")
+    random_eps: float = Field(
+        0.3,
+        ge=0,
+        le=1,
+        description="probability of a uniform random action on top, as HER's (without it the "
+        "perturbed actor alone did not learn FetchReach in 4 epochs)",
+    )

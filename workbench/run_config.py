@@ -1,0 +1,104 @@
+"""The run schema: one training run of one method on one task with one seed.
+
+The learner (``workbench.rl``, ``workbench.explore``) takes a ``TaskRunConfig``; the pipeline
+builds them from a profile (``workbench.pipeline.profile``), ``workbench train`` from its
+options. The sections a method owns come from ``workbench.methods.METHODS``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, BaseModel, Field, model_validator
+
+from workbench.config import StrictModel
+from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
+from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
+from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
+from workbench.rl.config import MacroConfig, TrainConfig
+from workbench.skills.library import check_skill_set
+
+EnvId = Annotated[str, AfterValidator(check_env_id)]
+SkillSet = Annotated[str, AfterValidator(check_skill_set)]
+
+RUN_SECTIONS = ("train", *SECTIONS, "env_kwargs")
+"""The sections of a task run that ``workbench train``'s overrides take by their names."""
+
+
+class TaskRunConfig(StrictModel):
+    """One training run of one method on one task with one seed."""
+
+    LATER_FIELDS = ("env_kwargs", "macro")
+
+    env: EnvId = Field(description="goal-env id of the task")
+    env_kwargs: dict[str, Any] = Field(
+        {},
+        description="keyword arguments of gym.make for the task, e.g. in_hand_probability: "
+        "1.0; the test variant's own arguments apply over them",
+    )
+    method: Method = Field("her", description="exploration / learning method")
+    seed: int = Field(0, ge=0, description="seeds torch, numpy and the envs")
+    skill_set: SkillSet | None = Field(
+        None, description="skills a skill-based method explores with (default K1)"
+    )
+    train: TrainConfig = TrainConfig()
+    lookahead: LookaheadConfig | None = Field(
+        None, description="HERLASE's planning (herlase only; default: LookaheadConfig())"
+    )
+    param_noise: ParamNoiseConfig | None = Field(
+        None, description="parameter noise (her_paramnoise only; default: ParamNoiseConfig())"
+    )
+    macro: MacroConfig | None = Field(
+        None, description="the meta-controller (pas and her_pas only; default: MacroConfig())"
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _method_sections(cls, data: Any) -> Any:
+        """Sections of other methods are dropped, so they do not enter the run's identity; a
+        method that trains LayerNorm networks gets them."""
+        if not isinstance(data, dict):
+            return data
+        method = data.get("method", "her")
+        spec = METHODS.get(method) if isinstance(method, str) else None
+        if spec is None:
+            return data  # the field's own check names the allowed methods
+        data = dict(data)
+        data["skill_set"] = (data.get("skill_set") or "K1") if spec.uses_skills else None
+        for section in SECTIONS:
+            owned = spec.sections.get(section)
+            data[section] = (data.get(section) or owned()) if owned is not None else None
+        if spec.layer_norm:
+            train = data.get("train", {})
+            train = train.model_dump() if isinstance(train, BaseModel) else dict(train)
+            train["network"] = {**train.get("network", {}), "layer_norm": True}
+            data["train"] = train
+        return data
+
+    @model_validator(mode="after")
+    def _skills_fit_the_task(self) -> TaskRunConfig:
+        check_skills_fit(self.method, self.env)
+        check_env_kwargs(self.env, self.env_kwargs)
+        return self
+
+    @property
+    def label(self) -> str:
+        """The method as runs are grouped: with its skill set where it uses skills."""
+        return f"{self.method}-{self.skill_set}" if self.skill_set is not None else self.method
+
+    def tags(self) -> dict[str, str]:
+        """The MLflow tags of the run's stage: task, method, seed, and the skill set of a
+        skill-based method (what the report and the dashboard group runs by)."""
+        tags = {"task": self.env, "method": self.method, "seed": str(self.seed)}
+        if self.skill_set is not None:
+            tags["skill_set"] = self.skill_set
+        return tags
+
+
+def check_skills_fit(method: str, env: str) -> None:
+    """ValueError unless ``method`` can run on ``env`` (a skill-based one needs a paper task)."""
+    if method in SKILL_METHODS and env not in TASK_ENVS:
+        raise ValueError(
+            f"method '{method}' explores with the skills, which need one of the paper's tasks, "
+            f"not '{env}'; allowed: {', '.join(TASK_ENVS)}"
+        )

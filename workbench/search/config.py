@@ -1,0 +1,35 @@
+"""The look-ahead search's config (a profile's ``lookahead.search``)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from workbench.config import StrictModel
+from workbench.skills.library import GoalSampling
+
+
+class SearchConfig(StrictModel):
+    """Shape and scoring of the look-ahead tree."""
+
+    branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
+    max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
+    success_threshold: float = Field(
+        0.5, ge=0, lt=1, description="children with u <= this are pruned"
+    )
+    value_weight: float = Field(
+        0.0,
+        ge=0,
+        description="weight of the skill critics' edge values (paper: 1; authors' code: 0)",
+    )
+    final_weight: float = Field(1.0, ge=0, description="weight of r_final = -distance to goal")
+    goal_sampling: GoalSampling = Field(
+        "uniform", description="sub-goals uniform over each goal space, or the authors' biased"
+    )
+    availability: Literal["any", "grasp_state"] = Field(
+        "any", description="which skills may be sampled: any, or the authors' rule by grasp"
+    )
+    choose: Literal["best_leaf", "last_leaf"] = Field(
+        "best_leaf", description="path to the max-utility leaf, or the authors' last leaf"
+    )
