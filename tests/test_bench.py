@@ -91,3 +91,31 @@ def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
         1,
     )
     assert data["per_epoch"][0]["lifted_fraction"] == 0.5
+
+
+def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkeypatch):
+    """One tiny epoch of HER and of HERLASE with an env process per core: the figures the
+    budget benchmark reports, and the physics limit scaled to the cores the envs use."""
+    from tests.conftest import NAMES, ScriptedModel, untrained_skill
+    from workbench.bench import train_speed
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.skills.loaded import SkillLibrary
+
+    monkeypatch.setattr(train_speed, "PHYSICS_STEPS", 50)
+    monkeypatch.setattr(train_speed.os, "cpu_count", lambda: 2)
+    tiny = {"episodes_per_epoch": 4, "cycles": 2, "updates_per_cycle": 2, "eval_episodes": 2}
+    config = PipelineConfig(experiment="e", tasks=["workbench/PickAndMove-v0"], train=tiny)
+    library = SkillLibrary(
+        {name: untrained_skill(name) for name in NAMES},
+        {name: ScriptedModel(accept_all=True) for name in NAMES},
+    )
+    rows = train_speed.bench_budget(config, "workbench/PickAndMove-v0", ["her", "herlase"], library)
+    her, herlase = rows["her"], rows["herlase"]
+    assert her["n_envs"] == 2 and her["env_steps_per_epoch"] == 4 * 50
+    assert (
+        0
+        < her["fraction_of_machine_limit"]
+        == round(her["env_steps_per_s"] / her["machine_physics_limit_steps_per_s"], 3)
+    )
+    assert 0 <= herlase["planning_share"] < 1 and herlase["skill_step_fraction"] > 0
+    assert herlase["epoch_ratio_to_her"] > 0 and "planning_share" not in her

@@ -49,20 +49,32 @@ bench_app = typer.Typer(help="Benchmarks a user can rerun; each prints the machi
 
 @bench_app.command("train")
 def bench_train_command(
+    ctx: typer.Context,
     env: list[str] | None = typer.Option(
-        None, "--env", help="env id (repeatable)", show_default="FetchPickAndPlace-v4"
+        None,
+        "--env",
+        help="env id (repeatable)",
+        show_default="FetchPickAndPlace-v4; with --budget, workbench/PickAndMove-v0",
     ),
     steps: int = typer.Option(2000, "--steps", min=100, help="timed env steps per learner"),
     repeats: int = typer.Option(3, "--repeats", min=1, help="alternating measurements, median"),
-    n_envs: int = typer.Option(
-        1,
+    n_envs: int | None = typer.Option(
+        None,
         "--envs",
         min=1,
         help="env instances per learner; more than 1 steps each in a process of its own",
+        show_default="1; with --budget, the profile's and at least one per core",
+    ),
+    budget: str | None = typer.Option(
+        None,
+        "--budget",
+        help="instead: one epoch of this profile's task run (HER and HERLASE) on every core, "
+        "against the machine's physics limit, e.g. authors-code",
     ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
-    """Env steps per second with one update per step, ours against SB3 when it is installed."""
+    """Env steps per second with one update per step, ours against SB3 when it is installed;
+    with --budget, a profile's epoch against the physics limit of the machine's cores."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.train_speed import bench_train
     from workbench.envs.registry import check_env_id
@@ -70,11 +82,15 @@ def bench_train_command(
     env_ids = env or ["FetchPickAndPlace-v4"]
     for env_id in env_ids:
         check_option(check_env_id, env_id, "--env")
+    if budget is not None:
+        report = _budget_report(ctx, budget, env or ["workbench/PickAndMove-v0"], n_envs)
+        emit(report, as_json, f"bench train --budget {budget}", BUDGET_COLUMNS)
+        return
     report = {
         "machine": machine_info(),
         "steps": steps,
         "repeats": repeats,
-        "envs": bench_train(env_ids, steps, repeats, n_envs),
+        "envs": bench_train(env_ids, steps, repeats, n_envs or 1),
     }
     emit(
         report,
@@ -86,6 +102,47 @@ def bench_train_command(
             "ratio": "ratio",
         },
     )
+
+
+BUDGET_COLUMNS = {
+    "method": "method",
+    "envs": "n_envs",
+    "steps/epoch": "env_steps_per_epoch",
+    "steps/s": "env_steps_per_s",
+    "machine limit": "machine_physics_limit_steps_per_s",
+    "fraction": "fraction_of_machine_limit",
+    "s/epoch": "seconds_per_epoch",
+    "planning share": "planning_share",
+    "epoch / HER's": "epoch_ratio_to_her",
+}
+
+
+def _budget_report(
+    ctx: typer.Context, profile: str, env_ids: list[str], n_envs: int | None
+) -> dict[str, Any]:
+    """``bench_budget`` of HER and HERLASE per env (HERLASE on the profile's skill library)."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.bench.train_speed import bench_budget
+    from workbench.config import load_config
+    from workbench.envs.registry import TASK_ENVS
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.pipeline.skill_report import load_library
+
+    for env_id in env_ids:
+        if env_id not in TASK_ENVS:
+            raise WorkbenchInputError(
+                f"invalid value for '--env': {env_id!r} with --budget (allowed: "
+                f"{', '.join(TASK_ENVS)})"
+            )
+    config = load_config(PipelineConfig, profile, [])
+    library = load_library(ctx.obj, config.skills)
+    rows = {}
+    for env_id in env_ids:
+        for method, row in bench_budget(
+            config, env_id, ["her", "herlase"], library, n_envs
+        ).items():
+            rows[f"{env_id} {method}"] = row
+    return {"machine": machine_info(), "budget": profile, "envs": rows}
 
 
 @bench_app.command("envs")

@@ -1,4 +1,5 @@
-"""Training throughput of our DDPG + HER against Stable-Baselines3's, measured in one process.
+"""Training throughput of our DDPG + HER against Stable-Baselines3's, measured in one process;
+and a profile's own budget on every core (``bench_budget``).
 
 Both learners get the same env, 3 x 64 networks, batch 128, one gradient update per env step,
 'future' relabelling with k = 4, one torch thread, and the same number of env instances: one in
@@ -9,15 +10,19 @@ SB3: ``SubprocVecEnv``), whose physics then steps in parallel. Each is warmed up
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from typing import Any
 
+from workbench.bench.env_speed import rates
 from workbench.bench.machine import one_torch_thread
+from workbench.pipeline.profile import PipelineConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
+from workbench.skills.loaded import SkillLibrary
 
 UPDATES_PER_CYCLE = 40
 
@@ -110,3 +115,68 @@ def bench_train(
                 row["ratio"] = round(statistics.median(ours) / statistics.median(sb3), 2)
             results[env_id] = row
         return results
+
+
+PHYSICS_STEPS = 2000
+
+
+def bench_budget(
+    config: PipelineConfig,
+    env_id: str,
+    methods: list[str],
+    library: SkillLibrary | None,
+    n_envs: int | None = None,
+    epochs: int = 1,
+) -> dict[str, Any]:
+    """``epochs`` epochs of the profile's task run per method, with ``n_envs`` envs (default:
+    the profile's, at least one per core) each in a process of its own; against the machine's
+    physics limit: one process's bare ``mj_step`` rate on this env times the cores the envs
+    can use, measured in the same run."""
+    cores = os.cpu_count() or 1
+    envs = n_envs or max(config.train.n_envs, cores)
+    episodes = max(envs, config.train.episodes_per_epoch // envs * envs)
+    train_config = config.train.model_copy(
+        update={
+            "epochs": epochs,
+            "n_envs": envs,
+            "env_processes": envs > 1,
+            "episodes_per_epoch": episodes,
+        }
+    )
+    with one_torch_thread():
+        limit = rates(env_id, PHYSICS_STEPS)[1] * min(envs, cores)
+        rows: dict[str, Any] = {}
+        for method in methods:
+            run = TaskRunConfig(
+                env=env_id,
+                env_kwargs=config.env_kwargs.get(env_id, {}),
+                method=method,
+                train=train_config,
+                lookahead=config.lookahead,
+                param_noise=config.param_noise,
+                macro=config.macro,
+            )
+            context = InMemoryContext()
+            train(run, context, library)
+            last = context.metrics[epochs - 1]
+            steps_per_s = last["time/train_env_steps_per_s"]
+            row = {
+                "env": env_id,
+                "method": method,
+                "n_envs": envs,
+                "env_steps_per_epoch": int(last["env_steps"]) // epochs,
+                "env_steps_per_s": round(steps_per_s, 1),
+                "machine_physics_limit_steps_per_s": round(limit, 1),
+                "fraction_of_machine_limit": round(steps_per_s / limit, 3),
+                "seconds_per_epoch": round(last["time/epoch_s"], 1),
+            }
+            if "explore/plan_s_per_episode" in last:
+                train_s = row["env_steps_per_epoch"] / steps_per_s
+                planning = last["explore/plan_s_per_episode"] * episodes
+                row["planning_share"] = round(planning / train_s, 3)
+                row["skill_step_fraction"] = round(last["explore/skill_step_fraction"], 3)
+            rows[method] = row
+    if "her" in rows and "herlase" in rows:
+        ratio = rows["herlase"]["seconds_per_epoch"] / rows["her"]["seconds_per_epoch"]
+        rows["herlase"]["epoch_ratio_to_her"] = round(ratio, 2)
+    return rows
