@@ -69,7 +69,7 @@ class ImitationConfig(StrictModel):
     Q-filtered as Nair et al. (2018) do with demonstrations: the actor is pulled towards a
     skill's action only where the critic rates that action above the actor's own."""
 
-    LATER_FIELDS = ("goals",)
+    LATER_FIELDS = ("goals", "moved_m")
 
     weight: float = Field(
         1.0, gt=0, description="weight of the squared action error in the actor's loss"
@@ -78,13 +78,18 @@ class ImitationConfig(StrictModel):
     q_filter: bool = Field(
         True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
     )
-    goals: Literal["replayed", "achieved"] = Field(
+    goals: Literal["replayed", "achieved", "moved"] = Field(
         "replayed",
-        description="the goal a cloned step is conditioned on: 'replayed', relabelled as the "
-        "replay buffer relabels (the task's goal kept with probability 1 / (1 + replay_k)); "
-        "'achieved', always one its episode achieved later (hindsight behaviour cloning, as "
-        "goal-conditioned supervised learning: a skill's actions lead to where the object "
-        "went, not to the task's goal)",
+        description="which skill steps are cloned towards which goal: 'replayed', every one, "
+        "relabelled as the replay buffer relabels (the task's goal kept with probability "
+        "1 / (1 + replay_k)); 'achieved', every one, always towards a goal its episode "
+        "achieved later (hindsight behaviour cloning: a skill's actions lead to where the "
+        "object went, not to the task's goal); 'moved', only those after which the object "
+        "ended at least moved_m from where it was, towards that end (the others, such as a "
+        "transit to a random sub-goal, demonstrate nothing about the object)",
+    )
+    moved_m: float = Field(
+        0.03, gt=0, description="the least travel of the object after a step, for 'moved'"
     )
 
 

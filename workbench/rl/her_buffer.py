@@ -56,7 +56,8 @@ class HerReplayBuffer:
         self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
         self.info = {key: np.zeros((capacity_episodes, horizon), np.float32) for key in info_keys}
         self.marked = np.zeros((capacity_episodes, horizon), bool)
-        self._marked_steps: np.ndarray | None = None  # flat indices, until the marks change
+        # flat indices of the marked steps (by minimal move), kept until the marks change
+        self._marked_steps: dict[float, np.ndarray] = {}
         self.size = 0
         self.next_slot = 0
 
@@ -78,7 +79,7 @@ class HerReplayBuffer:
         for key, values in self.info.items():
             values[slots] = (info or {})[key]
         self.marked[slots] = False if marked is None else marked
-        self._marked_steps = None
+        self._marked_steps = {}
         self.next_slot = int(slots[-1] + 1) % self.capacity
         self.size = min(self.size + len(obs), self.capacity)
 
@@ -89,16 +90,27 @@ class HerReplayBuffer:
         )
 
     def sample_marked(
-        self, batch_size: int, rng: np.random.Generator, relabel_p: float | None = None
+        self,
+        batch_size: int,
+        rng: np.random.Generator,
+        relabel_p: float | None = None,
+        moved: float | None = None,
     ) -> Batch | None:
         """Relabelled transitions drawn uniformly from the marked steps (each relabelled with
-        probability ``relabel_p``, by default the buffer's); None while none is."""
-        if self._marked_steps is None:  # once per change of the marks, not per update
-            self._marked_steps = np.flatnonzero(self.marked[: self.size])
-        flat = self._marked_steps
+        probability ``relabel_p``, by default the buffer's); None while none is. With
+        ``moved``, only the marked steps after which the achieved goal ends at least that far
+        from where it was, each with that end as its goal."""
+        key = 0.0 if moved is None else moved
+        if key not in self._marked_steps:  # once per change of the marks, not per update
+            self._marked_steps[key] = self._marked_indices(moved)
+        flat = self._marked_steps[key]
         if not len(flat):
             return None
         episodes, steps = np.divmod(flat[rng.integers(0, len(flat), batch_size)], self.horizon)
+        if moved is not None:  # the end the step led to, as HER's 'final', always
+            relabel_p, strategy = 1.0, "final"
+        else:
+            strategy = self.strategy
         return self.relabel(
             self.obs,
             self.achieved,
@@ -109,7 +121,16 @@ class HerReplayBuffer:
             rng,
             steps,
             relabel_p,
+            strategy,
         )
+
+    def _marked_indices(self, moved: float | None) -> np.ndarray:
+        marked = self.marked[: self.size]
+        if moved is not None:
+            achieved = self.achieved[: self.size]
+            travel = np.linalg.norm(achieved[:, -1:] - achieved[:, :-1], axis=-1)
+            marked = marked & (travel >= moved)
+        return np.flatnonzero(marked)
 
     def relabel(
         self,
@@ -122,16 +143,17 @@ class HerReplayBuffer:
         rng: np.random.Generator,
         steps: np.ndarray | None = None,
         relabel_p: float | None = None,
+        strategy: str | None = None,
     ) -> Batch:
         """One transition of each listed episode of the given episode arrays, at a uniform step
-        (or at ``steps``), with HER relabelling (with probability ``relabel_p``, by default
-        the buffer's). Only the sampled elements are read."""
+        (or at ``steps``), with HER relabelling (with probability ``relabel_p`` and by
+        ``strategy``, by default the buffer's). Only the sampled elements are read."""
         n = len(episodes)
         if steps is None:
             steps = rng.integers(0, self.horizon, n)
         goals = goal[episodes, steps]
         relabel = rng.random(n) < (self.relabel_p if relabel_p is None else relabel_p)
-        if self.strategy == "future":
+        if (strategy or self.strategy) == "future":
             later = steps + 1 + (rng.random(n) * (self.horizon - steps)).astype(int)
         else:
             later = np.full(n, self.horizon)
@@ -172,6 +194,6 @@ class HerReplayBuffer:
             values[:n] = state["info"][key].numpy()
         if "marked" in state:  # checkpoints written before marks existed hold none
             self.marked[:n] = state["marked"].numpy()
-        self._marked_steps = None
+        self._marked_steps = {}
         self.size = n
         self.next_slot = int(state["next_slot"])

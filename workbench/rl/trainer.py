@@ -197,6 +197,8 @@ def marked_batch(
     """The skill-executed transitions the imitation term clones, with its goals (or None)."""
     if imitation is None:
         return None
+    if imitation.goals == "moved":
+        return buffer.sample_marked(imitation.batch_size, rng, moved=imitation.moved_m)
     relabel_p = 1.0 if imitation.goals == "achieved" else None
     return buffer.sample_marked(imitation.batch_size, rng, relabel_p)
 
