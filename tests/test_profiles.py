@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from workbench.config import available_definitions, load_config
-from workbench.pipeline.profile import PipelineConfig
+from workbench.pipeline.profile import PipelineConfig, build_stages
+from workbench.pipeline.runner import stage_identities, stage_order
 
 FIDELITY = Path(__file__).resolve().parent.parent / "docs" / "fidelity.md"
 SECTION = "## The authors' code as a profile"
@@ -54,3 +55,16 @@ def test_authors_code_profile_is_the_code_column_of_fidelity():
 @pytest.mark.parametrize("profile", available_definitions())
 def test_every_shipped_profile_resolves(profile):
     assert load_config(PipelineConfig, profile).experiment
+
+
+def test_paper_small_reuses_every_run_it_shares_with_quick():
+    """paper-small's comment promises it: same settings, so the same stage identities."""
+
+    def identities(profile: str) -> dict[str, str]:
+        stages = build_stages(load_config(PipelineConfig, profile))
+        return stage_identities(stage_order(stages))
+
+    quick, small = identities("quick"), identities("paper-small")
+    shared = {name for name in quick if name.startswith("train/")} & set(small)
+    assert len(shared) == 8, "HER and HERLASE-K1 on two tasks, two seeds"
+    assert all(quick[name] == small[name] for name in shared)
