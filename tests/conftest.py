@@ -97,3 +97,16 @@ class ScriptedModel(SkillModel):
         finals = states.clone()
         finals[:, 3:6] = subgoals
         return finals
+
+
+def synthetic_records(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """Skill outcomes of a known rule: T moves the object halfway to the sub-goal, u is a
+    half-space of sub-goal and object position."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1, 1, (n, 25)).astype(np.float32)
+    subgoal = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+    final = start.copy()
+    final[:, 3:6] = 0.5 * start[:, 3:6] + 0.5 * subgoal  # the object goes halfway to the goal
+    final[:, 0:3] = subgoal
+    success = (subgoal[:, 0] + start[:, 3] > 0).astype(np.float32)
+    return {"start": start, "subgoal": subgoal, "final": final, "success": success}

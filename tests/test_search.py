@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import NAMES, ScriptedModel, task_env, untrained_skill
+from tests.conftest import NAMES, ScriptedModel, synthetic_records, task_env, untrained_skill
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.explore.config import LookaheadConfig
 from workbench.explore.lookahead import LookaheadExplorer, task_success_test
@@ -219,7 +219,6 @@ def test_herlase_refits_a_skills_models_on_its_executed_calls_and_resumes_them()
 
 
 def test_refined_successor_model_corrects_itself_on_new_outcomes():
-    from tests.test_skills import synthetic_records
     from workbench.models.fit import refine_skill_model
 
     records = synthetic_records(512)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import TINY_LIBRARY, run_cli, task_env, untrained_skill
+from tests.conftest import TINY_LIBRARY, run_cli, synthetic_records, task_env, untrained_skill
 from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.models.fit import fit_skill_model, roc_auc
 from workbench.models.skill_model import SkillModelConfig
@@ -109,17 +109,6 @@ def test_collection_resumes_exactly_from_its_checkpoint():
     resumed = collect_outcomes(library[0], library, config, seed=5, checkpoint=saved[0])
     for key in RECORD_FIELDS:
         np.testing.assert_array_equal(whole[key], resumed[key])
-
-
-def synthetic_records(n: int, seed: int = 0) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    start = rng.uniform(-1, 1, (n, 25)).astype(np.float32)
-    subgoal = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
-    final = start.copy()
-    final[:, 3:6] = 0.5 * start[:, 3:6] + 0.5 * subgoal  # the object goes halfway to the goal
-    final[:, 0:3] = subgoal
-    success = (subgoal[:, 0] + start[:, 3] > 0).astype(np.float32)
-    return {"start": start, "subgoal": subgoal, "final": final, "success": success}
 
 
 def test_successor_and_success_models_fit_synthetic_outcomes():
