@@ -3,11 +3,15 @@ home or reveals a password."""
 
 from __future__ import annotations
 
+import datetime
+
 import pytest
+import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import run_cli
+from workbench.config import find_definition
 
 
 @pytest.mark.parametrize(
@@ -91,6 +95,13 @@ def test_hostile_profiles_get_one_line(content, message, tmp_path, capsys):
     profile.write_bytes(content)
     code, _, err = run_cli(["run-pipeline", str(profile), "--dry-run"], capsys)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("depth", [40, 3000])  # past the cap; past what YAML's parser can
+def test_an_override_nested_too_deep_gets_one_line(depth, capsys):
+    override = "train=" + "[" * depth + "]" * depth
+    code, _, err = run_cli(["run-pipeline", "smoke", override, "--dry-run"], capsys)
+    assert code == 2 and "override of 'train' nests deeper than 32 levels" in err, err
 
 
 def test_a_folder_named_as_a_profile_is_said_to_be_one(tmp_path, capsys):
@@ -197,3 +208,79 @@ def test_fuzzed_overrides_are_accepted_or_refused_in_one_line(overrides, tmp_pat
     if code == 2:
         assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: ")
     assert not home.exists(), "a dry run or a refused config writes nothing"
+
+
+PROFILE_KEYS = [
+    "experiment", "tasks", "methods", "seeds", "skill_sets", "experiments", "timing", "report",
+    "env_kwargs", "train", "lookahead", "param_noise", "macro", "skills", "epochs", "search",
+    "ddpg", "her", "collect", "models", "branching_factor", "actor_lr", "batch_size",
+]  # fmt: skip
+SCALARS = (
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.floats()
+    | st.text(max_size=8)
+    | st.sampled_from(["workbench/PickAndMove-v0", "FetchReach-v4", "her", "herlase", "K3"])
+    # a YAML timestamp, !!binary and !!set: types JSON cannot hold
+    | st.sampled_from([datetime.date(2020, 1, 1), b"\x00\xff", {1, 2}])
+)
+KEY = st.sampled_from(PROFILE_KEYS) | st.text(max_size=6) | st.integers() | st.none()
+SHAPES = st.recursive(
+    SCALARS,
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(KEY, inner, max_size=4),
+    max_leaves=12,
+)
+# where in a valid profile an edit puts a random shape
+PATHS = [
+    ("experiment",), ("tasks",), ("methods",), ("seeds",), ("skill_sets",), ("report",),
+    ("train",), ("train", "epochs"), ("train", "ddpg"), ("train", "ddpg", "actor_lr"),
+    ("lookahead",), ("lookahead", "search"), ("lookahead", "search", "branching_factor"),
+    ("skills",), ("skills", "collect"), ("skills", "epochs", "grasp"), ("timing",),
+    ("experiments",), ("experiments", "extra"), ("experiments", "extra", "tasks"),
+    ("env_kwargs",), ("env_kwargs", "workbench/PickAndMove-v0"), ("macro",), ("nonsense",),
+]  # fmt: skip
+RAW_TEXTS = ["", "---\n", "~\n", "--- 1\n--- 2\n", "[]\n", "? [a, b]\n: c\n", "\t\n", "%TAG\n"]
+
+
+def _edited_smoke(edits: list[tuple[tuple[str, ...], object]]) -> dict:
+    """The smoke profile with each edit's value set at its key path (sections made on the way)."""
+    document = yaml.safe_load(find_definition("smoke").read_text())
+    for path, value in edits:
+        node = document
+        for part in path[:-1]:
+            if not isinstance(node.get(part), dict):
+                node[part] = {}
+            node = node[part]
+        node[path[-1]] = value
+    return document
+
+
+PROFILE_TEXTS = st.one_of(
+    st.lists(st.tuples(st.sampled_from(PATHS), SHAPES), max_size=3).map(
+        lambda edits: yaml.safe_dump(_edited_smoke(edits), sort_keys=False)
+    ),
+    st.dictionaries(KEY, SHAPES, max_size=5).map(lambda top: yaml.safe_dump(top, sort_keys=False)),
+    SHAPES.map(lambda shape: yaml.safe_dump(shape, sort_keys=False)),
+    st.sampled_from(RAW_TEXTS),
+)
+
+
+@given(text=PROFILE_TEXTS)
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_fuzzed_profile_shapes_are_accepted_or_refused_in_one_line(text, tmp_path_factory, capsys):
+    """Whole profiles of random YAML shapes (a top-level list or scalar, nested maps and lists,
+    real keys with wrong types, dates and binary): a dry run or one line, and no home."""
+    folder = tmp_path_factory.mktemp("shape")
+    (folder / "profile.yaml").write_text(text, encoding="utf-8")
+    home = folder / "home"
+    code, out, err = run_cli(
+        ["--home", str(home), "run-pipeline", str(folder / "profile.yaml"), "--dry-run"], capsys
+    )
+    assert code in (0, 2), (text, err)
+    assert "Traceback" not in out + err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: "), err
+    assert not home.exists(), "a dry run or a refused profile writes nothing"

@@ -20,7 +20,7 @@ from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
 from tests.conftest import run_cli
 from workbench.config import load_config
 from workbench.pipeline.profile import PipelineConfig, build_stages
-from workbench.tracking import KIND_TAG, STAGE_TAG, Tracker
+from workbench.tracking import KIND_TAG, STAGE_TAG, Tracker, initialise_store
 
 
 def _task_run_checkpointed(home, client: MlflowClient) -> bool:
@@ -57,6 +57,9 @@ def test_smoke_pipeline_survives_sigkill_resumes_reports_and_is_reused(home, cap
     stages = {stage.name for stage in build_stages(load_config(PipelineConfig, "smoke"))}
     command = [sys.executable, "-m", "workbench", "--home", str(home.root)]
     log = home.root.parent / "killed-pipeline.log"
+    # the database made once, under the home's lock, before this test's client and the
+    # pipeline both open it (MLflow's own schema creation races)
+    initialise_store(home.create().tracking_uri)
     process = subprocess.Popen(
         [*command, "run-pipeline", "smoke", "--jobs", "2"],
         start_new_session=True,

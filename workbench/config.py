@@ -124,8 +124,29 @@ def _depth(value: Any) -> int:
     return 0
 
 
+PLAIN_TYPES = (str, int, float, bool, type(None))
+
+
+def _check_plain(value: Any, path: Path) -> None:
+    """Refuse what JSON cannot hold (YAML's dates, ``!!binary``, ``!!set``): the document is
+    copied through JSON before it is validated."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _check_plain(key, path)
+            _check_plain(item, path)
+    elif isinstance(value, list):
+        for item in value:
+            _check_plain(item, path)
+    elif not isinstance(value, PLAIN_TYPES):
+        raise WorkbenchInputError(
+            f"profile '{path}' holds {value!r} ({type(value).__name__}); allowed are strings, "
+            "numbers, booleans, null, lists and mappings (quote a date to make it a string)"
+        )
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
-    """A profile's mapping; too large, too deep, aliased, not UTF-8 or not YAML: one line."""
+    """A profile's mapping; too large, too deep, aliased, not UTF-8, not YAML or holding a
+    value JSON cannot: one line."""
     size = path.stat().st_size
     if size > MAX_PROFILE_BYTES:
         raise WorkbenchInputError(f"profile '{path}' is {size} bytes; the limit is 1 MiB")
@@ -153,6 +174,7 @@ def read_yaml(path: Path) -> dict[str, Any]:
         raise WorkbenchInputError(
             f"profile '{path}' must be a mapping of keys, not {type(document).__name__}"
         )
+    _check_plain(document, path)
     return document
 
 
@@ -171,10 +193,15 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise WorkbenchInputError(
             f"override '{text}' must look like key.subkey=value (or key[dotted.key]=value)"
         )
+    too_deep = f"override of '{key.strip()}' nests deeper than {MAX_PROFILE_DEPTH} levels"
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError:
         raise WorkbenchInputError(f"override '{text}': value '{raw}' is not valid YAML") from None
+    except RecursionError:
+        raise WorkbenchInputError(too_deep) from None
+    if _depth(value) > MAX_PROFILE_DEPTH:
+        raise WorkbenchInputError(too_deep)
     return parts, value
 
 

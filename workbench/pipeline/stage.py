@@ -93,11 +93,15 @@ class StageContext:
         exactly, and its metrics are not logged a second time."""
         if self.stop is not None and self.stop.is_set():
             raise StageStopped(self.name)
+        self.log_new_metrics(metrics, step)
+        self.progress(step=step, **{k: float(v) for k, v in metrics.items()})
+
+    def log_new_metrics(self, metrics: Mapping[str, float], step: int) -> None:
+        """Log those of ``metrics`` that the run holds at no step from ``step`` on."""
         new = {key: value for key, value in metrics.items() if step > self._last_step(key)}
         if new:
             self.tracker.log_metrics(self.run_id, new, step)
             self._last_steps.update(dict.fromkeys(new, step))
-        self.progress(step=step, **{k: float(v) for k, v in metrics.items()})
 
     def _last_step(self, key: str) -> int:
         if key not in self._last_steps:

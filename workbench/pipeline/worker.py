@@ -153,8 +153,8 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
         tracker.finish(run_id, status="FAILED", error=message)
         return StageOutcome(name, "failed", job.identity, run_id, error=message)
     seconds = time.monotonic() - start
-    if metrics:
-        tracker.log_metrics(run_id, metrics, step=0)
+    if metrics:  # once: a kill before the publish below makes a resumed stage return them again
+        context.log_new_metrics(metrics, step=0)
     tracker.log_artifacts(run_id, folder.output, "output")
     folder.publish(
         {

@@ -367,7 +367,8 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
         owed_updates += updates_per_decision
         return agent.explore(obs, goal, cfg.noise.noise_std, cfg.noise.random_eps, rng)
 
-    metrics: dict[str, float] = {}
+    # a run resumed after its last epoch trains none: its summary reads these
+    metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
         losses: list[dict[str, float]] = []

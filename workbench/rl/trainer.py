@@ -114,7 +114,8 @@ def train(
 
     imitation = run.lookahead.imitation if run.lookahead is not None else None
     rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, horizon)
-    metrics: dict[str, float] = {}
+    # a run resumed after its last epoch trains none: its summary reads these
+    metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
     for epoch in range(start_epoch, cfg.epochs):
         started = time.perf_counter()
         losses: list[dict[str, float]] = []
