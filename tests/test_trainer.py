@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from mlflow import MlflowClient
 
@@ -264,3 +265,28 @@ def test_a_run_logs_the_env_arguments_its_train_and_test_envs_hold():
     logged = ctx.params
     assert logged["env_kwargs_in_effect.train"] == {"in_hand_probability": 1.0}
     assert logged["env_kwargs_in_effect.test"] == {"in_hand_probability": 0.0}
+
+
+def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp_path, capsys):
+    """An untrained policy from in-hand starts: every episode starts holding the object (so
+    reached and held), none solves it, and the return got is that of 50 steps of -1."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    path = tmp_path / POLICY_FILE
+    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "4", "--json"]
+    code, out, err = run_cli([*args, "--env-kwarg", "in_hand_probability=1"], capsys)
+    assert code == 0, err
+    phases = json.loads(out)["phases"]
+    assert phases["reached"] == phases["held"] == 1.0 and phases["solved"] == 0.0
+    assert phases["closest_approach_m"] < 0.04
+    assert -1.0 <= phases["heading_to_object"] <= 1.0 and -1.0 <= phases["heading_to_goal"] <= 1.0
+    never = -sum(config.ddpg.gamma**t for t in range(50))
+    assert phases["return_start"] == pytest.approx(never, rel=1e-5)
+    assert np.isfinite(phases["q_start"])

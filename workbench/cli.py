@@ -243,7 +243,8 @@ def evaluate_command(
                 f"episodes that got this far: {got}; closest approach (median) "
                 f"{100 * phases['closest_approach_m']:.1f} cm; first {APPROACH_STEPS} steps "
                 f"head to the object {phases['heading_to_object']:+.2f}, to the goal "
-                f"{phases['heading_to_goal']:+.2f} (mean cosine)",
+                f"{phases['heading_to_goal']:+.2f} (mean cosine); critic's Q of the first "
+                f"state {phases['q_start']:.1f}, return got {phases['return_start']:.1f}",
                 markup=False,
             )
         if video is not None:

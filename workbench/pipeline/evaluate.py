@@ -24,6 +24,7 @@ from workbench.envs.registry import (
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
+from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.pas import MacroAgent, evaluate_pas
 from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
 from workbench.rl.trainer import evaluate
@@ -92,9 +93,10 @@ def evaluate_policy(
     phases = None
     try:
         if envs.action_dim == payload["dims"][2]:
-            success, _ = evaluate(agent_from_payload(payload), envs, episodes, seen)
+            agent = agent_from_payload(payload)
+            success, _ = evaluate(agent, envs, episodes, seen)
             if seen is not None:
-                phases = _phases(seen, success)
+                phases = {**_phases(seen, success), **_start_values(seen, agent)}
         else:
             success = _evaluate_meta_controller(path, payload, envs, episodes)
     finally:
@@ -131,6 +133,18 @@ def _phases(seen: list[dict[str, np.ndarray]], success: float) -> dict[str, floa
         "heading_to_object": float(headed["to_object"].mean()),
         "heading_to_goal": float(headed["to_goal"].mean()),
     }
+
+
+def _start_values(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
+    """The critic's value of each episode's first state under the policy, Q(s0, pi(s0)),
+    beside the discounted return the episode then got (reward -1 at every step not solved):
+    a critic far above the return it predicts believes in a success the policy never has."""
+    observations = np.stack([episode["observation"][0] for episode in seen])
+    goals = np.stack([episode["desired_goal"][0] for episode in seen])
+    q = agent.q_value(observations, goals, agent.act(observations, goals))
+    rewards = np.stack([episode["success"] for episode in seen]) - 1.0
+    discounts = agent.config.gamma ** np.arange(rewards.shape[1])
+    return {"q_start": float(q.mean()), "return_start": float((rewards * discounts).sum(1).mean())}
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:

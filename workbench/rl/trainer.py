@@ -312,12 +312,12 @@ def evaluate(
 ) -> tuple[float, RolloutRecorder]:
     """Success rate of the deterministic policy at the last step of fresh episodes, and the
     record of the first one; ``seen``, where given, gets each episode's observations and
-    desired goals ([steps + 1, dim] each)."""
+    desired goals ([steps + 1, dim] each) and its success after each step ([steps])."""
     successes: list[np.ndarray] = []
     first = None
     for _ in range(math.ceil(episodes / len(envs))):
         obs = envs.reset()
-        steps = [obs]
+        steps, solved = [obs], []
         recording = first is None
         if recording:
             first = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
@@ -325,13 +325,15 @@ def evaluate(
             actions = agent.act(obs["observation"], obs["desired_goal"])
             obs, success, _ = envs.step(actions)
             steps.append(obs)
+            solved.append(success)
             if recording:
                 first.step(actions[0], success[0])
         successes.append(success)
         if seen is not None:
             keys = ("observation", "desired_goal")
             batch = {key: np.stack([step[key] for step in steps], axis=1) for key in keys}
-            seen += [{key: batch[key][env] for key in keys} for env in range(len(envs))]
+            batch["success"] = np.stack(solved, axis=1)
+            seen += [{key: batch[key][env] for key in batch} for env in range(len(envs))]
     if seen is not None:
         del seen[episodes:]
     return float(np.concatenate(successes)[:episodes].mean()), first
