@@ -129,7 +129,7 @@ def test_marked_samples_that_moved_the_object_go_towards_where_it_ended():
     obs[..., 0], obs[..., 1] = np.array([0, 1])[:, None], np.arange(HORIZON + 1)
     goal = np.zeros((2, HORIZON, 3), np.float32)
     buffer.add_episodes(obs, achieved, goal, np.zeros((2, HORIZON, 1), np.float32), None, marked)
-    batch = buffer.sample_marked(50, np.random.default_rng(0), moved=0.03)
+    batch = buffer.sample_marked(50, np.random.default_rng(0), 1.0, "final", moved=0.03)
     assert {tuple(pair) for pair in batch.obs.astype(int).tolist()} == {(1, 2)}
     assert np.allclose(batch.goal, [0.1, 0.0, 0.0])
     assert buffer.sample_marked(50, np.random.default_rng(0), moved=0.2) is None

@@ -354,7 +354,6 @@ def bench_grasp_gap_command(
     from workbench.envs.registry import TASK_ENVS
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.skill_report import load_library
-    from workbench.run_config import TaskRunConfig
 
     if env not in TASK_ENVS:
         raise WorkbenchInputError(
@@ -365,14 +364,7 @@ def bench_grasp_gap_command(
             f"invalid value for '--method': {method!r} (allowed: her, herlase)"
         )
     config = load_config(PipelineConfig, profile, overrides or [])
-    run = TaskRunConfig(
-        env=env,
-        env_kwargs=config.env_kwargs.get(env, {}),
-        method=method,
-        seed=seed,
-        train=config.train,
-        lookahead=config.lookahead,
-    )
+    run = config.task_run(env, method, seed)
     library = load_library(ctx.obj, config.skills) if method == "herlase" else None
     console = Console(stderr=as_json)
 

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from workbench.bench.machine import one_torch_thread
+from workbench.envs import phases
 from workbench.envs.robot import ObservationLayout
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer
@@ -32,7 +33,6 @@ from workbench.skills.loaded import SkillLibrary
 
 TABLE_START = 0.08  # object this far from the grip site at the start: on the table (measured
 # on resets: in-hand starts 0.1-3.3 cm, table starts 14-40 cm)
-LIFTED = 0.03  # object this far above where it started: lifted
 AROUND = 0.02  # gripper this close to the object: around it
 OPEN = 0.03  # each finger opened further than the block's half-width (0.025): open
 
@@ -101,19 +101,13 @@ def _table_starts(buffer: HerReplayBuffer) -> np.ndarray:
     return gap >= TABLE_START
 
 
-def _object_heights(buffer: HerReplayBuffer) -> tuple[np.ndarray, np.ndarray]:
-    """Per stored episode, the object's height at every step, and whether it was lifted."""
-    height = buffer.obs[: buffer.size, :, ObservationLayout.OBJECT_POS][..., 2]
-    return height, (height.max(axis=1) - height[:, 0]) > LIFTED
-
-
 def _data(
     buffer: HerReplayBuffer, episodes_per_epoch: int, epochs: list[dict[str, float]]
 ) -> dict[str, Any]:
     """Per epoch: table starts, and the fractions of them that lift the object and solve."""
     n = buffer.size
     table = _table_starts(buffer)
-    _, lifted = _object_heights(buffer)
+    lifted = phases.lifted(buffer.obs[:n])
     info = {key: values[:n, -1] for key, values in buffer.info.items()}
     solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
     epoch_of = np.arange(n) // episodes_per_epoch
@@ -146,8 +140,8 @@ def _grasp_states(buffer: HerReplayBuffer, agent: DDPGAgent) -> dict[str, float]
     fingers around the resting object: does the policy close too, and which does Q prefer?"""
     n = buffer.size
     obs, action, goal = buffer.obs[:n, :-1], buffer.action[:n], buffer.goal[:n]
-    height, lifted = _object_heights(buffer)
-    episodes = _table_starts(buffer) & lifted
+    height = buffer.obs[:n, :, ObservationLayout.OBJECT_POS][..., 2]
+    episodes = _table_starts(buffer) & phases.lifted(buffer.obs[:n])
     around = np.linalg.norm(obs[..., ObservationLayout.OBJECT_REL], axis=-1) < AROUND
     open_fingers = obs[..., ObservationLayout.FINGERS].mean(-1) > OPEN
     resting = (height[:, :-1] - height[:, :1]) < 0.005

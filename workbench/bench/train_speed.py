@@ -147,17 +147,8 @@ def bench_budget(
         limit = rates(env_id, PHYSICS_STEPS)[1] * min(envs, cores)
         rows: dict[str, Any] = {}
         for method in methods:
-            run = TaskRunConfig(
-                env=env_id,
-                env_kwargs=config.env_kwargs.get(env_id, {}),
-                method=method,
-                train=train_config,
-                lookahead=config.lookahead,
-                param_noise=config.param_noise,
-                macro=config.macro,
-            )
             context = InMemoryContext()
-            train(run, context, library)
+            train(config.task_run(env_id, method, train=train_config), context, library)
             last = context.metrics[epochs - 1]
             steps_per_s = last["time/train_env_steps_per_s"]
             row = {

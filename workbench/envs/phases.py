@@ -38,14 +38,18 @@ def held(observations: np.ndarray) -> np.ndarray:
 def episode_phases(observations: np.ndarray, solved: np.ndarray) -> dict[str, np.ndarray]:
     """Per episode (``observations`` [episodes, steps + 1, 25], ``solved`` [episodes]):
     whether it reached, held and lifted the object at some step, and whether it ended solved."""
-    distance = closest_approach(observations)[:, None]
-    height = observations[..., ObservationLayout.OBJECT_POS][..., 2]
     return {
-        "reached": (distance < REACHED_DISTANCE).any(-1),
+        "reached": closest_approach(observations) < REACHED_DISTANCE,
         "held": held(observations).any(-1),
-        "lifted": (height.max(-1) - height[:, 0] > LIFTED_HEIGHT),
+        "lifted": lifted(observations),
         "solved": np.asarray(solved, bool),
     }
+
+
+def lifted(observations: np.ndarray) -> np.ndarray:
+    """Whether the object rose ``LIFTED_HEIGHT`` above where it started, per episode."""
+    height = observations[..., ObservationLayout.OBJECT_POS][..., 2]
+    return height.max(-1) - height[:, 0] > LIFTED_HEIGHT
 
 
 def closest_approach(observations: np.ndarray) -> np.ndarray:

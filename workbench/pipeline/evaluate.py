@@ -96,7 +96,7 @@ def evaluate_policy(
             agent = agent_from_payload(payload)
             success, _ = evaluate(agent, envs, episodes, seen)
             if seen is not None:
-                phases = {**_phases(seen, success), **_start_values(seen, agent)}
+                phases = _phases(seen, agent)
         else:
             success = _evaluate_meta_controller(path, payload, envs, episodes)
     finally:
@@ -118,33 +118,29 @@ def evaluate_policy(
     }
 
 
-def _phases(seen: list[dict[str, np.ndarray]], success: float) -> dict[str, float]:
-    """The fraction of episodes that reached, held and lifted the object (``episode_phases``)
-    beside the success rate; the median closest approach (m) and where the gripper headed
-    over the first steps (mean cosines, ``heading``)."""
+def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
+    """The fraction of episodes that reached, held and lifted the object and solved the task
+    (``episode_phases``); the median closest approach (m); where the gripper headed over the
+    first steps (mean cosines, ``heading``); and the critic's value of each first state under
+    the policy, Q(s0, pi(s0)), beside the discounted return the episode then got (reward -1
+    at every step not solved): a critic far above that return believes in a success the
+    policy never has."""
     observations = np.stack([episode["observation"] for episode in seen])
     goals = np.stack([episode["desired_goal"] for episode in seen])
-    phases = episode_phases(observations, np.zeros(len(seen), bool))
+    solved = np.stack([episode["success"] for episode in seen])
+    phases = episode_phases(observations, solved[:, -1])
     headed = heading(observations, goals)
+    first, first_goals = observations[:, 0], goals[:, 0]
+    q = agent.q_value(first, first_goals, agent.act(first, first_goals))
+    discounts = agent.config.gamma ** np.arange(solved.shape[1])
     return {
         **{name: float(got.mean()) for name, got in phases.items()},
-        "solved": success,
         "closest_approach_m": float(np.median(closest_approach(observations))),
         "heading_to_object": float(headed["to_object"].mean()),
         "heading_to_goal": float(headed["to_goal"].mean()),
+        "q_start": float(q.mean()),
+        "return_start": float(((solved - 1.0) * discounts).sum(1).mean()),
     }
-
-
-def _start_values(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
-    """The critic's value of each episode's first state under the policy, Q(s0, pi(s0)),
-    beside the discounted return the episode then got (reward -1 at every step not solved):
-    a critic far above the return it predicts believes in a success the policy never has."""
-    observations = np.stack([episode["observation"][0] for episode in seen])
-    goals = np.stack([episode["desired_goal"][0] for episode in seen])
-    q = agent.q_value(observations, goals, agent.act(observations, goals))
-    rewards = np.stack([episode["success"] for episode in seen]) - 1.0
-    discounts = agent.config.gamma ** np.arange(rewards.shape[1])
-    return {"q_start": float(q.mean()), "return_start": float((rewards * discounts).sum(1).mean())}
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:

@@ -121,6 +121,28 @@ class PipelineConfig(StrictModel):
             check_env_kwargs(task, kwargs)
         return self
 
+    def task_run(
+        self,
+        env: str,
+        method: str,
+        seed: int = 0,
+        skill_set: str | None = None,
+        train: TrainConfig | None = None,
+    ) -> TaskRunConfig:
+        """The task run of (env, method, seed, skill set) under this profile's settings (its
+        ``train`` section unless another is given)."""
+        return TaskRunConfig(
+            env=env,
+            env_kwargs=self.env_kwargs.get(env, {}),
+            method=method,
+            seed=seed,
+            skill_set=skill_set,
+            train=train or self.train,
+            lookahead=self.lookahead,
+            param_noise=self.param_noise,
+            macro=self.macro,
+        )
+
     def grids(self) -> dict[str, RunGrid]:
         """The main grid (tasks x methods x skill sets x seeds) and every further one."""
         main = RunGrid(tasks=self.tasks, methods=self.methods, skill_sets=self.skill_sets)
@@ -161,19 +183,7 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
     for name, grid in config.grids().items():
         figures[name] = []
         for task, method, skill_set, seed in grid.cells():
-            stage = task_run_stage(
-                TaskRunConfig(
-                    env=task,
-                    env_kwargs=config.env_kwargs.get(task, {}),
-                    method=method,
-                    seed=seed,
-                    skill_set=skill_set,
-                    train=config.train,
-                    lookahead=config.lookahead,
-                    param_noise=config.param_noise,
-                    macro=config.macro,
-                )
-            )
+            stage = task_run_stage(config.task_run(task, method, seed, skill_set))
             runs.setdefault(stage.name, stage)
             figures[name].append(stage.name)
     stages = list(runs.values())

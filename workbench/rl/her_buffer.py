@@ -94,12 +94,13 @@ class HerReplayBuffer:
         batch_size: int,
         rng: np.random.Generator,
         relabel_p: float | None = None,
+        strategy: str | None = None,
         moved: float | None = None,
     ) -> Batch | None:
-        """Relabelled transitions drawn uniformly from the marked steps (each relabelled with
-        probability ``relabel_p``, by default the buffer's); None while none is. With
+        """Relabelled transitions drawn uniformly from the marked steps, relabelled as
+        ``relabel`` does (its ``relabel_p`` and ``strategy``); None while none is. With
         ``moved``, only the marked steps after which the achieved goal ends at least that far
-        from where it was, each with that end as its goal."""
+        from where it was."""
         key = 0.0 if moved is None else moved
         if key not in self._marked_steps:  # once per change of the marks, not per update
             self._marked_steps[key] = self._marked_indices(moved)
@@ -107,10 +108,6 @@ class HerReplayBuffer:
         if not len(flat):
             return None
         episodes, steps = np.divmod(flat[rng.integers(0, len(flat), batch_size)], self.horizon)
-        if moved is not None:  # the end the step led to, as HER's 'final', always
-            relabel_p, strategy = 1.0, "final"
-        else:
-            strategy = self.strategy
         return self.relabel(
             self.obs,
             self.achieved,

@@ -198,8 +198,8 @@ def marked_batch(
     """The skill-executed transitions the imitation term clones, with its goals (or None)."""
     if imitation is None:
         return None
-    if imitation.goals == "moved":
-        return buffer.sample_marked(imitation.batch_size, rng, moved=imitation.moved_m)
+    if imitation.goals == "moved":  # towards where the object ended: HER's 'final', always
+        return buffer.sample_marked(imitation.batch_size, rng, 1.0, "final", imitation.moved_m)
     relabel_p = 1.0 if imitation.goals == "achieved" else None
     return buffer.sample_marked(imitation.batch_size, rng, relabel_p)
 
@@ -317,26 +317,37 @@ def evaluate(
     first = None
     for _ in range(math.ceil(episodes / len(envs))):
         obs = envs.reset()
-        steps, solved = [obs], []
+        observed, solved = [obs], []  # kept for ``seen`` alone
         recording = first is None
         if recording:
             first = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
         for _ in range(envs.horizon):
             actions = agent.act(obs["observation"], obs["desired_goal"])
             obs, success, _ = envs.step(actions)
-            steps.append(obs)
-            solved.append(success)
+            if seen is not None:
+                observed.append(obs)
+                solved.append(success)
             if recording:
                 first.step(actions[0], success[0])
         successes.append(success)
         if seen is not None:
-            keys = ("observation", "desired_goal")
-            batch = {key: np.stack([step[key] for step in steps], axis=1) for key in keys}
-            batch["success"] = np.stack(solved, axis=1)
-            seen += [{key: batch[key][env] for key in batch} for env in range(len(envs))]
+            seen += _episodes_seen(observed, solved)
     if seen is not None:
         del seen[episodes:]
     return float(np.concatenate(successes)[:episodes].mean()), first
+
+
+EPISODE_KEYS = ("observation", "desired_goal")
+
+
+def _episodes_seen(
+    observed: list[dict[str, np.ndarray]], solved: list[np.ndarray]
+) -> list[dict[str, np.ndarray]]:
+    """Per env of a lockstep episode: its observations and desired goals [steps + 1, dim] and
+    its success after each step [steps]."""
+    batch = {key: np.stack([obs[key] for obs in observed], axis=1) for key in EPISODE_KEYS}
+    batch["success"] = np.stack(solved, axis=1)
+    return [{key: values[env] for key, values in batch.items()} for env in range(len(solved[0]))]
 
 
 def summarize(history: list[float], last: dict[str, float]) -> dict[str, float]:

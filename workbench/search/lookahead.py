@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from workbench.envs.phases import HELD_FINGERS, HELD_OBJECT_DISTANCE
+from workbench.envs.phases import held
 from workbench.envs.robot import ObservationLayout
 from workbench.models.skill_model import SkillModel
 from workbench.search.config import SearchConfig
@@ -116,13 +116,13 @@ class LookaheadSearch:
         n = len(states)
         if self.config.availability == "any":
             return torch.randint(len(self.skills), (n,), generator=self.generator)
-        held = holds_object(states)
+        holding = holds_object(states)
         allowed = torch.tensor(
             [
                 [name == "transfer" for name in self.names],
                 [name != "transfer" for name in self.names],
             ]
-        )[torch.where(held, 0, 1)].float()
+        )[torch.where(holding, 0, 1)].float()
         allowed[allowed.sum(1) == 0] = 1.0  # a skill set without the allowed skills: any
         return torch.multinomial(allowed, 1, generator=self.generator).squeeze(1)
 
@@ -158,8 +158,6 @@ class LookaheadSearch:
 
 
 def holds_object(states: torch.Tensor) -> torch.Tensor:
-    """Whether the object is between the closed fingers, read off task observations."""
-    near = states[:, ObservationLayout.OBJECT_REL].norm(dim=1) < HELD_OBJECT_DISTANCE
-    fingers = states[:, ObservationLayout.FINGERS]
-    closed_on_it = ((fingers > HELD_FINGERS[0]) & (fingers < HELD_FINGERS[1])).all(dim=1)
-    return near & closed_on_it
+    """Whether the object is between the closed fingers, read off task observations (the
+    rule of ``workbench.envs.phases.held``)."""
+    return torch.as_tensor(held(states.numpy()))
