@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.conftest import run_cli
 
 
@@ -91,6 +93,40 @@ def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
         1,
     )
     assert data["per_epoch"][0]["lifted_fraction"] == 0.5
+
+
+def test_grasp_gap_counts_the_goals_reached_before_their_step():
+    """The same three episodes, relabelled with the final goal: the untouched table start's
+    relabelled samples (half of its samples) and the lifted one's samples after the lift (half)
+    are rewarded whatever the action; with her.min_goal_travel the untouched one's are not."""
+    import numpy as np
+
+    from workbench.bench.grasp_gap import _relabelling
+    from workbench.envs import make_env
+    from workbench.envs.robot import ObservationLayout
+    from workbench.rl.config import DDPGConfig, NetworkConfig
+    from workbench.rl.ddpg import DDPGAgent
+    from workbench.rl.her_buffer import HerReplayBuffer
+
+    env = make_env("workbench/PickAndMove-v0").unwrapped
+    horizon = 4
+    obs = np.zeros((3, horizon + 1, 25), np.float32)
+    obs[:, :, ObservationLayout.OBJECT_POS] = [1.3, 0.75, 0.425]
+    obs[1:, 0, ObservationLayout.OBJECT_REL] = [0.0, 0.0, 0.1]
+    obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525
+    achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
+    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, horizon, 1))
+    agent = DDPGAgent(25, 3, 4, NetworkConfig(hidden=[8]), DDPGConfig())
+    trivial = {}
+    for travel in (0.0, 0.03):
+        buffer = HerReplayBuffer(8, horizon, 25, 3, 4, env.compute_reward, min_goal_travel=travel)
+        buffer.add_episodes(obs, achieved, goal, np.zeros((3, horizon, 4), np.float32))
+        found = _relabelling(buffer, agent, gamma=0.98, rng_seed=0, samples=8000)
+        trivial[travel] = found["trivially_rewarded_fraction"]
+        to_go = [-(1 - 0.98 ** (horizon - t)) / 0.02 for t in range(horizon)]  # never reached
+        assert found["return_to_go_unlifted"] == pytest.approx(np.mean(to_go), abs=0.1)
+    assert trivial[0.0] == pytest.approx(0.5, abs=0.03)
+    assert trivial[0.03] == pytest.approx(0.25, abs=0.03)
 
 
 def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkeypatch):

@@ -7,6 +7,10 @@ number per hypothesis:
 - **values and actions**: on the grasp states of those episodes (fingers open around the
   object resting on the table, the executed action closing them), how often the learned policy
   closes too, and the critic's Q of the executed action against the policy's own;
+- **relabelling**: the share of the relabelled transitions drawn from table starts whose goal
+  was reached before the step was taken (the object rests where the goal is: reward 0 whatever
+  the action), and the critic's value of table-start states that never lifted the object,
+  with their desired goals, against the discounted return they then got;
 - **updates**: the success from table starts and from in-hand starts before and after
   ``offline_factor`` times the run's updates on the final buffer, with no new data;
 - **start distribution**: those two successes are the split the test variant mixes.
@@ -59,21 +63,12 @@ def grasp_gap(
         envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + 300_000, env_kwargs=run.env_kwargs)
         agent = DDPGAgent(*state["dims"], run.train.network, run.train.ddpg)
         agent.load_state_dict(state["agent"])
-        buffer = HerReplayBuffer(
-            len(state["buffer"]["obs"]),
-            envs.horizon,
-            envs.obs_dim,
-            envs.goal_dim,
-            envs.action_dim,
-            envs.compute_reward,
-            run.train.her.strategy,
-            run.train.her.replay_k,
-            envs.info_keys,
-        )
+        buffer = HerReplayBuffer.for_envs(len(state["buffer"]["obs"]), envs, run.train.her)
         buffer.load_state_dict(state["buffer"])
         envs.close()
         data = _data(buffer, run.train.episodes_per_epoch, epochs)
         grasps = _grasp_states(buffer, agent)
+        relabelling = _relabelling(buffer, agent, run.train.ddpg.gamma, rng_seed=run.seed + 5)
         before = _split_success(agent, run, episodes)
         updates = int(offline_factor * run.train.epochs * run.train.cycles)
         rng = np.random.default_rng(run.seed + 7)
@@ -86,6 +81,7 @@ def grasp_gap(
         "summary": summary,
         "data": data,
         "grasp_states": grasps,
+        "relabelling": relabelling,
         "updates": {
             "offline_updates": updates * run.train.updates_per_cycle,
             "run_updates": run.train.epochs * run.train.cycles * run.train.updates_per_cycle,
@@ -159,6 +155,49 @@ def _grasp_states(buffer: HerReplayBuffer, agent: DDPGAgent) -> dict[str, float]
         "q_executed": float(q_executed.mean()),
         "q_policy": float(q_policy.mean()),
         "q_prefers_executed_fraction": float((q_executed > q_policy).mean()),
+    }
+
+
+@torch.inference_mode()
+def _relabelling(
+    buffer: HerReplayBuffer, agent: DDPGAgent, gamma: float, rng_seed: int, samples: int = 20_000
+) -> dict[str, float]:
+    """What HER's samples from table starts teach: how many are rewarded because the goal was
+    already reached before the step (trivially), and how optimistic the critic is there."""
+    rng = np.random.default_rng(rng_seed)
+    n, horizon = buffer.size, buffer.horizon
+    table = np.flatnonzero(_table_starts(buffer))
+    if not len(table):
+        return {"samples": 0.0}
+    episodes = rng.choice(table, samples)
+    steps = rng.integers(0, horizon, samples)
+    batch = buffer.relabel(
+        buffer.obs, buffer.achieved, buffer.goal, buffer.action, buffer.info, episodes, rng, steps
+    )
+    info = {key: values[episodes, steps] for key, values in buffer.info.items()}
+    trivial = buffer.reward_fn(buffer.achieved[episodes, steps], batch.goal, info) == 0
+    rewarded = batch.reward == 0
+    # the critic on table starts that never lifted, with their own goals, against the return
+    failed = ~phases.lifted(buffer.obs[:n])[episodes]
+    obs, goal = buffer.obs[episodes, steps], buffer.goal[episodes, steps]
+    q = agent.q_value(obs[failed], goal[failed], agent.act(obs[failed], goal[failed]))
+    goal_dim = buffer.goal.shape[-1]
+    rewards = buffer.reward_fn(
+        buffer.achieved[table, 1:].reshape(-1, goal_dim),
+        buffer.goal[table].reshape(-1, goal_dim),
+        {key: values[table].reshape(-1) for key, values in buffer.info.items()},
+    ).reshape(len(table), horizon)
+    to_go = np.zeros_like(rewards)  # discounted return from each step to the episode's end
+    for t in reversed(range(horizon)):
+        to_go[:, t] = rewards[:, t] + gamma * (to_go[:, t + 1] if t + 1 < horizon else 0.0)
+    realized = to_go[np.searchsorted(table, episodes[failed]), steps[failed]]
+    return {
+        "samples": float(samples),
+        "rewarded_fraction": float(rewarded.mean()),
+        "trivially_rewarded_fraction": float((rewarded & trivial).mean()),
+        "trivial_share_of_rewarded": float((rewarded & trivial).sum() / max(1, rewarded.sum())),
+        "critic_q_unlifted": float(q.mean()) if len(q) else 0.0,
+        "return_to_go_unlifted": float(realized.mean()) if len(realized) else 0.0,
     }
 
 

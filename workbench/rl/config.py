@@ -57,6 +57,15 @@ class HERConfig(StrictModel):
         description="relabelled : original samples in a batch is replay_k : 1 (1 = the authors' "
         "original + relabelled copy of every transition; the HER paper uses 4 with 'future')",
     )
+    min_goal_travel: float = Field(
+        0.0,
+        ge=0,
+        description="a relabelled goal closer than this (m) to the transition's own achieved "
+        "goal, one reached before the step is taken, is not used: the transition keeps its "
+        "desired goal (0: every relabelled goal is used, as HER and the paper do; ours)",
+    )
+
+    LATER_FIELDS = ("min_goal_travel",)
 
 
 class NoiseConfig(StrictModel):

@@ -4,6 +4,9 @@ An episode of T steps is stored as observations and achieved goals at t = 0..T, 
 and actions at t = 0..T-1. A sampled transition (episode e, step t) keeps its desired goal
 with probability 1 / (1 + replay_k); otherwise the goal is replaced by an achieved goal of the
 same episode: at a uniformly chosen later step t' in (t, T] for ``future``, at T for ``final``.
+With ``min_goal_travel``, a relabelled goal closer than that to the transition's own achieved
+goal (a goal reached before the step is taken: in an episode whose object never moves, every
+one) is not used, and the transition keeps its desired goal.
 Rewards are recomputed for every sample with the env's vectorised ``compute_reward``; envs
 whose success test needs more than the goal (contact, say) name per-step ``info_keys``, which
 are stored with each step and passed back to it.
@@ -16,9 +19,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
+
+from workbench.rl.config import HERConfig
 
 RewardFn = Callable[[np.ndarray, np.ndarray, dict[str, np.ndarray]], np.ndarray]
 
@@ -30,6 +36,20 @@ class Batch:
     action: np.ndarray
     reward: np.ndarray
     next_obs: np.ndarray
+
+
+class EpisodeShapes(Protocol):
+    """What a buffer needs to know of the envs whose episodes it stores."""
+
+    horizon: int
+    obs_dim: int
+    goal_dim: int
+    action_dim: int
+    info_keys: tuple[str, ...]
+
+    def compute_reward(
+        self, achieved: np.ndarray, goal: np.ndarray, info: dict[str, np.ndarray]
+    ) -> np.ndarray: ...
 
 
 class HerReplayBuffer:
@@ -44,8 +64,10 @@ class HerReplayBuffer:
         strategy: str = "final",
         replay_k: int = 1,
         info_keys: tuple[str, ...] = (),
+        min_goal_travel: float = 0.0,
     ) -> None:
         self.capacity = capacity_episodes
+        self.min_goal_travel = min_goal_travel
         self.horizon = horizon
         self.reward_fn = reward_fn
         self.strategy = strategy
@@ -60,6 +82,24 @@ class HerReplayBuffer:
         self._marked_steps: dict[float, np.ndarray] = {}
         self.size = 0
         self.next_slot = 0
+
+    @classmethod
+    def for_envs(
+        cls, capacity_episodes: int, envs: EpisodeShapes, her: HERConfig
+    ) -> HerReplayBuffer:
+        """A buffer for the episodes of ``envs``, relabelled as ``her`` says."""
+        return cls(
+            capacity_episodes,
+            envs.horizon,
+            envs.obs_dim,
+            envs.goal_dim,
+            envs.action_dim,
+            envs.compute_reward,
+            her.strategy,
+            her.replay_k,
+            envs.info_keys,
+            her.min_goal_travel,
+        )
 
     def add_episodes(
         self,
@@ -154,6 +194,9 @@ class HerReplayBuffer:
             later = steps + 1 + (rng.random(n) * (self.horizon - steps)).astype(int)
         else:
             later = np.full(n, self.horizon)
+        if self.min_goal_travel > 0:
+            travel = achieved[episodes, later] - achieved[episodes, steps]
+            relabel &= np.linalg.norm(travel, axis=-1) >= self.min_goal_travel
         goals[relabel] = achieved[episodes[relabel], later[relabel]]
         return Batch(
             obs=obs[episodes, steps],

@@ -90,17 +90,7 @@ def train(
     envs, eval_envs = run_envs(run, ctx)
     horizon = envs.horizon
     agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
-    buffer = HerReplayBuffer(
-        max(1, cfg.ddpg.buffer_size // horizon),
-        horizon,
-        envs.obs_dim,
-        envs.goal_dim,
-        envs.action_dim,
-        envs.compute_reward,
-        cfg.her.strategy,
-        cfg.her.replay_k,
-        envs.info_keys,
-    )
+    buffer = HerReplayBuffer.for_envs(max(1, cfg.ddpg.buffer_size // horizon), envs, cfg.her)
     explorer = make_explorer(run, envs, agent, rng, skills)
 
     start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
