@@ -36,7 +36,7 @@ def recorded(tmp_path_factory) -> tuple[Home, str]:
     """A home holding the smoke profile's HERLASE run (its skill library included): (home,
     the run id holding its rollouts)."""
     home = Home.resolve(tmp_path_factory.mktemp("dashboard") / "home")
-    config = load_config(PipelineConfig, "smoke", ["methods=[herlase]"])
+    config = load_config(PipelineConfig, "smoke", ["methods=[herlase]", "experiments={}"])
     result = run_pipeline(
         build_stages(config),
         home=home,

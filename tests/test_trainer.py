@@ -110,8 +110,10 @@ def final_state(home: Path):
 
 
 def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
+    """The uninterrupted run goes on beside the killed one, in a home of its own."""
     uninterrupted = tmp_path / "straight"
-    subprocess.run(train_command(uninterrupted), cwd=REPO, check=True, capture_output=True)
+    log = tmp_path / "straight.log"
+    straight = subprocess.Popen(train_command(uninterrupted), cwd=REPO, stderr=log.open("w"))
 
     killed = tmp_path / "killed"
     process = subprocess.Popen(
@@ -129,6 +131,7 @@ def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
     process.wait()
     assert list(killed.glob("stages/*.partial")), "killed before the stage finished"
     subprocess.run(train_command(killed), cwd=REPO, check=True, capture_output=True)
+    assert straight.wait(timeout=300) == 0, log.read_text()
 
     policy_a, curve_a = final_state(uninterrupted)
     policy_b, curve_b = final_state(killed)
