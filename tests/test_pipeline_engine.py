@@ -84,6 +84,20 @@ def test_second_invocation_reuses_both_stages(home, tmp_path):
     assert abs(weights[1] - (-2.0)) < 0.1, "the regressor stage really fits its data"
 
 
+def test_a_kill_between_publishing_and_clean_up_leaves_nothing_behind(home, tmp_path):
+    """A kill after ``publish`` renamed the output and before it removed the rest of the
+    ``.partial`` folder (checkpoints, run id): the next run reuses the stage and removes it."""
+    trace = tmp_path / "trace"
+    first = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    leftover = home.stages / f"{first.outcomes['fit'].identity}.partial"
+    (leftover / "checkpoint").mkdir(parents=True)
+    (leftover / "checkpoint" / "state.pt").write_bytes(b"old")
+    (leftover / "run_id").write_text(first.outcomes["fit"].run_id)
+    second = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    assert [o.status for o in second.outcomes.values()] == ["reused", "reused"]
+    assert not list(home.stages.glob("*.partial"))
+
+
 def test_changed_config_recomputes_only_downstream(home, tmp_path):
     trace = tmp_path / "trace"
     run_pipeline(two_stage_pipeline(str(trace), epochs=2), home=home, experiment="e", config={})

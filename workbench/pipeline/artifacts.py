@@ -70,6 +70,11 @@ class StageFolder:
         self.output.mkdir(parents=True, exist_ok=True)
         self.checkpoints.mkdir(parents=True, exist_ok=True)
 
+    def remove_leftover(self) -> None:
+        """Of a finished stage, the ``.partial`` folder a kill between ``publish``'s rename
+        and its clean-up left behind (its checkpoints and run id): nothing resumes from it."""
+        shutil.rmtree(self.partial, ignore_errors=True)
+
     def publish(self, manifest: dict[str, Any]) -> None:
         """Make the output the finished result: manifest last, then one rename."""
         write_json(self.output / MANIFEST, manifest)

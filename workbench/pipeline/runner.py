@@ -288,6 +288,7 @@ class _Scheduler:
             elif any(n not in self.outcomes for n in stage.needs):
                 still_waiting.append(stage)
             elif folder.is_finished():
+                folder.remove_leftover()
                 outcome = record_reuse(self.job(stage), folder)
                 self.outcomes[stage.name] = outcome
                 progress.set_status(stage.name, "reused", f"cached {outcome.identity}")
