@@ -11,8 +11,9 @@ number per hypothesis:
   was reached before the step was taken (the object rests where the goal is: reward 0 whatever
   the action), and the critic's value of table-start states that never lifted the object,
   with their desired goals, against the discounted return they then got;
-- **updates**: the success from table starts and from in-hand starts before and after
-  ``offline_factor`` times the run's updates on the final buffer, with no new data;
+- **updates**: the success from table starts and from in-hand starts, and the critic's value
+  of the unlifted table-start states, before and after ``offline_factor`` times the run's
+  updates on the final buffer, with no new data;
 - **start distribution**: those two successes are the split the test variant mixes.
 """
 
@@ -77,6 +78,7 @@ def grasp_gap(
                 agent.update(buffer.sample(run.train.ddpg.batch_size, rng))
             agent.update_targets()
         after = _split_success(agent, run, episodes)
+        critic_after = _relabelling(buffer, agent, run.train.ddpg.gamma, rng_seed=run.seed + 5)
     return {
         "summary": summary,
         "data": data,
@@ -87,6 +89,7 @@ def grasp_gap(
             "run_updates": run.train.epochs * run.train.cycles * run.train.updates_per_cycle,
             "success_before": before,
             "success_after_offline": after,
+            "critic_q_unlifted_after_offline": critic_after.get("critic_q_unlifted", 0.0),
         },
     }
 
