@@ -135,6 +135,25 @@ def test_marked_samples_that_moved_the_object_go_towards_where_it_ended():
     assert buffer.sample_marked(50, np.random.default_rng(0), moved=0.2) is None
 
 
+def test_solved_episodes_give_every_step_towards_their_own_goal():
+    """Episode 0 ends away from its goal, episode 1 at it: drawing from the solved episodes
+    gives every step of episode 1, marked or not, with its desired goal kept."""
+    buffer = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward, "future", 4)
+    marked = np.zeros((2, HORIZON), bool)
+    marked[:, 2] = True
+    achieved = np.zeros((2, HORIZON + 1, 3), np.float32)
+    achieved[:, 5:, 0] = 0.1
+    obs = np.zeros((2, HORIZON + 1, 2), np.float32)
+    obs[..., 0], obs[..., 1] = np.array([0, 1])[:, None], np.arange(HORIZON + 1)
+    goal = np.zeros((2, HORIZON, 3), np.float32)
+    goal[1, :, 0] = 0.1  # reached from step 5 on
+    buffer.add_episodes(obs, achieved, goal, np.zeros((2, HORIZON, 1), np.float32), None, marked)
+    batch = buffer.sample_marked(400, np.random.default_rng(0), 0.0, solved=True)
+    assert set(batch.obs[:, 0].astype(int)) == {1}
+    assert set(batch.obs[:, 1].astype(int)) == set(range(HORIZON)), "every step, marked or not"
+    assert np.allclose(batch.goal, [0.1, 0.0, 0.0])
+
+
 def test_goals_reached_before_the_step_are_not_relabelled_with_min_goal_travel():
     """Episode 0's object never moves: HER's every relabelled goal there is where it rests,
     rewarded whatever the action; with min_goal_travel none is used. Episode 1's moves one unit

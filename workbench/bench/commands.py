@@ -386,3 +386,43 @@ def bench_grasp_gap_command(
         print(json.dumps(report))
     else:
         console.print_json(json.dumps({k: v for k, v in report.items() if k != "config"}))
+
+
+@bench_app.command("clone")
+def bench_clone_command(
+    profile: str = typer.Option("quick", "--profile", help="profile whose task run's network"),
+    env: str = typer.Option("workbench/PutAInsideB-v0", "--env", help="one of the paper's tasks"),
+    seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
+    demos: int = typer.Option(200, "--demos", min=2, help="scripted table-start episodes"),
+    updates: int = typer.Option(5000, "--updates", min=1, help="Adam steps of the actor"),
+    episodes: int = typer.Option(40, "--episodes", min=1, help="test episodes from the table"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object at the end"),
+    overrides: list[str] | None = typer.Argument(
+        None, help="dotted overrides of the profile, e.g. train.network.hidden=[256,256]"
+    ),
+) -> None:
+    """Can the task policy's network represent the table starts? Its actor cloned from the
+    scripted controller's table-start episodes alone, then run from fresh table starts."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.bench.script_cloning import script_cloning
+    from workbench.config import load_config
+    from workbench.envs.registry import TASK_ENVS
+    from workbench.pipeline.profile import PipelineConfig
+
+    if env not in TASK_ENVS:
+        raise WorkbenchInputError(
+            f"invalid value for '--env': {env!r} (allowed: {', '.join(TASK_ENVS)})"
+        )
+    config = load_config(PipelineConfig, profile, overrides or [])
+    run = config.task_run(env, "her", seed)
+    report = {
+        "machine": machine_info(),
+        "env": env,
+        "seed": seed,
+        "network": run.train.network.model_dump(mode="json"),
+        **script_cloning(run, demos, updates, episodes=episodes),
+    }
+    if as_json:
+        print(json.dumps(report))
+    else:
+        Console().print_json(json.dumps(report))

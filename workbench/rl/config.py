@@ -87,7 +87,7 @@ class ImitationConfig(StrictModel):
     q_filter: bool = Field(
         True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
     )
-    goals: Literal["replayed", "achieved", "moved"] = Field(
+    goals: Literal["replayed", "achieved", "moved", "solved"] = Field(
         "replayed",
         description="which skill steps are cloned towards which goal: 'replayed', every one, "
         "relabelled as the replay buffer relabels (the task's goal kept with probability "
@@ -95,7 +95,9 @@ class ImitationConfig(StrictModel):
         "achieved later (hindsight behaviour cloning: a skill's actions lead to where the "
         "object went, not to the task's goal); 'moved', only those after which the object "
         "ended at least moved_m from where it was, towards that end (the others, such as a "
-        "transit to a random sub-goal, demonstrate nothing about the object)",
+        "transit to a random sub-goal, demonstrate nothing about the object); 'solved', "
+        "every step (the skills' and the policy's) of the training episodes that ended "
+        "solved, towards their own goal (self-imitation of the exploration's successes)",
     )
     moved_m: float = Field(
         0.03, gt=0, description="the least travel of the object after a step, for 'moved'"

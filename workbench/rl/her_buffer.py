@@ -12,7 +12,8 @@ whose success test needs more than the goal (contact, say) name per-step ``info_
 are stored with each step and passed back to it.
 
 Each step may also be *marked* (the look-ahead's skills chose its action): ``sample_marked``
-draws relabelled transitions from the marked steps alone, for an imitation loss on them.
+draws relabelled transitions from the marked steps alone (or from every step of the solved
+episodes), for an imitation loss on them.
 """
 
 from __future__ import annotations
@@ -78,8 +79,9 @@ class HerReplayBuffer:
         self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
         self.info = {key: np.zeros((capacity_episodes, horizon), np.float32) for key in info_keys}
         self.marked = np.zeros((capacity_episodes, horizon), bool)
-        # flat indices of the marked steps (by minimal move), kept until the marks change
-        self._marked_steps: dict[float, np.ndarray] = {}
+        # flat indices of the marked steps (by minimal move, solved episodes alone), kept
+        # until the marks change
+        self._marked_steps: dict[tuple[float, bool], np.ndarray] = {}
         self.size = 0
         self.next_slot = 0
 
@@ -136,14 +138,16 @@ class HerReplayBuffer:
         relabel_p: float | None = None,
         strategy: str | None = None,
         moved: float | None = None,
+        solved: bool = False,
     ) -> Batch | None:
         """Relabelled transitions drawn uniformly from the marked steps, relabelled as
         ``relabel`` does (its ``relabel_p`` and ``strategy``); None while none is. With
         ``moved``, only the marked steps after which the achieved goal ends at least that far
-        from where it was."""
-        key = 0.0 if moved is None else moved
+        from where it was; with ``solved``, every step, marked or not, of the episodes whose
+        last step reached their desired goal."""
+        key = (0.0 if moved is None else moved, solved)
         if key not in self._marked_steps:  # once per change of the marks, not per update
-            self._marked_steps[key] = self._marked_indices(moved)
+            self._marked_steps[key] = self._marked_indices(moved, solved)
         flat = self._marked_steps[key]
         if not len(flat):
             return None
@@ -161,10 +165,15 @@ class HerReplayBuffer:
             strategy,
         )
 
-    def _marked_indices(self, moved: float | None) -> np.ndarray:
-        marked = self.marked[: self.size]
+    def _marked_indices(self, moved: float | None, solved: bool) -> np.ndarray:
+        n = self.size
+        if solved:
+            info = {key: values[:n, -1] for key, values in self.info.items()}
+            ended = self.reward_fn(self.achieved[:n, -1], self.goal[:n, -1], info) == 0
+            return np.flatnonzero(np.repeat(ended[:, None], self.horizon, axis=1))
+        marked = self.marked[:n]
         if moved is not None:
-            achieved = self.achieved[: self.size]
+            achieved = self.achieved[:n]
             travel = np.linalg.norm(achieved[:, -1:] - achieved[:, :-1], axis=-1)
             marked = marked & (travel >= moved)
         return np.flatnonzero(marked)

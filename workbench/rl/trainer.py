@@ -190,6 +190,8 @@ def marked_batch(
         return None
     if imitation.goals == "moved":  # towards where the object ended: HER's 'final', always
         return buffer.sample_marked(imitation.batch_size, rng, 1.0, "final", imitation.moved_m)
+    if imitation.goals == "solved":  # towards the goal each solved episode was given
+        return buffer.sample_marked(imitation.batch_size, rng, 0.0, solved=True)
     relabel_p = 1.0 if imitation.goals == "achieved" else None
     return buffer.sample_marked(imitation.batch_size, rng, relabel_p)
 

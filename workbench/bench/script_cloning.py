@@ -1,0 +1,95 @@
+"""Can the task policy's network represent the table-start solution at all? Its actor, trained
+by behaviour cloning alone on the scripted controller's table-start episodes (the task's test
+oracle, which solves them from the goal observation), then run from fresh table starts.
+
+If the cloned actor solves them, the inputs and the network suffice, and what the
+reinforcement learner misses is the credit assignment; if it does not, the approach is hard to
+represent (or to imitate without the states its own errors lead to).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from workbench.bench.machine import one_torch_thread
+from workbench.envs import make_env
+from workbench.envs.phases import REACHED_DISTANCE, closest_approach
+from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.trainer import evaluate
+from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.run_config import TaskRunConfig
+
+DEMO_SEED = 500_000  # beside the trainer's and grasp-gap's env seeds, never equal to them
+TEST_SEED = 600_000
+
+
+def script_cloning(
+    run: TaskRunConfig,
+    demo_episodes: int = 200,
+    updates: int = 5000,
+    batch_size: int = 256,
+    episodes: int = 40,
+) -> dict[str, Any]:
+    """Clone the scripted controller on ``demo_episodes`` table starts of ``run``'s task with
+    ``updates`` Adam steps on the actor (the run's network and learning rate), then measure."""
+    kwargs = {**run.env_kwargs, "in_hand_probability": 0.0}
+    with one_torch_thread():
+        torch.manual_seed(run.seed)
+        envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + DEMO_SEED, env_kwargs=kwargs)
+        controller = make_env(run.env, **kwargs).unwrapped.task.scripted_controller()
+        observations, goals, actions, solved = [], [], [], []
+        for _ in range(max(1, demo_episodes // len(envs))):
+            obs = envs.reset()
+            for _ in range(envs.horizon):
+                act = np.stack(
+                    [
+                        controller({"observation": o, "desired_goal": g})
+                        for o, g in zip(obs["observation"], obs["desired_goal"], strict=True)
+                    ]
+                )
+                observations.append(obs["observation"])
+                goals.append(obs["desired_goal"])
+                actions.append(act)
+                obs, success, _ = envs.step(act)
+            solved.append(success)
+        envs.close()
+        agent = DDPGAgent(
+            envs.obs_dim, envs.goal_dim, envs.action_dim, run.train.network, run.train.ddpg
+        )
+        demo_obs, demo_goal, demo_action = (
+            np.concatenate(part) for part in (observations, goals, actions)
+        )
+        agent.obs_norm.update(demo_obs)
+        agent.goal_norm.update(demo_goal)
+        optimiser = torch.optim.Adam(agent.actor.parameters(), lr=run.train.ddpg.actor_lr)
+        rng = np.random.default_rng(run.seed)
+        target = torch.as_tensor(demo_action, dtype=torch.float32)
+        losses = []
+        for _ in range(updates):
+            pick = rng.integers(0, len(demo_obs), batch_size)
+            predicted = agent.actor(agent.inputs(demo_obs[pick], demo_goal[pick]))
+            loss = (predicted - target[pick]).square().sum(-1).mean()
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+        test = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + TEST_SEED, env_kwargs=kwargs)
+        seen: list[dict[str, np.ndarray]] = []
+        success_rate = evaluate(agent, test, episodes, seen)[0]
+        test.close()
+    approach = closest_approach(np.stack([episode["observation"] for episode in seen]))
+    return {
+        "demo_episodes": len(solved) * len(envs),
+        "demo_success": float(np.concatenate(solved).mean()),
+        "demo_steps": len(demo_obs),
+        "updates": updates,
+        "loss_first_100": float(np.mean(losses[:100])),
+        "loss_last_100": float(np.mean(losses[-100:])),
+        "table_success": success_rate,
+        "reached": float((approach < REACHED_DISTANCE).mean()),
+        "closest_approach_m": float(np.median(approach)),
+        "episodes": episodes,
+    }
