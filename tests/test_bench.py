@@ -155,3 +155,17 @@ def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkey
     )
     assert 0 <= herlase["planning_share"] < 1 and herlase["skill_step_fraction"] > 0
     assert herlase["epoch_ratio_to_her"] > 0 and "planning_share" not in her
+
+
+def test_bench_clone_imitates_the_scripted_controller_from_the_table(capsys):
+    """A few scripted table starts and a few hundred cloning steps: the demonstrations solve
+    the task, the cloning loss falls, and the cloned actor goes to the object (an untrained
+    one stays where it starts, 14-40 cm away)."""
+    args = ["bench", "clone", "--env", "workbench/PutAInsideB-v0", "--demos", "10"]
+    code, out, err = run_cli([*args, "--updates", "300", "--episodes", "4", "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["demo_episodes"] == 10 and report["demo_success"] >= 0.9
+    assert report["loss_last_100"] < 0.5 * report["loss_first_100"]
+    assert report["closest_approach_m"] < 0.05
+    assert "cpu_vector_extensions" in report["machine"]

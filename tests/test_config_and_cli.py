@@ -177,6 +177,8 @@ BAD_INPUTS = [
     ),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
     (["bench", "pas", "--method", "her"], "invalid value for '--method': 'her' (allowed: pas,"),
+    (["bench", "clone", "--env", "FetchReach-v4"], "invalid value for '--env': 'FetchReach-v4'"),
+    (["bench", "clone", "train.network.hidden=[]"], "'train.network.hidden'"),
     (["bench", "pas", "macro.commit=0"], "'macro.commit': 0 (input should be greater"),
     (["study", "run", "branching_factor", "space[a.b]c=1"], "override 'space[a.b]c=1' must"),
     (
