@@ -148,11 +148,8 @@ def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkey
     rows = train_speed.bench_budget(config, "workbench/PickAndMove-v0", ["her", "herlase"], library)
     her, herlase = rows["her"], rows["herlase"]
     assert her["n_envs"] == 2 and her["env_steps_per_epoch"] == 4 * 50
-    assert (
-        0
-        < her["fraction_of_machine_limit"]
-        == round(her["env_steps_per_s"] / her["machine_physics_limit_steps_per_s"], 3)
-    )
+    fraction = her["env_steps_per_s"] / her["machine_physics_limit_steps_per_s"]
+    assert 0 < her["fraction_of_machine_limit"] == pytest.approx(fraction, abs=2e-3)  # rounded
     assert 0 <= herlase["planning_share"] < 1 and herlase["skill_step_fraction"] > 0
     assert herlase["epoch_ratio_to_her"] > 0 and "planning_share" not in her
 

@@ -11,6 +11,9 @@ number per hypothesis:
   was reached before the step was taken (the object rests where the goal is: reward 0 whatever
   the action), and the critic's value of table-start states that never lifted the object,
   with their desired goals, against the discounted return they then got;
+- **the exploration's successes as demonstrations**: a fresh actor cloned from the buffer's
+  solved episodes alone (every step towards the goal each was given, no reinforcement
+  loss), from table starts, beside the scripted controller's clone (``workbench bench clone``);
 - **updates**: the success from table starts and from in-hand starts, and the critic's value
   of the unlifted table-start states, before and after ``offline_factor`` times the run's
   updates on the final buffer, with no new data;
@@ -26,6 +29,7 @@ import numpy as np
 import torch
 
 from workbench.bench.machine import one_torch_thread
+from workbench.bench.script_cloning import clone_actor, table_start_success
 from workbench.envs import phases
 from workbench.envs.robot import ObservationLayout
 from workbench.rl.ddpg import DDPGAgent
@@ -70,6 +74,7 @@ def grasp_gap(
         data = _data(buffer, run.train.episodes_per_epoch, epochs)
         grasps = _grasp_states(buffer, agent)
         relabelling = _relabelling(buffer, agent, run.train.ddpg.gamma, rng_seed=run.seed + 5)
+        solved_clone = _solved_cloning(buffer, run, episodes)
         before = _split_success(agent, run, episodes)
         updates = int(offline_factor * run.train.epochs * run.train.cycles)
         rng = np.random.default_rng(run.seed + 7)
@@ -84,6 +89,7 @@ def grasp_gap(
         "data": data,
         "grasp_states": grasps,
         "relabelling": relabelling,
+        "solved_episodes_cloned": solved_clone,
         "updates": {
             "offline_updates": updates * run.train.updates_per_cycle,
             "run_updates": run.train.epochs * run.train.cycles * run.train.updates_per_cycle,
@@ -201,6 +207,37 @@ def _relabelling(
         "trivial_share_of_rewarded": float((rewarded & trivial).sum() / max(1, rewarded.sum())),
         "critic_q_unlifted": float(q.mean()) if len(q) else 0.0,
         "return_to_go_unlifted": float(realized.mean()) if len(realized) else 0.0,
+    }
+
+
+def _solved_cloning(
+    buffer: HerReplayBuffer, run: TaskRunConfig, episodes: int, updates: int = 5000
+) -> dict[str, Any]:
+    """A fresh actor cloned from every step of the buffer's solved episodes, towards their
+    own goals, and nothing else; then run from fresh table starts."""
+    n = buffer.size
+    info = {key: values[:n, -1] for key, values in buffer.info.items()}
+    solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
+    if not solved.any():
+        return {"solved_episodes": 0}
+    obs, goal, action = buffer.obs[:n], buffer.goal[:n], buffer.action[:n]
+    agent = DDPGAgent(
+        obs.shape[-1], goal.shape[-1], action.shape[-1], run.train.network, run.train.ddpg
+    )
+    losses = clone_actor(
+        agent,
+        obs[solved, :-1].reshape(-1, obs.shape[-1]),
+        goal[solved].reshape(-1, goal.shape[-1]),
+        action[solved].reshape(-1, action.shape[-1]),
+        updates,
+        256,
+        run,
+    )
+    return {
+        "solved_episodes": int(solved.sum()),
+        "solved_table_starts": int((solved & _table_starts(buffer)).sum()),
+        "loss_last_100": float(np.mean(losses[-100:])),
+        **table_start_success(agent, run, episodes),
     }
 
 

@@ -26,6 +26,34 @@ DEMO_SEED = 500_000  # beside the trainer's and grasp-gap's env seeds, never equ
 TEST_SEED = 600_000
 
 
+def clone_actor(
+    agent: DDPGAgent,
+    obs: np.ndarray,
+    goal: np.ndarray,
+    action: np.ndarray,
+    updates: int,
+    batch_size: int,
+    run: TaskRunConfig,
+) -> list[float]:
+    """Fit ``agent``'s normalisers and actor to (obs, goal) -> action by squared error alone,
+    ``updates`` Adam steps at the run's actor learning rate; the loss of each step."""
+    agent.obs_norm.update(obs)
+    agent.goal_norm.update(goal)
+    optimiser = torch.optim.Adam(agent.actor.parameters(), lr=run.train.ddpg.actor_lr)
+    rng = np.random.default_rng(run.seed)
+    target = torch.as_tensor(action, dtype=torch.float32)
+    losses = []
+    for _ in range(updates):
+        pick = rng.integers(0, len(obs), batch_size)
+        predicted = agent.actor(agent.inputs(obs[pick], goal[pick]))
+        loss = (predicted - target[pick]).square().sum(-1).mean()
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        losses.append(loss.item())
+    return losses
+
+
 def script_cloning(
     run: TaskRunConfig,
     demo_episodes: int = 200,
@@ -62,25 +90,8 @@ def script_cloning(
         demo_obs, demo_goal, demo_action = (
             np.concatenate(part) for part in (observations, goals, actions)
         )
-        agent.obs_norm.update(demo_obs)
-        agent.goal_norm.update(demo_goal)
-        optimiser = torch.optim.Adam(agent.actor.parameters(), lr=run.train.ddpg.actor_lr)
-        rng = np.random.default_rng(run.seed)
-        target = torch.as_tensor(demo_action, dtype=torch.float32)
-        losses = []
-        for _ in range(updates):
-            pick = rng.integers(0, len(demo_obs), batch_size)
-            predicted = agent.actor(agent.inputs(demo_obs[pick], demo_goal[pick]))
-            loss = (predicted - target[pick]).square().sum(-1).mean()
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            optimiser.step()
-            losses.append(loss.item())
-        test = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + TEST_SEED, env_kwargs=kwargs)
-        seen: list[dict[str, np.ndarray]] = []
-        success_rate = evaluate(agent, test, episodes, seen)[0]
-        test.close()
-    approach = closest_approach(np.stack([episode["observation"] for episode in seen]))
+        losses = clone_actor(agent, demo_obs, demo_goal, demo_action, updates, batch_size, run)
+        table = table_start_success(agent, run, episodes)
     return {
         "demo_episodes": len(solved) * len(envs),
         "demo_success": float(np.concatenate(solved).mean()),
@@ -88,6 +99,20 @@ def script_cloning(
         "updates": updates,
         "loss_first_100": float(np.mean(losses[:100])),
         "loss_last_100": float(np.mean(losses[-100:])),
+        **table,
+    }
+
+
+def table_start_success(agent: DDPGAgent, run: TaskRunConfig, episodes: int) -> dict[str, Any]:
+    """The deterministic policy from ``episodes`` fresh table starts: success, the fraction
+    that reached the object, the median closest approach."""
+    kwargs = {**run.env_kwargs, "in_hand_probability": 0.0}
+    test = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + TEST_SEED, env_kwargs=kwargs)
+    seen: list[dict[str, np.ndarray]] = []
+    success_rate = evaluate(agent, test, episodes, seen)[0]
+    test.close()
+    approach = closest_approach(np.stack([episode["observation"] for episode in seen]))
+    return {
         "table_success": success_rate,
         "reached": float((approach < REACHED_DISTANCE).mean()),
         "closest_approach_m": float(np.median(approach)),
