@@ -213,32 +213,35 @@ def _relabelling(
 def _solved_cloning(
     buffer: HerReplayBuffer, run: TaskRunConfig, episodes: int, updates: int = 5000
 ) -> dict[str, Any]:
-    """A fresh actor cloned from every step of the buffer's solved episodes, towards their
-    own goals, and nothing else; then run from fresh table starts."""
+    """Fresh actors cloned from the steps of the buffer's solved episodes, towards their own
+    goals, and nothing else: from every step, from the skill-executed ones alone and from the
+    policy's alone; each then run from fresh table starts."""
     n = buffer.size
     info = {key: values[:n, -1] for key, values in buffer.info.items()}
     solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
     if not solved.any():
         return {"solved_episodes": 0}
-    obs, goal, action = buffer.obs[:n], buffer.goal[:n], buffer.action[:n]
-    agent = DDPGAgent(
-        obs.shape[-1], goal.shape[-1], action.shape[-1], run.train.network, run.train.ddpg
+    obs, goal, action = (
+        buffer.obs[:n, :-1][solved],
+        buffer.goal[:n][solved],
+        buffer.action[:n][solved],
     )
-    losses = clone_actor(
-        agent,
-        obs[solved, :-1].reshape(-1, obs.shape[-1]),
-        goal[solved].reshape(-1, goal.shape[-1]),
-        action[solved].reshape(-1, action.shape[-1]),
-        updates,
-        256,
-        run,
-    )
-    return {
+    marked = buffer.marked[:n][solved]
+    found: dict[str, Any] = {
         "solved_episodes": int(solved.sum()),
         "solved_table_starts": int((solved & _table_starts(buffer)).sum()),
-        "loss_last_100": float(np.mean(losses[-100:])),
-        **table_start_success(agent, run, episodes),
     }
+    for steps, keep in (("all", np.ones_like(marked)), ("skills", marked), ("policy", ~marked)):
+        agent = DDPGAgent(
+            obs.shape[-1], goal.shape[-1], action.shape[-1], run.train.network, run.train.ddpg
+        )
+        losses = clone_actor(agent, obs[keep], goal[keep], action[keep], updates, 256, run)
+        found[steps] = {
+            "steps": int(keep.sum()),
+            "loss_last_100": float(np.mean(losses[-100:])),
+            **table_start_success(agent, run, episodes),
+        }
+    return found
 
 
 def _split_success(agent: DDPGAgent, run: TaskRunConfig, episodes: int) -> dict[str, float]:
