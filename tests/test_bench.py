@@ -166,3 +166,34 @@ def test_bench_clone_imitates_the_scripted_controller_from_the_table(capsys):
     assert report["loss_last_100"] < 0.5 * report["loss_first_100"]
     assert report["closest_approach_m"] < 0.05
     assert "cpu_vector_extensions" in report["machine"]
+
+
+def test_grasp_gap_clones_the_solved_episodes_by_who_acted():
+    """Of the three stored episodes only the lifted one ends at its goal: its four steps are
+    cloned whole, and split into the one a skill executed and the three the policy did."""
+    import numpy as np
+
+    from workbench.bench.grasp_gap import _solved_cloning
+    from workbench.envs import make_env
+    from workbench.envs.robot import ObservationLayout
+    from workbench.rl.her_buffer import HerReplayBuffer
+    from workbench.run_config import TaskRunConfig
+
+    env = make_env("workbench/PickAndMove-v0").unwrapped
+    horizon = 4
+    obs = np.zeros((3, horizon + 1, 25), np.float32)
+    obs[:, :, ObservationLayout.OBJECT_POS] = [1.3, 0.75, 0.425]
+    obs[1:, 0, ObservationLayout.OBJECT_REL] = [0.0, 0.0, 0.1]
+    obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525
+    achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
+    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, horizon, 1))
+    marked = np.zeros((3, horizon), bool)
+    marked[:, 0] = True
+    buffer = HerReplayBuffer(8, horizon, 25, 3, 4, env.compute_reward)
+    actions = np.zeros((3, horizon, 4), np.float32)
+    buffer.add_episodes(obs, achieved, goal, actions, None, marked)
+    run = TaskRunConfig(env="workbench/PickAndMove-v0", method="herlase")
+    found = _solved_cloning(buffer, run, episodes=2, updates=3)
+    assert (found["solved_episodes"], found["solved_table_starts"]) == (1, 1)
+    assert [found[steps]["steps"] for steps in ("all", "skills", "policy")] == [4, 1, 3]
+    assert {found[steps]["episodes"] for steps in ("all", "skills", "policy")} == {2}
