@@ -65,28 +65,40 @@ def test_bench_envs_reports_speed_against_the_physics_limit(capsys):
     assert reference["env"] == "FetchPickAndPlace-v4" and reference["normalised_to_substeps"] == 75
 
 
-def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
-    """Three stored episodes: in hand; on the table and never touched; on the table, lifted
-    to the goal. The diagnosis counts one table start lifted and solved of two."""
+HORIZON = 4
+
+
+def three_stored_episodes(min_goal_travel: float = 0.0, marked=None):
+    """A Pick and Move buffer of three 4-step episodes: in hand; on the table and never
+    touched; on the table, lifted to the goal at step 2 (the gripper 10 cm above the object at
+    the table starts)."""
     import numpy as np
 
-    from workbench.bench.grasp_gap import _data
     from workbench.envs import make_env
     from workbench.envs.robot import ObservationLayout
     from workbench.rl.her_buffer import HerReplayBuffer
 
     env = make_env("workbench/PickAndMove-v0").unwrapped
-    horizon = 4
-    obs = np.zeros((3, horizon + 1, 25), np.float32)
+    obs = np.zeros((3, HORIZON + 1, 25), np.float32)
     obs[:, :, ObservationLayout.OBJECT_POS] = [1.3, 0.75, 0.425]
     obs[1:, 0, ObservationLayout.OBJECT_REL] = [0.0, 0.0, 0.1]  # gripper 10 cm above
     obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525  # lifted 10 cm
     achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
-    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, horizon, 1))
-    buffer = HerReplayBuffer(8, horizon, 25, 3, 4, env.compute_reward)
-    buffer.add_episodes(obs, achieved, goal, np.zeros((3, horizon, 4), np.float32))
+    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, HORIZON, 1))
+    buffer = HerReplayBuffer(
+        8, HORIZON, 25, 3, 4, env.compute_reward, min_goal_travel=min_goal_travel
+    )
+    actions = np.zeros((3, HORIZON, 4), np.float32)
+    buffer.add_episodes(obs, achieved, goal, actions, None, marked)
+    return buffer
+
+
+def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
+    """The diagnosis counts one table start lifted and solved of two."""
+    from workbench.bench.grasp_gap import _data
+
     epochs = [{"test/success_rate": 0.0, "explore/skill_step_fraction": 0.5}]
-    data = _data(buffer, episodes_per_epoch=3, epochs=epochs)
+    data = _data(three_stored_episodes(), episodes_per_epoch=3, epochs=epochs)
     assert (data["table_starts"], data["table_starts_lifted"], data["table_starts_solved"]) == (
         2,
         1,
@@ -96,37 +108,41 @@ def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
 
 
 def test_grasp_gap_counts_the_goals_reached_before_their_step():
-    """The same three episodes, relabelled with the final goal: the untouched table start's
-    relabelled samples (half of its samples) and the lifted one's samples after the lift (half)
-    are rewarded whatever the action; with her.min_goal_travel the untouched one's are not."""
+    """Relabelled with the final goal: the untouched table start's relabelled samples (half
+    of its samples) and the lifted one's samples after the lift (half) are rewarded whatever
+    the action; with her.min_goal_travel the untouched one's are not."""
     import numpy as np
 
     from workbench.bench.grasp_gap import _relabelling
-    from workbench.envs import make_env
-    from workbench.envs.robot import ObservationLayout
     from workbench.rl.config import DDPGConfig, NetworkConfig
     from workbench.rl.ddpg import DDPGAgent
-    from workbench.rl.her_buffer import HerReplayBuffer
 
-    env = make_env("workbench/PickAndMove-v0").unwrapped
-    horizon = 4
-    obs = np.zeros((3, horizon + 1, 25), np.float32)
-    obs[:, :, ObservationLayout.OBJECT_POS] = [1.3, 0.75, 0.425]
-    obs[1:, 0, ObservationLayout.OBJECT_REL] = [0.0, 0.0, 0.1]
-    obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525
-    achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
-    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, horizon, 1))
     agent = DDPGAgent(25, 3, 4, NetworkConfig(hidden=[8]), DDPGConfig())
     trivial = {}
     for travel in (0.0, 0.03):
-        buffer = HerReplayBuffer(8, horizon, 25, 3, 4, env.compute_reward, min_goal_travel=travel)
-        buffer.add_episodes(obs, achieved, goal, np.zeros((3, horizon, 4), np.float32))
-        found = _relabelling(buffer, agent, gamma=0.98, rng_seed=0, samples=8000)
+        found = _relabelling(three_stored_episodes(travel), agent, 0.98, rng_seed=0, samples=8000)
         trivial[travel] = found["trivially_rewarded_fraction"]
-        to_go = [-(1 - 0.98 ** (horizon - t)) / 0.02 for t in range(horizon)]  # never reached
+        to_go = [-(1 - 0.98 ** (HORIZON - t)) / 0.02 for t in range(HORIZON)]  # never reached
         assert found["return_to_go_unlifted"] == pytest.approx(np.mean(to_go), abs=0.1)
     assert trivial[0.0] == pytest.approx(0.5, abs=0.03)
     assert trivial[0.03] == pytest.approx(0.25, abs=0.03)
+
+
+def test_grasp_gap_clones_the_solved_episodes_by_who_acted():
+    """Only the lifted episode ends at its goal: its four steps are cloned whole, and split
+    into the one a skill executed and the three the policy did."""
+    import numpy as np
+
+    from workbench.bench.grasp_gap import _solved_cloning
+    from workbench.run_config import TaskRunConfig
+
+    marked = np.zeros((3, HORIZON), bool)
+    marked[:, 0] = True
+    run = TaskRunConfig(env="workbench/PickAndMove-v0", method="herlase")
+    found = _solved_cloning(three_stored_episodes(marked=marked), run, episodes=2, updates=3)
+    assert (found["solved_episodes"], found["solved_table_starts"]) == (1, 1)
+    assert [found[steps]["steps"] for steps in ("all", "skills", "policy")] == [4, 1, 3]
+    assert {found[steps]["episodes"] for steps in ("all", "skills", "policy")} == {2}
 
 
 def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkeypatch):
@@ -166,34 +182,3 @@ def test_bench_clone_imitates_the_scripted_controller_from_the_table(capsys):
     assert report["loss_last_100"] < 0.5 * report["loss_first_100"]
     assert report["closest_approach_m"] < 0.05
     assert "cpu_vector_extensions" in report["machine"]
-
-
-def test_grasp_gap_clones_the_solved_episodes_by_who_acted():
-    """Of the three stored episodes only the lifted one ends at its goal: its four steps are
-    cloned whole, and split into the one a skill executed and the three the policy did."""
-    import numpy as np
-
-    from workbench.bench.grasp_gap import _solved_cloning
-    from workbench.envs import make_env
-    from workbench.envs.robot import ObservationLayout
-    from workbench.rl.her_buffer import HerReplayBuffer
-    from workbench.run_config import TaskRunConfig
-
-    env = make_env("workbench/PickAndMove-v0").unwrapped
-    horizon = 4
-    obs = np.zeros((3, horizon + 1, 25), np.float32)
-    obs[:, :, ObservationLayout.OBJECT_POS] = [1.3, 0.75, 0.425]
-    obs[1:, 0, ObservationLayout.OBJECT_REL] = [0.0, 0.0, 0.1]
-    obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525
-    achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
-    goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, horizon, 1))
-    marked = np.zeros((3, horizon), bool)
-    marked[:, 0] = True
-    buffer = HerReplayBuffer(8, horizon, 25, 3, 4, env.compute_reward)
-    actions = np.zeros((3, horizon, 4), np.float32)
-    buffer.add_episodes(obs, achieved, goal, actions, None, marked)
-    run = TaskRunConfig(env="workbench/PickAndMove-v0", method="herlase")
-    found = _solved_cloning(buffer, run, episodes=2, updates=3)
-    assert (found["solved_episodes"], found["solved_table_starts"]) == (1, 1)
-    assert [found[steps]["steps"] for steps in ("all", "skills", "policy")] == [4, 1, 3]
-    assert {found[steps]["episodes"] for steps in ("all", "skills", "policy")} == {2}
