@@ -113,8 +113,7 @@ def _data(
     n = buffer.size
     table = _table_starts(buffer)
     lifted = phases.lifted(buffer.obs[:n])
-    info = {key: values[:n, -1] for key, values in buffer.info.items()}
-    solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
+    solved = buffer.solved_episodes()
     epoch_of = np.arange(n) // episodes_per_epoch
     rows = []
     for epoch in range(int(epoch_of.max()) + 1):
@@ -217,8 +216,7 @@ def _solved_cloning(
     goals, and nothing else: from every step, from the skill-executed ones alone and from the
     policy's alone; each then run from fresh table starts."""
     n = buffer.size
-    info = {key: values[:n, -1] for key, values in buffer.info.items()}
-    solved = buffer.reward_fn(buffer.achieved[:n, -1], buffer.goal[:n, -1], info) == 0
+    solved = buffer.solved_episodes()
     if not solved.any():
         return {"solved_episodes": 0}
     obs, goal, action = (

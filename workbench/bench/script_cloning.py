@@ -15,7 +15,6 @@ import numpy as np
 import torch
 
 from workbench.bench.machine import one_torch_thread
-from workbench.envs import make_env
 from workbench.envs.phases import REACHED_DISTANCE, closest_approach
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import evaluate
@@ -63,11 +62,10 @@ def script_cloning(
 ) -> dict[str, Any]:
     """Clone the scripted controller on ``demo_episodes`` table starts of ``run``'s task with
     ``updates`` Adam steps on the actor (the run's network and learning rate), then measure."""
-    kwargs = {**run.env_kwargs, "in_hand_probability": 0.0}
     with one_torch_thread():
         torch.manual_seed(run.seed)
-        envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + DEMO_SEED, env_kwargs=kwargs)
-        controller = make_env(run.env, **kwargs).unwrapped.task.scripted_controller()
+        envs = table_start_envs(run, DEMO_SEED)
+        controller = envs.reference.unwrapped.task.scripted_controller()
         observations, goals, actions, solved = [], [], [], []
         for _ in range(max(1, demo_episodes // len(envs))):
             obs = envs.reset()
@@ -103,11 +101,16 @@ def script_cloning(
     }
 
 
+def table_start_envs(run: TaskRunConfig, seed_offset: int) -> LockstepGoalEnvs:
+    """Two in-process envs of ``run``'s task that start every episode on the table."""
+    kwargs = {**run.env_kwargs, "in_hand_probability": 0.0}
+    return LockstepGoalEnvs(run.env, 2, run.seed * 1000 + seed_offset, env_kwargs=kwargs)
+
+
 def table_start_success(agent: DDPGAgent, run: TaskRunConfig, episodes: int) -> dict[str, Any]:
     """The deterministic policy from ``episodes`` fresh table starts: success, the fraction
     that reached the object, the median closest approach."""
-    kwargs = {**run.env_kwargs, "in_hand_probability": 0.0}
-    test = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + TEST_SEED, env_kwargs=kwargs)
+    test = table_start_envs(run, TEST_SEED)
     seen: list[dict[str, np.ndarray]] = []
     success_rate = evaluate(agent, test, episodes, seen)[0]
     test.close()

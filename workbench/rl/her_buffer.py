@@ -166,17 +166,24 @@ class HerReplayBuffer:
         )
 
     def _marked_indices(self, moved: float | None, solved: bool) -> np.ndarray:
+        """Flat indices of the marked steps (every step of the solved episodes, with
+        ``solved``), kept where the object then travelled ``moved``."""
         n = self.size
-        if solved:
-            info = {key: values[:n, -1] for key, values in self.info.items()}
-            ended = self.reward_fn(self.achieved[:n, -1], self.goal[:n, -1], info) == 0
-            return np.flatnonzero(np.repeat(ended[:, None], self.horizon, axis=1))
-        marked = self.marked[:n]
+        steps = (
+            np.repeat(self.solved_episodes()[:, None], self.horizon, 1)
+            if solved
+            else self.marked[:n]
+        )
         if moved is not None:
             achieved = self.achieved[:n]
-            travel = np.linalg.norm(achieved[:, -1:] - achieved[:, :-1], axis=-1)
-            marked = marked & (travel >= moved)
-        return np.flatnonzero(marked)
+            steps = steps & (np.linalg.norm(achieved[:, -1:] - achieved[:, :-1], axis=-1) >= moved)
+        return np.flatnonzero(steps)
+
+    def solved_episodes(self) -> np.ndarray:
+        """Whether each stored episode's last step reached its desired goal [size]."""
+        n = self.size
+        info = {key: values[:n, -1] for key, values in self.info.items()}
+        return self.reward_fn(self.achieved[:n, -1], self.goal[:n, -1], info) == 0
 
     def relabel(
         self,
