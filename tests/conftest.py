@@ -1,9 +1,14 @@
 from __future__ import annotations
 
+import shutil
+import urllib.parse
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
+from workbench import tracking
 from workbench.cli import main
 from workbench.envs import make_env
 from workbench.home import Home
@@ -49,6 +54,33 @@ def read_trace(path) -> list[str]:
         return path.read_text().splitlines()
     except FileNotFoundError:
         return []
+
+
+@pytest.fixture(scope="session")
+def mlflow_schema(tmp_path_factory) -> Path:
+    """A new home's MLflow database, its schema made once per test process: MLflow's own
+    migrations take seconds for every new database, and most tests open a new home."""
+    database = tmp_path_factory.mktemp("mlflow-schema") / "mlflow.db"
+    tracking.initialise_store(f"sqlite:///{database}")
+    return database
+
+
+@pytest.fixture(autouse=True)
+def new_stores_from_one_schema(mlflow_schema, monkeypatch):
+    """In this process, a home's new sqlite store starts as a copy of ``mlflow_schema``; the
+    rest of ``initialise_store`` (the lock, the schema check, a moved home's locations) runs
+    as always. Processes the tests start make their stores themselves."""
+    initialise = tracking.initialise_store
+
+    def from_schema(tracking_uri: str) -> None:
+        if tracking_uri.startswith("sqlite:///"):
+            database = Path(urllib.parse.unquote(tracking_uri.removeprefix("sqlite:///")))
+            if not database.exists():
+                database.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(mlflow_schema, database)
+        initialise(tracking_uri)
+
+    monkeypatch.setattr(tracking, "initialise_store", from_schema)
 
 
 @pytest.fixture(autouse=True)

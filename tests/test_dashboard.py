@@ -1,6 +1,6 @@
-"""The dashboard on a real recorded HERLASE run (the smoke profile, HERLASE only): the replayed
-scene, the search-tree view, the outcome of the executed skill, what the browser may name, and
-the whole app in headless Chromium."""
+"""The dashboard on a real recorded HERLASE run (one short Pick and Move run over the shipped
+paper skill library): the replayed scene, the search-tree view, the outcome of the executed
+skill, what the browser may name, and the whole app in headless Chromium."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from dashboard.scene import SceneReplay, site_position, task_model, visible_geom
 from dashboard.tree_view import TreeDrawing, describe_node, tree_view
 from tests.conftest import run_cli
 from tests.dashboard_browser import CHROMIUM, headless_page
+from workbench.cli import main
 from workbench.config import load_config
 from workbench.envs.robot import ObservationLayout
 from workbench.errors import WorkbenchInputError
@@ -29,20 +30,38 @@ from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.tracking import Tracker
 
 TASK = "workbench/PickAndMove-v0"
+EXPERIMENT = "dashboard"
+# the quick profile (whose skill stages the shipped library holds) cut to one run of two epochs
+RUN = [
+    f"experiment={EXPERIMENT}",
+    f"tasks=[{TASK}]",
+    "methods=[herlase]",
+    "seeds=[0]",
+    "timing=null",
+    "train.epochs=2",
+    "train.episodes_per_epoch=4",
+    "train.cycles=4",
+    "train.updates_per_cycle=10",
+    "train.eval_episodes=4",
+]
 
 
 @pytest.fixture(scope="session")
 def recorded(tmp_path_factory) -> tuple[Home, str]:
-    """A home holding the smoke profile's HERLASE run (its skill library included): (home,
-    the run id holding its rollouts)."""
+    """A home holding one short HERLASE run over the shipped paper library: (home, the run id
+    holding its rollouts)."""
     home = Home.resolve(tmp_path_factory.mktemp("dashboard") / "home")
-    config = load_config(PipelineConfig, "smoke", ["methods=[herlase]", "experiments={}"])
+    import_bundle = ["--home", str(home.root), "skills", "import", "paper"]
+    with pytest.raises(SystemExit) as exit_info:
+        main(import_bundle)
+    assert exit_info.value.code == 0
+    config = load_config(PipelineConfig, "quick", RUN)
     result = run_pipeline(
         build_stages(config),
         home=home,
         experiment=config.experiment,
         config=config.model_dump(mode="json"),
-        jobs=2,
+        jobs=1,
         console=Console(quiet=True),
     )
     assert result.ok
@@ -57,7 +76,7 @@ def train_rollout(recorded) -> Rollout:
     """The last epoch's training episode: it holds the search trees."""
     home, run_id = recorded
     catalog = RunCatalog(home)
-    catalog.curves("smoke")
+    catalog.curves(EXPERIMENT)
     name = [n for n in catalog.rollouts(run_id) if n.endswith("_train.npz")][-1]
     return catalog.load(run_id, name)
 
@@ -174,14 +193,14 @@ def test_paths_and_runs_the_browser_names_are_checked(recorded, tmp_path):
     assert resolve_in_home(home, "stages/x").is_relative_to(home.root)
 
     catalog = RunCatalog(home)
-    catalog.curves("smoke")
+    catalog.curves(EXPERIMENT)
     with pytest.raises(WorkbenchInputError, match="unknown run id"):
         catalog.rollouts("0123456789abcdef")
     for name in ("../../../../etc/passwd", "/etc/passwd", "epoch9999_train.npz"):
         with pytest.raises(WorkbenchInputError, match="has no rollout"):
             catalog.rollout_path(run_id, name)
     with pytest.raises(WorkbenchInputError, match="unknown experiment"):
-        catalog.curves("../smoke")
+        catalog.curves(f"../{EXPERIMENT}")
     path = catalog.rollout_path(run_id, catalog.rollouts(run_id)[0])
     assert path.is_file() and path.is_relative_to(home.root)
 
@@ -196,7 +215,7 @@ def test_artifacts_kept_outside_the_home_are_downloaded_into_it(recorded, tmp_pa
             return (tmp_path / "store" / run_id).as_uri()
 
     catalog = RunCatalog(home, ElsewhereTracker(home.tracking_uri))
-    catalog.curves("smoke")
+    catalog.curves(EXPERIMENT)
     name = catalog.rollouts(run_id)[0]
     path = catalog.rollout_path(run_id, name)
     assert path == home.root / "dashboard" / run_id / name
@@ -207,7 +226,7 @@ def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
     home, run_id = recorded
     dashboard = Dashboard(home, port=0)
     try:
-        assert dashboard.experiment.options == ("smoke",)
+        assert dashboard.experiment.options == (EXPERIMENT,)
         assert dashboard.task.value == TASK and dashboard.method.value == "herlase-K1"
         assert dashboard.run_id.options == (run_id,)
         assert dashboard.epoch.options == ("1", "2")

@@ -1,6 +1,7 @@
 """Optuna studies through the CLI: trials recorded in Optuna and MLflow, bad search spaces,
-pruning that stops the task runs, and workers sharing a PostgreSQL study (lost workers'
-trials retried after the heartbeat grace period).
+pruning that stops the task runs, workers sharing a PostgreSQL study (a pipeline's task runs
+spread over them, each run once) and lost workers' trials retried (after the heartbeat grace
+period on PostgreSQL).
 
 The PostgreSQL tests use the server that ``.ci/services`` starts (WORKBENCH_TEST_POSTGRES);
 they are skipped without it, except under CI, where that is a failure.
@@ -214,42 +215,6 @@ def _create(home: Path, definition: Path, storage: str | None, tracking: str | N
     finally:
         os.environ.pop("MLFLOW_TRACKING_URI", None)
     return loaded.name
-
-
-@needs_postgres
-def test_two_workers_share_a_postgres_study_with_no_trial_lost_or_run_twice(tmp_path):
-    storage = _storage_url()
-    definition = tiny_study(tmp_path, name=f"shared-{uuid.uuid4().hex[:8]}", n_trials=4)
-    tracking = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    name = _create(tmp_path / "creator", definition, storage, tracking)
-
-    workers = [
-        _workbench(
-            tmp_path / f"machine{i}",
-            "worker",
-            "--study",
-            name,
-            "--storage",
-            storage,
-            tracking=tracking,
-        )
-        for i in range(2)
-    ]
-    outputs = [worker.communicate(timeout=600) for worker in workers]
-    assert [w.returncode for w in workers] == [0, 0], outputs
-    ran = [int(err.split("worker ran ")[1].split()[0]) for _, err in outputs]
-    assert sum(ran) == 4 and min(ran) >= 1, f"both workers took trials: {ran}"
-
-    trials = optuna.load_study(study_name=name, storage=storage).get_trials()
-    assert [t.state for t in trials] == [TrialState.COMPLETE] * 4
-    client = MlflowClient(tracking)
-    experiment = client.get_experiment_by_name(f"study-{name}").experiment_id
-    trial_runs = [
-        r.data.tags["optuna.trial"]
-        for r in client.search_runs([experiment])
-        if "optuna.trial" in r.data.tags
-    ]
-    assert sorted(trial_runs) == ["0", "1", "2", "3"], "each trial ran exactly once"
 
 
 def _wait_for(predicate, timeout: float, what: str) -> None:
