@@ -42,6 +42,13 @@ class DDPGConfig(StrictModel):
         le=20_000_000,  # 20 M transitions of a 25-D task take about 5 GB
         description="replay capacity in transitions",
     )
+    twin_critics: bool = Field(
+        False,
+        description="two critics, the TD target the smaller of their target values (TD3's "
+        "clipped double Q, Fujimoto et al. 2018; ours: the paper and its code use one critic)",
+    )
+
+    LATER_FIELDS = ("twin_critics",)
 
 
 class HERConfig(StrictModel):

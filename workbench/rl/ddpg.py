@@ -15,7 +15,9 @@ from workbench.rl.normalizer import RunningNormalizer
 
 
 class DDPGAgent:
-    """Actor, critic, their polyak-averaged targets, Adam optimisers and input normalisers."""
+    """Actor, critic, their polyak-averaged targets, Adam optimisers and input normalisers;
+    with ``twin_critics`` a second critic (``twin``) whose target value bounds the first's in
+    the TD target. The actor, ``q_value`` and the Q filter read the first critic alone."""
 
     def __init__(
         self,
@@ -33,12 +35,20 @@ class DDPGAgent:
         self.critic = Critic(input_dim, action_dim, network)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.twin = Critic(input_dim, action_dim, network) if config.twin_critics else None
+        self.twin_target = (
+            None if self.twin is None else copy.deepcopy(self.twin).requires_grad_(False)
+        )
+        critics = [self.critic] if self.twin is None else [self.critic, self.twin]
         # One optimiser, one parameter group each: both gradients come from the same
         # parameters and are applied together, as in the HER baselines (one fused step).
         self.optim = torch.optim.Adam(
             [
                 {"params": self.actor.parameters(), "lr": config.actor_lr},
-                {"params": self.critic.parameters(), "lr": config.critic_lr},
+                {
+                    "params": [p for critic in critics for p in critic.parameters()],
+                    "lr": config.critic_lr,
+                },
             ],
             fused=True,
         )
@@ -77,15 +87,21 @@ class DDPGAgent:
         """
         inputs = self.inputs(batch.obs, batch.goal)
         next_inputs = self.inputs(batch.next_obs, batch.goal)
+        actions = torch.as_tensor(batch.action)
         with torch.no_grad():
-            next_q = self.critic_target(next_inputs, self.target_actions(next_inputs))
+            next_actions = self.target_actions(next_inputs)
+            next_q = self.critic_target(next_inputs, next_actions)
+            if self.twin_target is not None:
+                next_q = torch.minimum(next_q, self.twin_target(next_inputs, next_actions))
             target = torch.clamp(
                 torch.as_tensor(batch.reward) + self.discounts(batch) * next_q,
                 self.q_min,
                 self.q_max,
             )
-        q = self.critic(inputs, torch.as_tensor(batch.action))
+        q = self.critic(inputs, actions)
         critic_loss = nn.functional.mse_loss(q, target)
+        if self.twin is not None:
+            critic_loss = critic_loss + nn.functional.mse_loss(self.twin(inputs, actions), target)
 
         policy_actions = self.policy_actions(inputs)
         policy_q = self.critic(inputs, policy_actions, frozen=True)
@@ -136,27 +152,37 @@ class DDPGAgent:
         error = (actions - demo_actions).square().sum(-1)
         return (keep * error).mean(), keep.mean().item()
 
+    def _online_and_target(self) -> list[tuple[nn.Module, nn.Module]]:
+        pairs: list[tuple[nn.Module, nn.Module]] = [
+            (self.actor, self.actor_target),
+            (self.critic, self.critic_target),
+        ]
+        if self.twin is not None and self.twin_target is not None:
+            pairs.append((self.twin, self.twin_target))
+        return pairs
+
     @torch.no_grad()
     def update_targets(self) -> None:
         keep = self.config.polyak
-        for online, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+        for online, target in self._online_and_target():
             target_params = list(target.parameters())
             torch._foreach_mul_(target_params, keep)
             torch._foreach_add_(target_params, list(online.parameters()), alpha=1.0 - keep)
 
+    def _network_names(self) -> tuple[str, ...]:
+        names = ("actor", "critic", "actor_target", "critic_target")
+        return names if self.twin is None else (*names, "twin", "twin_target")
+
     def state_dict(self) -> dict[str, object]:
         return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
+            **{name: getattr(self, name).state_dict() for name in self._network_names()},
             "optim": self.optim.state_dict(),
             "obs_norm": self.obs_norm.state_dict(),
             "goal_norm": self.goal_norm.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, object]) -> None:
-        for name in ("actor", "critic", "actor_target", "critic_target"):
+        for name in self._network_names():
             getattr(self, name).load_state_dict(state[name])
         self.optim.load_state_dict(state["optim"])
         self.obs_norm.load_state_dict(state["obs_norm"])
