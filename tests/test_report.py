@@ -32,7 +32,10 @@ def track_runs(home) -> Tracker:
         }
         run_id = tracker.start_run(experiment, stage, tags)
         for epoch, value in enumerate(curve):
-            tracker.log_metrics(run_id, {"test/success_rate": value}, step=epoch)
+            metrics = {"test/success_rate": value, "train/success_rate": value / 2}
+            if method == "herlase":  # the executed calls' model error, as HERLASE logs it
+                metrics["explore/model_error_object_m"] = 0.1 - 0.02 * epoch
+            tracker.log_metrics(run_id, metrics, step=epoch)
         tracker.finish(run_id)
         if method == "herlase":  # a later invocation that reused this stage
             reuse = tracker.start_run(experiment, stage, {**tags, REUSED_FROM_TAG: run_id})
@@ -45,6 +48,9 @@ def test_curves_follow_reused_stages_and_count_each_identity_once(home):
     assert sorted(curves["method"].unique()) == ["her", "herlase-K1"]
     herlase = curves[curves["method"] == "herlase-K1"]
     assert herlase["success"].tolist() == CURVES[("herlase", 0)]
+    assert herlase["train_success"].tolist() == [v / 2 for v in CURVES[("herlase", 0)]]
+    assert herlase["model_error_m"].tolist() == pytest.approx([0.1, 0.08, 0.06, 0.04])
+    assert curves.loc[curves["method"] == "her", "model_error_m"].isna().all()
     assert len(curves) == sum(len(c) for c in CURVES.values())
 
 
@@ -80,12 +86,16 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     folder = home.root / "reports" / "exp"
     for name in ("success.png", "success.svg", "lookahead_only.png", "summary.csv", "report.md"):
         assert (folder / name).stat().st_size > 0
+    # HERLASE's model error, a figure per grid holding a HERLASE run
+    for name in ("success_model_error.png", "lookahead_only_model_error.svg"):
+        assert (folder / name).stat().st_size > 0
     curves = pd.read_csv(folder / "curves.csv")
     assert curves.groupby("figure").size().to_dict() == {"main": 12, "lookahead_only": 4}
     report = (folder / "report.md").read_text()
     assert "| PickAndMove-v0 | herlase-K1 | 1 |" in report
     assert "| PickAndMove-v0 | her | 2 |" in report
     assert "## Experiment `lookahead_only`" in report
+    assert "![main: model error](success_model_error.png)" in report
 
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):
@@ -97,6 +107,7 @@ def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):
     assert code == 0, err
     curves = pd.read_csv(home.root / "reports" / "exp" / "curves.csv")
     assert set(zip(curves["method"], curves["seed"], strict=True)) == {("her", 1)}
+    assert not (home.root / "reports" / "exp" / "success_model_error.png").exists(), "no HERLASE"
 
 
 def test_report_on_an_empty_experiment_is_an_input_error(home, tmp_path, capsys):

@@ -1,7 +1,8 @@
 """The report of a profile: per figure (the main grid, and each further grid such as the
-skill-set or high-wall experiment) the success plot and the summary table; the timing table;
-every curve as CSV. Written by the pipeline's `report` stage from exactly its task runs, and by
-`workbench report PROFILE` (``workbench.pipeline.report``) from what MLflow holds."""
+skill-set or high-wall experiment) the success plot and the summary table, and where HERLASE
+runs logged it the look-ahead's model error per epoch; the timing table; every curve as CSV.
+Written by the pipeline's `report` stage from exactly its task runs, and by `workbench report
+PROFILE` (``workbench.pipeline.report``) from what MLflow holds."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import pandas as pd
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report.curves import summary_table
-from workbench.report.figures import success_figure
+from workbench.report.figures import MODEL_ERROR_AXIS, success_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
 
 MAIN_FIGURE = "main"
@@ -49,6 +50,15 @@ def write_report(
             f"## {title}\n\n![{name}]({png.name})\n\n"
             f"Mean over seeds [95 % bootstrap interval].\n\n{markdown_table(summary)}\n"
         )
+        planned = figure_curves[figure_curves["model_error_m"].notna()]
+        if not planned.empty:
+            png, _ = success_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
+            written[f"figure/{name}/model_error"] = png
+            sections.append(
+                f"![{name}: model error]({png.name})\n\nThe look-ahead's model error: how far "
+                "(cm) the object ended from where T predicted, over each epoch's executed skill "
+                "calls, mean over seeds [95 % bootstrap interval].\n"
+            )
         curves.append(figure_curves.assign(figure=name))
         summaries.append(summary.assign(figure=name))
     if not curves:

@@ -1,4 +1,7 @@
-"""Test-success curves of a profile's task runs, read from MLflow, and their summaries.
+"""Test-success curves of a profile's task runs, read from MLflow, and their summaries. Beside
+test success each point carries the epoch's training success (the exploration's) and, for
+HERLASE runs, the executed skill calls' object error against T's prediction (NaN where a run
+logs none).
 
 A reused stage adds no run; a profile's report also reads the runs that produced its cached
 stages (``cached``). Homes of earlier versions hold reuse records that name the run they
@@ -15,6 +18,11 @@ from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 SUCCESS = "test/success_rate"
 ENV_STEPS = "env_steps"
+ALSO_PER_EPOCH = {
+    "train_success": "train/success_rate",
+    "model_error_m": "explore/model_error_object_m",
+}
+"""Curve column -> the metric it is read from, beside ``success`` and ``env_steps``."""
 THRESHOLDS = (0.5, 0.8)
 
 
@@ -44,7 +52,10 @@ def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.D
     """The curves of the given (run id, tags with task, method, seed, skill_set) pairs."""
     rows = []
     for run_id, tags in runs:
-        steps = dict(tracker.metric_history(run_id, ENV_STEPS))
+        per_epoch = {
+            column: dict(tracker.metric_history(run_id, metric))
+            for column, metric in {"env_steps": ENV_STEPS, **ALSO_PER_EPOCH}.items()
+        }
         rows += [
             {
                 "task": tags["task"],
@@ -52,12 +63,12 @@ def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.D
                 "seed": int(tags["seed"]),
                 "epoch": step + 1,
                 "success": value,
-                "env_steps": steps.get(step, float("nan")),
+                **{column: values.get(step, float("nan")) for column, values in per_epoch.items()},
                 "run_id": run_id,
             }
             for step, value in tracker.metric_history(run_id, SUCCESS)
         ]
-    columns = ["task", "method", "seed", "epoch", "success", "env_steps", "run_id"]
+    columns = ["task", "method", "seed", "epoch", "success", "env_steps", *ALSO_PER_EPOCH, "run_id"]
     # a run killed between logging an epoch and checkpointing it logs that epoch again when it
     # resumes (the same value: resumption is exact); one point per epoch remains
     curves = pd.DataFrame(rows, columns=columns).drop_duplicates(["run_id", "epoch"], keep="last")
@@ -78,10 +89,10 @@ def bootstrap_interval(
     return float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail))
 
 
-def mean_band(curves: pd.DataFrame) -> pd.DataFrame:
-    """Per epoch of one method's curves: the mean success over its runs (one per seed) and its
-    95 % bootstrap interval (columns epoch, mean, low, high)."""
-    table = curves.pivot(index="epoch", columns="run_id", values="success")
+def mean_band(curves: pd.DataFrame, column: str = "success") -> pd.DataFrame:
+    """Per epoch of one method's curves: the mean of ``column`` over its runs (one per seed)
+    and its 95 % bootstrap interval (columns epoch, mean, low, high)."""
+    table = curves.pivot(index="epoch", columns="run_id", values=column)
     bands = np.array([bootstrap_interval(row) for row in table.to_numpy()]).reshape(-1, 2)
     return pd.DataFrame(
         {

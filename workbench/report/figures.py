@@ -1,8 +1,10 @@
 """The paper's "success plot": test success (%) against epochs, one panel per task, one line
-per method, the mean over seeds with a 95 % bootstrap band."""
+per method, the mean over seeds with a 95 % bootstrap band; drawn the same way for any other
+per-epoch column of the curves (the look-ahead's model error)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -32,7 +34,22 @@ def method_colours(methods: list[str]) -> dict[str, str]:
     return {method: cycle[i % len(cycle)] for i, method in enumerate(sorted(methods))}
 
 
-def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
+@dataclass(frozen=True)
+class Axis:
+    """What a figure's y axis shows: a curves column, its label, the factor a value is drawn
+    at (100 for a rate in %), and fixed limits (None: matplotlib's)."""
+
+    column: str
+    label: str
+    scale: float
+    limits: tuple[float, float] | None = None
+
+
+SUCCESS_AXIS = Axis("success", "test success (%)", 100.0, (-2, 102))
+MODEL_ERROR_AXIS = Axis("model_error_m", "executed calls' object error\nagainst T (cm)", 100.0)
+
+
+def success_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> list[Path]:
     """Writes ``stem``.png and ``stem``.svg; returns their paths. Where the curves hold env
     steps, each panel has an env-steps axis on top (the median steps per epoch of its runs)."""
     steps_per_epoch = (
@@ -43,22 +60,25 @@ def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
     tasks = sorted(curves["task"].unique())
     methods = sorted(curves["method"].unique())
     colours = method_colours(methods)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False, sharey=True
+    )
     for axis, task in zip(axes[0], tasks, strict=True):
         for method, group in curves[curves["task"] == task].groupby("method"):
-            band = mean_band(group)
-            axis.plot(band["epoch"], 100 * band["mean"], color=colours[method])
+            band = mean_band(group, y.column)
+            axis.plot(band["epoch"], y.scale * band["mean"], color=colours[method])
             axis.fill_between(
                 band["epoch"],
-                100 * band["low"],
-                100 * band["high"],
+                y.scale * band["low"],
+                y.scale * band["high"],
                 alpha=0.2,
                 color=colours[method],
             )
         axis.set_title(task.removeprefix("workbench/"))
         axis.set_xlabel("epoch")
         axis.xaxis.set_major_locator(MaxNLocator(integer=True))
-        axis.set_ylim(-2, 102)
+        if y.limits is not None:
+            axis.set_ylim(*y.limits)
         axis.grid(alpha=0.3)
         steps = steps_per_epoch.get(task)
         if steps:
@@ -67,7 +87,7 @@ def success_figure(curves: pd.DataFrame, stem: Path) -> list[Path]:
                 "top", functions=(lambda e, s=scale: e * s, lambda k, s=scale: k / s)
             )
             top.set_xlabel("env steps (thousands)", fontsize="small")
-    axes[0][0].set_ylabel("test success (%)")
+    axes[0][0].set_ylabel(y.label)
     seeds = curves.groupby("method")["seed"].nunique()
     handles = [
         plt.Line2D([], [], color=colours[m], label=f"{method_name(m)}, n = {seeds[m]}")
