@@ -1,27 +1,17 @@
-"""The DDPG + HER learner: it learns, HER matters, and a killed run resumes exactly."""
+"""The DDPG + HER learner: it learns, HER matters, and its checkpoints restore it exactly (a
+SIGKILLed task run of every method resuming exactly: tests/test_random_kills.py)."""
 
 from __future__ import annotations
-
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from mlflow import MlflowClient
 
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
-from workbench.tracking import STAGE_TAG
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:
@@ -69,77 +59,6 @@ def test_agent_checkpoint_round_trip(tmp_path):
     assert np.array_equal(agent.act(obs, goal), restored.act(obs, goal))
     actions = agent.act(obs, goal)
     assert np.array_equal(agent.q_value(obs, goal, actions), restored.q_value(obs, goal, actions))
-
-
-def train_command(home: Path) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "workbench",
-        "--home",
-        str(home),
-        "train",
-        "--env",
-        "FetchReach-v4",
-        "--epochs",
-        "4",
-        "--seed",
-        "3",
-        "episodes_per_epoch=8",
-        "eval_episodes=6",
-        "save_buffer=true",
-    ]
-
-
-def final_state(home: Path):
-    (stage_dir,) = [p for p in (home / "stages").iterdir() if (p / "manifest.json").is_file()]
-    policy = torch.load(stage_dir / "policy.pt", weights_only=True)
-    client = MlflowClient(f"sqlite:///{home / 'mlflow.db'}")
-    (run,) = [
-        r
-        for r in client.search_runs(
-            [client.get_experiment_by_name("train").experiment_id],
-            filter_string="attributes.status = 'FINISHED'",
-        )
-        if STAGE_TAG in r.data.tags
-    ]
-    curve = {
-        m.step: m.value for m in client.get_metric_history(run.info.run_id, "train/critic_loss")
-    }
-    return policy, curve
-
-
-def test_resume_after_sigkill_matches_an_uninterrupted_run(tmp_path):
-    """The uninterrupted run goes on beside the killed one, in a home of its own."""
-    uninterrupted = tmp_path / "straight"
-    log = tmp_path / "straight.log"
-    straight = subprocess.Popen(train_command(uninterrupted), cwd=REPO, stderr=log.open("w"))
-
-    killed = tmp_path / "killed"
-    process = subprocess.Popen(
-        train_command(killed),
-        cwd=REPO,
-        start_new_session=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 180
-    while not list(killed.glob("stages/*.partial/checkpoint/state.pt")):
-        assert process.poll() is None and time.monotonic() < deadline
-        time.sleep(0.05)
-    os.killpg(process.pid, signal.SIGKILL)
-    process.wait()
-    assert list(killed.glob("stages/*.partial")), "killed before the stage finished"
-    subprocess.run(train_command(killed), cwd=REPO, check=True, capture_output=True)
-    assert straight.wait(timeout=300) == 0, log.read_text()
-
-    policy_a, curve_a = final_state(uninterrupted)
-    policy_b, curve_b = final_state(killed)
-    assert sorted(curve_b) == [0, 1, 2, 3]
-    assert curve_a == curve_b, "the resumed curve continues as if uninterrupted"
-    for key, tensor in policy_a["agent"]["actor"].items():
-        assert torch.equal(tensor, policy_b["agent"]["actor"][key]), key
-    assert policy_a["history"] == policy_b["history"]
 
 
 def test_envs_in_processes_give_the_same_run_bit_for_bit():
