@@ -123,7 +123,10 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "train.n_envs=3"], "must be a multiple of n_envs (3)"),
     (["run-pipeline", "smoke", "train.epochs"], "override 'train.epochs' must look like"),
     (["run-pipeline", "smoke", "experiment.name=x"], "'experiment' is a value"),
-    (["run-pipeline", "nope"], "unknown profile 'nope'; available: authors-code, her-fetch, paper"),
+    (
+        ["run-pipeline", "nope"],
+        "unknown profile 'nope'; available: authors-code, headline, her-fetch, paper",
+    ),
     (
         ["run-pipeline", "smoke", "skill_sets=[K4]"],
         "unknown skill set 'K4'; allowed: K1 = {transit, grasp, transfer}, K2 = {grasp, "
