@@ -31,10 +31,11 @@ from workbench.tracking import STAGE_TAG, initialise_store
 
 REPO = Path(__file__).resolve().parent.parent
 
-# The smoke profile at a budget of seconds per stage: short episodes, three epochs per task run
-# (a kill lands about the first checkpoint), collections checkpointed every round, fits of many
-# small epochs (each one logged).
-TASK_EPOCHS = 3
+# The smoke profile at a budget of seconds per stage: short episodes, four epochs per task run
+# (a kill is due after the first, leaving three for it to land in: with two left, the fastest
+# run, HER-PAS, once ended inside the random delay), collections checkpointed every round, fits
+# of many small epochs (each one logged).
+TASK_EPOCHS = 4
 OVERRIDES = [
     *TINY_LIBRARY,
     "skills.train.episode_length=10",
@@ -50,7 +51,7 @@ OVERRIDES = [
     "experiments={}",
 ]
 JOBS = 2  # every restart imports torch and MLflow once per worker: few workers
-DELAY_S = 0.3  # the longest random wait from the moment a kill is due to the kill
+DELAY_S = 0.2  # the longest random wait from the moment a kill is due to the kill
 MAX_KILLS = 12
 
 
