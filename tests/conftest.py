@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import shutil
-import urllib.parse
 from pathlib import Path
 
 import numpy as np
@@ -73,11 +72,10 @@ def new_stores_from_one_schema(mlflow_schema, monkeypatch):
     initialise = tracking.initialise_store
 
     def from_schema(tracking_uri: str) -> None:
-        if tracking_uri.startswith("sqlite:///"):
-            database = Path(urllib.parse.unquote(tracking_uri.removeprefix("sqlite:///")))
-            if not database.exists():
-                database.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(mlflow_schema, database)
+        database = tracking.sqlite_database(tracking_uri)
+        if database is not None and not database.exists():
+            database.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(mlflow_schema, database)
         initialise(tracking_uri)
 
     monkeypatch.setattr(tracking, "initialise_store", from_schema)

@@ -105,13 +105,20 @@ def check_reachable(tracking_uri: str) -> None:
         ) from None
 
 
+def sqlite_database(tracking_uri: str) -> Path | None:
+    """The database file of a local sqlite tracking URI (None for any other store)."""
+    if not tracking_uri.startswith("sqlite:///"):
+        return None
+    return Path(urllib.parse.unquote(tracking_uri.removeprefix("sqlite:///")))
+
+
 @functools.cache
 def initialise_store(tracking_uri: str) -> None:
     """Create a local sqlite store's schema under a file lock: MLflow's own schema creation
     races when two processes open a new home at once (``_alembic_tmp_experiments``)."""
-    if not tracking_uri.startswith("sqlite:///"):
+    database = sqlite_database(tracking_uri)
+    if database is None:
         return
-    database = Path(urllib.parse.unquote(tracking_uri.removeprefix("sqlite:///")))
     database.parent.mkdir(parents=True, exist_ok=True)
     with open(database.with_name(database.name + ".lock"), "w") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX)

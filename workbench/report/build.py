@@ -14,7 +14,7 @@ import pandas as pd
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report.curves import summary_table
-from workbench.report.figures import MODEL_ERROR_AXIS, success_figure
+from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
 
 MAIN_FIGURE = "main"
@@ -42,7 +42,7 @@ def write_report(
         if figure_curves.empty:
             continue
         stem = MAIN_FIGURE_FILE if name == MAIN_FIGURE else name
-        png, _ = success_figure(figure_curves, folder / stem)
+        png, _ = curve_figure(figure_curves, folder / stem)
         written[f"figure/{name}"] = png
         summary = summary_table(figure_curves)
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
@@ -52,7 +52,7 @@ def write_report(
         )
         planned = figure_curves[figure_curves["model_error_m"].notna()]
         if not planned.empty:
-            png, _ = success_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
+            png, _ = curve_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
             written[f"figure/{name}/model_error"] = png
             sections.append(
                 f"![{name}: model error]({png.name})\n\nThe look-ahead's model error: how far "

@@ -17,12 +17,12 @@ import pandas as pd
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 SUCCESS = "test/success_rate"
-ENV_STEPS = "env_steps"
-ALSO_PER_EPOCH = {
+PER_EPOCH = {
+    "env_steps": "env_steps",
     "train_success": "train/success_rate",
     "model_error_m": "explore/model_error_object_m",
 }
-"""Curve column -> the metric it is read from, beside ``success`` and ``env_steps``."""
+"""Curve column -> the metric it is read from, beside ``success``."""
 THRESHOLDS = (0.5, 0.8)
 
 
@@ -54,7 +54,7 @@ def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.D
     for run_id, tags in runs:
         per_epoch = {
             column: dict(tracker.metric_history(run_id, metric))
-            for column, metric in {"env_steps": ENV_STEPS, **ALSO_PER_EPOCH}.items()
+            for column, metric in PER_EPOCH.items()
         }
         rows += [
             {
@@ -68,7 +68,7 @@ def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.D
             }
             for step, value in tracker.metric_history(run_id, SUCCESS)
         ]
-    columns = ["task", "method", "seed", "epoch", "success", "env_steps", *ALSO_PER_EPOCH, "run_id"]
+    columns = ["task", "method", "seed", "epoch", "success", *PER_EPOCH, "run_id"]
     # a run killed between logging an epoch and checkpointing it logs that epoch again when it
     # resumes (the same value: resumption is exact); one point per epoch remains
     curves = pd.DataFrame(rows, columns=columns).drop_duplicates(["run_id", "epoch"], keep="last")

@@ -49,7 +49,7 @@ SUCCESS_AXIS = Axis("success", "test success (%)", 100.0, (-2, 102))
 MODEL_ERROR_AXIS = Axis("model_error_m", "executed calls' object error\nagainst T (cm)", 100.0)
 
 
-def success_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> list[Path]:
+def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> list[Path]:
     """Writes ``stem``.png and ``stem``.svg; returns their paths. Where the curves hold env
     steps, each panel has an env-steps axis on top (the median steps per epoch of its runs)."""
     steps_per_epoch = (

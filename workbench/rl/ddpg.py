@@ -152,26 +152,22 @@ class DDPGAgent:
         error = (actions - demo_actions).square().sum(-1)
         return (keep * error).mean(), keep.mean().item()
 
-    def _online_and_target(self) -> list[tuple[nn.Module, nn.Module]]:
-        pairs: list[tuple[nn.Module, nn.Module]] = [
-            (self.actor, self.actor_target),
-            (self.critic, self.critic_target),
-        ]
-        if self.twin is not None and self.twin_target is not None:
-            pairs.append((self.twin, self.twin_target))
-        return pairs
+    def _online_names(self) -> tuple[str, ...]:
+        """The trained networks, each with a polyak-averaged copy named ``NAME_target``."""
+        return ("actor", "critic") if self.twin is None else ("actor", "critic", "twin")
 
     @torch.no_grad()
     def update_targets(self) -> None:
         keep = self.config.polyak
-        for online, target in self._online_and_target():
+        for name in self._online_names():
+            online, target = getattr(self, name), getattr(self, f"{name}_target")
             target_params = list(target.parameters())
             torch._foreach_mul_(target_params, keep)
             torch._foreach_add_(target_params, list(online.parameters()), alpha=1.0 - keep)
 
     def _network_names(self) -> tuple[str, ...]:
-        names = ("actor", "critic", "actor_target", "critic_target")
-        return names if self.twin is None else (*names, "twin", "twin_target")
+        online = self._online_names()
+        return (*online, *(f"{name}_target" for name in online))
 
     def state_dict(self) -> dict[str, object]:
         return {
