@@ -166,6 +166,10 @@ BAD_INPUTS = [
     (["skills", "import", "missing.tar.gz"], "bundle 'missing.tar.gz' is not a file"),
     (["bench", "train", "--env", "Nope-v0"], "invalid value for '--env': 'Nope-v0'"),
     (
+        ["bench", "train", "--stepping", "serial"],
+        "invalid value for '--stepping': 'serial' (allowed: threads, processes)",
+    ),
+    (
         ["train", "--env", "workbench/PickAndMove-v0", "--env-kwarg", "in_hand=1"],
         "env_kwargs: workbench/PickAndMove-v0 takes no argument 'in_hand'; allowed: "
         "distance_threshold, in_hand_probability",

@@ -61,43 +61,44 @@ def test_agent_checkpoint_round_trip(tmp_path):
     assert np.array_equal(agent.q_value(obs, goal, actions), restored.q_value(obs, goal, actions))
 
 
-def test_envs_in_processes_give_the_same_run_bit_for_bit():
-    """``env_processes`` changes where the physics runs, nothing else: metrics, checkpointed
-    networks and recorded rollouts equal the in-process run's."""
+def test_envs_on_threads_or_in_processes_give_the_same_run_bit_for_bit():
+    """``env_stepping`` changes where the physics runs, nothing else: metrics, checkpointed
+    networks and recorded rollouts equal those of the run that steps its envs serially."""
     contexts = []
-    for processes in (False, True):
+    for stepping in ("serial", "threads", "processes"):
         config = TrainConfig(
             epochs=2,
             episodes_per_epoch=4,
             cycles=4,
             updates_per_cycle=10,
             eval_episodes=2,
-            env_processes=processes,
+            env_stepping=stepping,
         )
         ctx = InMemoryContext()
         train(TaskRunConfig(env="workbench/PickAndMove-v0", train=config), ctx)
         contexts.append(ctx)
-    local, remote = contexts
-    for epoch in (0, 1):
-        results = {k: v for k, v in local.metrics[epoch].items() if not k.startswith("time/")}
-        assert results == {k: remote.metrics[epoch][k] for k in results}
-    for key, value in local.checkpoint["agent"]["actor"].items():
-        assert torch.equal(value, remote.checkpoint["agent"]["actor"][key]), key
-    assert local.arrays.keys() == remote.arrays.keys()
-    for name, arrays in local.arrays.items():
-        for key, value in arrays.items():
-            np.testing.assert_array_equal(value, remote.arrays[name][key], err_msg=name + key)
+    local = contexts[0]
     assert "poses" in local.arrays["rollouts/epoch0000_train.npz"]
+    for parallel in contexts[1:]:
+        for epoch in (0, 1):
+            results = {k: v for k, v in local.metrics[epoch].items() if not k.startswith("time/")}
+            assert results == {k: parallel.metrics[epoch][k] for k in results}
+        for key, value in local.checkpoint["agent"]["actor"].items():
+            assert torch.equal(value, parallel.checkpoint["agent"]["actor"][key]), key
+        assert local.arrays.keys() == parallel.arrays.keys()
+        for name, arrays in local.arrays.items():
+            for key, value in arrays.items():
+                np.testing.assert_array_equal(value, parallel.arrays[name][key], err_msg=name + key)
 
 
-def test_env_processes_is_not_part_of_a_runs_identity():
+def test_env_stepping_is_not_part_of_a_runs_identity():
     from workbench.pipeline.profile import task_run_stage
 
-    def identity(processes: bool) -> str:
-        run = TaskRunConfig(env="FetchReach-v4", train=TrainConfig(env_processes=processes))
+    def identity(stepping: str) -> str:
+        run = TaskRunConfig(env="FetchReach-v4", train=TrainConfig(env_stepping=stepping))
         return task_run_stage(run).identity({})
 
-    assert identity(True) == identity(False)
+    assert identity("serial") == identity("threads") == identity("processes")
 
 
 def test_evaluate_a_policy_under_other_env_arguments(tmp_path, capsys):

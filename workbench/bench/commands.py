@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import typer
 from rich.console import Console
@@ -12,6 +12,9 @@ from rich.table import Table
 
 from workbench.bench.machine import machine_info
 from workbench.errors import WorkbenchInputError
+
+if TYPE_CHECKING:
+    from workbench.rl.config import EnvStepping
 
 
 def check_option(check: Callable[[str], str], value: str, option: str) -> None:
@@ -62,8 +65,15 @@ def bench_train_command(
         None,
         "--envs",
         min=1,
-        help="env instances per learner; more than 1 steps each in a process of its own",
+        help="env instances per learner; more than 1 steps each on a thread or in a process "
+        "of its own (--stepping)",
         show_default="1; with --budget, the profile's and at least one per core",
+    ),
+    stepping: str | None = typer.Option(
+        None,
+        "--stepping",
+        help="where ours steps more than one env: threads or processes (SB3: SubprocVecEnv)",
+        show_default="processes; with --budget, threads",
     ),
     budget: str | None = typer.Option(
         None,
@@ -82,15 +92,21 @@ def bench_train_command(
     env_ids = env or ["FetchPickAndPlace-v4"]
     for env_id in env_ids:
         check_option(check_env_id, env_id, "--env")
+    parallel = ("threads", "processes")
+    if stepping is not None and stepping not in parallel:
+        raise WorkbenchInputError(
+            f"invalid value for '--stepping': {stepping!r} (allowed: {', '.join(parallel)})"
+        )
+    where = cast("EnvStepping", stepping or ("threads" if budget else "processes"))
     if budget is not None:
-        report = _budget_report(ctx, budget, env or ["workbench/PickAndMove-v0"], n_envs)
+        report = _budget_report(ctx, budget, env or ["workbench/PickAndMove-v0"], n_envs, where)
         emit(report, as_json, f"bench train --budget {budget}", BUDGET_COLUMNS)
         return
     report = {
         "machine": machine_info(),
         "steps": steps,
         "repeats": repeats,
-        "envs": bench_train(env_ids, steps, repeats, n_envs or 1),
+        "envs": bench_train(env_ids, steps, repeats, n_envs or 1, where),
     }
     emit(
         report,
@@ -111,6 +127,8 @@ BUDGET_COLUMNS = {
     "steps/s": "env_steps_per_s",
     "machine limit": "machine_physics_limit_steps_per_s",
     "fraction": "fraction_of_machine_limit",
+    "parallel physics": "parallel_physics_steps_per_s",
+    "fraction of it": "fraction_of_parallel_physics",
     "s/epoch": "seconds_per_epoch",
     "planning share": "planning_share",
     "epoch / HER's": "epoch_ratio_to_her",
@@ -118,7 +136,11 @@ BUDGET_COLUMNS = {
 
 
 def _budget_report(
-    ctx: typer.Context, profile: str, env_ids: list[str], n_envs: int | None
+    ctx: typer.Context,
+    profile: str,
+    env_ids: list[str],
+    n_envs: int | None,
+    stepping: EnvStepping,
 ) -> dict[str, Any]:
     """``bench_budget`` of HER and HERLASE per env (HERLASE on the profile's skill library)."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
@@ -139,7 +161,7 @@ def _budget_report(
     rows = {}
     for env_id in env_ids:
         for method, row in bench_budget(
-            config, env_id, ["her", "herlase"], library, n_envs
+            config, env_id, ["her", "herlase"], library, n_envs, stepping=stepping
         ).items():
             rows[f"{env_id} {method}"] = row
     return {"machine": machine_info(), "budget": profile, "envs": rows}

@@ -3,9 +3,9 @@ and a profile's own budget on every core (``bench_budget``).
 
 Both learners get the same env, 3 x 64 networks, batch 128, one gradient update per env step,
 'future' relabelling with k = 4, one torch thread, and the same number of env instances: one in
-the learner's process, or several, each in a process of its own (ours: ``env_processes``;
-SB3: ``SubprocVecEnv``), whose physics then steps in parallel. Each is warmed up for
-``warmup_steps`` (buffer filling, first updates) before ``steps`` timed env steps.
+the learner's process, or several, each on a thread or in a process of its own (ours:
+``env_stepping``; SB3: ``SubprocVecEnv``), whose physics then steps in parallel. Each is
+warmed up for ``warmup_steps`` (buffer filling, first updates) before ``steps`` timed env steps.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ import statistics
 import time
 from typing import Any
 
-from workbench.bench.env_speed import rates
+from workbench.bench.env_speed import parallel_physics_rate, rates
 from workbench.bench.machine import one_torch_thread
 from workbench.pipeline.profile import PipelineConfig
-from workbench.rl.config import TrainConfig
+from workbench.rl.config import EnvStepping, TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
@@ -27,7 +27,13 @@ from workbench.skills.loaded import SkillLibrary
 UPDATES_PER_CYCLE = 40
 
 
-def ours_steps_per_s(env_id: str, steps: int, n_envs: int = 1, horizon: int = 50) -> float:
+def ours_steps_per_s(
+    env_id: str,
+    steps: int,
+    n_envs: int = 1,
+    horizon: int = 50,
+    stepping: EnvStepping = "processes",
+) -> float:
     """Env steps per second of our trainer's interaction + update loop (evaluation excluded),
     in the second of two epochs of ``steps`` env steps each."""
     episodes = max(n_envs, steps // horizon // n_envs * n_envs)
@@ -37,7 +43,7 @@ def ours_steps_per_s(env_id: str, steps: int, n_envs: int = 1, horizon: int = 50
         cycles=max(1, episodes * horizon // UPDATES_PER_CYCLE),
         updates_per_cycle=UPDATES_PER_CYCLE,
         n_envs=n_envs,
-        env_processes=n_envs > 1,
+        env_stepping=stepping if n_envs > 1 else "serial",
         eval_episodes=1,
     )
     config.her.strategy, config.her.replay_k = "future", 4
@@ -93,7 +99,11 @@ def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int, n_envs: int = 1)
 
 
 def bench_train(
-    env_ids: list[str], steps: int, repeats: int = 3, n_envs: int = 1
+    env_ids: list[str],
+    steps: int,
+    repeats: int = 3,
+    n_envs: int = 1,
+    stepping: EnvStepping = "processes",
 ) -> dict[str, Any]:
     """Per env: the median over ``repeats`` alternating measurements of each learner (a shared
     VM's speed drifts by tens of percent within a minute; alternating keeps the ratio fair)."""
@@ -102,10 +112,11 @@ def bench_train(
         for env_id in env_ids:
             ours, sb3 = [], []
             for _ in range(repeats):
-                ours.append(ours_steps_per_s(env_id, steps, n_envs))
+                ours.append(ours_steps_per_s(env_id, steps, n_envs, stepping=stepping))
                 sb3.append(sb3_steps_per_s(env_id, steps, steps, n_envs))
             row: dict[str, Any] = {
                 "n_envs": n_envs,
+                "env_stepping": stepping if n_envs > 1 else "serial",
                 "env_steps_per_s": round(statistics.median(ours), 1),
                 "env_steps_per_s_all": [round(x, 1) for x in ours],
             }
@@ -127,11 +138,13 @@ def bench_budget(
     library: SkillLibrary | None,
     n_envs: int | None = None,
     epochs: int = 1,
+    stepping: EnvStepping = "threads",
 ) -> dict[str, Any]:
     """``epochs`` epochs of the profile's task run per method, with ``n_envs`` envs (default:
-    the profile's, at least one per core) each in a process of its own; against the machine's
-    physics limit: one process's bare ``mj_step`` rate on this env times the cores the envs
-    can use, measured in the same run."""
+    the profile's, at least one per core) each on a thread or in a process of its own
+    (``stepping``); against the machine's physics limit, measured in the same run: one
+    process's bare ``mj_step`` rate on this env times the cores the envs can use, and what
+    that many threads of bare ``mj_step`` reach at once (the cores' own scaling)."""
     cores = os.cpu_count() or 1
     envs = n_envs or max(config.train.n_envs, cores)
     episodes = max(envs, config.train.episodes_per_epoch // envs * envs)
@@ -139,12 +152,13 @@ def bench_budget(
         update={
             "epochs": epochs,
             "n_envs": envs,
-            "env_processes": envs > 1,
+            "env_stepping": stepping if envs > 1 else "serial",
             "episodes_per_epoch": episodes,
         }
     )
     with one_torch_thread():
         limit = rates(env_id, PHYSICS_STEPS)[1] * min(envs, cores)
+        together = parallel_physics_rate(env_id, PHYSICS_STEPS, min(envs, cores))
         rows: dict[str, Any] = {}
         for method in methods:
             context = InMemoryContext()
@@ -155,10 +169,13 @@ def bench_budget(
                 "env": env_id,
                 "method": method,
                 "n_envs": envs,
+                "env_stepping": train_config.env_stepping,
                 "env_steps_per_epoch": int(last["env_steps"]) // epochs,
                 "env_steps_per_s": round(steps_per_s, 1),
                 "machine_physics_limit_steps_per_s": round(limit, 1),
                 "fraction_of_machine_limit": round(steps_per_s / limit, 3),
+                "parallel_physics_steps_per_s": round(together, 1),
+                "fraction_of_parallel_physics": round(steps_per_s / together, 3),
                 "seconds_per_epoch": round(last["time/epoch_s"], 1),
             }
             if "explore/plan_s_per_episode" in last:

@@ -9,6 +9,8 @@ from pydantic import Field, model_validator
 
 from workbench.config import StrictModel
 
+EnvStepping = Literal["serial", "threads", "processes"]
+
 
 class NetworkConfig(StrictModel):
     hidden: list[int] = Field([64, 64, 64], min_length=1, description="hidden layer widths")
@@ -123,11 +125,13 @@ class TrainConfig(StrictModel):
     cycles: int = Field(20, ge=1, description="cycles per epoch (paper: 20)")
     updates_per_cycle: int = Field(40, ge=0, description="gradient updates per cycle (paper: 40)")
     n_envs: int = Field(2, ge=1, description="environments stepped together")
-    env_processes: bool = Field(
-        False,
+    env_stepping: EnvStepping = Field(
+        "serial",
         exclude=True,  # not part of a run's identity: it changes the speed, not the result
-        description="step each of the n_envs environments in a process of its own, in "
-        "parallel (the same episodes bit for bit; faster where cores are free)",
+        description="where the n_envs environments step: one after another in the learner's "
+        "thread ('serial'), each on a thread of its own ('threads': MuJoCo releases the GIL "
+        "while it steps, no pipe in between) or each in a process of its own ('processes'); "
+        "the same episodes bit for bit, faster where cores are free",
     )
     eval_episodes: int = Field(20, ge=1, description="deterministic test episodes per epoch")
     episode_length: int | None = Field(

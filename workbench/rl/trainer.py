@@ -63,7 +63,7 @@ def run_envs(
             cfg.episode_length,
             variant,
             run.env_kwargs,
-            cfg.env_processes,
+            cfg.env_stepping,
         )
 
     made = envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")

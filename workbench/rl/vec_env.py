@@ -4,14 +4,17 @@ HER stores whole episodes, so all envs start and end their episodes together; th
 rollout arrays rectangular and the epoch boundaries on episode boundaries (which makes a resumed
 run continue exactly as an uninterrupted one).
 
-The envs live in this process, or (``processes=True``) each in a process of its own, where
-their physics steps in parallel while this process waits. Each env is seeded the same way in
-both cases and nothing else differs, so the two give the same episodes bit for bit.
+The envs step one after another in this process (``stepping="serial"``), each on a thread of
+its own (``"threads"``: MuJoCo releases the GIL inside ``mj_step``, so their physics runs in
+parallel with no pipe in between), or each in a process of its own (``"processes"``). Each env
+is seeded the same way in all three and nothing else differs, so they give the same episodes
+bit for bit.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +24,7 @@ import numpy as np
 
 from workbench.envs.registry import make_env
 from workbench.envs.video import EpisodeVideos
+from workbench.rl.config import EnvStepping
 
 StepResult = tuple[dict[str, np.ndarray], float, dict[str, Any]]
 
@@ -114,6 +118,28 @@ class _LocalEnv:
         self.env.close()
 
 
+class _ThreadEnv:
+    """An env in this process whose commands run on a thread of its own (the env is made
+    there too, so a renderer's context belongs to that thread); ``send`` returns at once,
+    ``receive`` waits."""
+
+    def __init__(self, recipe: EnvRecipe, seed: int) -> None:
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"env{seed}")
+        self.env = self._thread.submit(recipe.make, seed).result()
+        self._result: Future | None = None
+
+    def send(self, command: str, argument: Any = None) -> None:
+        self._result = self._thread.submit(COMMANDS[command], self.env, argument)
+
+    def receive(self) -> Any:
+        assert self._result is not None, "receive before send"
+        return self._result.result()
+
+    def close(self) -> None:
+        self._thread.submit(self.env.close).result()
+        self._thread.shutdown()
+
+
 class _RemoteEnv:
     """An env in a process of its own; ``send`` returns at once, ``receive`` waits."""
 
@@ -152,20 +178,20 @@ class LockstepGoalEnvs:
         horizon: int | None = None,
         variant: str = "train",
         env_kwargs: dict[str, object] | None = None,
-        processes: bool = False,
+        stepping: EnvStepping = "serial",
         video: Path | None = None,
     ) -> None:
         """``video``: a folder that receives an MP4 of every episode of every env."""
         kwargs = {**(env_kwargs or {}), **({"max_episode_steps": horizon} if horizon else {})}
-        handle = _RemoteEnv if processes else _LocalEnv
+        handle = {"serial": _LocalEnv, "threads": _ThreadEnv, "processes": _RemoteEnv}[stepping]
         recipe = EnvRecipe(env_id, variant, kwargs, None if video is None else str(video))
         self.handles = [handle(recipe, seed + i) for i in range(n_envs)]
+        self.processes = stepping == "processes"
         # answers compute_reward and describes the spaces: the first env when it is in this
         # process, else a copy that never steps
         self.reference = (
-            self.handles[0].env if not processes else make_env(env_id, variant=variant, **kwargs)
+            make_env(env_id, variant=variant, **kwargs) if self.processes else self.handles[0].env
         )
-        self.processes = processes
         self.info_keys = _reward_info_keys(self.reference)
         self.horizon = int(horizon or self.reference.spec.max_episode_steps)
         space = self.reference.observation_space
@@ -178,7 +204,7 @@ class LockstepGoalEnvs:
 
     def _all(self, command: str, arguments: list[Any] | None = None) -> list[Any]:
         """Each env's result of ``command``: sent to every env before any result is awaited,
-        so that envs in processes of their own work in parallel."""
+        so that envs on threads or in processes of their own work in parallel."""
         for index, handle in enumerate(self.handles):
             handle.send(command, None if arguments is None else arguments[index])
         return [handle.receive() for handle in self.handles]
