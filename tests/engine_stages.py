@@ -6,6 +6,7 @@ Each appends a line to a trace file as a side effect, so a test can tell what re
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -53,6 +54,7 @@ class FitConfig(StrictModel):
 
 def fit_regressor(ctx: StageContext) -> dict[str, float]:
     cfg: FitConfig = ctx.config
+    Path(f"{cfg.trace}.pid").write_text(str(os.getpid()))  # the worker, for a test to kill
     if cfg.fail:
         raise RuntimeError("boom: this stage is configured to fail")
     data = np.load(ctx.inputs["data"] / "data.npz")

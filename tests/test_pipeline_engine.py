@@ -110,12 +110,12 @@ def test_changed_config_recomputes_only_downstream(home, tmp_path):
 
 
 def start_two_stage_pipeline(
-    home, trace, epochs: int, pause: float, siblings: int = 0
+    home, trace, epochs: int, pause: float, siblings: int = 0, jobs: int = 1
 ) -> subprocess.Popen:
     """The two-stage pipeline in a process (and session) of its own."""
     command = [sys.executable, "-m", "tests.run_two_stage", str(home.root), str(trace)]
     return subprocess.Popen(
-        [*command, str(epochs), str(pause), str(siblings)],
+        [*command, str(epochs), str(pause), str(siblings), str(jobs)],
         cwd=REPO,
         start_new_session=True,
         stdout=subprocess.DEVNULL,
@@ -190,6 +190,57 @@ def test_workers_die_with_a_killed_pipeline(home, tmp_path):
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)
+
+
+def test_a_killed_stage_worker_fails_its_own_stage_alone(home, tmp_path):
+    """SIGKILL of one stage's worker process (the out-of-memory killer's way): that stage
+    fails with a message saying so and its MLflow run is closed, the stage running beside it
+    goes on to its end, and a rerun resumes the killed stage from its checkpoint."""
+    trace = tmp_path / "trace"
+    epochs = 30  # 9 s a stage: the sibling starts inside that, a fresh worker's imports and all
+    process = start_two_stage_pipeline(home, trace, epochs=epochs, pause=0.3, siblings=1, jobs=2)
+    try:
+        sibling = Path(f"{trace}.sib0")
+        wait_for_trace(process, sibling, "fit epoch 0")  # the two run side by side
+        wait_for_trace(process, trace, "fit epoch 1")
+        os.kill(int(Path(f"{trace}.pid").read_text()), signal.SIGKILL)
+        assert process.wait(timeout=120) == 1
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+    assert read_trace(sibling)[-1] == f"fit epoch {epochs - 1}", "the sibling ran to its end"
+    killed_at = int(read_trace(trace)[-1].split()[-1])
+    assert killed_at < epochs - 1, "the kill landed inside the stage"
+    client = MlflowClient(home.tracking_uri)
+    experiment = client.get_experiment_by_name("engine-test").experiment_id
+    runs = {r.data.tags.get(STAGE_TAG, "pipeline"): r for r in client.search_runs([experiment])}
+    assert {name: run.info.status for name, run in runs.items()} == {
+        "data": "FINISHED",
+        "fit": "FAILED",
+        "sibling0": "FINISHED",
+        "pipeline": "FAILED",
+    }
+    assert "its worker process died" in runs["fit"].data.tags[ERROR_TAG]
+
+    before = len(read_trace(trace))
+    stages = [
+        *two_stage_pipeline(str(trace), epochs, 0.3),
+        Stage(
+            "sibling0",
+            fit_regressor,
+            FitConfig(trace=str(sibling), epochs=epochs, pause=0.3),
+            ("data",),
+        ),
+    ]
+    result = run_pipeline(stages, home=home, experiment="engine-test", config={"epochs": epochs})
+    assert {name: o.status for name, o in result.outcomes.items()} == {
+        "data": "reused",
+        "fit": "finished",
+        "sibling0": "reused",
+    }
+    assert result.outcomes["fit"].resumed
+    resumed_at = int(read_trace(trace)[before].split()[-1])
+    assert resumed_at in (killed_at + 1, killed_at + 2), "resumed, not restarted"
 
 
 def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(home, tmp_path):

@@ -12,6 +12,7 @@ import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from functools import partial
 from graphlib import CycleError, TopologicalSorter
 from typing import TYPE_CHECKING, Any
 
@@ -22,13 +23,8 @@ from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.progress import PipelineProgress
 from workbench.pipeline.stage import Stage
-from workbench.pipeline.worker import (
-    StageJob,
-    StageOutcome,
-    execute_stage,
-    init_worker,
-    record_reuse,
-)
+from workbench.pipeline.stage_pools import WORKER_DIED, StagePools, worker_died
+from workbench.pipeline.worker import StageJob, StageOutcome, init_worker, record_reuse
 from workbench.tracking import KIND_TAG, PIPELINE_KIND, REUSED_COUNT_TAG, Tracker
 
 if TYPE_CHECKING:
@@ -192,8 +188,8 @@ def interrupt_stops(stop: Event) -> Iterator[None]:
 
 
 class _Scheduler:
-    """Submits each stage as soon as all it needs has finished; stages downstream of a failure
-    are skipped, their siblings go on."""
+    """Starts each stage as soon as all it needs has finished and a worker is idle; stages
+    downstream of a failure are skipped, their siblings go on."""
 
     def __init__(
         self,
@@ -215,6 +211,7 @@ class _Scheduler:
         self.jobs = jobs
         self.watch = watch
         self.outcomes: dict[str, StageOutcome] = {}
+        self.run_ids: dict[str, str] = {}  # of the running stages, from their start events
         self.stopped = False
 
     def job(self, stage: Stage) -> StageJob:
@@ -241,27 +238,30 @@ class _Scheduler:
             self.outcomes[name] = StageOutcome(name, "not needed", self.identities[name])
             progress.set_status(name, "not needed", "every stage that reads it is cached")
         waiting = [stage for stage in self.ordered if stage.name not in unneeded]
-        with (
-            ProcessPoolExecutor(
-                max_workers=self.jobs,
-                mp_context=context,
-                initializer=init_worker,
-                initargs=(events, 1, os.getpid(), self.stop),
-            ) as pool,
-            interrupt_stops(self.stop),
-        ):
-            while waiting or pending:
-                if self.stop.is_set():  # stopped by the watcher or interrupted
-                    waiting = self._skip_all(waiting, progress)
-                    self._cancel_queued(pending, progress)
-                waiting = self._dispatch(waiting, pool, pending, progress)
-                if not pending:
-                    continue
-                done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+        make_pool = partial(
+            ProcessPoolExecutor,
+            max_workers=1,
+            mp_context=context,
+            initializer=init_worker,
+            initargs=(events, 1, os.getpid(), self.stop),
+        )
+        pools = StagePools(self.jobs, make_pool)
+        try:
+            with interrupt_stops(self.stop):
+                while waiting or pending:
+                    if self.stop.is_set():  # stopped by the watcher or interrupted
+                        waiting = self._skip_all(waiting, progress)
+                    waiting = self._dispatch(waiting, pools, pending, progress)
+                    if not pending:
+                        continue
+                    done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                    self._drain(events, progress)
+                    for future in done:
+                        self._finish(pending.pop(future), future, progress)
+                        pools.release(future)
                 self._drain(events, progress)
-                for future in done:
-                    self._finish(pending.pop(future), future, progress)
-            self._drain(events, progress)
+        finally:
+            pools.shutdown()
         if self.stop.is_set() and not self.stopped:
             raise KeyboardInterrupt  # every stage has stopped and kept its checkpoint
         return self.outcomes
@@ -269,7 +269,7 @@ class _Scheduler:
     def _dispatch(
         self,
         waiting: list[Stage],
-        pool: ProcessPoolExecutor,
+        pools: StagePools,
         pending: dict[Future[StageOutcome], str],
         progress: PipelineProgress,
     ) -> list[Stage]:
@@ -292,8 +292,10 @@ class _Scheduler:
                 outcome = record_reuse(self.job(stage), folder)
                 self.outcomes[stage.name] = outcome
                 progress.set_status(stage.name, "reused", f"cached {outcome.identity}")
+            elif pools.idle:
+                pending[pools.submit(self.job(stage))] = stage.name
             else:
-                pending[pool.submit(execute_stage, self.job(stage))] = stage.name
+                still_waiting.append(stage)
         return still_waiting
 
     def _skip_all(self, waiting: list[Stage], progress: PipelineProgress) -> list[Stage]:
@@ -304,17 +306,6 @@ class _Scheduler:
             )
             progress.set_status(stage.name, "skipped", "the pipeline was stopped")
         return []
-
-    def _cancel_queued(
-        self, pending: dict[Future[StageOutcome], str], progress: PipelineProgress
-    ) -> None:
-        """Stages handed to the pool that no worker has started yet never start."""
-        for future in [f for f in pending if f.cancel()]:
-            name = pending.pop(future)
-            self.outcomes[name] = StageOutcome(
-                name, "skipped", self.identities[name], error="the pipeline was stopped"
-            )
-            progress.set_status(name, "skipped", "the pipeline was stopped")
 
     def _did_not_complete(self, name: str) -> bool:
         outcome = self.outcomes.get(name)
@@ -329,6 +320,7 @@ class _Scheduler:
             name = event.pop("stage")
             kind = event.pop("event")
             if kind == "started":
+                self.run_ids[name] = event["run_id"]
                 note = "resuming from checkpoint" if event.get("resumed") else ""
                 progress.set_status(name, "running", note)
             else:
@@ -338,12 +330,13 @@ class _Scheduler:
                     self.stop.set()
 
     def _finish(self, name: str, future: Future[StageOutcome], progress: PipelineProgress) -> None:
-        try:
+        if worker_died(future):
+            run_id = self.run_ids.get(name)
+            if run_id is not None:  # the worker could not close the stage's run
+                self.tracker.finish(run_id, status="FAILED", error=WORKER_DIED)
+            outcome = StageOutcome(name, "failed", self.identities[name], run_id, error=WORKER_DIED)
+        else:
             outcome = future.result()
-        except Exception as error:  # the worker process itself died
-            outcome = StageOutcome(
-                name, "failed", self.identities[name], error=f"worker died: {error!r}"
-            )
         self.outcomes[name] = outcome
         if outcome.status == "finished":
             note = f"{outcome.seconds:.1f}s" + (" (resumed)" if outcome.resumed else "")

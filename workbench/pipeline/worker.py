@@ -137,7 +137,7 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
         stop=_stop,
     )
     has_checkpoint = any(folder.checkpoints.iterdir())
-    _emit(name, "started", resumed=resumed and has_checkpoint)
+    _emit(name, "started", resumed=resumed and has_checkpoint, run_id=run_id)
     start = time.monotonic()
     try:
         metrics = dict(job.stage.run(context) or {})
