@@ -98,6 +98,30 @@ def test_a_kill_between_publishing_and_clean_up_leaves_nothing_behind(home, tmp_
     assert not list(home.stages.glob("*.partial"))
 
 
+def test_a_write_killed_before_its_rename_leaves_nothing_in_the_finished_stage(home, tmp_path):
+    """A SIGKILL inside an atomic write leaves its temporary file in the stage's output; the
+    resumed stage finishes without it, in its folder and in its MLflow artifacts."""
+    from workbench.files import TEMPORARY_PREFIX
+    from workbench.pipeline import stage_identities
+
+    stages = two_stage_pipeline(str(tmp_path / "trace"))
+    identity = stage_identities(stages)["fit"]
+    output = home.stages / f"{identity}.partial" / "output"
+    output.mkdir(parents=True)
+    half_written = output / f"{TEMPORARY_PREFIX}0badf00d-weights.json"
+    half_written.write_text("[1.0, ")
+    result = run_pipeline(stages, home=home, experiment="e", config={})
+    assert result.ok
+    finished = home.stages / identity
+    assert (finished / "weights.json").is_file()
+    assert not list(finished.rglob(f"{TEMPORARY_PREFIX}*"))
+    artifacts = MlflowClient(home.tracking_uri).list_artifacts(
+        result.outcomes["fit"].run_id, "output"
+    )
+    assert "output/weights.json" in {a.path for a in artifacts}
+    assert not [a.path for a in artifacts if TEMPORARY_PREFIX in a.path]
+
+
 def test_changed_config_recomputes_only_downstream(home, tmp_path):
     trace = tmp_path / "trace"
     run_pipeline(two_stage_pipeline(str(trace), epochs=2), home=home, experiment="e", config={})

@@ -9,15 +9,26 @@ import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
+TEMPORARY_PREFIX = ".tmp-"
+
 
 @contextlib.contextmanager
 def atomic_path(final: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``final`` (same suffix, so writers that append one are
     content); it replaces ``final`` only if the block finishes without error."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    temporary = final.with_name(f".tmp-{uuid.uuid4().hex[:8]}-{final.name}")
+    temporary = final.with_name(f"{TEMPORARY_PREFIX}{uuid.uuid4().hex[:8]}-{final.name}")
     try:
         yield temporary
         os.replace(temporary, final)
     finally:
         temporary.unlink(missing_ok=True)
+
+
+def remove_unfinished_writes(folder: Path) -> None:
+    """Delete the temporary files under ``folder`` that writes killed before their rename left
+    behind (a SIGKILL inside ``atomic_path`` skips its clean-up): a half-written file must not
+    become part of a finished result."""
+    for leftover in folder.rglob(f"{TEMPORARY_PREFIX}*"):
+        if leftover.is_file():
+            leftover.unlink()

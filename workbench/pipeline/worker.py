@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from workbench.files import remove_unfinished_writes
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.stage import Stage, StageContext, StageStopped
 from workbench.tracking import HASH_TAG, STAGE_TAG, Tracker
@@ -153,6 +154,7 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
         tracker.finish(run_id, status="FAILED", error=message)
         return StageOutcome(name, "failed", job.identity, run_id, error=message)
     seconds = time.monotonic() - start
+    remove_unfinished_writes(folder.output)  # of an earlier, killed run of this stage
     if metrics:  # once: a kill before the publish below makes a resumed stage return them again
         context.log_new_metrics(metrics, step=0)
     tracker.log_artifacts(run_id, folder.output, "output")
