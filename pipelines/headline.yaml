@@ -3,8 +3,9 @@
 # authors' launcher, 320 episodes = 16,000 env steps per epoch (the paper prints 16), one update
 # per env step with the targets moved after every 40 (the paper's ratio, 400 cycles of 40), and
 # HERLASE's skill steps cloned into the policy, Q-filtered (`lookahead.imitation`, ours, after
-# Nair et al. 2018). 10 epochs = 160,000 env steps per run, 2 seeds: 8 task runs, about 30-40
-# minutes each two at a time on 2 cores, so about 2.5 hours (docs/benchmarks.md, "The grasp gap").
+# Nair et al. 2018). 10 epochs = 160,000 env steps per run, 2 seeds: 8 task runs, 42-53 minutes
+# each two at a time on 2 cores (measured), so about 4 hours (docs/benchmarks.md, "The grasp gap";
+# results in docs/results/headline/).
 #   workbench run-pipeline headline --jobs 2
 # HERLASE without the cloning term, the same budget (the control):
 #   workbench run-pipeline headline experiment=headline-no-imitation "methods=[herlase]" lookahead.imitation=null
