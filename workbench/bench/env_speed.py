@@ -43,6 +43,12 @@ def _get(model: mujoco.MjModel, data: mujoco.MjData, spec: int) -> np.ndarray:
     return state
 
 
+def _set(model: mujoco.MjModel, data: mujoco.MjData, state: np.ndarray, controls: np.ndarray):
+    """The physics state before an env step and the controls that step applied."""
+    mujoco.mj_setState(model, data, state, STATE)
+    mujoco.mj_setState(model, data, controls, CONTROLS)
+
+
 def rates(env_id: str, steps: int, seed: int = 0, physics: bool = True) -> tuple[float, float]:
     """(env steps/s of ``env.step``, physics limit in env steps/s) on the same workload.
 
@@ -68,8 +74,7 @@ def rates(env_id: str, steps: int, seed: int = 0, physics: bool = True) -> tuple
             if not physics:
                 continue
             after, controls = _get(model, data, STATE), _get(model, data, CONTROLS)
-            mujoco.mj_setState(model, data, before, STATE)
-            mujoco.mj_setState(model, data, controls, CONTROLS)
+            _set(model, data, before, controls)
             began = time.perf_counter()
             mujoco.mj_step(model, data, nstep=substeps)
             physics_time += time.perf_counter() - began
@@ -99,9 +104,7 @@ def parallel_physics_rate(env_id: str, steps: int, threads: int, seed: int = 0) 
 
     def replay(model: mujoco.MjModel, data: mujoco.MjData, substeps: int, recorded: list) -> None:
         for step in range(steps):
-            before, controls = recorded[step % len(recorded)]
-            mujoco.mj_setState(model, data, before, STATE)
-            mujoco.mj_setState(model, data, controls, CONTROLS)
+            _set(model, data, *recorded[step % len(recorded)])
             mujoco.mj_step(model, data, nstep=substeps)
 
     with ThreadPoolExecutor(threads) as pool:

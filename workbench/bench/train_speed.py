@@ -27,6 +27,11 @@ from workbench.skills.loaded import SkillLibrary
 UPDATES_PER_CYCLE = 40
 
 
+def stepping_for(n_envs: int, stepping: EnvStepping) -> EnvStepping:
+    """``stepping`` where there is more than one env to step in parallel, else serial."""
+    return stepping if n_envs > 1 else "serial"
+
+
 def ours_steps_per_s(
     env_id: str,
     steps: int,
@@ -43,7 +48,7 @@ def ours_steps_per_s(
         cycles=max(1, episodes * horizon // UPDATES_PER_CYCLE),
         updates_per_cycle=UPDATES_PER_CYCLE,
         n_envs=n_envs,
-        env_stepping=stepping if n_envs > 1 else "serial",
+        env_stepping=stepping_for(n_envs, stepping),
         eval_episodes=1,
     )
     config.her.strategy, config.her.replay_k = "future", 4
@@ -116,7 +121,7 @@ def bench_train(
                 sb3.append(sb3_steps_per_s(env_id, steps, steps, n_envs))
             row: dict[str, Any] = {
                 "n_envs": n_envs,
-                "env_stepping": stepping if n_envs > 1 else "serial",
+                "env_stepping": stepping_for(n_envs, stepping),
                 "env_steps_per_s": round(statistics.median(ours), 1),
                 "env_steps_per_s_all": [round(x, 1) for x in ours],
             }
@@ -152,7 +157,7 @@ def bench_budget(
         update={
             "epochs": epochs,
             "n_envs": envs,
-            "env_stepping": stepping if envs > 1 else "serial",
+            "env_stepping": stepping_for(envs, stepping),
             "episodes_per_epoch": episodes,
         }
     )
