@@ -27,7 +27,8 @@ from optuna.trial import TrialState
 
 from tests.conftest import run_cli
 from workbench.home import Home
-from workbench.study.storage import open_storage
+from workbench.study.storage import JOURNAL_FILE, open_storage
+from workbench.study.trial import PID_ATTR
 from workbench.tracking import KIND_TAG, STAGE_TAG
 
 TINY_TRAIN = {"episodes_per_epoch": 4, "cycles": 2, "updates_per_cycle": 5, "eval_episodes": 4}
@@ -62,7 +63,7 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
     path = tiny_study(tmp_path)
     code, out, err = run_cli(["--home", str(home.root), "study", "run", str(path)], capsys)
     assert code == 0, err
-    assert "ran 2 trial(s)" in err
+    assert "ran 2 trial(s)" in err, err
 
     study = optuna.load_study(study_name="tiny", storage=open_storage(home))
     trials = study.get_trials()
@@ -256,6 +257,47 @@ def test_a_worker_killed_with_sigkill_leaves_its_trial_to_be_retried(tmp_path, b
     assert RetryHeartbeatStaleTrialCallback.retried_trial_number(retried) == failed.number
     assert retried.params == failed.params
     assert "resuming from checkpoint" in err
+
+
+def test_a_killed_trial_process_ends_its_own_trial_alone(tmp_path):
+    """`study run --jobs 2`, one of its two trial processes SIGKILLed mid-trial: the other's
+    trial runs to its end, the killed trial is failed and retried with its parameters by a
+    fresh process, and the study spends its budget with exit status 0."""
+    definition = tiny_study(tmp_path, name="half-killed", epochs=8, n_trials=2)
+    home = tmp_path / "home"
+    study_run = _workbench(home, "study", "run", str(definition), "--jobs", "2", tracking=None)
+    _wait_for(lambda: (home / "optuna" / JOURNAL_FILE).exists(), 120, "the study's journal")
+    storage = open_storage(Home.resolve(home), None)
+
+    def running() -> list[optuna.trial.FrozenTrial]:
+        trials = optuna.load_study(study_name="half-killed", storage=storage).get_trials()
+        return [t for t in trials if t.state == TrialState.RUNNING and PID_ATTR in t.user_attrs]
+
+    checkpoints = home / "stages"
+    _wait_for(
+        lambda: len(running()) == 2 and any(checkpoints.glob("*.partial/checkpoint/state.pt")),
+        300,
+        "two trials running, one past its first epoch",
+    )
+    killed = min(running(), key=lambda t: t.number)
+    os.kill(killed.user_attrs[PID_ATTR], signal.SIGKILL)
+    _, err = study_run.communicate(timeout=600)
+
+    assert study_run.returncode == 0, err
+    assert f"a trial process died (killed by a signal): trial {killed.number} is retried" in err
+    assert "ran 2 trial(s)" in err, err
+    trials = {
+        t.number: t
+        for t in optuna.load_study(study_name="half-killed", storage=storage).get_trials()
+    }
+    assert trials[killed.number].state == TrialState.FAIL
+    (survivor,) = [t for n, t in trials.items() if n < 2 and n != killed.number]
+    assert survivor.state == TrialState.COMPLETE
+    assert sorted(survivor.intermediate_values) == list(range(8)), "it ran on to its end"
+    (retried,) = [t for t in trials.values() if t.number >= 2]
+    assert retried.state == TrialState.COMPLETE
+    assert RetryHeartbeatStaleTrialCallback.retried_trial_number(retried) == killed.number
+    assert retried.params == killed.params
 
 
 @needs_postgres

@@ -23,8 +23,14 @@ from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.progress import PipelineProgress
 from workbench.pipeline.stage import Stage
-from workbench.pipeline.stage_pools import WORKER_DIED, StagePools, worker_died
-from workbench.pipeline.worker import StageJob, StageOutcome, init_worker, record_reuse
+from workbench.pipeline.worker import (
+    StageJob,
+    StageOutcome,
+    execute_stage,
+    init_worker,
+    record_reuse,
+)
+from workbench.pipeline.worker_pools import WORKER_DIED, WorkerPools, worker_died
 from workbench.tracking import KIND_TAG, PIPELINE_KIND, REUSED_COUNT_TAG, Tracker
 
 if TYPE_CHECKING:
@@ -245,7 +251,7 @@ class _Scheduler:
             initializer=init_worker,
             initargs=(events, 1, os.getpid(), self.stop),
         )
-        pools = StagePools(self.jobs, make_pool)
+        pools = WorkerPools(self.jobs, make_pool)
         try:
             with interrupt_stops(self.stop):
                 while waiting or pending:
@@ -269,7 +275,7 @@ class _Scheduler:
     def _dispatch(
         self,
         waiting: list[Stage],
-        pools: StagePools,
+        pools: WorkerPools,
         pending: dict[Future[StageOutcome], str],
         progress: PipelineProgress,
     ) -> list[Stage]:
@@ -293,7 +299,7 @@ class _Scheduler:
                 self.outcomes[stage.name] = outcome
                 progress.set_status(stage.name, "reused", f"cached {outcome.identity}")
             elif pools.idle:
-                pending[pools.submit(self.job(stage))] = stage.name
+                pending[pools.submit(execute_stage, self.job(stage))] = stage.name
             else:
                 still_waiting.append(stage)
         return still_waiting

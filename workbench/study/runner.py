@@ -9,11 +9,13 @@ but the storage URL and the study's name.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import socket
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,7 @@ from rich.console import Console
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.worker import die_with
+from workbench.pipeline.worker_pools import WorkerPools, worker_died
 from workbench.study.definition import StudyDefinition
 from workbench.study.pipeline_runs import PipelineRuns
 from workbench.study.storage import (
@@ -39,6 +42,7 @@ from workbench.study.trial import HOST_ATTR, MLFLOW_RUN_ATTR, PID_ATTR, TrialFai
 from workbench.tracking import KIND_TAG, Tracker, flatten, pid_alive
 
 STUDY_KIND = "study"
+FINISHED_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
@@ -171,21 +175,80 @@ def retry_abandoned_trials(study: optuna.Study) -> list[int]:
 
 def run_study(target: StudyTarget, jobs: int, max_trials: int | None = None) -> int:
     """``jobs`` processes running trials side by side (one: this process); returns the number
-    of trials run."""
+    of trials run. Each process is a pool of its own: one killed from outside (SIGKILL, the
+    out-of-memory killer) ends its own trial alone, which is failed and retried at once by the
+    processes left, or by a fresh one that takes the dead one's place for what was left of its
+    share of ``max_trials``."""
     if jobs == 1:
         return run_trials(target, max_trials)
-    targets = [replace(target, sampler_offset=offset) for offset in range(jobs)]
-    with ProcessPoolExecutor(
-        jobs,
+    pools = WorkerPools(jobs, _trial_pool)
+    running: dict[Future[int], int | None] = {}  # each process's share of max_trials
+    offsets = itertools.count()  # a replacement samples apart from the process it replaces
+
+    def start(share: int | None) -> None:
+        offset = next(offsets)
+        job = replace(target, sampler_offset=offset)
+        running[pools.submit(run_trials, job, share, offset > 0)] = share
+
+    for index in range(jobs):
+        start(_share(max_trials, jobs, index))
+    ran = 0
+    try:
+        while running:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                share = running.pop(future)
+                pid = pools.pid(future)
+                pools.release(future)
+                if not worker_died(future):
+                    ran += future.result()
+                    continue
+                finished, left = _recover_from_death(target, pid, share)
+                ran += finished
+                # without a share, the processes left run the retry and the rest themselves
+                # (one more would race them for the last trials); else a fresh one is started
+                if (left is None and not running) or (left is not None and left > 0):
+                    start(left)
+    finally:
+        pools.shutdown()
+    return ran
+
+
+def _recover_from_death(
+    target: StudyTarget, pid: int | None, share: int | None
+) -> tuple[int, int | None]:
+    """After the trial process ``pid`` died: its running trial failed and retried; returns
+    the trials it finished and what is left of its ``share`` (0: nothing to replace it for)."""
+    study = load(target)
+    lost = retry_abandoned_trials(study)
+    finished = trials_run_by(study, pid, exclude=lost)
+    retried = f"trial {', '.join(map(str, lost))} is retried" if lost else "no trial was lost"
+    Console(stderr=True).print(f"a trial process died (killed by a signal): {retried}")
+    if not has_work(study, target.sweep):
+        return finished, 0
+    return finished, None if share is None else share - finished
+
+
+def _trial_pool() -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(
+        1,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=die_with,
         initargs=(os.getpid(),),
-    ) as pool:
-        futures = [
-            pool.submit(run_trials, t, _share(max_trials, jobs, i), i > 0)
-            for i, t in enumerate(targets)
-        ]
-        return sum(future.result() for future in futures)
+    )
+
+
+def trials_run_by(study: optuna.Study, pid: int | None, exclude: Sequence[int] = ()) -> int:
+    """How many of the study's trials the process ``pid`` on this host ran to an end, but
+    ``exclude`` (a retry waits with the attributes of the trial it retries)."""
+    host = socket.gethostname()
+    return sum(
+        1
+        for trial in study.get_trials(deepcopy=False, states=FINISHED_STATES)
+        if trial.user_attrs.get(HOST_ATTR) == host
+        and trial.user_attrs.get(PID_ATTR) == pid
+        and trial.number not in exclude
+    )
 
 
 def _share(total: int | None, jobs: int, index: int) -> int | None:

@@ -1,0 +1,72 @@
+"""Worker processes for a pipeline's stages and a local study's trials: one single-process
+pool per job.
+
+One pool of ``jobs`` processes would reuse its workers just as well, but a worker killed from
+outside (SIGKILL, the out-of-memory killer) breaks a ``ProcessPoolExecutor`` whole: every
+task running in it is failed and its other workers are terminated. With a pool per job, the
+killed worker's task alone fails, the tasks beside it go on, and the broken pool is replaced
+by a fresh one for the tasks still to come.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, TypeVar
+
+Result = TypeVar("Result")
+
+WORKER_DIED = (
+    "its worker process died (killed by a signal: SIGKILL, the out-of-memory killer); "
+    "a rerun resumes it from its last checkpoint"
+)
+
+
+def worker_died(future: Future[Any]) -> bool:
+    """Whether ``future``'s task ended because its worker process died."""
+    return isinstance(future.exception(), BrokenProcessPool)
+
+
+class WorkerPools:
+    """``jobs`` pools of one worker process each, made by ``make_pool``; a task is handed to
+    an idle one (its worker, once started, runs one task after another)."""
+
+    def __init__(self, jobs: int, make_pool: Callable[[], ProcessPoolExecutor]) -> None:
+        self._make_pool = make_pool
+        self._idle = [make_pool() for _ in range(jobs)]
+        self._busy: dict[Future[Any], ProcessPoolExecutor] = {}
+        self._pids: dict[ProcessPoolExecutor, Future[int]] = {}
+
+    @property
+    def idle(self) -> int:
+        return len(self._idle)
+
+    def submit(self, task: Callable[..., Result], *args: Any) -> Future[Result]:
+        pool = self._idle.pop(0)
+        if pool not in self._pids:  # the first thing its worker does: say who it is
+            self._pids[pool] = pool.submit(os.getpid)
+        future = pool.submit(task, *args)
+        self._busy[future] = pool
+        return future
+
+    def pid(self, future: Future[Any]) -> int | None:
+        """The process id of the worker that ran ``future``'s task (None if it died before
+        it started); ask before the task's pool is released."""
+        said = self._pids[self._busy[future]]
+        return None if worker_died(said) else said.result()
+
+    def release(self, future: Future[Any]) -> None:
+        """``future``'s pool is idle again (a fresh one if its worker died)."""
+        pool = self._busy.pop(future)
+        if worker_died(future):
+            pool.shutdown(wait=True)  # reaps the dead worker: its pid is then free
+            self._pids.pop(pool)
+            pool = self._make_pool()
+        self._idle.append(pool)
+
+    def shutdown(self) -> None:
+        """Waits for every worker to end."""
+        for pool in [*self._idle, *self._busy.values()]:
+            pool.shutdown(wait=True)
