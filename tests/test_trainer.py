@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from workbench.rl.config import TrainConfig
+from workbench.explore.action_noise import ActionNoiseExplorer
+from workbench.rl.config import NoiseConfig, TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
@@ -45,6 +46,30 @@ def test_logged_metrics_cover_every_epoch():
     }
     assert expected <= set(ctx.metrics[1])
     assert 0.2 < ctx.metrics[1]["explore/rate"] < 0.4, "random_eps=0.3 of the actions"
+
+
+@pytest.mark.parametrize("grip", ["noisy", "policy"])
+def test_exploration_noise_leaves_the_grip_to_the_policy_when_asked(grip):
+    """``noise.grip="policy"``: every exploratory action, uniform or Gaussian, carries the
+    policy's own gripper command, and only the motion is perturbed as before; ``noisy`` (the
+    paper) perturbs the gripper command as well."""
+
+    def closing(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        return np.tile(np.array([0.1, 0.0, -0.1, -1.0], np.float32), (len(obs), 1))
+
+    def explore(config: NoiseConfig) -> np.ndarray:
+        explorer = ActionNoiseExplorer(config, 4, np.random.default_rng(0))
+        observations = {"observation": np.zeros((500, 25)), "desired_goal": np.zeros((500, 3))}
+        return explorer.act(observations, closing, 0.5)
+
+    paper = explore(NoiseConfig())
+    actions = explore(NoiseConfig(grip=grip))
+    np.testing.assert_array_equal(actions[:, :3], paper[:, :3])
+    grip_commands = actions[:, 3]
+    if grip == "policy":
+        assert (grip_commands == -1.0).all()
+    else:
+        assert (grip_commands > -0.5).mean() > 0.1, "uniform random actions open the fingers"
 
 
 def test_agent_checkpoint_round_trip(tmp_path):

@@ -20,6 +20,7 @@ POSITION_SCALE = 0.05
 FINGER_OPEN = 0.05  # finger joint position when fully open
 GRIPPER_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)  # fingers pointing down
 HOME_QPOS = {"robot0:slide0": 0.405, "robot0:slide1": 0.48, "robot0:slide2": 0.0}
+GRIP_ACTION = 3  # the gripper command's index in a 4-D action
 HOME_GRIP = np.array([1.15, 0.75, TABLE_TOP_Z + 0.13])
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -104,7 +105,7 @@ class FetchArm:
         """One env step: move the gripper target, set the fingers (a 3-D action leaves them
         as they are), step the physics."""
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        grip = action[3] if len(action) > 3 else None
+        grip = action[GRIP_ACTION] if len(action) > GRIP_ACTION else None
         self.set_gripper_target(self.grip_pos() + POSITION_SCALE * action[:3], grip)
         self.step_physics(self.substeps)
 

@@ -1,4 +1,5 @@
-"""HER's exploration: epsilon-uniform random actions, else the policy plus Gaussian noise."""
+"""HER's exploration: epsilon-uniform random actions, else the policy plus Gaussian noise;
+with ``noise.grip="policy"`` the gripper command is the policy's own in both."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from workbench.envs.robot import GRIP_ACTION
 from workbench.explore.base import Explorer, Policy
 from workbench.rl.config import NoiseConfig
 
@@ -26,12 +28,14 @@ class ActionNoiseExplorer(Explorer):
     def act(
         self, observations: dict[str, np.ndarray], policy: Policy, progress: float
     ) -> np.ndarray:
-        actions = policy(observations["observation"], observations["desired_goal"])
-        n = len(actions)
-        actions = actions + self.config.noise_std * self.rng.standard_normal(actions.shape)
+        chosen = policy(observations["observation"], observations["desired_goal"])
+        n = len(chosen)
+        actions = chosen + self.config.noise_std * self.rng.standard_normal(chosen.shape)
         actions = np.clip(actions, -1.0, 1.0)
         uniform = self.rng.random(n) < self.config.random_eps
         actions[uniform] = self.rng.uniform(-1.0, 1.0, (int(uniform.sum()), self.action_dim))
+        if self.config.grip == "policy" and self.action_dim > GRIP_ACTION:
+            actions[:, GRIP_ACTION] = chosen[:, GRIP_ACTION]
         self.random_actions += int(uniform.sum())
         self.actions += n
         self.last_batch = n

@@ -78,8 +78,16 @@ class HERConfig(StrictModel):
 
 
 class NoiseConfig(StrictModel):
+    LATER_FIELDS = ("grip",)
+
     random_eps: float = Field(0.3, ge=0, le=1, description="probability of a uniform random action")
     noise_std: float = Field(0.2, ge=0, description="std of Gaussian noise on policy actions")
+    grip: Literal["noisy", "policy"] = Field(
+        "noisy",
+        description="the gripper command (a 4-D action's last) in exploratory actions: noisy, "
+        "perturbed and drawn at random like the motion (the paper, HER); policy, the policy's "
+        "own, so that noise never opens the fingers on a held object (ours)",
+    )
 
 
 class ImitationConfig(StrictModel):
