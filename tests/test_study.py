@@ -253,7 +253,7 @@ def test_a_worker_killed_with_sigkill_leaves_its_trial_to_be_retried(tmp_path, b
     assert "worker ran 1 trial(s)" in err
     failed, retried = optuna.load_study(study_name=name, storage=study_storage).get_trials()
     assert failed.state == TrialState.FAIL
-    assert retried.state == TrialState.COMPLETE
+    assert retried.state == TrialState.COMPLETE, err
     assert RetryHeartbeatStaleTrialCallback.retried_trial_number(retried) == failed.number
     assert retried.params == failed.params
     assert "resuming from checkpoint" in err
@@ -295,7 +295,7 @@ def test_a_killed_trial_process_ends_its_own_trial_alone(tmp_path):
     assert survivor.state == TrialState.COMPLETE
     assert sorted(survivor.intermediate_values) == list(range(8)), "it ran on to its end"
     (retried,) = [t for t in trials.values() if t.number >= 2]
-    assert retried.state == TrialState.COMPLETE
+    assert retried.state == TrialState.COMPLETE, err
     assert RetryHeartbeatStaleTrialCallback.retried_trial_number(retried) == killed.number
     assert retried.params == killed.params
 
