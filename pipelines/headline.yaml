@@ -9,6 +9,11 @@
 #   workbench run-pipeline headline --jobs 2
 # HERLASE without the cloning term, the same budget (the control):
 #   workbench run-pipeline headline experiment=headline-no-imitation "methods=[herlase]" lookahead.imitation=null
+# Put A inside B at 4 seeds (HER's seed-to-seed spread there decides the claim):
+#   workbench run-pipeline headline "tasks=[workbench/PutAInsideB-v0]" "seeds=[2,3]" --jobs 2
+# HER with exploratory actions that keep the policy's gripper command (ours; the paper's noise
+# drops a held object, docs/benchmarks.md "The noise drops what is held"):
+#   workbench run-pipeline headline experiment=headline-grip-policy train.noise.grip=policy "methods=[her]" "tasks=[workbench/PickAndMove-v0]"
 experiment: headline
 tasks: [workbench/PutAInsideB-v0, workbench/PickAndMove-v0]
 methods: [her, herlase]
