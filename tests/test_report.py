@@ -8,6 +8,7 @@ import pytest
 
 from tests.conftest import run_cli
 from workbench.report.curves import bootstrap_interval, success_curves, summary_table
+from workbench.report.figures import seed_counts
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 CURVES = {
@@ -115,3 +116,18 @@ def test_report_on_an_empty_experiment_is_an_input_error(home, tmp_path, capsys)
     profile.write_text("experiment: nothing\ntasks: [workbench/PickAndMove-v0]\n")
     code, _, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
     assert code == 2 and "experiment 'nothing' holds no finished task runs" in err
+
+
+def test_the_legend_counts_seeds_per_task():
+    """A method run with 4 seeds on one task and 2 on another is 'n = 2-4', not 'n = 4'."""
+    rows = [
+        {"task": task, "method": method, "seed": seed, "epoch": 1}
+        for task, method, seeds in (
+            ("workbench/PutAInsideB-v0", "her", 4),
+            ("workbench/PickAndMove-v0", "her", 2),
+            ("workbench/PutAInsideB-v0", "herlase-K1", 2),
+            ("workbench/PickAndMove-v0", "herlase-K1", 2),
+        )
+        for seed in range(seeds)
+    ]
+    assert seed_counts(pd.DataFrame(rows)) == {"her": "2-4", "herlase-K1": "2"}

@@ -88,10 +88,9 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
             )
             top.set_xlabel("env steps (thousands)", fontsize="small")
     axes[0][0].set_ylabel(y.label)
-    seeds = curves.groupby("method")["seed"].nunique()
     handles = [
-        plt.Line2D([], [], color=colours[m], label=f"{method_name(m)}, n = {seeds[m]}")
-        for m in methods
+        plt.Line2D([], [], color=colours[m], label=f"{method_name(m)}, n = {seeds}")
+        for m, seeds in seed_counts(curves).items()
     ]
     columns = min(len(methods), 3 * len(tasks))  # about three labels fit under a panel
     rows = -(-len(methods) // columns)
@@ -102,3 +101,10 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
         fig.savefig(path, dpi=120)
     plt.close(fig)
     return paths
+
+
+def seed_counts(curves: pd.DataFrame) -> dict[str, str]:
+    """Per method, its seeds per task: one number, or the range where tasks differ."""
+    per_task = curves.groupby(["method", "task"])["seed"].nunique().groupby("method")
+    low, high = per_task.min(), per_task.max()
+    return {m: f"{low[m]}" if low[m] == high[m] else f"{low[m]}-{high[m]}" for m in low.index}
