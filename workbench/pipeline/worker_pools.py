@@ -51,20 +51,17 @@ class WorkerPools:
         self._busy[future] = pool
         return future
 
-    def pid(self, future: Future[Any]) -> int | None:
-        """The process id of the worker that ran ``future``'s task (None if it died before
-        it started); ask before the task's pool is released."""
-        said = self._pids[self._busy[future]]
-        return None if worker_died(said) else said.result()
-
-    def release(self, future: Future[Any]) -> None:
-        """``future``'s pool is idle again (a fresh one if its worker died)."""
+    def release(self, future: Future[Any]) -> int | None:
+        """``future``'s pool is idle again, a fresh one if its worker died; returns the dead
+        worker's process id (None if it lives, or died before it said)."""
         pool = self._busy.pop(future)
-        if worker_died(future):
-            pool.shutdown(wait=True)  # reaps the dead worker: its pid is then free
-            self._pids.pop(pool)
-            pool = self._make_pool()
-        self._idle.append(pool)
+        if not worker_died(future):
+            self._idle.append(pool)
+            return None
+        said = self._pids.pop(pool)
+        pool.shutdown(wait=True)  # reaps the dead worker: its pid is then free
+        self._idle.append(self._make_pool())
+        return None if worker_died(said) else said.result()
 
     def shutdown(self) -> None:
         """Waits for every worker to end."""

@@ -84,7 +84,8 @@ class NoiseConfig(StrictModel):
     noise_std: float = Field(0.2, ge=0, description="std of Gaussian noise on policy actions")
     grip: Literal["noisy", "policy"] = Field(
         "noisy",
-        description="the gripper command (a 4-D action's last) in exploratory actions: noisy, "
+        description="the gripper command (a 4-D action's last) in the exploratory actions of "
+        "this noise (HER's, and HERLASE's between skill calls; not param noise's): noisy, "
         "perturbed and drawn at random like the motion (the paper, HER); policy, the policy's "
         "own, so that noise never opens the fingers on a held object (ours)",
     )

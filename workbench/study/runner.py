@@ -198,12 +198,11 @@ def run_study(target: StudyTarget, jobs: int, max_trials: int | None = None) -> 
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 share = running.pop(future)
-                pid = pools.pid(future)
-                pools.release(future)
+                dead_pid = pools.release(future)
                 if not worker_died(future):
                     ran += future.result()
                     continue
-                finished, left = _recover_from_death(target, pid, share)
+                finished, left = _recover_from_death(target, dead_pid, share)
                 ran += finished
                 # without a share, the processes left run the retry and the rest themselves
                 # (one more would race them for the last trials); else a fresh one is started
