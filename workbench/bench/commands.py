@@ -302,7 +302,9 @@ def bench_search_command(
     height: int | None = typer.Option(
         None, "--height", min=1, help="tree height", show_default="the profile's"
     ),
-    episodes: int = typer.Option(5, "--episodes", min=1, help="episodes per measurement"),
+    episodes: int = typer.Option(
+        20, "--episodes", min=1, help="episodes per measurement, of each explorer"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Planning time per episode against the branching factor, on the fitted skill models."""
@@ -332,7 +334,9 @@ def bench_search_command(
     if as_json:
         print(json.dumps(report))
         return
-    table = Table("B", "H", "plan s/episode", "nodes/search", "episode ratio", "paper s/episode")
+    table = Table(
+        "B", "H", "plan s/episode", "nodes/search", "nodes/s", "episode ratio", "paper s/episode"
+    )
     for row in report["branching"].values():
         table.add_row(
             *(
@@ -342,6 +346,7 @@ def bench_search_command(
                     "max_height",
                     "seconds_per_episode",
                     "nodes_per_search",
+                    "nodes_per_second",
                     "episode_ratio",
                     "paper_seconds_per_episode",
                 )

@@ -3,6 +3,8 @@
 Episodes of a task are run with epsilon-greedy action noise and with HERLASE planning at every
 opportunity (eps = 1: whenever no skill is running), on the fitted skill library; both act with
 the same untrained task policy, so the difference is the search and the skills' networks. The
+two alternate episode by episode, each from the same start state (two envs seeded alike), so
+that a drift of the machine's speed reaches both and the ratio compares like with like. The
 paper's serial search took 17, 71 and 286 s per 50-step episode at B = 5, 10, 15.
 """
 
@@ -11,6 +13,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import torch
 
 from workbench.bench.machine import one_torch_thread
 from workbench.explore.base import Explorer
@@ -36,58 +39,79 @@ def bench_search(
 ) -> dict[str, object]:
 
     with one_torch_thread():
-        envs = LockstepGoalEnvs(env_id, 1, seed)
-        # per-episode figures of the explorer's metrics are per "epoch" of these episodes
-        train = TrainConfig(n_envs=1, episodes_per_epoch=episodes)
-        agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, train.network, train.ddpg)
-        rng = np.random.default_rng(seed)
-
-        def explorer_for(method: str, branching: int = 1) -> Explorer:
-            lookahead = LookaheadConfig(
-                eps_start=1.0,
-                eps_end=1.0,
-                search=search.model_copy(update={"branching_factor": branching}),
+        rows = {
+            str(branching): _branching_row(
+                library,
+                env_id,
+                search.model_copy(update={"branching_factor": branching}),
+                episodes,
+                seed,
             )
-            run = TaskRunConfig(
-                env=env_id, method=method, seed=seed, train=train, lookahead=lookahead
-            )
-            return make_explorer(run, envs, agent, rng, library)
-
-        noise_s = _episode_seconds(explorer_for("her"), envs, agent, episodes)[0]
-        rows: dict[str, dict[str, float]] = {}
-        for branching in branching_factors:
-            explorer = explorer_for("herlase", branching)
-            seconds, metrics = _episode_seconds(explorer, envs, agent, episodes)
-            rows[str(branching)] = {
-                "branching_factor": branching,
-                "max_height": search.max_height,
-                "seconds_per_episode": metrics["explore/plan_s_per_episode"],
-                "episode_seconds": seconds,
-                "nodes_per_search": metrics["explore/tree_nodes"],
-                "searches_per_episode": metrics["explore/plans"] / episodes,
-                "pruned_fraction": metrics["explore/pruned_fraction"],
-                "episode_ratio": seconds / noise_s,
-                "paper_seconds_per_episode": PAPER_SECONDS_PER_EPISODE.get(branching),
-            }
-        envs.close()
+            for branching in branching_factors
+        }
     return {
         "env": env_id,
-        "horizon": envs.horizon,
+        "horizon": next(iter(rows.values()))["horizon"],
         "episodes": episodes,
-        "epsilon_greedy_episode_seconds": noise_s,
         "branching": rows,
         "paper": PAPER_SECONDS_PER_EPISODE,
     }
 
 
-def _episode_seconds(
-    explorer: Explorer, envs: LockstepGoalEnvs, agent: DDPGAgent, episodes: int
-) -> tuple[float, dict[str, float]]:
-    """Mean wall time of an episode with ``explorer``, and its metrics over the episodes."""
-    started = time.perf_counter()
+def _branching_row(
+    library: SkillLibrary, env_id: str, search: SearchConfig, episodes: int, seed: int
+) -> dict[str, float]:
+    """One branching factor's figures: epsilon-greedy and HERLASE episodes alternating."""
+    torch.manual_seed(seed)  # the task policy both act with
+    noise_envs, search_envs = (LockstepGoalEnvs(env_id, 1, seed) for _ in range(2))
+    # per-episode figures of the explorer's metrics are per "epoch" of these episodes
+    train = TrainConfig(n_envs=1, episodes_per_epoch=episodes)
+    dims = noise_envs.obs_dim, noise_envs.goal_dim, noise_envs.action_dim
+    agent = DDPGAgent(*dims, train.network, train.ddpg)
+    rng = np.random.default_rng(seed)
+    lookahead = LookaheadConfig(eps_start=1.0, eps_end=1.0, search=search)
+    noise, planner = (
+        make_explorer(
+            TaskRunConfig(env=env_id, method=method, seed=seed, train=train, lookahead=lookahead),
+            envs,
+            agent,
+            rng,
+            library,
+        )
+        for method, envs in (("her", noise_envs), ("herlase", search_envs))
+    )
+    noise_s = search_s = 0.0
     for _ in range(episodes):
-        obs = envs.reset()
-        explorer.start_episodes(np.arange(len(envs)))
-        for _ in range(envs.horizon):
-            obs, _, _ = envs.step(explorer.act(obs, agent.act, 0.0))
-    return (time.perf_counter() - started) / episodes, explorer.metrics()
+        noise_s += _episode_seconds(noise, noise_envs, agent)
+        search_s += _episode_seconds(planner, search_envs, agent)
+    horizon = noise_envs.horizon
+    noise_envs.close()
+    search_envs.close()
+    metrics = planner.metrics()
+    plan_s = metrics["explore/plan_s_per_episode"]
+    return {
+        "branching_factor": search.branching_factor,
+        "max_height": search.max_height,
+        "horizon": horizon,
+        "seconds_per_episode": plan_s,
+        "episode_seconds": search_s / episodes,
+        "epsilon_greedy_episode_seconds": noise_s / episodes,
+        "nodes_per_search": metrics["explore/tree_nodes"],
+        "searches_per_episode": metrics["explore/plans"] / episodes,
+        "pruned_fraction": metrics["explore/pruned_fraction"],
+        "nodes_per_second": metrics["explore/tree_nodes"]
+        * metrics["explore/plans"]
+        / max(plan_s * episodes, 1e-12),
+        "episode_ratio": search_s / noise_s,
+        "paper_seconds_per_episode": PAPER_SECONDS_PER_EPISODE.get(search.branching_factor),
+    }
+
+
+def _episode_seconds(explorer: Explorer, envs: LockstepGoalEnvs, agent: DDPGAgent) -> float:
+    """Wall time of one episode with ``explorer``."""
+    started = time.perf_counter()
+    obs = envs.reset()
+    explorer.start_episodes(np.arange(len(envs)))
+    for _ in range(envs.horizon):
+        obs, _, _ = envs.step(explorer.act(obs, agent.act, 0.0))
+    return time.perf_counter() - started

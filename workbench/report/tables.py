@@ -49,6 +49,7 @@ TIMING_FIELDS = {
     "nodes_per_search": "nodes/search",
     "searches_per_episode": "searches/episode",
     "pruned_fraction": "pruned",
+    "nodes_per_second": "nodes/s",
     "episode_ratio": "episode time / eps-greedy",
     "paper_seconds_per_episode": "paper s/episode",
 }
