@@ -238,3 +238,43 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     never = -sum(config.ddpg.gamma**t for t in range(50))
     assert phases["return_start"] == pytest.approx(never, rel=1e-5)
     assert np.isfinite(phases["q_start"])
+
+
+def test_evaluate_explore_acts_through_the_noise_that_drops_what_is_held(tmp_path, capsys):
+    """A policy that keeps its fingers closed and its hand still holds an in-hand object to
+    the end; acting through the paper's noise (--explore) it drops it, since a uniform random
+    action opens the fingers; with the gripper left to the policy (--noise grip=policy) it
+    holds on. --noise without --explore, and a field the noise lacks, are errors."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    with torch.no_grad():
+        agent.actor.head.weight.zero_()
+        agent.actor.head.bias.copy_(torch.tensor([0.0, 0.0, 0.0, -5.0]))  # fingers closed
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    path = tmp_path / POLICY_FILE
+    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "6"]
+    args += ["--variant", "train", "--env-kwarg", "in_hand_probability=1", "--json"]
+
+    def held_steps(*extra: str) -> float:
+        code, out, err = run_cli([*args, *extra], capsys)
+        assert code == 0, err
+        result = json.loads(out)
+        assert (result["exploration_noise"] is None) == (not extra)
+        return result["phases"]["held_steps"]
+
+    still, noisy, gripping = (
+        held_steps(),
+        held_steps("--explore"),
+        held_steps("--explore", "--noise", "grip=policy"),
+    )
+    assert still > 0.9 and gripping > 0.9 and noisy < 0.6, (still, noisy, gripping)
+    code, _, err = run_cli([*args, "--noise", "grip=policy"], capsys)
+    assert code == 2 and "--noise grip=policy needs --explore" in err
+    code, _, err = run_cli([*args, "--explore", "--noise", "grips=policy"], capsys)
+    assert code == 2 and "grips" in err and len(err.strip().splitlines()) == 1

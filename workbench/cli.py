@@ -208,6 +208,18 @@ def evaluate_command(
         help="folder for an MP4 of every episode, also logged to the policy's MLflow run "
         "(headless: MUJOCO_GL=egl)",
     ),
+    explore: bool = typer.Option(
+        False,
+        "--explore",
+        help="act as training explores: through the action noise the run trained with "
+        "(its stage's train.noise; the paper's for a bare policy file)",
+    ),
+    noise: list[str] | None = typer.Option(
+        None,
+        "--noise",
+        help="with --explore: a field of that noise changed, KEY=VALUE (repeatable), e.g. "
+        "random_eps=0, noise_std=0, grip=policy",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice
@@ -217,13 +229,18 @@ def evaluate_command(
 
     from workbench.config import apply_overrides
     from workbench.envs.phases import APPROACH_STEPS, PHASES
-    from workbench.pipeline.evaluate import evaluate_policy, find_policy
+    from workbench.pipeline.evaluate import evaluate_policy, exploration_noise, find_policy
 
     if video is not None and video.exists() and not video.is_dir():
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
+    if noise and not explore:
+        raise WorkbenchInputError(f"--noise {noise[0]} needs --explore (it changes that noise)")
     path = find_policy(ctx.obj, policy)
     kwargs = apply_overrides({}, env_kwargs or [])
-    result = evaluate_policy(path, episodes, seed, variant, kwargs, force=force, video=video)
+    acting = exploration_noise(path, noise or []) if explore else None
+    result = evaluate_policy(
+        path, episodes, seed, variant, kwargs, force=force, video=video, noise=acting
+    )
     if video is not None:
         result["videos_logged_to"] = _log_videos(ctx.obj, path, video)
     if as_json:
@@ -233,14 +250,16 @@ def evaluate_command(
         Console().print(
             f"{result['env']} ({variant}, {result['env_kwargs'] or 'default arguments'}): "
             f"success {result['success_rate']:.3f} [{low:.2f}, {high:.2f}] over {episodes} "
-            "episodes",
+            "episodes"
+            + ("" if acting is None else f", acting through the noise {acting.model_dump()}"),
             markup=False,
         )
         if result["phases"] is not None:
             phases = result["phases"]
             got = ", ".join(f"{name} {phases[name]:.3f}" for name in PHASES)
             Console().print(
-                f"episodes that got this far: {got}; closest approach (median) "
+                f"episodes that got this far: {got}; steps held {phases['held_steps']:.3f}; "
+                "closest approach (median) "
                 f"{100 * phases['closest_approach_m']:.1f} cm; first {APPROACH_STEPS} steps "
                 f"head to the object {phases['heading_to_object']:+.2f}, to the goal "
                 f"{phases['heading_to_goal']:+.2f} (mean cosine); critic's Q of the first "

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from workbench.envs.phases import closest_approach, episode_phases, heading
+from workbench.config import apply_overrides, validate
+from workbench.envs.phases import closest_approach, episode_phases, heading, held
 from workbench.envs.registry import (
     TASK_ENVS,
     check_env_kwargs,
@@ -22,8 +23,10 @@ from workbench.envs.registry import (
     variant_env_kwargs,
 )
 from workbench.errors import WorkbenchInputError
+from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
+from workbench.rl.config import NoiseConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.pas import MacroAgent, evaluate_pas
 from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
@@ -71,12 +74,15 @@ def evaluate_policy(
     n_envs: int = 2,
     force: bool = False,
     video: Path | None = None,
+    noise: NoiseConfig | None = None,
 ) -> dict[str, Any]:
     """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
     ``env_kwargs`` are checked against that env and the variant before any episode runs (see
     ``variant_env_kwargs``). The result names the arguments in effect, read back from the
     env. A PAS or HER-PAS policy (its actions choose skills) is run with the skill library its
-    stage trained with. With ``video`` (a folder) every episode is also written as an MP4."""
+    stage trained with. With ``video`` (a folder) every episode is also written as an MP4.
+    With ``noise`` the policy acts as HER's exploration does in training, through that action
+    noise, so one can see what the noise does to what the policy can do."""
     payload = read_policy(path)
     env_id = payload["env"]
     try:
@@ -94,9 +100,19 @@ def evaluate_policy(
     try:
         if envs.action_dim == payload["dims"][2]:
             agent = agent_from_payload(payload)
-            success, _ = evaluate(agent, envs, episodes, seen)
+            explorer = (
+                None
+                if noise is None
+                else ActionNoiseExplorer(noise, envs.action_dim, np.random.default_rng(seed))
+            )
+            success, _ = evaluate(agent, envs, episodes, seen, explorer)
             if seen is not None:
                 phases = _phases(seen, agent)
+        elif noise is not None:
+            raise WorkbenchInputError(
+                f"policy '{path}' chooses skills (a PAS policy): exploration noise acts on "
+                "policies over primitive actions"
+            )
         else:
             success = _evaluate_meta_controller(path, payload, envs, episodes)
     finally:
@@ -110,6 +126,7 @@ def evaluate_policy(
         "episodes": episodes,
         "seed": seed,
         "trained_epochs": payload.get("epoch"),
+        "exploration_noise": None if noise is None else noise.model_dump(),
         "success_rate": success,
         "successes": round(success * episodes),
         "interval_95": list(wilson_interval(round(success * episodes), episodes)),
@@ -120,7 +137,8 @@ def evaluate_policy(
 
 def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
     """The fraction of episodes that reached, held and lifted the object and solved the task
-    (``episode_phases``); the median closest approach (m); where the gripper headed over the
+    (``episode_phases``); the fraction of steps after which the object was held; the median
+    closest approach (m); where the gripper headed over the
     first steps (mean cosines, ``heading``); and the critic's value of each first state under
     the policy, Q(s0, pi(s0)), beside the discounted return the episode then got (reward -1
     at every step not solved): a critic far above that return believes in a success the
@@ -135,12 +153,26 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
     discounts = agent.config.gamma ** np.arange(solved.shape[1])
     return {
         **{name: float(got.mean()) for name, got in phases.items()},
+        "held_steps": float(held(observations[:, 1:]).mean()),
         "closest_approach_m": float(np.median(closest_approach(observations))),
         "heading_to_object": float(headed["to_object"].mean()),
         "heading_to_goal": float(headed["to_goal"].mean()),
         "q_start": float(q.mean()),
         "return_start": float(((solved - 1.0) * discounts).sum(1).mean()),
     }
+
+
+def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:
+    """The action noise a policy's run trained with (``train.noise`` of the manifest of the
+    stage folder it lies in; the paper's for a policy file elsewhere), with ``overrides``
+    (``random_eps=0``, ``grip=policy``) applied and validated."""
+    manifest = path.parent / MANIFEST
+    trained = (
+        TaskRunConfig.model_validate(read_json(manifest)["config"]).train.noise
+        if manifest.is_file()
+        else NoiseConfig()
+    )
+    return validate(NoiseConfig, apply_overrides(trained.model_dump(), overrides))
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from workbench.envs.registry import env_arguments_in_effect
+from workbench.explore.base import Explorer
 from workbench.explore.make import make_explorer
 from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
@@ -301,10 +302,13 @@ def evaluate(
     envs: LockstepGoalEnvs,
     episodes: int,
     seen: list[dict[str, np.ndarray]] | None = None,
+    explorer: Explorer | None = None,
 ) -> tuple[float, RolloutRecorder]:
     """Success rate of the deterministic policy at the last step of fresh episodes, and the
     record of the first one; ``seen``, where given, gets each episode's observations and
-    desired goals ([steps + 1, dim] each) and its success after each step ([steps])."""
+    desired goals ([steps + 1, dim] each) and its success after each step ([steps]). With
+    ``explorer`` the episodes act as training does, through it (at the end of training's
+    schedules)."""
     successes: list[np.ndarray] = []
     first = None
     for _ in range(math.ceil(episodes / len(envs))):
@@ -313,8 +317,13 @@ def evaluate(
         recording = first is None
         if recording:
             first = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
+        if explorer is not None:
+            explorer.start_episodes(np.arange(len(envs)))
         for _ in range(envs.horizon):
-            actions = agent.act(obs["observation"], obs["desired_goal"])
+            if explorer is None:
+                actions = agent.act(obs["observation"], obs["desired_goal"])
+            else:
+                actions = explorer.act(obs, agent.act, 1.0)
             obs, success, _ = envs.step(actions)
             if seen is not None:
                 observed.append(obs)
