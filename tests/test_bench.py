@@ -147,8 +147,8 @@ def test_grasp_gap_clones_the_solved_episodes_by_who_acted():
 
 def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkeypatch):
     """One tiny epoch of HER and of HERLASE with an env thread per core: the figures the
-    budget benchmark reports, the physics limit scaled to the cores the envs use, and what
-    that many threads of bare physics reach together."""
+    budget benchmark reports, the physics limit scaled to the cores the envs use, what that
+    many threads of bare physics reach together, and what the lockstep envs reach alone."""
     from tests.conftest import NAMES, ScriptedModel, untrained_skill
     from workbench.bench import train_speed
     from workbench.pipeline.profile import PipelineConfig
@@ -170,6 +170,8 @@ def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkey
     assert her["env_stepping"] == "threads"
     together = her["env_steps_per_s"] / her["parallel_physics_steps_per_s"]
     assert 0 < her["fraction_of_parallel_physics"] == pytest.approx(together, abs=2e-3)
+    alone = her["env_steps_per_s"] / her["lockstep_envs_steps_per_s"]
+    assert 0 < her["fraction_of_lockstep_envs"] == pytest.approx(alone, abs=2e-3)
     assert 0 <= herlase["planning_share"] < 1 and herlase["skill_step_fraction"] > 0
     assert herlase["epoch_ratio_to_her"] > 0 and "planning_share" not in her
 

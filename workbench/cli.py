@@ -250,8 +250,7 @@ def evaluate_command(
         Console().print(
             f"{result['env']} ({variant}, {result['env_kwargs'] or 'default arguments'}): "
             f"success {result['success_rate']:.3f} [{low:.2f}, {high:.2f}] over {episodes} "
-            "episodes"
-            + ("" if acting is None else f", acting through the noise {acting.model_dump()}"),
+            "episodes" + ("" if acting is None else f", acting through the noise {dict(acting)}"),
             markup=False,
         )
         if result["phases"] is not None:

@@ -129,6 +129,8 @@ BUDGET_COLUMNS = {
     "fraction": "fraction_of_machine_limit",
     "parallel physics": "parallel_physics_steps_per_s",
     "fraction of it": "fraction_of_parallel_physics",
+    "lockstep envs alone": "lockstep_envs_steps_per_s",
+    "fraction of those": "fraction_of_lockstep_envs",
     "s/epoch": "seconds_per_epoch",
     "planning share": "planning_share",
     "epoch / HER's": "epoch_ratio_to_her",

@@ -15,12 +15,15 @@ import statistics
 import time
 from typing import Any
 
+import numpy as np
+
 from workbench.bench.env_speed import parallel_physics_rate, rates
 from workbench.bench.machine import one_torch_thread
 from workbench.pipeline.profile import PipelineConfig
 from workbench.rl.config import EnvStepping, TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.trainer import train
+from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
 
@@ -136,6 +139,24 @@ def bench_train(
 PHYSICS_STEPS = 2000
 
 
+def lockstep_rate(env_id: str, steps: int, n_envs: int, stepping: EnvStepping) -> float:
+    """Env steps per second of ``n_envs`` lockstep envs (``stepping``) with random actions
+    and nothing else: the most a learner stepping them so can reach."""
+    envs = LockstepGoalEnvs(env_id, n_envs, 0, stepping=stepping)
+    rng = np.random.default_rng(0)
+    envs.reset()
+    started, elapsed = time.perf_counter(), 0.0
+    for step in range(1, steps // n_envs + 1):
+        envs.step(rng.uniform(-1.0, 1.0, (n_envs, envs.action_dim)).astype(np.float32))
+        if step % envs.horizon == 0:  # resets are not timed
+            elapsed += time.perf_counter() - started
+            envs.reset()
+            started = time.perf_counter()
+    elapsed += time.perf_counter() - started
+    envs.close()
+    return steps // n_envs * n_envs / elapsed
+
+
 def bench_budget(
     config: PipelineConfig,
     env_id: str,
@@ -147,9 +168,11 @@ def bench_budget(
 ) -> dict[str, Any]:
     """``epochs`` epochs of the profile's task run per method, with ``n_envs`` envs (default:
     the profile's, at least one per core) each on a thread or in a process of its own
-    (``stepping``); against the machine's physics limit, measured in the same run: one
-    process's bare ``mj_step`` rate on this env times the cores the envs can use, and what
-    that many threads of bare ``mj_step`` reach at once (the cores' own scaling)."""
+    (``stepping``); against three bounds measured in the same run, each one cost closer to the
+    learner: the machine's physics limit (one process's bare ``mj_step`` rate on this env
+    times the cores the envs can use), what that many threads of bare ``mj_step`` reach at
+    once (the cores' own scaling), and what the same lockstep envs reach stepped with random
+    actions and no learner (the envs' own Python and their waiting for each other)."""
     cores = os.cpu_count() or 1
     envs = n_envs or max(config.train.n_envs, cores)
     episodes = max(envs, config.train.episodes_per_epoch // envs * envs)
@@ -164,6 +187,7 @@ def bench_budget(
     with one_torch_thread():
         limit = rates(env_id, PHYSICS_STEPS)[1] * min(envs, cores)
         together = parallel_physics_rate(env_id, PHYSICS_STEPS, min(envs, cores))
+        alone = lockstep_rate(env_id, PHYSICS_STEPS, envs, train_config.env_stepping)
         rows: dict[str, Any] = {}
         for method in methods:
             context = InMemoryContext()
@@ -181,6 +205,8 @@ def bench_budget(
                 "fraction_of_machine_limit": round(steps_per_s / limit, 3),
                 "parallel_physics_steps_per_s": round(together, 1),
                 "fraction_of_parallel_physics": round(steps_per_s / together, 3),
+                "lockstep_envs_steps_per_s": round(alone, 1),
+                "fraction_of_lockstep_envs": round(steps_per_s / alone, 3),
                 "seconds_per_epoch": round(last["time/epoch_s"], 1),
             }
             if "explore/plan_s_per_episode" in last:

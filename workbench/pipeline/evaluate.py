@@ -126,7 +126,7 @@ def evaluate_policy(
         "episodes": episodes,
         "seed": seed,
         "trained_epochs": payload.get("epoch"),
-        "exploration_noise": None if noise is None else noise.model_dump(),
+        "exploration_noise": None if noise is None else dict(noise),
         "success_rate": success,
         "successes": round(success * episodes),
         "interval_95": list(wilson_interval(round(success * episodes), episodes)),
