@@ -375,6 +375,7 @@ def test_batched_search_equals_the_node_by_node_reference(value_weight):
 
 
 def test_bench_search_reports_each_branching_factor():
+    """Every figure of each branching factor, each consistent with the others."""
     from workbench.bench.search_speed import bench_search
     from workbench.skills.loaded import SkillLibrary
 
@@ -393,6 +394,11 @@ def test_bench_search_reports_each_branching_factor():
             0 < row["nodes_per_search"] <= row["branching_factor"] * (1 + row["branching_factor"])
         )
         assert row["episode_ratio"] > 0 and row["seconds_per_episode"] > 0
+        nodes = row["nodes_per_search"] * row["searches_per_episode"]
+        assert row["nodes_per_second"] == pytest.approx(nodes / row["seconds_per_episode"])
+        assert row["episode_ratio"] == pytest.approx(
+            row["episode_seconds"] / row["epsilon_greedy_episode_seconds"]
+        )
 
 
 def tiny_herlase_run(epochs: int, lookahead: dict | None = None):
