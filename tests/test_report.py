@@ -7,6 +7,11 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
+from workbench.report.comparison import (
+    comparison_table,
+    difference_interval,
+    probability_of_improvement,
+)
 from workbench.report.curves import bootstrap_interval, success_curves, summary_table
 from workbench.report.figures import seed_counts
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
@@ -73,6 +78,33 @@ def test_bootstrap_interval_brackets_the_mean():
     assert all(np.isnan(bootstrap_interval(np.array([np.nan]))))
 
 
+def test_each_method_is_compared_with_her_on_its_task(home):
+    """HERLASE's one seed against HER's two: the differences of final success and area under
+    the curve, intervals around them, and a probability of improvement of 1 (it beats both)."""
+    table = comparison_table(success_curves(track_runs(home), "exp"))
+    assert len(table) == 1
+    row = table.iloc[0]
+    assert (row["method"], row["baseline"], row["seeds"], row["baseline_seeds"]) == (
+        "herlase-K1",
+        "her",
+        1,
+        2,
+    )
+    assert row["final_difference"] == pytest.approx(1.0 - 0.7)
+    assert row["auc_difference"] == pytest.approx(0.85 - (0.425 + 0.225) / 2)
+    for column in ("final", "auc"):
+        assert row[f"{column}_low"] <= row[f"{column}_difference"] <= row[f"{column}_high"]
+        assert row[f"{column}_p_improvement"] == 1.0
+
+
+def test_probability_of_improvement_counts_ties_half_and_the_interval_spans_noise():
+    assert probability_of_improvement(np.array([1.0, 2.0]), np.array([0.0, 2.0])) == 0.625
+    assert probability_of_improvement(np.array([0.3]), np.array([0.3])) == 0.5
+    low, high = difference_interval(np.array([0.2, 0.9, 0.5]), np.array([0.6, 0.1, 0.7]))
+    assert low < 0.0 < high  # seeds this spread resolve no difference
+    assert difference_interval(np.array([1.0, 1.0]), np.array([0.0, 0.0])) == (1.0, 1.0)
+
+
 def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     track_runs(home)
     profile = tmp_path / "p.yaml"
@@ -97,6 +129,9 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert "| PickAndMove-v0 | her | 2 |" in report
     assert "## Experiment `lookahead_only`" in report
     assert "![main: model error](success_model_error.png)" in report
+    assert "| PickAndMove-v0 | herlase-K1 | her | 1 / 2 | +0.30 [" in report
+    compared = pd.read_csv(folder / "comparison.csv")
+    assert compared["figure"].tolist() == ["main"]  # lookahead_only ran no HER
 
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):

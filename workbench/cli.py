@@ -293,8 +293,9 @@ def report_command(
     profile: str = typer.Argument("paper", help="profile whose experiment to report on"),
     overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
 ) -> None:
-    """Success curves (PNG, SVG, CSV), summary tables and the timing table of a profile's
-    runs, from MLflow alone (every finished run of its experiment that fits its grids)."""
+    """Success curves (PNG, SVG, CSV), summary tables, each method against HER and the
+    timing table of a profile's runs, from MLflow alone (every finished run of its experiment
+    that fits its grids)."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig

@@ -13,6 +13,7 @@ import pandas as pd
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.report.comparison import comparison_table, markdown_comparison
 from workbench.report.curves import summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
 from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
@@ -33,11 +34,13 @@ def write_report(
     figures: Mapping[str, pd.DataFrame],
     timing: Mapping[str, float] | None = None,
 ) -> dict[str, Path]:
-    """Writes ``curves.csv``, ``summary.csv``, a PNG and an SVG per figure (the main one as
-    ``success``), ``timing.csv`` when timed, and ``report.md`` into ``folder``."""
+    """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER,
+    where a task ran both), a PNG and an SVG per figure (the main one as ``success``),
+    ``timing.csv`` when timed, and ``report.md`` into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
+    comparisons: list[pd.DataFrame] = []
     for name, figure_curves in figures.items():
         if figure_curves.empty:
             continue
@@ -50,6 +53,16 @@ def write_report(
             f"## {title}\n\n![{name}]({png.name})\n\n"
             f"Mean over seeds [95 % bootstrap interval].\n\n{markdown_table(summary)}\n"
         )
+        compared = comparison_table(figure_curves)
+        if not compared.empty:
+            sections.append(
+                "Each method against HER on the same task: the difference of the means [95 % "
+                "bootstrap interval, each side's seeds resampled on their own] and the "
+                "probability of improvement (over every pair of a seed of each, how often the "
+                "method's figure is the higher; 0.5: no difference).\n\n"
+                f"{markdown_comparison(compared)}\n"
+            )
+            comparisons.append(compared.assign(figure=name))
         planned = figure_curves[figure_curves["model_error_m"].notna()]
         if not planned.empty:
             png, _ = curve_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
@@ -67,6 +80,9 @@ def write_report(
     written["summary"] = folder / "summary.csv"
     pd.concat(curves).to_csv(written["curves"], index=False)
     pd.concat(summaries).to_csv(written["summary"], index=False)
+    if comparisons:
+        written["comparison"] = folder / "comparison.csv"
+        pd.concat(comparisons).to_csv(written["comparison"], index=False)
     if timing:
         table = timing_table(timing)
         written["timing"] = folder / "timing.csv"
