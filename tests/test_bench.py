@@ -188,3 +188,10 @@ def test_bench_clone_imitates_the_scripted_controller_from_the_table(capsys):
     assert report["loss_last_100"] < 0.5 * report["loss_first_100"]
     assert report["closest_approach_m"] < 0.05
     assert "cpu_vector_extensions" in report["machine"]
+
+
+def test_bench_search_refuses_a_device_it_cannot_use(tmp_path, capsys):
+    args = ["--home", str(tmp_path / "home"), "bench", "search", "--device", "tpu"]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and "invalid value for '--device': 'tpu'" in err
+    assert len(err.strip().splitlines()) == 1

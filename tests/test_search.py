@@ -479,3 +479,80 @@ def test_cloning_pulls_the_actor_to_demonstrated_actions_where_the_critic_prefer
         agent.update(demo, demo, ImitationConfig(weight=10.0, q_filter=False))
     after = np.abs(agent.act(demo.obs, demo.goal) - 0.7).mean()
     assert after < 0.3 * before
+
+
+@pytest.mark.parametrize(
+    "device, message",
+    [("tpu", "'tpu' is not a device (allowed: cpu, cuda, cuda:N)"), ("cuda:x", "not a device")],
+)
+def test_a_search_device_that_is_no_device_is_refused(device, message):
+    from workbench.config import validate
+    from workbench.errors import WorkbenchInputError
+
+    with pytest.raises(WorkbenchInputError, match="device") as error:
+        validate(SearchConfig, {"device": device})
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA device is here")
+def test_cuda_is_refused_where_torch_sees_no_cuda_device():
+    from workbench.config import validate
+    from workbench.errors import WorkbenchInputError
+
+    with pytest.raises(WorkbenchInputError, match="torch sees no CUDA device here"):
+        validate(SearchConfig, {"device": "cuda"})
+
+
+def test_the_search_device_is_not_part_of_a_runs_identity(monkeypatch):
+    from workbench.explore.config import LookaheadConfig
+    from workbench.pipeline.profile import task_run_stage
+    from workbench.run_config import TaskRunConfig
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+
+    def identity(device: str) -> str:
+        search = SearchConfig(device=device)
+        run = TaskRunConfig(
+            env="workbench/PickAndMove-v0",
+            method="herlase",
+            lookahead=LookaheadConfig(search=search),
+        )
+        assert run.lookahead.search.device == device
+        return task_run_stage(run).identity({"skills": "x"})
+
+    assert identity("cpu") == identity("cuda") == identity("cuda:1")
+
+
+def fitted_like_search(device: str) -> LookaheadSearch:
+    """A search over untrained skills and small untrained models (no test doubles), so that
+    every network it calls can move to a device."""
+    torch.manual_seed(0)
+    small = SkillModelConfig(successor_hidden=[16], success_hidden=[8])
+    models = [SkillModel(25, 3, small) for _ in NAMES]
+    skills = [untrained_skill(name, seed) for seed, name in enumerate(NAMES)]
+    config = SearchConfig(branching_factor=4, max_height=2, success_threshold=0.0, device=device)
+    return LookaheadSearch(skills, models, config, torch.Generator().manual_seed(0))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_search_on_cuda_draws_the_same_tree_as_on_the_cpu_and_follows_refits():
+    state, goal = start_state()
+    on_cpu, on_cuda = fitted_like_search("cpu"), fitted_like_search("cuda")
+    cpu_tree, cuda_tree = on_cpu.plan(state, goal), on_cuda.plan(state, goal)
+    np.testing.assert_array_equal(cpu_tree.skill, cuda_tree.skill)
+    np.testing.assert_array_equal(cpu_tree.parent, cuda_tree.parent)
+    np.testing.assert_allclose(cpu_tree.subgoal, cuda_tree.subgoal, atol=1e-5)
+    for field in ("success_prob", "state", "q"):
+        np.testing.assert_allclose(
+            getattr(cpu_tree, field), getattr(cuda_tree, field), atol=1e-4, err_msg=field
+        )
+    # a model changed in place on the CPU (as refitting does) reaches the device's copy
+    for search in (on_cpu, on_cuda):
+        with torch.no_grad():
+            search.models[0].successor[-1].bias.add_(0.5)
+        search.refresh_model(0)
+    s = torch.as_tensor(state)[None]
+    g = torch.zeros(1, 3)
+    np.testing.assert_allclose(
+        on_cpu.networks.final_states(0, s, g), on_cuda.networks.final_states(0, s, g), atol=1e-4
+    )

@@ -307,6 +307,9 @@ def bench_search_command(
     episodes: int = typer.Option(
         20, "--episodes", min=1, help="episodes per measurement, of each explorer"
     ),
+    device: str = typer.Option(
+        "cpu", "--device", help="where the search's networks run: cpu, cuda, cuda:N"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Planning time per episode against the branching factor, on the fitted skill models."""
@@ -316,6 +319,7 @@ def bench_search_command(
     from workbench.envs.registry import TASK_ENVS
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.skill_report import load_library
+    from workbench.search.config import check_device
 
     if env not in TASK_ENVS:
         raise WorkbenchInputError(
@@ -324,7 +328,8 @@ def bench_search_command(
     factors = branching or [5, 10, 15]
     if min(factors) < 1:
         raise WorkbenchInputError(f"invalid value for '--branching': {min(factors)} (must be >= 1)")
-    config = load_config(PipelineConfig, profile)
+    check_option(check_device, device, "--device")
+    config = load_config(PipelineConfig, profile, [f"lookahead.search.device={device}"])
     search = config.lookahead.search
     if height is not None:
         search = search.model_copy(update={"max_height": height})

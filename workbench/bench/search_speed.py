@@ -53,6 +53,7 @@ def bench_search(
         "env": env_id,
         "horizon": next(iter(rows.values()))["horizon"],
         "episodes": episodes,
+        "device": search.device,
         "branching": rows,
         "paper": PAPER_SECONDS_PER_EPISODE,
     }

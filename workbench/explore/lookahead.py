@@ -184,6 +184,7 @@ class LookaheadExplorer(Explorer):
                 refit.lr,
                 self.rng,
             )
+            self.search.refresh_model(running.skill)
             self.calls_since_refit[running.skill] = 0
             self.counters.refits += 1
 
@@ -227,8 +228,11 @@ class LookaheadExplorer(Explorer):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.search.generator.set_state(state["generator"])
         if "models" in state:
-            for model, weights in zip(self.search.models, state["models"], strict=True):
+            for index, (model, weights) in enumerate(
+                zip(self.search.models, state["models"], strict=True)
+            ):
                 model.load_state_dict(weights)
+                self.search.refresh_model(index)
             self.calls = [
                 self._call_buffer({key: values.numpy() for key, values in calls.items()})
                 for calls in state["calls"]

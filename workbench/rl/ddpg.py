@@ -55,6 +55,18 @@ class DDPGAgent:
         self.q_min = -1.0 / (1.0 - config.gamma) if config.clip_target else -np.inf
         self.q_max = 0.0 if config.clip_target else np.inf
 
+    def to(self, device: torch.device) -> DDPGAgent:
+        """Networks and normalisers moved to ``device`` (in place): an agent to evaluate
+        there (``act`` and ``q_value`` return numpy, so they need the CPU)."""
+        for network in (self.actor, self.critic, self.actor_target, self.critic_target):
+            network.to(device)
+        for network in (self.twin, self.twin_target):
+            if network is not None:
+                network.to(device)
+        self.obs_norm.to(device)
+        self.goal_norm.to(device)
+        return self
+
     def inputs(
         self, obs: np.ndarray | torch.Tensor, goal: np.ndarray | torch.Tensor
     ) -> torch.Tensor:

@@ -36,6 +36,11 @@ class RunningNormalizer:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return torch.clamp((x - self.mean) / self.std, -self.clip, self.clip)
 
+    def to(self, device: torch.device) -> RunningNormalizer:
+        """The statistics the networks read moved to ``device`` (in place)."""
+        self.mean, self.std = self.mean.to(device), self.std.to(device)
+        return self
+
     def state_dict(self) -> dict[str, object]:
         return {
             "sum": torch.as_tensor(self.sum),

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import re
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from workbench.config import StrictModel
 from workbench.skills.library import GoalSampling
@@ -33,3 +34,28 @@ class SearchConfig(StrictModel):
     choose: Literal["best_leaf", "last_leaf"] = Field(
         "best_leaf", description="path to the max-utility leaf, or the authors' last leaf"
     )
+    device: str = Field(
+        "cpu",
+        exclude=True,  # not part of a run's identity: it changes the speed, not the method
+        description="where the search's networks (u, T, the skill critics) run: cpu, or cuda "
+        "/ cuda:N where torch sees a CUDA device; the sampling stays on the CPU, so a tree's "
+        "random draws are the same on either",
+    )
+
+    @field_validator("device")
+    @classmethod
+    def _device_here(cls, value: str) -> str:
+        return check_device(value)
+
+
+def check_device(value: str) -> str:
+    """``value`` if it names the CPU or a CUDA device torch sees here, else a ValueError."""
+    if value == "cpu":
+        return value
+    if not re.fullmatch(r"cuda(:\d+)?", value):
+        raise ValueError(f"'{value}' is not a device (allowed: cpu, cuda, cuda:N)")
+    import torch  # only where a device is asked for: configs load without torch
+
+    if not torch.cuda.is_available():
+        raise ValueError(f"'{value}': torch sees no CUDA device here (allowed: cpu)")
+    return value

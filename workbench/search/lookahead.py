@@ -25,6 +25,7 @@ from workbench.envs.phases import held
 from workbench.envs.robot import ObservationLayout
 from workbench.models.skill_model import SkillModel
 from workbench.search.config import SearchConfig
+from workbench.search.networks import SearchNetworks
 from workbench.search.tree import SearchTree
 from workbench.skills.skill import Skill
 
@@ -44,6 +45,11 @@ class LookaheadSearch:
         self.skills, self.models, self.config = skills, models, config
         self.generator = generator
         self.names = tuple(skill.name for skill in skills)
+        self.networks = SearchNetworks(skills, models, config.device)
+
+    def refresh_model(self, index: int) -> None:
+        """Skill ``index``'s models were changed in place (refitted, restored)."""
+        self.networks.refresh(index)
 
     @torch.inference_mode()
     def plan(self, state: np.ndarray, goal: np.ndarray) -> SearchTree:
@@ -79,18 +85,19 @@ class LookaheadSearch:
             finals = torch.full_like(parent_states, float("nan"))  # a pruned child's stays NaN
             probs, q = torch.zeros(n), torch.full((n,), float("nan"))
             task_goals = goal_t.expand(n, 3)
-            for index, (skill, model) in enumerate(zip(self.skills, self.models, strict=True)):
+            nets = self.networks
+            for index, skill in enumerate(self.skills):
                 rows = torch.nonzero(skills == index).squeeze(1)
                 if not len(rows):
                     continue
                 s = parent_states[rows]
                 g = skill.spec.sample_goals(s, task_goals[rows], cfg.goal_sampling, self.generator)
-                subgoals[rows], probs[rows] = g, model.success_probability(s, g)
+                subgoals[rows], probs[rows] = g, nets.success_probability(index, s, g)
                 keep = probs[rows] > cfg.success_threshold
                 if keep.any():  # T and the critic only for the children u keeps
                     kept = rows[keep]
-                    finals[kept] = model.final_states(s[keep], g[keep])
-                    q[kept] = skill.q_value(s[keep], g[keep])
+                    finals[kept] = nets.final_states(index, s[keep], g[keep])
+                    q[kept] = nets.q_value(index, s[keep], g[keep])
             pruned = probs <= cfg.success_threshold
             values = open_values.repeat_interleave(cfg.branching_factor) + cfg.value_weight * q
             ids = torch.arange(size, size + n)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,10 @@ class Skill:
     @property
     def name(self) -> str:
         return self.spec.name
+
+    def on(self, device: torch.device) -> Skill:
+        """A copy whose networks live on ``device``, for ``q_value`` on tensors there."""
+        return Skill(self.spec, copy.deepcopy(self.agent).to(device))
 
     def act(self, task_obs: np.ndarray, subgoals: np.ndarray) -> np.ndarray:
         """The task's 4-D actions for the skill's deterministic actions."""
