@@ -70,7 +70,8 @@ def comparison_table(curves: pd.DataFrame, baseline: str = BASELINE) -> pd.DataF
 
 
 def markdown_comparison(table: pd.DataFrame) -> str:
-    """The comparison as markdown: difference [95 % interval], P(improvement) per figure."""
+    """The comparison as markdown: difference [95 % interval, where each side has two seeds
+    or more], P(improvement) per figure."""
     header = ["task", "method", "against", "seeds", "final: difference", "P(improvement)"]
     header += ["area under curve: difference", "P(improvement)"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -81,9 +82,12 @@ def markdown_comparison(table: pd.DataFrame) -> str:
             row["baseline"],
             f"{row['seeds']} / {row['baseline_seeds']}",
         ]
+        # an interval with one seed on a side says nothing of that side: it is left out
+        resampled = min(row["seeds"], row["baseline_seeds"]) > 1
         for column in COMPARED:
             low, high = row[f"{column}_low"], row[f"{column}_high"]
-            cells.append(f"{row[f'{column}_difference']:+.2f} [{low:+.2f}, {high:+.2f}]")
+            interval = f" [{low:+.2f}, {high:+.2f}]" if resampled else ""
+            cells.append(f"{row[f'{column}_difference']:+.2f}{interval}")
             cells.append(f"{row[f'{column}_p_improvement']:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
