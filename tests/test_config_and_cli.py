@@ -261,6 +261,8 @@ def test_config_prints_the_resolved_profile_and_its_keys(capsys):
     assert "train.epochs: int = 15  (default 50)  # epochs of training" in lines["train.epochs"]
     assert lines["lookahead.refit.every_calls"].startswith("lookahead.refit.every_calls: int")
     assert "'uniform' | 'state_biased'" in lines["lookahead.search.goal_sampling"]
+    for speed in ("lookahead.search.device", "train.env_stepping"):  # not in the dump
+        assert lines[speed].endswith("(not part of a run's identity)"), speed
 
 
 def test_train_takes_run_pipelines_namespace_and_dry_runs(tmp_path, capsys):

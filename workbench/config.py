@@ -311,11 +311,11 @@ def describe_keys(
     model: type[BaseModel], values: Mapping[str, Any] | None, prefix: str = ""
 ) -> list[dict[str, Any]]:
     """Every key of ``model`` (nested sections included, also those that are off by default)
-    with its type, the value in ``values`` (a dumped config), its default and description."""
+    with its type, the value in ``values`` (a dumped config), its default and description. A
+    key left out of the dump (a speed setting, no part of a run's identity) says so, and has
+    no value here to show."""
     rows: list[dict[str, Any]] = []
     for name, field in model.model_fields.items():
-        if field.exclude:
-            continue
         key = f"{prefix}{name}"
         value = values.get(name) if isinstance(values, Mapping) else None
         default = None if field.is_required() else field.get_default(call_default_factory=True)
@@ -328,7 +328,8 @@ def describe_keys(
                 "type": _type_name(field.annotation),
                 "value": None if section is not None and isinstance(value, dict) else value,
                 "default": None if section is not None and isinstance(default, dict) else default,
-                "description": field.description or "",
+                "description": (field.description or "")
+                + (" (not part of a run's identity)" if field.exclude else ""),
             }
         )
         if section is not None and typing.get_origin(field.annotation) not in (list, dict):
