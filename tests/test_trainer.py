@@ -278,3 +278,46 @@ def test_evaluate_explore_acts_through_the_noise_that_drops_what_is_held(tmp_pat
     assert code == 2 and "--noise grip=policy needs --explore" in err
     code, _, err = run_cli([*args, "--explore", "--noise", "grips=policy"], capsys)
     assert code == 2 and "grips" in err and len(err.strip().splitlines()) == 1
+
+
+def test_evaluate_keeps_the_runs_own_env_arguments_unless_told_otherwise(tmp_path, capsys):
+    """A task run's stage trained with xy_threshold=0.065 (the authors' code): evaluating it
+    by identity applies that, as its own test envs did; an --env-kwarg replaces it. A skill's
+    stage folder (another manifest) lends nothing."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.pipeline.artifacts import MANIFEST
+    from workbench.pipeline.evaluate import TASK_RUN_FUNCTION
+    from workbench.pipeline.profile import task_run_stage
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    run = TaskRunConfig(env="workbench/PutAInsideB-v0", env_kwargs={"xy_threshold": 0.065})
+    assert task_run_stage(run).function_path == TASK_RUN_FUNCTION
+    home = tmp_path / "home"
+    for identity, function in (
+        ("0123456789abcdef", TASK_RUN_FUNCTION),
+        ("fedcba9876543210", "x:y"),
+    ):
+        folder = home / "stages" / identity
+        folder.mkdir(parents=True)
+        save_policy(folder / POLICY_FILE, run.env, (25, 3, 4), config, checkpoint)
+        manifest = {"function": function, "config": run.model_dump(mode="json")}
+        (folder / MANIFEST).write_text(json.dumps(manifest))
+
+    def evaluated(identity: str, *extra: str) -> dict:
+        args = ["--home", str(home), "evaluate", identity, "--episodes", "2", "--json", *extra]
+        code, out, err = run_cli(args, capsys)
+        assert code == 0, err
+        return json.loads(out)
+
+    own = evaluated("0123456789abcdef")
+    assert own["env_kwargs"]["xy_threshold"] == 0.065
+    assert own["env_kwargs_of_run"] == {"xy_threshold": 0.065}
+    mine = evaluated("0123456789abcdef", "--env-kwarg", "xy_threshold=0.05")
+    assert mine["env_kwargs"]["xy_threshold"] == 0.05
+    other = evaluated("fedcba9876543210")
+    assert other["env_kwargs_of_run"] == {} and "xy_threshold" not in other["env_kwargs"]

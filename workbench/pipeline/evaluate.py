@@ -37,6 +37,8 @@ from workbench.skills.loaded import SkillLibrary
 from workbench.tracking import HASH_TAG
 
 STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
+TASK_RUN_FUNCTION = "workbench.pipeline.stages:train_task"
+"""What a task run's stage manifest names as its function (``Stage.function_path``)."""
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
 
 
@@ -89,7 +91,11 @@ def evaluate_policy(
         check_env_kwargs(env_id, env_kwargs)
     except ValueError as error:
         raise WorkbenchInputError(str(error)) from None
-    effective = variant_env_kwargs(env_id, variant, env_kwargs, force)
+    run = stage_run(path)
+    trained = dict(run.env_kwargs) if run is not None else {}
+    # the run's own arguments (authors-code's 6.5 cm, say) hold unless yours or the variant's
+    # replace them, as in the run's own test envs
+    effective = {**trained, **variant_env_kwargs(env_id, variant, env_kwargs, force)}
     # the variant is applied here, once: the envs are made with the arguments in effect
     envs = LockstepGoalEnvs(
         env_id, n_envs, seed, variant="train", env_kwargs=effective, video=video
@@ -123,6 +129,7 @@ def evaluate_policy(
         "variant": variant,
         "env_kwargs": in_effect,
         "env_kwargs_asked": env_kwargs,
+        "env_kwargs_of_run": trained,
         "episodes": episodes,
         "seed": seed,
         "trained_epochs": payload.get("epoch"),
@@ -166,13 +173,21 @@ def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:
     """The action noise a policy's run trained with (``train.noise`` of the manifest of the
     stage folder it lies in; the paper's for a policy file elsewhere), with ``overrides``
     (``random_eps=0``, ``grip=policy``) applied and validated."""
-    manifest = path.parent / MANIFEST
-    trained = (
-        TaskRunConfig.model_validate(read_json(manifest)["config"]).train.noise
-        if manifest.is_file()
-        else NoiseConfig()
-    )
+    run = stage_run(path)
+    trained = run.train.noise if run is not None else NoiseConfig()
     return validate(NoiseConfig, apply_overrides(trained.model_dump(), overrides))
+
+
+def stage_run(path: Path) -> TaskRunConfig | None:
+    """The task run whose finished stage folder holds the policy ``path`` (None for a policy
+    file elsewhere, or a skill's)."""
+    manifest = path.parent / MANIFEST
+    if not manifest.is_file():
+        return None
+    stage = read_json(manifest)
+    if stage.get("function") != TASK_RUN_FUNCTION:
+        return None
+    return TaskRunConfig.model_validate(stage["config"])
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
