@@ -37,7 +37,8 @@ def bench_search(
     episodes: int,
     seed: int = 0,
 ) -> dict[str, object]:
-
+    """Per branching factor: planning seconds per episode, tree sizes, nodes per second and
+    the HERLASE episode's time against an epsilon-greedy one's (``_branching_row``)."""
     with one_torch_thread():
         rows = {
             str(branching): _branching_row(
