@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from workbench.report.curves import per_seed_summary
+from workbench.report.curves import bootstrap_means, per_seed_summary, percentile_interval
 
 BASELINE = "her"
 """The paper's baseline: every other method is compared with it."""
@@ -29,10 +29,8 @@ def difference_interval(
 ) -> tuple[float, float]:
     """Percentile bootstrap interval of mean(method) - mean(baseline)."""
     rng = np.random.default_rng(seed)
-    ours = rng.choice(method, (resamples, len(method))).mean(axis=1)
-    theirs = rng.choice(baseline, (resamples, len(baseline))).mean(axis=1)
-    tail = (1 - level) / 2
-    return float(np.quantile(ours - theirs, tail)), float(np.quantile(ours - theirs, 1 - tail))
+    ours = bootstrap_means(method, resamples, rng)
+    return percentile_interval(ours - bootstrap_means(baseline, resamples, rng), level)
 
 
 def probability_of_improvement(method: np.ndarray, baseline: np.ndarray) -> float:

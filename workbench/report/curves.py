@@ -84,9 +84,18 @@ def bootstrap_interval(
     if len(values) == 0:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    means = rng.choice(values, (resamples, len(values))).mean(axis=1)
+    return percentile_interval(bootstrap_means(values, resamples, rng), level)
+
+
+def bootstrap_means(values: np.ndarray, resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """The means of ``resamples`` resamples of ``values`` with replacement."""
+    return rng.choice(values, (resamples, len(values))).mean(axis=1)
+
+
+def percentile_interval(samples: np.ndarray, level: float) -> tuple[float, float]:
+    """The central ``level`` interval of ``samples``."""
     tail = (1 - level) / 2
-    return float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail))
+    return float(np.quantile(samples, tail)), float(np.quantile(samples, 1 - tail))
 
 
 def mean_band(curves: pd.DataFrame, column: str = "success") -> pd.DataFrame:
