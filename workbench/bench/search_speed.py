@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -52,7 +53,7 @@ def bench_search(
         }
     return {
         "env": env_id,
-        "horizon": next(iter(rows.values()))["horizon"],
+        "horizon": gym.spec(env_id).max_episode_steps,
         "episodes": episodes,
         "device": search.device,
         "branching": rows,
@@ -86,24 +87,21 @@ def _branching_row(
     for _ in range(episodes):
         noise_s += _episode_seconds(noise, noise_envs, agent)
         search_s += _episode_seconds(planner, search_envs, agent)
-    horizon = noise_envs.horizon
     noise_envs.close()
     search_envs.close()
     metrics = planner.metrics()
     plan_s = metrics["explore/plan_s_per_episode"]
+    nodes = metrics["explore/tree_nodes"] * metrics["explore/plans"]
     return {
         "branching_factor": search.branching_factor,
         "max_height": search.max_height,
-        "horizon": horizon,
         "seconds_per_episode": plan_s,
         "episode_seconds": search_s / episodes,
         "epsilon_greedy_episode_seconds": noise_s / episodes,
         "nodes_per_search": metrics["explore/tree_nodes"],
         "searches_per_episode": metrics["explore/plans"] / episodes,
         "pruned_fraction": metrics["explore/pruned_fraction"],
-        "nodes_per_second": metrics["explore/tree_nodes"]
-        * metrics["explore/plans"]
-        / max(plan_s * episodes, 1e-12),
+        "nodes_per_second": nodes / max(plan_s * episodes, 1e-12),
         "episode_ratio": search_s / noise_s,
         "paper_seconds_per_episode": PAPER_SECONDS_PER_EPISODE.get(search.branching_factor),
     }

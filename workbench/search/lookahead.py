@@ -85,19 +85,18 @@ class LookaheadSearch:
             finals = torch.full_like(parent_states, float("nan"))  # a pruned child's stays NaN
             probs, q = torch.zeros(n), torch.full((n,), float("nan"))
             task_goals = goal_t.expand(n, 3)
-            nets = self.networks
             for index, skill in enumerate(self.skills):
                 rows = torch.nonzero(skills == index).squeeze(1)
                 if not len(rows):
                     continue
                 s = parent_states[rows]
                 g = skill.spec.sample_goals(s, task_goals[rows], cfg.goal_sampling, self.generator)
-                subgoals[rows], probs[rows] = g, nets.success_probability(index, s, g)
+                subgoals[rows], probs[rows] = g, self.networks.success_probability(index, s, g)
                 keep = probs[rows] > cfg.success_threshold
                 if keep.any():  # T and the critic only for the children u keeps
                     kept = rows[keep]
-                    finals[kept] = nets.final_states(index, s[keep], g[keep])
-                    q[kept] = nets.q_value(index, s[keep], g[keep])
+                    finals[kept] = self.networks.final_states(index, s[keep], g[keep])
+                    q[kept] = self.networks.q_value(index, s[keep], g[keep])
             pruned = probs <= cfg.success_threshold
             values = open_values.repeat_interleave(cfg.branching_factor) + cfg.value_weight * q
             ids = torch.arange(size, size + n)
