@@ -120,7 +120,7 @@ def evaluate_policy(
                 "policies over primitive actions"
             )
         else:
-            success = _evaluate_meta_controller(path, payload, envs, episodes)
+            success = _evaluate_meta_controller(path, payload, envs, episodes, run)
     finally:
         envs.close()
     return {
@@ -180,12 +180,12 @@ def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:
 
 def stage_run(path: Path) -> TaskRunConfig | None:
     """The task run whose finished stage folder holds the policy ``path`` (None for a policy
-    file elsewhere, or a skill's)."""
+    file elsewhere, or a skill's: a manifest naming another stage function)."""
     manifest = path.parent / MANIFEST
     if not manifest.is_file():
         return None
     stage = read_json(manifest)
-    if stage.get("function") != TASK_RUN_FUNCTION:
+    if stage.get("function", TASK_RUN_FUNCTION) != TASK_RUN_FUNCTION:
         return None
     return TaskRunConfig.model_validate(stage["config"])
 
@@ -201,21 +201,23 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
 
 
 def _evaluate_meta_controller(
-    path: Path, payload: dict[str, Any], envs: LockstepGoalEnvs, episodes: int
+    path: Path,
+    payload: dict[str, Any],
+    envs: LockstepGoalEnvs,
+    episodes: int,
+    run: TaskRunConfig | None,
 ) -> float:
-    """A PAS policy's success: its run's config and skill library come from the manifest of
-    the stage folder it lies in (the library's stages looked up beside it, by identity)."""
-
-    manifest = path.parent / MANIFEST
-    if not manifest.is_file():
+    """A PAS policy's success: its ``run`` (``stage_run``) and skill library come from the
+    manifest of the stage folder it lies in (the library's stages looked up beside it, by
+    identity)."""
+    if run is None:
         raise WorkbenchInputError(
             f"policy '{path}' acts in {payload['dims'][2]} dimensions, {payload['env']} in "
             f"{envs.action_dim}: a PAS policy chooses skills and is evaluated from its "
             "finished stage folder (its manifest names the skill library); give its stage "
             "identity or MLflow run id"
         )
-    stage = read_json(manifest)
-    run = TaskRunConfig.model_validate(stage["config"])
+    stage = read_json(path.parent / MANIFEST)
     inputs = {
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
     }
