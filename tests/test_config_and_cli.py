@@ -179,8 +179,8 @@ BAD_INPUTS = [
         "in_hand_probability must be in [0, 1], got 2",
     ),
     (
-        ["run-pipeline", "smoke", "env_kwargs={workbench/StackAOnB-v0: {min_distance: 0.1}}"],
-        "env_kwargs for 'workbench/StackAOnB-v0', which no grid trains on",
+        ["run-pipeline", "smoke", "env_kwargs={workbench/StackAOnB-v0: {in_hand: 1}}"],
+        "env_kwargs: workbench/StackAOnB-v0 takes no argument 'in_hand'",
     ),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
     (["bench", "pas", "--method", "her"], "invalid value for '--method': 'her' (allowed: pas,"),

@@ -57,6 +57,18 @@ def test_every_shipped_profile_resolves(profile):
     assert load_config(PipelineConfig, profile).experiment
 
 
+@pytest.mark.parametrize("profile", available_definitions())
+def test_every_shipped_profile_narrows_to_each_of_its_tasks(profile):
+    """``tasks=[TASK]`` on the command line works even where the profile's env_kwargs name
+    another task (authors-code's Put A inside B threshold), and keeps TASK's own arguments."""
+    full = load_config(PipelineConfig, profile)
+    for task in full.tasks:
+        narrowed = load_config(PipelineConfig, profile, [f"tasks=[{task}]"])
+        assert narrowed.tasks == [task]
+        run = narrowed.task_run(task, narrowed.methods[0])
+        assert run.env_kwargs == full.env_kwargs.get(task, {})
+
+
 def test_paper_small_reuses_every_run_it_shares_with_quick():
     """paper-small's comment promises it: same settings, so the same stage identities."""
 

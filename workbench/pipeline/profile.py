@@ -96,7 +96,9 @@ class PipelineConfig(StrictModel):
     timing: TimingConfig | None = Field(None, description="the branching-factor timing table")
     report: bool = Field(True, description="end with the report stage (figures and tables)")
     env_kwargs: dict[EnvId, dict[str, Any]] = Field(
-        {}, description="per task id, keyword arguments of gym.make (see TaskRunConfig)"
+        {},
+        description="per task id, keyword arguments of gym.make (see TaskRunConfig); "
+        "those of a task no grid trains on are checked and unused",
     )
     train: TrainConfig = TrainConfig()
     lookahead: LookaheadConfig = LookaheadConfig()
@@ -111,13 +113,9 @@ class PipelineConfig(StrictModel):
                 check_skills_fit(method, task)
         if MAIN_FIGURE in self.experiments:
             raise ValueError(f"'{MAIN_FIGURE}' names the main grid; name the experiment otherwise")
-        tasks = {task for grid in self.grids().values() for task in grid.tasks}
+        # Arguments for a task no grid trains on are checked and left unused, so that
+        # ``tasks=[...]`` narrows a profile whose env_kwargs name several tasks.
         for task, kwargs in self.env_kwargs.items():
-            if task not in tasks:
-                raise ValueError(
-                    f"env_kwargs for '{task}', which no grid trains on; tasks: "
-                    f"{', '.join(sorted(tasks))}"
-                )
             check_env_kwargs(task, kwargs)
         return self
 
