@@ -26,7 +26,12 @@ from optuna.storages import RetryHeartbeatStaleTrialCallback
 from optuna.trial import TrialState
 
 from tests.conftest import run_cli
+from workbench.config import load_config, parse_override
+from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.pipeline.profile import PipelineConfig
+from workbench.study.definition import load_study_definition
+from workbench.study.pipeline_runs import PipelineRuns
 from workbench.study.storage import JOURNAL_FILE, open_storage
 from workbench.study.trial import PID_ATTR
 from workbench.tracking import KIND_TAG, STAGE_TAG
@@ -113,6 +118,29 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
     assert code == 2
     assert "study 'tiny' in the journal file was created from another definition" in err
     assert "differs at 'seeds'" in err
+
+
+def test_a_worker_runs_the_stored_runs_with_its_own_speed_settings(tmp_path):
+    """A study's storage holds no speed setting (they are no part of a run's identity, so no
+    part of its dump): `workbench worker --speed KEY=VALUE` sets them for the trials it runs,
+    leaves every identity as it was, and refuses a key that is part of one."""
+    config = load_config(PipelineConfig, "smoke", ["train.env_stepping=processes"])
+    stored = PipelineRuns.model_validate(PipelineRuns(config=config).model_dump(mode="json"))
+    assert stored.config.train.env_stepping == "serial", "the storage lost the setting"
+    here = stored.with_speed([parse_override("train.env_stepping=processes")])
+    runs = [stage.config for stage in here.task_stages().values()]
+    assert runs and all(run.train.env_stepping == "processes" for run in runs)
+    dumps = {name: stage.config_dict() for name, stage in stored.task_stages().items()}
+    assert {name: stage.config_dict() for name, stage in here.task_stages().items()} == dumps
+    with pytest.raises(WorkbenchInputError, match=r"'train\.epochs' is part of a run's identity"):
+        stored.with_speed([parse_override("train.epochs=3")])
+    with pytest.raises(WorkbenchInputError, match=r"'lookahead\.search\.device'.*allowed: cpu"):
+        stored.with_speed([parse_override("lookahead.search.device=cuda:7")])
+
+    study = load_study_definition(str(tiny_study(tmp_path)))
+    fast = study.with_speed([parse_override("train.env_stepping=processes")])
+    assert fast.trial_run({}, seed=0).train.env_stepping == "processes"
+    assert study.trial_run({}, seed=0).train.env_stepping == "serial"
 
 
 @pytest.mark.parametrize(

@@ -238,6 +238,48 @@ def validate(model: type[ModelT], document: Mapping[str, Any]) -> ModelT:
         raise WorkbenchInputError(describe_validation_error(model, error)) from None
 
 
+def speed_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
+    """The dotted keys of ``model`` that its dump leaves out (``exclude=True``): settings of
+    speed, no part of a run's identity, so each machine may choose its own."""
+    keys = []
+    for name, field in model.model_fields.items():
+        if field.exclude:
+            keys.append(f"{prefix}{name}")
+        section = _unwrap(field.annotation)
+        if section is not None and typing.get_origin(field.annotation) not in (list, dict):
+            keys += speed_keys(section, f"{prefix}{name}.")
+    return keys
+
+
+def check_speed_settings(model: type[BaseModel], values: Iterable[tuple[list[str], Any]]) -> None:
+    """Refuse any key of ``values`` that is part of a run's identity (not a speed key)."""
+    allowed = speed_keys(model)
+    for parts, _ in values:
+        if ".".join(parts) not in allowed:
+            raise WorkbenchInputError(
+                f"'{'.'.join(parts)}' is part of a run's identity, the same on every machine; "
+                f"a machine sets only: {', '.join(allowed)}"
+            )
+
+
+def with_settings(config: ModelT, values: Iterable[tuple[list[str], Any]]) -> ModelT:
+    """A validated copy of ``config`` with each (key path, value) set. Unlike validating an
+    edited dump, it keeps the fields a dump leaves out."""
+    for parts, value in values:
+        try:
+            config = _with_setting(config, parts, value)
+        except WorkbenchInputError as error:
+            raise WorkbenchInputError(f"'{'.'.join(parts)}': {error}") from None
+    return config
+
+
+def _with_setting(config: ModelT, parts: list[str], value: Any) -> ModelT:
+    head, *rest = parts
+    fields = {name: getattr(config, name) for name in type(config).model_fields}
+    fields[head] = _with_setting(fields[head], rest, value) if rest else value
+    return validate(type(config), fields)
+
+
 def load_config(
     model: type[ModelT],
     profile: str,

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, Field, model_validator
 
-from workbench.config import StrictModel
+from workbench.config import StrictModel, with_settings
 from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
 from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
 from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
@@ -70,9 +70,11 @@ class TaskRunConfig(StrictModel):
             data[section] = (data.get(section) or owned()) if owned is not None else None
         if spec.layer_norm:
             train = data.get("train", {})
-            train = train.model_dump() if isinstance(train, BaseModel) else dict(train)
-            train["network"] = {**train.get("network", {}), "layer_norm": True}
-            data["train"] = train
+            if isinstance(train, BaseModel):  # a copy, not a dump: that keeps env_stepping
+                data["train"] = with_settings(train, [(["network", "layer_norm"], True)])
+            else:
+                network = {**train.get("network", {}), "layer_norm": True}
+                data["train"] = {**train, "network": network}
         return data
 
     @model_validator(mode="after")

@@ -9,6 +9,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from workbench.config import parse_override
 from workbench.errors import MAX_JOBS
 from workbench.study.storage import HEARTBEAT_INTERVAL_S
 
@@ -85,6 +86,13 @@ def worker_command(
         None, "--n-trials", min=1, help="trials to run here (default: until the budget is spent)"
     ),
     heartbeat: int = typer.Option(HEARTBEAT_INTERVAL_S, "--heartbeat", min=1, help=HEARTBEAT_HELP),
+    speed: list[str] | None = typer.Option(
+        None,
+        "--speed",
+        help="KEY=VALUE, a setting of this machine's runs that is no part of their identity "
+        "(e.g. lookahead.search.device=cuda, train.env_stepping=threads); repeatable",
+        show_default=False,
+    ),
 ) -> None:
     """Join a running study (its definition is read from the storage) and run its trials
     until its budget is spent: a study's, or a pipeline's task runs (`run-pipeline
@@ -99,7 +107,8 @@ def worker_command(
         stored_sweep,
     )
 
-    sweep = stored_sweep(ctx.obj, storage, study)
+    settings = [parse_override(text) for text in speed or []]
+    sweep = stored_sweep(ctx.obj, storage, study).with_speed(settings)
     target = StudyTarget(ctx.obj, storage, sweep, os.getpid(), heartbeat)
     ran = run_trials(target, n_trials)
     log_study_artifacts(ctx.obj, load(target))

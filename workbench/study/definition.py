@@ -15,7 +15,13 @@ from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 import optuna
 from pydantic import Field, model_validator
 
-from workbench.config import StrictModel, load_config, validate, with_values
+from workbench.config import (
+    StrictModel,
+    check_speed_settings,
+    load_config,
+    validate,
+    with_values,
+)
 from workbench.errors import WorkbenchInputError
 from workbench.run_config import TaskRunConfig
 
@@ -174,6 +180,12 @@ class StudyDefinition(StrictModel):
         if self.sampler.name != "grid":
             return self.n_trials
         return min(self.n_trials, math.prod(len(v) for v in grid_of(self.space).values()))
+
+    def with_speed(self, values: list[tuple[list[str], Any]]) -> StudyDefinition:
+        """This study with this machine's speed settings in its runs."""
+        check_speed_settings(TaskRunConfig, values)
+        run = with_values(self.run, values)
+        return validate(StudyDefinition, {**self.model_dump(mode="json"), "run": run})
 
     def trial_runner(self, home: Home, study_run_id: str, console: Console) -> TrialRunner:
         from workbench.study.trial import TrialRunner  # circular: trial imports this module

@@ -14,17 +14,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import optuna
 from optuna.trial import TrialState
 from pydantic import Field
 
-from workbench.config import StrictModel
+from workbench.config import StrictModel, check_speed_settings, with_settings
 from workbench.pipeline import run_pipeline
 from workbench.pipeline.profile import PipelineConfig, build_stages, timing_stage, with_library
 from workbench.pipeline.report import build_report
 from workbench.pipeline.stage import Stage
+from workbench.run_config import TaskRunConfig
 from workbench.study.trial import MLFLOW_RUN_ATTR, TRIAL_KIND, TrialFailed
 from workbench.tracking import KIND_TAG, Tracker
 
@@ -56,7 +57,8 @@ class PipelineRuns(StrictModel):
 
     def task_stages(self) -> dict[str, Stage]:
         """The profile's task runs by name (not the skill library, timing or report stages)."""
-        return {s.name: s for s in build_stages(self.config) if "task" in s.tags}
+        stages = build_stages(self.config)
+        return {s.name: s for s in stages if isinstance(s.config, TaskRunConfig)}
 
     def sampler_for(self, offset: int) -> optuna.samplers.BaseSampler:
         return optuna.samplers.RandomSampler(seed=offset)  # never used: every trial is enqueued
@@ -66,6 +68,12 @@ class PipelineRuns(StrictModel):
 
     def budget(self) -> int:
         return len(self.task_stages())
+
+    def with_speed(self, values: list[tuple[list[str], Any]]) -> PipelineRuns:
+        """These runs with this machine's speed settings (the stored profile has the defaults:
+        they are no part of its dump)."""
+        check_speed_settings(PipelineConfig, values)
+        return PipelineRuns(config=with_settings(self.config, values))
 
     def trial_runner(self, home: Home, study_run_id: str, console: Console) -> StageTrial:
         return StageTrial(self, home, study_run_id, console)
