@@ -80,7 +80,8 @@ def test_bootstrap_interval_brackets_the_mean():
 
 def test_each_method_is_compared_with_her_on_its_task(home):
     """HERLASE's one seed against HER's two: the differences of final success and area under
-    the curve, intervals around them, and a probability of improvement of 1 (it beats both)."""
+    the curve, no interval (one seed says nothing of its side's spread), and a probability of
+    improvement of 1 (it beats both)."""
     table = comparison_table(success_curves(track_runs(home), "exp"))
     assert len(table) == 1
     row = table.iloc[0]
@@ -93,7 +94,7 @@ def test_each_method_is_compared_with_her_on_its_task(home):
     assert row["final_difference"] == pytest.approx(1.0 - 0.7)
     assert row["auc_difference"] == pytest.approx(0.85 - (0.425 + 0.225) / 2)
     for column in ("final", "auc"):
-        assert row[f"{column}_low"] <= row[f"{column}_difference"] <= row[f"{column}_high"]
+        assert np.isnan(row[f"{column}_low"]) and np.isnan(row[f"{column}_high"])
         assert row[f"{column}_p_improvement"] == 1.0
 
 

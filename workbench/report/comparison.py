@@ -41,8 +41,9 @@ def probability_of_improvement(method: np.ndarray, baseline: np.ndarray) -> floa
 
 def comparison_table(curves: pd.DataFrame, baseline: str = BASELINE) -> pd.DataFrame:
     """Per task and method other than ``baseline`` (on tasks that ran it): the seeds of each
-    side and, per figure of ``COMPARED``, the difference of the means, its interval and the
-    probability of improvement. Empty where no task ran the baseline beside another method."""
+    side and, per figure of ``COMPARED``, the difference of the means, its interval (NaN where
+    a side has one seed) and the probability of improvement. Empty where no task ran the
+    baseline beside another method."""
     runs = per_seed_summary(curves)
     rows = []
     for task, group in runs.groupby("task"):
@@ -57,9 +58,11 @@ def comparison_table(curves: pd.DataFrame, baseline: str = BASELINE) -> pd.DataF
                 "seeds": len(ours),
                 "baseline_seeds": len(theirs),
             }
+            # an interval with one seed on a side says nothing of that side: it is left out
+            resampled = min(len(ours), len(theirs)) > 1
             for column in COMPARED:
                 x, y = ours[column].to_numpy(float), theirs[column].to_numpy(float)
-                low, high = difference_interval(x, y)
+                low, high = difference_interval(x, y) if resampled else (np.nan, np.nan)
                 row[f"{column}_difference"] = float(x.mean() - y.mean())
                 row[f"{column}_low"], row[f"{column}_high"] = low, high
                 row[f"{column}_p_improvement"] = probability_of_improvement(x, y)
@@ -80,11 +83,9 @@ def markdown_comparison(table: pd.DataFrame) -> str:
             row["baseline"],
             f"{row['seeds']} / {row['baseline_seeds']}",
         ]
-        # an interval with one seed on a side says nothing of that side: it is left out
-        resampled = min(row["seeds"], row["baseline_seeds"]) > 1
         for column in COMPARED:
             low, high = row[f"{column}_low"], row[f"{column}_high"]
-            interval = f" [{low:+.2f}, {high:+.2f}]" if resampled else ""
+            interval = "" if np.isnan(low) else f" [{low:+.2f}, {high:+.2f}]"
             cells.append(f"{row[f'{column}_difference']:+.2f}{interval}")
             cells.append(f"{row[f'{column}_p_improvement']:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
