@@ -245,8 +245,8 @@ def speed_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
     for name, field in model.model_fields.items():
         if field.exclude:
             keys.append(f"{prefix}{name}")
-        section = _unwrap(field.annotation)
-        if section is not None and typing.get_origin(field.annotation) not in (list, dict):
+        section = _keyed_section(field.annotation)
+        if section is not None:
             keys += speed_keys(section, f"{prefix}{name}.")
     return keys
 
@@ -374,9 +374,18 @@ def describe_keys(
                 + (" (not part of a run's identity)" if field.exclude else ""),
             }
         )
-        if section is not None and typing.get_origin(field.annotation) not in (list, dict):
-            rows += describe_keys(section, value if isinstance(value, Mapping) else {}, f"{key}.")
+        nested = _keyed_section(field.annotation)
+        if nested is not None:
+            rows += describe_keys(nested, value if isinstance(value, Mapping) else {}, f"{key}.")
     return rows
+
+
+def _keyed_section(annotation: Any) -> Any:
+    """The model whose fields are dotted keys under a field of this type: a section, or an
+    optional one; not the items of a list or a dict."""
+    if typing.get_origin(annotation) in (list, dict):
+        return None
+    return _unwrap(annotation)
 
 
 def _type_name(annotation: Any) -> str:

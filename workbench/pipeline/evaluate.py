@@ -26,6 +26,8 @@ from workbench.errors import WorkbenchInputError
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
+from workbench.pipeline.stage import function_path
+from workbench.pipeline.stages import train_task
 from workbench.rl.config import NoiseConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.pas import MacroAgent, evaluate_pas
@@ -37,8 +39,8 @@ from workbench.skills.loaded import SkillLibrary
 from workbench.tracking import HASH_TAG
 
 STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
-TASK_RUN_FUNCTION = "workbench.pipeline.stages:train_task"
-"""What a task run's stage manifest names as its function (``Stage.function_path``)."""
+TASK_RUN_FUNCTION = function_path(train_task)
+"""What a task run's stage manifest names as its function."""
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
 
 

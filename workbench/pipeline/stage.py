@@ -35,6 +35,11 @@ class StageStopped(KeyboardInterrupt):
     KeyboardInterrupt, so that no ``except Exception`` in a stage swallows it."""
 
 
+def function_path(function: StageFunction) -> str:
+    """``module:qualname`` of a stage function, as manifests and identities name it."""
+    return f"{function.__module__}:{function.__qualname__}"
+
+
 @dataclass(frozen=True)
 class Stage:
     """One node of the pipeline graph.
@@ -52,7 +57,7 @@ class Stage:
 
     @property
     def function_path(self) -> str:
-        return f"{self.run.__module__}:{self.run.__qualname__}"
+        return function_path(self.run)
 
     def config_dict(self) -> dict[str, Any]:
         return self.config.model_dump(mode="json")
