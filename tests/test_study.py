@@ -113,6 +113,12 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
     )
     assert code == 0 and "ran 1 trial(s)" in err
     code, _, err = run_cli(
+        ["--home", str(home.root), "study", "run", str(path), "n_trials=3"]
+        + ["run.train.env_stepping=processes"],
+        capsys,
+    )
+    assert code == 0 and "ran 0 trial(s)" in err, "a speed setting is no other definition"
+    code, _, err = run_cli(
         ["--home", str(home.root), "study", "run", str(path), "seeds=[0,1]"], capsys
     )
     assert code == 2
@@ -141,6 +147,10 @@ def test_a_worker_runs_the_stored_runs_with_its_own_speed_settings(tmp_path):
     fast = study.with_speed([parse_override("train.env_stepping=processes")])
     assert fast.trial_run({}, seed=0).train.env_stepping == "processes"
     assert study.trial_run({}, seed=0).train.env_stepping == "serial"
+    assert fast.model_dump(mode="json") == study.model_dump(mode="json"), "stored as it was"
+    written = load_study_definition(str(tiny_study(tmp_path)), ["run.train.env_stepping=processes"])
+    assert written.trial_run({}, seed=0).train.env_stepping == "processes", "kept here"
+    assert written.model_dump(mode="json") == study.model_dump(mode="json"), "not in the storage"
 
 
 @pytest.mark.parametrize(

@@ -251,6 +251,20 @@ def speed_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
     return keys
 
 
+def without_speed_settings(model: type[BaseModel], document: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of ``document`` (a raw section of ``model``) without ``model``'s speed keys: what
+    its dump would hold of them."""
+    copy: dict[str, Any] = json.loads(json.dumps(document))
+    for key in speed_keys(model):
+        *sections, name = key.split(".")
+        node: Any = copy
+        for section in sections:
+            node = node.get(section) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(name, None)
+    return copy
+
+
 def check_speed_settings(model: type[BaseModel], values: Iterable[tuple[list[str], Any]]) -> None:
     """Refuse any key of ``values`` that is part of a run's identity (not a speed key)."""
     allowed = speed_keys(model)

@@ -13,7 +13,7 @@ import math
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 
 import optuna
-from pydantic import Field, model_validator
+from pydantic import Field, field_serializer, model_validator
 
 from workbench.config import (
     StrictModel,
@@ -21,6 +21,7 @@ from workbench.config import (
     load_config,
     validate,
     with_values,
+    without_speed_settings,
 )
 from workbench.errors import WorkbenchInputError
 from workbench.run_config import TaskRunConfig
@@ -159,6 +160,12 @@ class StudyDefinition(StrictModel):
                 except WorkbenchInputError as error:
                     raise ValueError(f"space '{key}' = {value!r}: {error}") from None
         return self
+
+    @field_serializer("run")
+    def _run_without_speed_settings(self, run: dict[str, Any]) -> dict[str, Any]:
+        """The dump (what the storage and MLflow keep, what two definitions are compared by)
+        holds no speed setting, like every run config's: this machine's stay with it."""
+        return without_speed_settings(TaskRunConfig, run)
 
     storage_attr: ClassVar[str] = "workbench.definition"  # the study's user attribute holding it
     rename_hint: ClassVar[str] = "choose another name (name=...)"
