@@ -167,3 +167,47 @@ def test_the_legend_counts_seeds_per_task():
         for seed in range(seeds)
     ]
     assert seed_counts(pd.DataFrame(rows)) == {"her": "2-4", "herlase-K1": "2"}
+
+
+def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
+    home, tmp_path, capsys
+):
+    """A profile's finished runs, each evaluated from each start: every in-hand episode holds
+    the object from its first step, no table start of a one-epoch policy does; the rows reach
+    by-start.csv and the report's table, one per (task, method), seeds in order."""
+    profile = tmp_path / "p.yaml"
+    profile.write_text(
+        "experiment: starts\ntasks: [workbench/PickAndMove-v0]\nseeds: [0, 1]\nreport: false\n"
+        "train: {epochs: 1, episodes_per_epoch: 2, cycles: 1, updates_per_cycle: 2, "
+        "eval_episodes: 2}\n"
+    )
+    code, _, err = run_cli(["--home", str(home.root), "run-pipeline", str(profile)], capsys)
+    assert code == 0, err
+    code, out, err = run_cli(
+        ["--home", str(home.root), "report", str(profile), "--by-start", "3"], capsys
+    )
+    assert code == 0, err
+    rows = pd.read_csv(home.root / "reports" / "starts" / "by-start.csv")
+    assert sorted(zip(rows["seed"], rows["start"], strict=True)) == [
+        (0, "from the table"),
+        (0, "in hand"),
+        (1, "from the table"),
+        (1, "in hand"),
+    ]
+    assert (rows["episodes"] == 3).all() and rows["identity"].nunique() == 2
+    in_hand, table = rows[rows["start"] == "in hand"], rows[rows["start"] == "from the table"]
+    assert (in_hand["held"] == 1.0).all() and (table["held"] < 1.0).all()
+    assert (rows["success_low"] <= rows["success"]).all()
+    assert (rows["success"] <= rows["success_high"]).all()
+    assert "## Test success by start" in out
+    assert "| PickAndMove-v0 | her | 2 |" in out
+
+
+def test_report_by_start_on_tasks_without_in_hand_starts_is_an_input_error(home, tmp_path, capsys):
+    profile = tmp_path / "p.yaml"
+    profile.write_text("experiment: out\ntasks: [workbench/TakeAOutOfB-v0]\n")
+    args = ["--home", str(home.root), "report", str(profile), "--by-start", "4"]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "--by-start: no task of the profile (workbench/TakeAOutOfB-v0) starts with the " in err
+    assert "those that do: workbench/PickAndMove-v0, workbench/PutAInsideB-v0" in err

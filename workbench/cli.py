@@ -292,17 +292,26 @@ def report_command(
     ctx: typer.Context,
     profile: str = typer.Argument("paper", help="profile whose experiment to report on"),
     overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+    by_start: int = typer.Option(
+        0,
+        "--by-start",
+        min=0,
+        help="also evaluate each run's final policy on this many fresh episodes from the "
+        "table and as many in hand (tasks with in-hand starts; policies from this home's "
+        "stage cache)",
+    ),
 ) -> None:
     """Success curves (PNG, SVG, CSV), summary tables, each method against HER and the
     timing table of a profile's runs, from MLflow alone (every finished run of its experiment
-    that fits its grids)."""
+    that fits its grids); with --by-start, test success split by start."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.report import build_report
 
     config = load_config(PipelineConfig, profile, overrides or [])
-    written = build_report(ctx.obj, config)
+    progress = Console(stderr=True)
+    written = build_report(ctx.obj, config, by_start, progress.print)
     console = Console()
     console.print(written["report"].read_text())
     console.print(f"written to {written['report'].parent}")

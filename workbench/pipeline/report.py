@@ -3,14 +3,16 @@ rather than from one pipeline run's stages (the ``report`` stage)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import pandas as pd
 
+from workbench.envs.registry import TASK_ENVS
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.by_start import splits_starts, success_by_start
 from workbench.pipeline.profile import TIMING_STAGE, PipelineConfig, RunGrid, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.report.build import report_folder, write_report
@@ -51,17 +53,32 @@ def cached_task_runs(
     return runs
 
 
-def build_report(home: Home, config: PipelineConfig) -> dict[str, Path]:
+def build_report(
+    home: Home,
+    config: PipelineConfig,
+    by_start_episodes: int = 0,
+    progress: Callable[[str], None] = lambda line: None,
+) -> dict[str, Path]:
     """``reports/<experiment>/`` under the home, from MLflow alone, for a ``PipelineConfig``:
     every finished task run of its experiment that belongs to one of its grids, and the
-    latest finished timing stage's figures."""
+    latest finished timing stage's figures. With ``by_start_episodes`` each of those runs'
+    final policies is also evaluated from each start (``success_by_start``)."""
+    if by_start_episodes:
+        tasks = sorted({task for grid in config.grids().values() for task in grid.tasks})
+        if not any(splits_starts(task) for task in tasks):
+            raise WorkbenchInputError(
+                f"--by-start: no task of the profile ({', '.join(tasks)}) starts with the "
+                "object in hand; those that do: "
+                + ", ".join(task for task in TASK_ENVS if splits_starts(task))
+            )
     if not home.has_tracking_store():
         raise WorkbenchInputError(
             f"experiment '{config.experiment}' holds no finished task runs: {home.root} "
             "holds no runs at all"
         )
     tracker = Tracker(home.tracking_uri, home.artifact_root)
-    curves = success_curves(tracker, config.experiment, cached_task_runs(home, config, tracker))
+    cached = cached_task_runs(home, config, tracker)
+    curves = success_curves(tracker, config.experiment, cached)
     if curves.empty:
         raise WorkbenchInputError(
             f"experiment '{config.experiment}' holds no finished task runs in "
@@ -73,5 +90,12 @@ def build_report(home: Home, config: PipelineConfig) -> dict[str, Path]:
         if run.data.tags[STAGE_TAG] == TIMING_STAGE
     ]
     timing = max(timed, key=lambda run: run.info.start_time).data.metrics if timed else None
+    # the profile's finished stages in this home: the policies there are to evaluate
+    by_start = (
+        success_by_start(home, cached, by_start_episodes, progress=progress)
+        if by_start_episodes
+        else None
+    )
     folder = report_folder(home, config.experiment)
-    return write_report(folder, config.experiment, grid_curves(curves, config.grids()), timing)
+    figures = grid_curves(curves, config.grids())
+    return write_report(folder, config.experiment, figures, timing, by_start)

@@ -16,7 +16,12 @@ from workbench.home import Home
 from workbench.report.comparison import comparison_table, markdown_comparison
 from workbench.report.curves import summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
-from workbench.report.tables import markdown_table, plain_markdown_table, timing_table
+from workbench.report.tables import (
+    by_start_table,
+    markdown_table,
+    plain_markdown_table,
+    timing_table,
+)
 
 MAIN_FIGURE = "main"
 """The name of a profile's main grid and its figure."""
@@ -33,10 +38,12 @@ def write_report(
     experiment: str,
     figures: Mapping[str, pd.DataFrame],
     timing: Mapping[str, float] | None = None,
+    by_start: pd.DataFrame | None = None,
 ) -> dict[str, Path]:
     """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER,
     where a task ran both), a PNG and an SVG per figure (the main one as ``success``),
-    ``timing.csv`` when timed, and ``report.md`` into ``folder``."""
+    ``timing.csv`` when timed, ``by-start.csv`` when given (``success_by_start``'s rows), and
+    ``report.md`` into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
@@ -91,6 +98,17 @@ def write_report(
             "## Planning time against the branching factor\n\n"
             "Seconds of look-ahead search per 50-step episode (planning whenever no skill runs), "
             f"on the fitted skill models, beside the paper's.\n\n{plain_markdown_table(table)}\n"
+        )
+    if by_start is not None and not by_start.empty:
+        written["by_start"] = folder / "by-start.csv"
+        by_start.to_csv(written["by_start"], index=False)
+        episodes = ", ".join(str(n) for n in sorted(by_start["episodes"].unique()))
+        sections.append(
+            "## Test success by start\n\n"
+            f"Each final policy on {episodes} fresh training-variant episodes starting with "
+            "the object on the table, and as many starting with it in hand "
+            f"(`in_hand_probability` 0 and 1; each row in by-start.csv).\n\n"
+            f"{plain_markdown_table(by_start_table(by_start))}\n"
         )
     written["report"] = folder / "report.md"
     written["report"].write_text("\n".join(sections))

@@ -82,3 +82,21 @@ def plain_markdown_table(table: pd.DataFrame) -> str:
         cells = (f"{v:.3g}" if isinstance(v, float) else str(v) for v in row)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def by_start_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per (task, method): each seed's success from each start (seeds in order) and the mean,
+    from ``success_by_start``'s rows."""
+    table = []
+    for (task, method), group in rows.groupby(["task", "method"], sort=True):
+        row: dict[str, object] = {
+            "task": task.removeprefix("workbench/"),
+            "method": method,
+            "seeds": group["seed"].nunique(),
+        }
+        for start in rows["start"].unique():  # in the order evaluated
+            runs = group[group["start"] == start].sort_values("seed")
+            row[f"{start}, per seed"] = " / ".join(f"{v:.3f}" for v in runs["success"])
+            row[f"{start}, mean"] = float(runs["success"].mean())
+        table.append(row)
+    return pd.DataFrame(table)
