@@ -97,6 +97,6 @@ def by_start_table(rows: pd.DataFrame) -> pd.DataFrame:
         for start in rows["start"].unique():  # in the order evaluated
             runs = group[group["start"] == start].sort_values("seed")
             row[f"{start}, per seed"] = " / ".join(f"{v:.3f}" for v in runs["success"])
-            row[f"{start}, mean"] = float(runs["success"].mean())
+            row[f"{start}, mean"] = f"{runs['success'].mean():.3f}"
         table.append(row)
     return pd.DataFrame(table)

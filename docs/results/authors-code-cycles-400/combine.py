@@ -1,0 +1,60 @@
+"""The two seeds' report of this folder, from files: seed 0 ran on one machine (session 13; its
+home is gone, its curves.csv and evaluate-by-start.jsonl are what is left of it) and seed 1 on
+another (session 14, `workbench report ... "seeds=[1]" --by-start 40` into seed1/). With both
+seeds in one home, `workbench report authors-code experiment=authors-code-cycles-400
+train.cycles=400 "seeds=[0,1]" --by-start 40` writes the same files directly.
+
+    python docs/results/authors-code-cycles-400/combine.py
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from workbench.report.build import MAIN_FIGURE, write_report
+
+HERE = Path(__file__).parent
+SEED0_CURVES = HERE / "seed0-curves.csv"
+SEED0_BY_START = HERE / "evaluate-by-start.jsonl"  # seed 0's `workbench evaluate --json` lines
+SEED1 = HERE / "seed1"
+
+
+def seed0_by_start() -> pd.DataFrame:
+    """Seed 0's evaluations as ``success_by_start`` rows."""
+    rows = []
+    for line in SEED0_BY_START.read_text().splitlines():
+        result = json.loads(line)
+        low, high = result["interval_95"]
+        rows.append(
+            {
+                "task": result["env"],
+                "method": "herlase-K1" if result["stage"].startswith("herlase") else "her",
+                "seed": 0,
+                "start": "in hand" if result["in_hand_probability"] else "from the table",
+                "success": result["success_rate"],
+                "success_low": low,
+                "success_high": high,
+                **{phase: result["phases"][phase] for phase in ("reached", "held", "lifted")},
+                "episodes": result["episodes"],
+                "identity": result["identity"],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    curves = pd.concat([pd.read_csv(SEED0_CURVES), pd.read_csv(SEED1 / "curves.csv")])
+    by_start = pd.concat([seed0_by_start(), pd.read_csv(SEED1 / "by-start.csv")])
+    write_report(
+        HERE,
+        "authors-code-cycles-400",
+        {MAIN_FIGURE: curves.drop(columns="figure")},
+        by_start=by_start,
+    )
+
+
+if __name__ == "__main__":
+    main()
