@@ -1,8 +1,9 @@
-"""The two seeds' report of this folder, from files: seed 0 ran on one machine (session 13; its
-home is gone, its curves.csv and evaluate-by-start.jsonl are what is left of it) and seed 1 on
-another (session 14, `workbench report ... "seeds=[1]" --by-start 40` into seed1/). With both
-seeds in one home, `workbench report authors-code experiment=authors-code-cycles-400
-train.cycles=400 "seeds=[0,1]" --by-start 40` writes the same files directly.
+"""The report of every seed in this folder, from files: seed 0 ran on one machine (session 13;
+its home is gone, its curves.csv and evaluate-by-start.jsonl are what is left of it), seeds 1
+and 2 on another (session 14, each folder seedN/ written by `workbench report ...
+"seeds=[N]" --by-start 40`). With every seed in one home, `workbench report authors-code
+experiment=authors-code-cycles-400 train.cycles=400 "seeds=[0,1,2]" --by-start 40` writes the
+same files directly.
 
     python docs/results/authors-code-cycles-400/combine.py
 """
@@ -19,7 +20,7 @@ from workbench.report.build import MAIN_FIGURE, write_report
 HERE = Path(__file__).parent
 SEED0_CURVES = HERE / "seed0-curves.csv"
 SEED0_BY_START = HERE / "evaluate-by-start.jsonl"  # seed 0's `workbench evaluate --json` lines
-SEED1 = HERE / "seed1"
+LATER_SEEDS = sorted(HERE.glob("seed[0-9]*/"))
 
 
 def seed0_by_start() -> pd.DataFrame:
@@ -46,8 +47,12 @@ def seed0_by_start() -> pd.DataFrame:
 
 
 def main() -> None:
-    curves = pd.concat([pd.read_csv(SEED0_CURVES), pd.read_csv(SEED1 / "curves.csv")])
-    by_start = pd.concat([seed0_by_start(), pd.read_csv(SEED1 / "by-start.csv")])
+    curves = pd.concat(
+        [pd.read_csv(SEED0_CURVES)] + [pd.read_csv(seed / "curves.csv") for seed in LATER_SEEDS]
+    )
+    by_start = pd.concat(
+        [seed0_by_start()] + [pd.read_csv(seed / "by-start.csv") for seed in LATER_SEEDS]
+    )
     write_report(
         HERE,
         "authors-code-cycles-400",
