@@ -11,6 +11,7 @@ table to the report.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from typing import Any
 
 import pandas as pd
 
@@ -59,24 +60,30 @@ def success_by_start(
                 "train",
                 {"in_hand_probability": probability},
             )
-            low, high = result["interval_95"]
-            phases = result["phases"] or {}
-            rows.append(
-                {
-                    "task": tags["task"],
-                    "method": method_label(tags),
-                    "seed": int(tags["seed"]),
-                    "start": start,
-                    "success": result["success_rate"],
-                    "success_low": low,
-                    "success_high": high,
-                    **{phase: phases.get(phase) for phase in PHASES},
-                    "episodes": episodes,
-                    "identity": identity,
-                }
-            )
+            rows.append(start_row(result, tags, start, identity))
             progress(
-                f"{tags['task']} {method_label(tags)} seed {tags['seed']} {start}: "
+                f"{tags['task']} {rows[-1]['method']} seed {tags['seed']} {start}: "
                 f"{result['success_rate']:.3f}"
             )
     return pd.DataFrame(rows)
+
+
+def start_row(
+    result: Mapping[str, Any], tags: Mapping[str, str], start: str, identity: str
+) -> dict[str, Any]:
+    """One row of ``success_by_start`` from an ``evaluate_policy`` result (or the JSON of
+    ``workbench evaluate --json``) of the run with these tags."""
+    low, high = result["interval_95"]
+    phases = result["phases"] or {}
+    return {
+        "task": tags["task"],
+        "method": method_label(dict(tags)),
+        "seed": int(tags["seed"]),
+        "start": start,
+        "success": result["success_rate"],
+        "success_low": low,
+        "success_high": high,
+        **{phase: phases.get(phase) for phase in PHASES},
+        "episodes": result["episodes"],
+        "identity": identity,
+    }

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from workbench.pipeline.by_start import start_row
 from workbench.report.build import MAIN_FIGURE, write_report
 
 HERE = Path(__file__).parent
@@ -28,21 +29,12 @@ def seed0_by_start() -> pd.DataFrame:
     rows = []
     for line in SEED0_BY_START.read_text().splitlines():
         result = json.loads(line)
-        low, high = result["interval_95"]
-        rows.append(
-            {
-                "task": result["env"],
-                "method": "herlase-K1" if result["stage"].startswith("herlase") else "her",
-                "seed": 0,
-                "start": "in hand" if result["in_hand_probability"] else "from the table",
-                "success": result["success_rate"],
-                "success_low": low,
-                "success_high": high,
-                **{phase: result["phases"][phase] for phase in ("reached", "held", "lifted")},
-                "episodes": result["episodes"],
-                "identity": result["identity"],
-            }
-        )
+        method = "herlase" if result["stage"].startswith("herlase") else "her"
+        tags = {"task": result["env"], "method": method, "seed": "0"}
+        if method == "herlase":
+            tags["skill_set"] = "K1"
+        start = "in hand" if result["in_hand_probability"] else "from the table"
+        rows.append(start_row(result, tags, start, result["identity"]))
     return pd.DataFrame(rows)
 
 
