@@ -15,6 +15,7 @@ from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.skills.library import SKILLS
+from workbench.skills.loaded import SkillLibrary
 from workbench.skills.skill import Skill
 
 # the skill library's stages at a budget of seconds (dotted overrides of a profile's skills)
@@ -127,6 +128,14 @@ class ScriptedModel(SkillModel):
         finals = states.clone()
         finals[:, 3:6] = subgoals
         return finals
+
+
+def tiny_library() -> SkillLibrary:
+    """Untrained skills whose models accept every sub-goal: a library to plan with at once."""
+    return SkillLibrary(
+        {name: untrained_skill(name) for name in NAMES},
+        {name: ScriptedModel(accept_all=True) for name in NAMES},
+    )
 
 
 def synthetic_records(n: int, seed: int = 0) -> dict[str, np.ndarray]:

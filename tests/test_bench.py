@@ -145,35 +145,37 @@ def test_grasp_gap_clones_the_solved_episodes_by_who_acted():
     assert {found[steps]["episodes"] for steps in ("all", "skills", "policy")} == {2}
 
 
-def test_a_profiles_budget_is_measured_against_the_machines_physics_limit(monkeypatch):
-    """One tiny epoch of HER and of HERLASE with an env thread per core: the figures the
-    budget benchmark reports, the physics limit scaled to the cores the envs use, what that
-    many threads of bare physics reach together, and what the lockstep envs reach alone."""
-    from tests.conftest import NAMES, ScriptedModel, untrained_skill
+def test_a_profiles_budget_is_broken_down_part_by_part_and_projected(monkeypatch):
+    """Two tiny epochs of HER and of HERLASE run side by side, of a profile of three: each
+    part of the loop in ms per env step, the parts adding up to the measured wall time, the
+    physics and the update among them, the search in HERLASE's alone, and the profile's whole
+    run projected from the epochs measured."""
+    from tests.conftest import tiny_library
     from workbench.bench import train_speed
     from workbench.pipeline.profile import PipelineConfig
-    from workbench.skills.loaded import SkillLibrary
 
-    monkeypatch.setattr(train_speed, "PHYSICS_STEPS", 50)
     monkeypatch.setattr(train_speed.os, "cpu_count", lambda: 2)
-    tiny = {"episodes_per_epoch": 4, "cycles": 2, "updates_per_cycle": 2, "eval_episodes": 2}
-    config = PipelineConfig(experiment="e", tasks=["workbench/PickAndMove-v0"], train=tiny)
-    library = SkillLibrary(
-        {name: untrained_skill(name) for name in NAMES},
-        {name: ScriptedModel(accept_all=True) for name in NAMES},
+    tiny = {"epochs": 3, "episodes_per_epoch": 4, "cycles": 2, "updates_per_cycle": 2}
+    config = PipelineConfig(
+        experiment="e", tasks=["workbench/PickAndMove-v0"], train={**tiny, "eval_episodes": 2}
     )
-    rows = train_speed.bench_budget(config, "workbench/PickAndMove-v0", ["her", "herlase"], library)
+    rows = train_speed.bench_budget(
+        config, "workbench/PickAndMove-v0", ["her", "herlase"], tiny_library, epochs=2
+    )
     her, herlase = rows["her"], rows["herlase"]
-    assert her["n_envs"] == 2 and her["env_steps_per_epoch"] == 4 * 50
-    fraction = her["env_steps_per_s"] / her["machine_physics_limit_steps_per_s"]
-    assert 0 < her["fraction_of_machine_limit"] == pytest.approx(fraction, abs=2e-3)  # rounded
-    assert her["env_stepping"] == "threads"
-    together = her["env_steps_per_s"] / her["parallel_physics_steps_per_s"]
-    assert 0 < her["fraction_of_parallel_physics"] == pytest.approx(together, abs=2e-3)
-    alone = her["env_steps_per_s"] / her["lockstep_envs_steps_per_s"]
-    assert 0 < her["fraction_of_lockstep_envs"] == pytest.approx(alone, abs=2e-3)
-    assert 0 <= herlase["planning_share"] < 1 and herlase["skill_step_fraction"] > 0
-    assert herlase["epoch_ratio_to_her"] > 0 and "planning_share" not in her
+    assert her["runs_side_by_side"] == 2 and her["env_steps_measured"] == 2 * 4 * 50
+    for row in (her, herlase):
+        parts = row["ms_per_step"]
+        assert sum(v for k, v in parts.items() if k != "total") == pytest.approx(
+            parts["total"], abs=0.01
+        )
+        assert parts["env/physics"] > 0 and parts["update/gradient"] > 0
+        assert parts["evaluation"] > 0 and parts["other"] < 0.2 * parts["total"]
+        assert row["projected_seconds_per_run"] == pytest.approx(
+            3 * row["seconds_per_epoch"], abs=0.2
+        )
+    assert herlase["ms_per_step"]["act/search"] > 0 and "act/search" not in her["ms_per_step"]
+    assert herlase["skill_step_fraction"] > 0 and herlase["search_ms_per_call"] > 0
 
 
 def test_bench_clone_imitates_the_scripted_controller_from_the_table(capsys):

@@ -7,14 +7,13 @@ from typing import get_args
 
 import pytest
 
-from tests.conftest import NAMES, ScriptedModel, untrained_skill
+from tests.conftest import tiny_library
 from workbench.methods import METHODS, SECTIONS, Method, load_entry_point
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.report.figures import method_name
 from workbench.rl.config import TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.run_config import TaskRunConfig
-from workbench.skills.loaded import SkillLibrary
 
 TINY = TrainConfig(epochs=1, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2)
 
@@ -36,10 +35,7 @@ def test_every_method_trains_one_tiny_epoch(method):
     assert {s for s in SECTIONS if getattr(run, s) is not None} == set(spec.sections)
     assert (run.skill_set is not None) == spec.uses_skills
     assert run.train.network.layer_norm == spec.layer_norm
-    library = SkillLibrary(
-        {name: untrained_skill(name) for name in NAMES},
-        {name: ScriptedModel(accept_all=True) for name in NAMES},
-    )
+    library = tiny_library()
     ctx = InMemoryContext()
     summary = load_entry_point(spec.trainer)(run, ctx, library if spec.uses_skills else None)
     assert 0.0 <= summary["final/test_success_rate"] <= 1.0

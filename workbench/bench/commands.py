@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, cast
@@ -66,25 +67,33 @@ def bench_train_command(
         "--envs",
         min=1,
         help="env instances per learner; more than 1 steps each on a thread or in a process "
-        "of its own (--stepping)",
-        show_default="1; with --budget, the profile's and at least one per core",
+        "of its own (--stepping); with --budget, the profile's (train.n_envs=N)",
+        show_default="1",
     ),
     stepping: str | None = typer.Option(
         None,
         "--stepping",
-        help="where ours steps more than one env: threads or processes (SB3: SubprocVecEnv)",
-        show_default="processes; with --budget, threads",
+        help="where ours steps more than one env: threads or processes (SB3: SubprocVecEnv); "
+        "with --budget, the profile's (train.env_stepping=...)",
+        show_default="processes",
     ),
     budget: str | None = typer.Option(
         None,
         "--budget",
-        help="instead: one epoch of this profile's task run (HER and HERLASE) on every core, "
-        "against the machine's physics limit, e.g. authors-code",
+        help="instead: where this profile's task run spends its time (HER and HERLASE side "
+        "by side, as the pipeline runs them), in ms per env step, e.g. authors-code",
+    ),
+    overrides: list[str] | None = typer.Argument(
+        None, help="with --budget: the profile's keys, e.g. train.cycles=400", show_default=False
+    ),
+    epochs: int = typer.Option(
+        1, "--epochs", min=1, help="with --budget: epochs measured of each run"
     ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Env steps per second with one update per step, ours against SB3 when it is installed;
-    with --budget, a profile's epoch against the physics limit of the machine's cores."""
+    with --budget, a profile's task runs broken down part by part and projected to the
+    profile's whole run."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.bench.train_speed import bench_train
     from workbench.envs.registry import check_env_id
@@ -97,11 +106,21 @@ def bench_train_command(
         raise WorkbenchInputError(
             f"invalid value for '--stepping': {stepping!r} (allowed: {', '.join(parallel)})"
         )
-    where = cast("EnvStepping", stepping or ("threads" if budget else "processes"))
     if budget is not None:
-        report = _budget_report(ctx, budget, env or ["workbench/PickAndMove-v0"], n_envs, where)
-        emit(report, as_json, f"bench train --budget {budget}", BUDGET_COLUMNS)
+        if n_envs is not None or stepping is not None:
+            raise WorkbenchInputError(
+                "'--envs' and '--stepping' do not go with '--budget': the run steps its envs "
+                "as the profile says (set train.n_envs=N or train.env_stepping=... instead)"
+            )
+        env_ids = env or ["workbench/PickAndMove-v0"]
+        report = _budget_report(ctx, budget, overrides or [], env_ids, epochs)
+        emit_budget(report, as_json, f"bench train --budget {budget} {' '.join(overrides or [])}")
         return
+    if overrides:
+        raise WorkbenchInputError(
+            f"unexpected argument {overrides[0]!r}: profile keys go with '--budget' only"
+        )
+    where = cast("EnvStepping", stepping or "processes")
     report = {
         "machine": machine_info(),
         "steps": steps,
@@ -120,29 +139,27 @@ def bench_train_command(
     )
 
 
-BUDGET_COLUMNS = {
-    "method": "method",
-    "envs": "n_envs",
-    "steps/epoch": "env_steps_per_epoch",
-    "steps/s": "env_steps_per_s",
-    "machine limit": "machine_physics_limit_steps_per_s",
-    "fraction": "fraction_of_machine_limit",
-    "parallel physics": "parallel_physics_steps_per_s",
-    "fraction of it": "fraction_of_parallel_physics",
-    "lockstep envs alone": "lockstep_envs_steps_per_s",
-    "fraction of those": "fraction_of_lockstep_envs",
-    "s/epoch": "seconds_per_epoch",
-    "planning share": "planning_share",
-    "epoch / HER's": "epoch_ratio_to_her",
-}
+def emit_budget(report: dict[str, Any], as_json: bool, title: str) -> None:
+    """One JSON object, or a table of each part's ms per env step, a column per run."""
+    if as_json:
+        print(json.dumps(report))
+        return
+    runs = report["envs"]
+    labels = [f"{row['env'].removeprefix('workbench/')} {row['method']}" for row in runs.values()]
+    table = Table("ms per env step", *labels, title=title)
+    parts = dict.fromkeys(part for row in runs.values() for part in row["ms_per_step"])
+    for part in sorted(parts, key=lambda name: (name in ("other", "total"), name)):
+        table.add_row(part, *(f"{row['ms_per_step'].get(part, 0.0):.3f}" for row in runs.values()))
+    for key in ("seconds_per_epoch", "projected_seconds_per_run", "runs_side_by_side"):
+        table.add_row(key, *(str(row[key]) for row in runs.values()))
+    console = Console()
+    console.print(table)
+    console.print(f"projected_seconds_side_by_side: {report['projected_seconds_side_by_side']}")
+    console.print(report["machine"])
 
 
 def _budget_report(
-    ctx: typer.Context,
-    profile: str,
-    env_ids: list[str],
-    n_envs: int | None,
-    stepping: EnvStepping,
+    ctx: typer.Context, profile: str, overrides: list[str], env_ids: list[str], epochs: int
 ) -> dict[str, Any]:
     """``bench_budget`` of HER and HERLASE per env (HERLASE on the profile's skill library)."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
@@ -158,15 +175,30 @@ def _budget_report(
                 f"invalid value for '--env': {env_id!r} with --budget (allowed: "
                 f"{', '.join(TASK_ENVS)})"
             )
-    config = load_config(PipelineConfig, profile, [])
-    library = load_library(ctx.obj, config.skills)
+    config = load_config(PipelineConfig, profile, overrides)
+    if epochs > config.train.epochs:
+        raise WorkbenchInputError(
+            f"invalid value for '--epochs': {epochs} (allowed: 1 to the run's "
+            f"{config.train.epochs} epochs)"
+        )
+    load_library(ctx.obj, config.skills)  # here, so that a missing library is one line
+    library = functools.partial(load_library, ctx.obj, config.skills)
     rows = {}
     for env_id in env_ids:
         for method, row in bench_budget(
-            config, env_id, ["her", "herlase"], library, n_envs, stepping=stepping
+            config, env_id, ["her", "herlase"], library, epochs
         ).items():
             rows[f"{env_id} {method}"] = row
-    return {"machine": machine_info(), "budget": profile, "envs": rows}
+    return {
+        "machine": machine_info(),
+        "budget": profile,
+        "overrides": overrides,
+        "envs": rows,
+        # the runs of an env run side by side: the pair takes as long as its slower run
+        "projected_seconds_side_by_side": max(
+            row["projected_seconds_per_run"] for row in rows.values()
+        ),
+    }
 
 
 @bench_app.command("envs")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import mujoco
@@ -81,36 +81,6 @@ def rates(env_id: str, steps: int, seed: int = 0, physics: bool = True) -> tuple
             mujoco.mj_setState(model, data, after, STATE)
             mujoco.mj_forward(model, data)
     return steps / env_time, steps / physics_time if physics else float("nan")
-
-
-def parallel_physics_rate(env_id: str, steps: int, threads: int, seed: int = 0) -> float:
-    """Env steps per second of bare ``mj_step`` calls (``substeps`` per env step) on
-    ``threads`` copies of the env at once, each on a thread of its own (MuJoCo releases the
-    GIL while it steps): what the machine's cores reach together, shared caches and
-    hyperthreads included. Each copy replays physics states and controls recorded along a
-    random episode of its own."""
-    physics = []
-    for index in range(threads):
-        env = make_env(env_id)
-        env.reset(seed=seed + index)
-        env.action_space.seed(seed + index)
-        model, data, substeps = _physics(env)
-        recorded = []
-        for _ in range(env.spec.max_episode_steps):
-            before = _get(model, data, STATE)
-            env.step(env.action_space.sample())
-            recorded.append((before, _get(model, data, CONTROLS)))
-        physics.append((model, data, substeps, recorded))
-
-    def replay(model: mujoco.MjModel, data: mujoco.MjData, substeps: int, recorded: list) -> None:
-        for step in range(steps):
-            _set(model, data, *recorded[step % len(recorded)])
-            mujoco.mj_step(model, data, nstep=substeps)
-
-    with ThreadPoolExecutor(threads) as pool:
-        began = time.perf_counter()
-        list(pool.map(lambda args: replay(*args), physics))
-        return threads * steps / (time.perf_counter() - began)
 
 
 def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:

@@ -1,5 +1,6 @@
 """Training throughput of our DDPG + HER against Stable-Baselines3's, measured in one process;
-and a profile's own budget on every core (``bench_budget``).
+and where a profile's own task run spends its time, run as the pipeline runs it
+(``bench_budget``).
 
 Both learners get the same env, 3 x 64 networks, batch 128, one gradient update per env step,
 'future' relabelling with k = 4, one torch thread, and the same number of env instances: one in
@@ -10,20 +11,23 @@ warmed up for ``warmup_steps`` (buffer filling, first updates) before ``steps`` 
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
 import os
 import statistics
 import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
 
-from workbench.bench.env_speed import parallel_physics_rate, rates
 from workbench.bench.machine import one_torch_thread
 from workbench.pipeline.profile import PipelineConfig
 from workbench.rl.config import EnvStepping, TrainConfig
 from workbench.rl.memory_context import InMemoryContext
+from workbench.rl.part_clock import MS_PER_STEP
 from workbench.rl.trainer import train
-from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
 
@@ -136,86 +140,79 @@ def bench_train(
         return results
 
 
-PHYSICS_STEPS = 2000
+class _Measured(Exception):
+    """Raised to end a measured run once it has logged the epochs measured."""
 
 
-def lockstep_rate(env_id: str, steps: int, n_envs: int, stepping: EnvStepping) -> float:
-    """Env steps per second of ``n_envs`` lockstep envs (``stepping``) with random actions
-    and nothing else: the most a learner stepping them so can reach."""
-    envs = LockstepGoalEnvs(env_id, n_envs, 0, stepping=stepping)
-    rng = np.random.default_rng(0)
-    envs.reset()
-    started, elapsed = time.perf_counter(), 0.0
-    for step in range(1, steps // n_envs + 1):
-        envs.step(rng.uniform(-1.0, 1.0, (n_envs, envs.action_dim)).astype(np.float32))
-        if step % envs.horizon == 0:  # resets are not timed
-            elapsed += time.perf_counter() - started
-            envs.reset()
-            started = time.perf_counter()
-    elapsed += time.perf_counter() - started
-    envs.close()
-    return steps // n_envs * n_envs / elapsed
+def _measured_run(
+    run: TaskRunConfig, library: Callable[[], SkillLibrary] | None, epochs: int
+) -> list[dict[str, float]]:
+    """Each epoch's log of the first ``epochs`` epochs of ``run`` (in a process of its own),
+    on the run's own schedules: the run stops there, as if killed."""
+
+    def stop_after(epoch: int, _: dict[str, float]) -> None:
+        if epoch + 1 >= epochs:
+            raise _Measured
+
+    context = InMemoryContext(on_epoch=stop_after)
+    with one_torch_thread(), contextlib.suppress(_Measured):
+        train(run, context, None if library is None else library())
+    return [context.metrics[epoch] for epoch in range(epochs)]
 
 
 def bench_budget(
     config: PipelineConfig,
     env_id: str,
     methods: list[str],
-    library: SkillLibrary | None,
-    n_envs: int | None = None,
+    library: Callable[[], SkillLibrary] | None,
     epochs: int = 1,
-    stepping: EnvStepping = "threads",
 ) -> dict[str, Any]:
-    """``epochs`` epochs of the profile's task run per method, with ``n_envs`` envs (default:
-    the profile's, at least one per core) each on a thread or in a process of its own
-    (``stepping``); against three bounds measured in the same run, each one cost closer to the
-    learner: the machine's physics limit (one process's bare ``mj_step`` rate on this env
-    times the cores the envs can use), what that many threads of bare ``mj_step`` reach at
-    once (the cores' own scaling), and what the same lockstep envs reach stepped with random
-    actions and no learner (the envs' own Python and their waiting for each other)."""
-    cores = os.cpu_count() or 1
-    envs = n_envs or max(config.train.n_envs, cores)
-    episodes = max(envs, config.train.episodes_per_epoch // envs * envs)
-    train_config = config.train.model_copy(
-        update={
-            "epochs": epochs,
-            "n_envs": envs,
-            "env_stepping": stepping_for(envs, stepping),
-            "episodes_per_epoch": episodes,
+    """Where a profile's task run spends its time: the first ``epochs`` epochs of each
+    method's run, run as the pipeline runs them (each in a process of its own, as many side
+    by side as the machine has cores, its envs as the profile steps them), broken down per
+    part in ms per env step (``PartClock``; the parts add up to the epochs' wall time, the
+    unattributed rest is ``other``), and projected to the profile's whole run: its epochs at
+    the measured rate. An epoch's evaluation counts with it, its checkpoint with the next
+    one (so not in the last epoch measured; the context here keeps it in memory, where the
+    pipeline's writes it to disk). The first epochs of a look-ahead run hold its highest eps,
+    so its search's share is at its largest there. ``library`` loads the skill library in
+    each run's process (a picklable callable)."""
+    side_by_side = max(1, min(len(methods), os.cpu_count() or 1))
+    runs = [config.task_run(env_id, method) for method in methods]
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(side_by_side, mp_context=context) as pool:
+        futures = [pool.submit(_measured_run, run, library, epochs) for run in runs]
+        measured = [future.result() for future in futures]
+    rows: dict[str, Any] = {}
+    for method, logs in zip(methods, measured, strict=True):
+        epoch_steps = np.diff([0.0, *(log["env_steps"] for log in logs)])
+        steps, seconds = epoch_steps.sum(), sum(log["time/epoch_s"] for log in logs)
+        keys = dict.fromkeys(k for log in logs for k in log if k.startswith(MS_PER_STEP))
+        parts = {  # each epoch's ms per step, weighted by its steps
+            key.removeprefix(MS_PER_STEP): round(
+                float(np.dot([log.get(key, 0.0) for log in logs], epoch_steps) / steps), 3
+            )
+            for key in keys
         }
-    )
-    with one_torch_thread():
-        limit = rates(env_id, PHYSICS_STEPS)[1] * min(envs, cores)
-        together = parallel_physics_rate(env_id, PHYSICS_STEPS, min(envs, cores))
-        alone = lockstep_rate(env_id, PHYSICS_STEPS, envs, train_config.env_stepping)
-        rows: dict[str, Any] = {}
-        for method in methods:
-            context = InMemoryContext()
-            train(config.task_run(env_id, method, train=train_config), context, library)
-            last = context.metrics[epochs - 1]
-            steps_per_s = last["time/train_env_steps_per_s"]
-            row = {
-                "env": env_id,
-                "method": method,
-                "n_envs": envs,
-                "env_stepping": train_config.env_stepping,
-                "env_steps_per_epoch": int(last["env_steps"]) // epochs,
-                "env_steps_per_s": round(steps_per_s, 1),
-                "machine_physics_limit_steps_per_s": round(limit, 1),
-                "fraction_of_machine_limit": round(steps_per_s / limit, 3),
-                "parallel_physics_steps_per_s": round(together, 1),
-                "fraction_of_parallel_physics": round(steps_per_s / together, 3),
-                "lockstep_envs_steps_per_s": round(alone, 1),
-                "fraction_of_lockstep_envs": round(steps_per_s / alone, 3),
-                "seconds_per_epoch": round(last["time/epoch_s"], 1),
-            }
-            if "explore/plan_s_per_episode" in last:
-                train_s = row["env_steps_per_epoch"] / steps_per_s
-                planning = last["explore/plan_s_per_episode"] * episodes
-                row["planning_share"] = round(planning / train_s, 3)
-                row["skill_step_fraction"] = round(last["explore/skill_step_fraction"], 3)
-            rows[method] = row
-    if "her" in rows and "herlase" in rows:
-        ratio = rows["herlase"]["seconds_per_epoch"] / rows["her"]["seconds_per_epoch"]
-        rows["herlase"]["epoch_ratio_to_her"] = round(ratio, 2)
+        row: dict[str, Any] = {
+            "env": env_id,
+            "method": method,
+            "n_envs": config.train.n_envs,
+            "env_stepping": config.train.env_stepping,
+            "runs_side_by_side": side_by_side,
+            "epochs_measured": epochs,
+            "env_steps_measured": int(steps),
+            "seconds_per_epoch": round(seconds / epochs, 1),
+            "env_steps_per_s": round(steps / seconds, 1),
+            "ms_per_step": parts,
+            "projected_seconds_per_run": round(seconds / epochs * config.train.epochs, 1),
+        }
+        if "explore/skill_step_fraction" in logs[-1]:
+            row["skill_step_fraction"] = round(
+                float(np.mean([log["explore/skill_step_fraction"] for log in logs])), 3
+            )
+            row["search_ms_per_call"] = round(
+                float(np.mean([log["explore/plan_ms"] for log in logs])), 2
+            )
+        rows[method] = row
     return rows

@@ -130,6 +130,10 @@ class TaskEnv(GoalEnv):
         self.goal = np.asarray(state["goal"], dtype=np.float64).copy()
         self.arm.show_target(self.goal)
 
+    def physics_seconds(self) -> float:
+        """Seconds spent in MuJoCo's stepping since the env was made (for profiling)."""
+        return self.arm.physics_seconds
+
     def poses(self) -> np.ndarray:
         """Body poses of this step, [nbody, 7] float32, for replay in the dashboard."""
         return self.arm.poses()

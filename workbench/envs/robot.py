@@ -8,6 +8,7 @@ closes the fingers, +1 opens them. The same action is held for ``substeps`` phys
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import mujoco
@@ -75,6 +76,7 @@ class FetchArm:
             if name not in scene.fixed_objects
         }
         self.target_site = self.model.site("target0").id
+        self.physics_seconds = 0.0  # in step_physics since the arm was made (for profiling)
         self.initial_state = self._settle_home()
 
     # -- state ---------------------------------------------------------------------------
@@ -113,8 +115,10 @@ class FetchArm:
         """``steps`` physics steps, then positions and velocities recomputed for the state
         reached (``mj_step`` leaves them at the state before its last step), so that what is
         observed is a function of the state alone and a restored state continues identically."""
+        started = time.perf_counter()
         mujoco.mj_step(self.model, self.data, nstep=steps)
         mujoco.mj_forward(self.model, self.data)
+        self.physics_seconds += time.perf_counter() - started
 
     def set_gripper_target(self, position: np.ndarray, grip: float | None) -> None:
         target = self.workspace.clip(position)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY
 from workbench.search.tree import SearchTree
 
@@ -27,6 +28,10 @@ class Explorer:
 
     last_batch = 0
     """Envs in the last ``act`` call (what the default ``labels`` labels)."""
+
+    clock = PartClock()
+    """Where the explorer times its own parts (``act/search``, ``act/skills``); the trainer
+    gives it the run's."""
 
     def start_episodes(self, env_indices: np.ndarray) -> None:
         """Episodes begin in these envs (a skill held from a previous episode is dropped)."""

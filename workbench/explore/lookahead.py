@@ -114,10 +114,11 @@ class LookaheadExplorer(Explorer):
             if env not in self.running and not reached[env] and self.rng.random() < eps:
                 self._plan(env, obs[env], goals[env])
         actions = self.noise.act(observations, policy, progress)
-        for env, running in self.running.items():
-            skill = self.search.skills[running.skill]
-            actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
-            running.steps += 1
+        with self.clock.part("act/skills"):
+            for env, running in self.running.items():
+                skill = self.search.skills[running.skill]
+                actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
+                running.steps += 1
         self.counters.skill_steps += len(self.running)
         self.counters.steps += len(obs)
         names = self.search.names
@@ -136,7 +137,8 @@ class LookaheadExplorer(Explorer):
 
     def _plan(self, env: int, state: np.ndarray, goal: np.ndarray) -> None:
         started = time.perf_counter()
-        tree = self.search.plan(state, goal)
+        with self.clock.part("act/search"):
+            tree = self.search.plan(state, goal)
         self.counters.plan_seconds += time.perf_counter() - started
         self.counters.plans += 1
         self.counters.nodes += len(tree) - 1

@@ -22,6 +22,7 @@ from workbench.explore.make import make_explorer
 from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import Batch, HerReplayBuffer
+from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY, RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
@@ -105,16 +106,21 @@ def train(
 
     imitation = run.lookahead.imitation if run.lookahead is not None else None
     rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, horizon)
+    clock = PartClock(inside=PARTS_INSIDE)
+    explorer.clock = clock
+    policy = clock.timed("act/policy", agent.act)
     # a run resumed after its last epoch trains none: its summary reads these
     metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
+    started = time.perf_counter()
     for epoch in range(start_epoch, cfg.epochs):
-        started = time.perf_counter()
+        physics_before = envs.physics_seconds()
         losses: list[dict[str, float]] = []
         train_success = []
         step_in_epoch = 0
         for round_index in range(rounds):
             episode = _new_episode_arrays(len(envs), horizon, envs)
-            obs = envs.reset()
+            with clock.part("env/reset"):
+                obs = envs.reset()
             explorer.start_episodes(np.arange(len(envs)))
             _record(episode, 0, obs)
             # the epoch's first episode of env 0 is recorded for replay, no other
@@ -126,10 +132,12 @@ def train(
             trees: list[tuple[int, object]] = []
             for t in range(horizon):
                 progress = (epoch + step_in_epoch / steps_per_env) / cfg.epochs
-                actions = explorer.act(obs, agent.act, progress)
+                with clock.part("act/explore"):
+                    actions = explorer.act(obs, policy, progress)
                 planned = explorer.take_trees()
                 episode["action"][:, t] = actions
-                obs, success, info = envs.step(actions)
+                with clock.part("env/step"):
+                    obs, success, info = envs.step(actions)
                 labels = explorer.labels()
                 if recorder is not None:
                     trees += [(t, tree) for env, tree in planned if env == 0]
@@ -141,23 +149,25 @@ def train(
                 step_in_epoch += 1
                 if step_in_epoch in cycle_ends and buffer.size:
                     losses += [
-                        agent.update(
-                            buffer.sample(cfg.ddpg.batch_size, rng),
-                            marked_batch(buffer, imitation, rng),
-                            imitation,
-                        )
+                        update(agent, buffer, cfg.ddpg.batch_size, imitation, rng, clock)
                         for _ in range(cfg.updates_per_cycle)
                     ]
-                    agent.update_targets()
+                    with clock.part("update/target"):
+                        agent.update_targets()
             train_success.append(success)
-            _store(buffer, agent, episode, rng)
+            with clock.part("store"):
+                _store(buffer, agent, episode, rng)
             if recorder is not None:
-                ctx.save_arrays(f"rollouts/epoch{epoch:04d}_train.npz", recorder.arrays(trees))
+                with clock.part("checkpoint_logging"):
+                    ctx.save_arrays(f"rollouts/epoch{epoch:04d}_train.npz", recorder.arrays(trees))
         env_steps += steps_per_env * len(envs)
+        clock.add("env/physics", envs.physics_seconds() - physics_before)
         train_s = time.perf_counter() - started
 
-        test_success, test_rollout = evaluate(agent, eval_envs, cfg.eval_episodes)
-        ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
+        with clock.part("evaluation"):
+            test_success, test_rollout = evaluate(agent, eval_envs, cfg.eval_episodes)
+        with clock.part("checkpoint_logging"):
+            ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
         history.append(test_success)
         epoch_s = time.perf_counter() - started
         wall_s += epoch_s
@@ -170,17 +180,46 @@ def train(
             steps_per_env * len(envs),
             (train_s, epoch_s, wall_s),
         )
-        checkpoint = {
-            **progress_state(epoch, env_steps, wall_s, history, agent, envs),
-            "explorer": explorer.state_dict(),
-            "rng": rng_states(rng, envs, eval_envs),
-        }
-        if cfg.save_buffer:
-            checkpoint["buffer"] = buffer.state_dict()
-        close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
+        metrics.update(clock.take(steps_per_env * len(envs), epoch_s))
+        # the next epoch's time starts here: its breakdown holds this epoch's checkpoint
+        started = time.perf_counter()
+        with clock.part("checkpoint_logging"):
+            checkpoint = {
+                **progress_state(epoch, env_steps, wall_s, history, agent, envs),
+                "explorer": explorer.state_dict(),
+                "rng": rng_states(rng, envs, eval_envs),
+            }
+            if cfg.save_buffer:
+                checkpoint["buffer"] = buffer.state_dict()
+            close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
     envs.close()
     eval_envs.close()
     return summarize(history, metrics)
+
+
+# parts of the breakdown timed inside others (``PartClock``): the explorer's own time is what
+# its ``act`` spends outside the policy, the search and the skills; an env step's Python is
+# what it spends outside the physics
+PARTS_INSIDE = {
+    "act/explore": ("act/policy", "act/search", "act/skills"),
+    "env/step": ("env/physics",),
+}
+
+
+def update(
+    agent: DDPGAgent,
+    buffer: HerReplayBuffer,
+    batch_size: int,
+    imitation: ImitationConfig | None,
+    rng: np.random.Generator,
+    clock: PartClock,
+) -> dict[str, float]:
+    """One gradient update on a HER batch (and the imitation term's batch, if any)."""
+    with clock.part("her_sampling"):
+        batch = buffer.sample(batch_size, rng)
+        demos = marked_batch(buffer, imitation, rng)
+    with clock.part("update/gradient"):
+        return agent.update(batch, demos, imitation)
 
 
 def marked_batch(

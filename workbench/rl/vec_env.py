@@ -68,6 +68,12 @@ def _poses(env: gym.Env) -> np.ndarray | None:
     return None if poses is None else poses()
 
 
+def _physics_seconds(env: gym.Env) -> float:
+    """Seconds the env spent in its physics so far (0 for an env that does not count them)."""
+    seconds = getattr(env.unwrapped, "physics_seconds", None)
+    return 0.0 if seconds is None else seconds()
+
+
 def _rng_state(env: gym.Env) -> dict:
     return env.unwrapped.np_random.bit_generator.state
 
@@ -80,6 +86,7 @@ COMMANDS = {
     "reset": lambda env, _: env.reset()[0],
     "step": _step,
     "poses": lambda env, _: _poses(env),
+    "physics_seconds": lambda env, _: _physics_seconds(env),
     "rng_state": lambda env, _: _rng_state(env),
     "set_rng_state": _set_rng_state,
 }
@@ -225,6 +232,11 @@ class LockstepGoalEnvs:
         """Body poses of env ``index`` for replay (None for envs without them)."""
         self.handles[index].send("poses")
         return self.handles[index].receive()
+
+    def physics_seconds(self) -> float:
+        """Seconds all envs spent in their physics so far, summed over the envs (on threads
+        or in processes of their own those seconds overlap the learner's)."""
+        return float(sum(self._all("physics_seconds")))
 
     def compute_reward(
         self, achieved: np.ndarray, goal: np.ndarray, info: dict[str, np.ndarray]
