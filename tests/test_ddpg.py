@@ -1,7 +1,11 @@
 """The DDPG agent's twin critics (``ddpg.twin_critics``): the TD target takes the smaller of
-the two target critics' values, both critics learn towards it, and a checkpoint carries both."""
+the two target critics' values, both critics learn towards it, and a checkpoint carries both;
+its compiled update (``ddpg.compile``) is its eager one up to float rounding."""
 
 from __future__ import annotations
+
+import copy
+import io
 
 import numpy as np
 import pytest
@@ -84,3 +88,63 @@ def test_a_checkpoint_carries_both_critics_and_their_targets():
             torch.testing.assert_close(a, b)
     data = batch()
     assert restored.update(data) == trained.update(data)
+
+
+def test_the_compiled_update_is_the_eager_update_up_to_rounding():
+    """The same agent updated eagerly and through torch.compile, the authors' networks (layer
+    norm, the action after the first layer): the same losses and the same weights after a few
+    updates, to float rounding, and the eager agent's weights moved by them."""
+    network = NetworkConfig(hidden=[16, 16], layer_norm=True, critic_action="first_hidden")
+    agents = []
+    for compiled in (False, True):
+        torch.manual_seed(0)
+        config = DDPGConfig(compile=compiled)
+        agents.append(DDPGAgent(OBS, GOAL, ACTION, network, config))
+    eager, compiled = agents
+    before = [p.clone() for p in eager.actor.parameters()]
+    for step in range(3):
+        losses = [agent.update(batch()) for agent in agents]
+        assert losses[0] == pytest.approx(losses[1], rel=1e-4, abs=1e-6), step
+        eager.update_targets()
+        compiled.update_targets()
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        for mine, theirs in zip(
+            getattr(eager, name).parameters(), getattr(compiled, name).parameters(), strict=True
+        ):
+            torch.testing.assert_close(mine, theirs, rtol=1e-4, atol=1e-5)
+    assert not all(torch.equal(p, q) for p, q in zip(before, eager.actor.parameters(), strict=True))
+
+
+def test_a_per_layer_adam_state_continues_bit_for_bit_on_the_flat_parameters():
+    """Checkpoints and policy files written before the flattening hold Adam's state per layer:
+    loaded into the agent (one flat parameter per group) it takes the very step the per-layer
+    optimiser takes, bit for bit, and the flat state it then saves loads as it is."""
+    flat = agent(twin=False)
+    layered = copy.deepcopy(flat)
+    per_layer = [list(layered.actor.parameters()), list(layered.critic.parameters())]
+    layered.optim = torch.optim.Adam(
+        [{"params": per_layer[0], "lr": 1e-3}, {"params": per_layer[1], "lr": 1e-3}], fused=True
+    )
+    for flat_parameter, params in zip(layered.flat_parameters, per_layer, strict=True):
+        flat_parameter.grad = None
+        for p in params:  # the per-layer optimiser's gradients are tensors of their own
+            p.grad = None
+    layered.flat_parameters = []  # update() zeroes nothing; the per-layer grads are None
+
+    def step(model: DDPGAgent) -> None:
+        if not model.flat_parameters:
+            model.optim.zero_grad(set_to_none=True)
+        model.update(batch())
+
+    step(layered)
+    saved = io.BytesIO()  # as a file holds it: no tensor shared with the live optimiser
+    torch.save(layered.state_dict(), saved)
+    saved.seek(0)
+    flat.load_state_dict(torch.load(saved, weights_only=True))
+    step(layered)
+    step(flat)
+    for mine, theirs in zip(flat.critic.parameters(), layered.critic.parameters(), strict=True):
+        assert torch.equal(mine, theirs)
+    groups = flat.state_dict()["optim"]["param_groups"]
+    assert [group["params"] for group in groups] == [[0], [1]]
+    flat.load_state_dict(flat.state_dict())

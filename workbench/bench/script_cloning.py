@@ -46,7 +46,7 @@ def clone_actor(
         pick = rng.integers(0, len(obs), batch_size)
         predicted = agent.actor(agent.inputs(obs[pick], goal[pick]))
         loss = (predicted - target[pick]).square().sum(-1).mean()
-        optimiser.zero_grad(set_to_none=True)
+        optimiser.zero_grad(set_to_none=False)  # the actor's gradients are views (flatten)
         loss.backward()
         optimiser.step()
         losses.append(loss.item())

@@ -172,10 +172,11 @@ def bench_budget(
     by side as the machine has cores, its envs as the profile steps them), broken down per
     part in ms per env step (``PartClock``; the parts add up to the epochs' wall time, the
     unattributed rest is ``other``), and projected to the profile's whole run: its epochs at
-    the measured rate. An epoch's evaluation counts with it, its checkpoint with the next
-    one (so not in the last epoch measured; the context here keeps it in memory, where the
-    pipeline's writes it to disk). The first epochs of a look-ahead run hold its highest eps,
-    so its search's share is at its largest there. ``library`` loads the skill library in
+    the measured rate, plus the compiling of the update (``ddpg.compile``), once per run.
+    An epoch's evaluation counts with it, its checkpoint with the next one (so not in the
+    last epoch measured; the context here keeps it in memory, where the pipeline's writes it
+    to disk). The first epochs of a look-ahead run hold its highest eps, so its search's
+    share is at its largest there. ``library`` loads the skill library in
     each run's process (a picklable callable)."""
     side_by_side = max(1, min(len(methods), os.cpu_count() or 1))
     runs = [config.task_run(env_id, method) for method in methods]
@@ -205,7 +206,10 @@ def bench_budget(
             "seconds_per_epoch": round(seconds / epochs, 1),
             "env_steps_per_s": round(steps / seconds, 1),
             "ms_per_step": parts,
-            "projected_seconds_per_run": round(seconds / epochs * config.train.epochs, 1),
+            "update_compile_seconds": round(logs[0]["time/update_compile_s"], 1),
+            "projected_seconds_per_run": round(
+                seconds / epochs * config.train.epochs + logs[0]["time/update_compile_s"], 1
+            ),
         }
         if "explore/skill_step_fraction" in logs[-1]:
             row["skill_step_fraction"] = round(

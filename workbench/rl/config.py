@@ -44,6 +44,13 @@ class DDPGConfig(StrictModel):
         le=20_000_000,  # 20 M transitions of a 25-D task take about 5 GB
         description="replay capacity in transitions",
     )
+    compile: bool = Field(
+        False,
+        exclude=True,  # not part of a run's identity: the same update, fused
+        description="run each update's losses through torch.compile (inductor's C++ kernels, "
+        "needs a C++ compiler; about a minute to compile once per process): the same "
+        "update up to float rounding, fewer and fused ops; for the DDPG + HER methods",
+    )
     twin_critics: bool = Field(
         False,
         description="two critics, the TD target the smaller of their target values (TD3's "

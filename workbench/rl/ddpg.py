@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import copy
+import time
 
 import numpy as np
 import torch
 from torch import nn
 
 from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
+from workbench.rl.flat_parameters import flat_optimizer_state, flatten, zero_gradients
 from workbench.rl.her_buffer import Batch
 from workbench.rl.networks import Actor, Critic
 from workbench.rl.normalizer import RunningNormalizer
@@ -41,23 +43,28 @@ class DDPGAgent:
         )
         critics = [self.critic] if self.twin is None else [self.critic, self.twin]
         # One optimiser, one parameter group each: both gradients come from the same
-        # parameters and are applied together, as in the HER baselines (one fused step).
+        # parameters and are applied together, as in the HER baselines (one fused step), each
+        # group one flat parameter (``flatten``: the same step, cheaper)
+        self.flat_parameters = [flatten([self.actor]), flatten(critics)]
         self.optim = torch.optim.Adam(
             [
-                {"params": self.actor.parameters(), "lr": config.actor_lr},
-                {
-                    "params": [p for critic in critics for p in critic.parameters()],
-                    "lr": config.critic_lr,
-                },
+                {"params": [self.flat_parameters[0]], "lr": config.actor_lr},
+                {"params": [self.flat_parameters[1]], "lr": config.critic_lr},
             ],
             fused=True,
         )
         self.q_min = -1.0 / (1.0 - config.gamma) if config.clip_target else -np.inf
         self.q_max = 0.0 if config.clip_target else np.inf
+        self._losses = self.losses
+        self.compile_seconds = 0.0  # spent compiling the update, before the first one
+        if config.compile:
+            self._losses = torch.compile(self.losses)
+            self.compile_seconds = self._compile_update(obs_dim, goal_dim, action_dim)
 
     def to(self, device: torch.device) -> DDPGAgent:
         """Networks and normalisers moved to ``device`` (in place): an agent to evaluate
-        there (``act`` and ``q_value`` return numpy, so they need the CPU)."""
+        there, no longer to update (its layers leave the flat parameters the optimiser steps;
+        ``act`` and ``q_value`` return numpy, so they need the CPU)."""
         for network in (self.actor, self.critic, self.actor_target, self.critic_target):
             network.to(device)
         for network in (self.twin, self.twin_target):
@@ -99,40 +106,63 @@ class DDPGAgent:
         """
         inputs = self.inputs(batch.obs, batch.goal)
         next_inputs = self.inputs(batch.next_obs, batch.goal)
-        actions = torch.as_tensor(batch.action)
-        with torch.no_grad():
-            next_actions = self.target_actions(next_inputs)
-            next_q = self.critic_target(next_inputs, next_actions)
-            if self.twin_target is not None:
-                next_q = torch.minimum(next_q, self.twin_target(next_inputs, next_actions))
-            target = torch.clamp(
-                torch.as_tensor(batch.reward) + self.discounts(batch) * next_q,
-                self.q_min,
-                self.q_max,
-            )
-        q = self.critic(inputs, actions)
-        critic_loss = nn.functional.mse_loss(q, target)
-        if self.twin is not None:
-            critic_loss = critic_loss + nn.functional.mse_loss(self.twin(inputs, actions), target)
-
-        policy_actions = self.policy_actions(inputs)
-        policy_q = self.critic(inputs, policy_actions, frozen=True)
-        actor_loss = -policy_q.mean() + self.action_penalty(policy_actions)
+        reward = torch.as_tensor(batch.reward)
+        critic_loss, actor_loss, q_mean = self._losses(
+            inputs, next_inputs, torch.as_tensor(batch.action), reward, self.discounts(batch)
+        )
         extra: dict[str, float] = {}
         if demos is not None and imitation is not None:
             cloning, kept = self._cloning_loss(demos, imitation.q_filter)
             actor_loss = actor_loss + imitation.weight * cloning
             extra = {"bc_loss": cloning.item(), "bc_kept_fraction": kept}
 
-        self.optim.zero_grad(set_to_none=True)
+        zero_gradients(self.flat_parameters)
         (critic_loss + actor_loss).backward()
         self.optim.step()
         return {
             "critic_loss": critic_loss.item(),
             "actor_loss": actor_loss.item(),
-            "q_mean": q.detach().mean().item(),
+            "q_mean": q_mean.item(),
             **extra,
         }
+
+    def _compile_update(self, obs_dim: int, goal_dim: int, action_dim: int) -> float:
+        """Compile the update's forward and backward graphs on a batch of zeros of the
+        update's shapes (which changes no weight: the gradients are dropped); its seconds."""
+        started = time.perf_counter()
+        size = self.config.batch_size
+        inputs, next_inputs = (torch.zeros(size, obs_dim + goal_dim) for _ in range(2))
+        actions, reward = torch.zeros(size, action_dim), torch.zeros(size)
+        discount = self.config.gamma  # the value the updates pass (a compiled constant)
+        critic_loss, actor_loss, _ = self._losses(inputs, next_inputs, actions, reward, discount)
+        (critic_loss + actor_loss).backward()
+        zero_gradients(self.flat_parameters)
+        return time.perf_counter() - started
+
+    def losses(
+        self,
+        inputs: torch.Tensor,
+        next_inputs: torch.Tensor,
+        actions: torch.Tensor,
+        reward: torch.Tensor,
+        discount: float | torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The critic's TD loss, the actor's loss and the batch's mean Q, from normalised
+        inputs: the tensor work of an update (what ``DDPGConfig.compile`` compiles)."""
+        with torch.no_grad():
+            next_actions = self.target_actions(next_inputs)
+            next_q = self.critic_target(next_inputs, next_actions)
+            if self.twin_target is not None:
+                next_q = torch.minimum(next_q, self.twin_target(next_inputs, next_actions))
+            target = torch.clamp(reward + discount * next_q, self.q_min, self.q_max)
+        q = self.critic(inputs, actions)
+        critic_loss = nn.functional.mse_loss(q, target)
+        if self.twin is not None:
+            critic_loss = critic_loss + nn.functional.mse_loss(self.twin(inputs, actions), target)
+        policy_actions = self.policy_actions(inputs)
+        policy_q = self.critic(inputs, policy_actions, frozen=True)
+        actor_loss = -policy_q.mean() + self.action_penalty(policy_actions)
+        return critic_loss, actor_loss, q.detach().mean()
 
     def target_actions(self, next_inputs: torch.Tensor) -> torch.Tensor:
         """The target actor's actions, as the TD target's critic sees them."""
@@ -192,6 +222,7 @@ class DDPGAgent:
     def load_state_dict(self, state: dict[str, object]) -> None:
         for name in self._network_names():
             getattr(self, name).load_state_dict(state[name])
-        self.optim.load_state_dict(state["optim"])
+        groups = len(self.flat_parameters)
+        self.optim.load_state_dict(flat_optimizer_state(state["optim"], groups))
         self.obs_norm.load_state_dict(state["obs_norm"])
         self.goal_norm.load_state_dict(state["goal_norm"])

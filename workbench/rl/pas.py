@@ -83,6 +83,8 @@ class MacroAgent(DDPGAgent):
     def __init__(self, *agent_args: Any, macro: MacroConfig, **agent_kwargs: Any) -> None:
         """``DDPGAgent``'s arguments, its action size n_skills x (1 + PARAMS_PER_SKILL)."""
         super().__init__(*agent_args, **agent_kwargs)
+        # the skill sampled by the Gumbel trick and the inverted gradients' hooks stay eager
+        self._losses = self.losses
         self.macro = macro
         self.n_skills = self.actor.head.out_features // (1 + PARAMS_PER_SKILL)
 

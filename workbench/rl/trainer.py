@@ -181,6 +181,8 @@ def train(
             (train_s, epoch_s, wall_s),
         )
         metrics.update(clock.take(steps_per_env * len(envs), epoch_s))
+        if epoch == start_epoch:  # before the epochs this process trains, outside their time
+            metrics["time/update_compile_s"] = agent.compile_seconds
         # the next epoch's time starts here: its breakdown holds this epoch's checkpoint
         started = time.perf_counter()
         with clock.part("checkpoint_logging"):
