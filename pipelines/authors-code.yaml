@@ -46,6 +46,8 @@ lookahead:
   eps_start: 1.0            # code: linear from 1
   eps_end: 0.001            # code: exploration-final-eps 0.001, over epochs x cycles
   commit: 10                # code: commit_for 10 steps, termination checks commented out
+  handover: per_step        # code: eps drawn at every step of the training loop, the
+                            #   running skill acting on the winning steps
   search:
     branching_factor: 5     # code: num-samples 5
     max_height: 3           # code: 3 levels, breadth first

@@ -14,6 +14,7 @@ from workbench.explore.config import LookaheadConfig
 from workbench.explore.lookahead import LookaheadExplorer, task_success_test
 from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.rl.config import NoiseConfig
+from workbench.rl.rollouts import POLICY
 from workbench.search.config import SearchConfig
 from workbench.search.lookahead import LookaheadSearch
 from workbench.search.tree import SearchTree
@@ -134,13 +135,15 @@ def test_held_means_fingers_closed_on_a_near_object():
 
 
 def lookahead_explorer(
-    eps: float, refit: dict | None = None, commit: int | None = None
+    eps: float, refit: dict | None = None, commit: int | None = None, handover: str = "per_step"
 ) -> tuple[LookaheadExplorer, object]:
     search, _ = make_search(accept_all=True, max_height=2)
     env = task_env(seed=4)
     rng = np.random.default_rng(0)
     noise = ActionNoiseExplorer(NoiseConfig(), 4, rng)
-    config = LookaheadConfig(eps_start=eps, eps_end=eps, refit=refit, commit=commit)
+    config = LookaheadConfig(
+        eps_start=eps, eps_end=eps, refit=refit, commit=commit, handover=handover
+    )
     success = task_success_test(env.compute_reward, ())
     return LookaheadExplorer(search, config, noise, success, rng, episodes_per_epoch=1), env
 
@@ -184,6 +187,30 @@ def test_committed_skill_runs_exactly_its_steps_whatever_its_termination_says():
         runs.append(id(explorer.running[0]))
         obs = env.step(action[0])[0]
     assert [runs.index(r) for r in runs] == [0, 0, 0, 3, 3, 3, 6]
+
+
+@pytest.mark.parametrize(
+    ("eps", "handover", "low", "high"),
+    [(0.5, "per_step", 0.4, 0.6), (1.0, "per_step", 1.0, 1.0), (0.5, "per_call", 1.0, 1.0)],
+)
+def test_the_hand_over_draws_eps_at_every_step_or_once_per_call(eps, handover, low, high):
+    """Algorithm 1's hand-over: a skill whose call never ends (commit) acts on the steps whose
+    eps draw wins, about half of them at eps 0.5, the policy on the others, in one call; at
+    eps 1 it acts on all of them. Per call, the skill once chosen acts on every step."""
+    explorer, env = lookahead_explorer(eps=eps, commit=10_000, handover=handover)
+    obs, labels, calls = env._observation(), [], set()
+    for _ in range(200):
+        batch = {k: v[None] for k, v in obs.items()}
+        action = explorer.act(batch, policy, 0.0)
+        labels.append(explorer.labels()[0])
+        if 0 in explorer.running:
+            calls.add(id(explorer.running[0]))
+        obs = env.step(action[0])[0]
+    started = next(t for t, label in enumerate(labels) if label != POLICY)
+    skill_steps = [label != POLICY for label in labels[started:]]
+    assert low <= np.mean(skill_steps) <= high and len(calls) == 1
+    fraction = explorer.metrics()["explore/skill_step_fraction"]
+    assert fraction == pytest.approx(sum(skill_steps) / 200)
 
 
 def test_herlase_refits_a_skills_models_on_its_executed_calls_and_resumes_them():

@@ -6,6 +6,8 @@ take them without importing the search, the models or torch.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from workbench.config import StrictModel
@@ -46,9 +48,18 @@ class LookaheadConfig(StrictModel):
     commit: int | None = Field(
         None,
         ge=1,
-        description="run the chosen skill for exactly this many steps, ignoring its sub-goal, "
-        "step limit and the task's goal (authors' code: 10, commit_for); default: the paper's "
-        "termination",
+        description="end a skill's call exactly this many steps after it began, ignoring its "
+        "sub-goal, step limit and the task's goal (authors' code: 10, commit_for); default: "
+        "the paper's termination",
+    )
+    handover: Literal["per_step", "per_call"] = Field(
+        "per_step",
+        description="when the skills act: 'per_step', the paper's Algorithm 1 and the authors' "
+        "training loop: eps is drawn at every step, the running skill acts on the steps the "
+        "draw wins and the policy (with noise) on the others, a new search starts only on a "
+        "winning step with no skill running, and a call's termination is checked after every "
+        "step, whoever acted; 'per_call': eps is drawn only while no skill runs, and a skill "
+        "once chosen acts on every step until its call ends",
     )
 
 

@@ -1,11 +1,14 @@
 """HERLASE exploration (paper Algorithm 1): act with a skill chosen by look-ahead search.
 
-In an env where no skill is running, with probability eps (linear from ``eps_start`` to
-``eps_end`` over training) the explorer plans from the current state and hands the env to the
-first skill of the chosen path until that skill terminates (sub-goal reached, its step limit,
-or the task's goal reached; the trainer's episode end drops it too). Otherwise the env gets the
-current policy's action plus HER's action noise. Either way the trainer stores the executed
-primitive actions in the HER buffer.
+At every step of each env a draw wins with probability eps (linear from ``eps_start`` to
+``eps_end`` over training). On a winning step the env's running skill acts; with none running
+(and the task's goal not reached) the explorer first plans from the current state and hands
+the env to the first skill of the chosen path. On a losing step the env gets the current
+policy's action plus HER's action noise, while the skill's call goes on. A call ends when its
+skill terminates (sub-goal reached, its step limit, or the task's goal reached), checked after
+every step whoever acted; the trainer's episode end drops it too. ``handover="per_call"``
+draws only while no skill runs and lets a chosen skill act on every step of its call. Either
+way the trainer stores the executed primitive actions in the HER buffer.
 """
 
 from __future__ import annotations
@@ -104,29 +107,42 @@ class LookaheadExplorer(Explorer):
     ) -> np.ndarray:
         obs, goals = observations["observation"], observations["desired_goal"]
         reached = self.task_success(observations["achieved_goal"], goals)
-        for env in list(self.running):
+        for env in list(self.running):  # after every step, whoever acted
             running = self.running[env]
             skill = self.search.skills[running.skill]
             if self._stops(skill, running, obs[env], reached[env]):
                 self._finish(env, obs[env])
-        eps = self.epsilon(progress)
-        for env in range(len(obs)):
-            if env not in self.running and not reached[env] and self.rng.random() < eps:
-                self._plan(env, obs[env], goals[env])
+        acting = self._skill_turns(obs, goals, reached, self.epsilon(progress))
         actions = self.noise.act(observations, policy, progress)
         with self.clock.part("act/skills"):
-            for env, running in self.running.items():
+            for env in acting:
+                running = self.running[env]
                 skill = self.search.skills[running.skill]
                 actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
-                running.steps += 1
-        self.counters.skill_steps += len(self.running)
+        for running in self.running.values():  # a call's steps, whoever acted
+            running.steps += 1
+        self.counters.skill_steps += len(acting)
         self.counters.steps += len(obs)
         names = self.search.names
         self.last_labels = [
-            names[self.running[env].skill] if env in self.running else POLICY
-            for env in range(len(obs))
+            names[self.running[env].skill] if env in acting else POLICY for env in range(len(obs))
         ]
         return actions
+
+    def _skill_turns(
+        self, obs: np.ndarray, goals: np.ndarray, reached: np.ndarray, eps: float
+    ) -> list[int]:
+        """The envs whose running skill acts this step, after starting the searches due."""
+        if self.config.handover == "per_call":  # eps drawn only where no skill runs
+            for env in range(len(obs)):
+                if env not in self.running and not reached[env] and self.rng.random() < eps:
+                    self._plan(env, obs[env], goals[env])
+            return list(self.running)
+        wins = self.rng.random(len(obs)) < eps  # Algorithm 1: a draw per env and step
+        for env in np.flatnonzero(wins):
+            if env not in self.running and not reached[env]:
+                self._plan(int(env), obs[env], goals[env])
+        return [env for env in self.running if wins[env]]
 
     def _stops(self, skill: Skill, running: _Running, obs: np.ndarray, reached: bool) -> bool:
         if self.config.commit is not None:
