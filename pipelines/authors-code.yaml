@@ -31,11 +31,13 @@ train:
     critic_lr: 1.0e-3       # code: critic-lr 1e-3
     gamma: 0.98             # code: gamma 0.98
     polyak: 0.95            # code: tau 0.05
+    target_update: per_update  # code: update_target_net() after every train step
     batch_size: 128         # code: batch-size 128 per MPI worker
     buffer_size: 1000000    # code: Memory(limit=1e6)
     obs_clip: 5.0           # code: normalize-observations, clipped to +-5
     clip_target: true       # code: target Q clipped to [-1/(1-gamma), 0]
     action_l2: 1.0          # code: actor-reg, weight 1
+    action_penalty_on: pre_activation  # code: the penalty on the actor's pre-activation
   noise:
     random_eps: 0.2         # code: noise-type epsnorm_0.01_0.2: 20 % uniform random actions,
     noise_std: 0.01         #   else Gaussian sigma 0.01

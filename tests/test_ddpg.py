@@ -148,3 +148,38 @@ def test_a_per_layer_adam_state_continues_bit_for_bit_on_the_flat_parameters():
     groups = flat.state_dict()["optim"]["param_groups"]
     assert [group["params"] for group in groups] == [[0], [1]]
     flat.load_state_dict(flat.state_dict())
+
+
+@pytest.mark.parametrize("when", ["per_cycle", "per_update"])
+def test_targets_step_after_every_update_or_once_a_cycle(when):
+    torch.manual_seed(0)
+    config = DDPGConfig(target_update=when)
+    model = DDPGAgent(OBS, GOAL, ACTION, NetworkConfig(hidden=[16, 16]), config)
+    target = [p.clone() for p in model.critic_target.parameters()]
+    model.update(batch())
+    moved = not all(
+        torch.equal(a, b) for a, b in zip(target, model.critic_target.parameters(), strict=True)
+    )
+    assert moved == (when == "per_update")
+    after_update = [p.clone() for p in model.critic_target.parameters()]
+    model.end_cycle()
+    moved = not all(
+        torch.equal(a, b)
+        for a, b in zip(after_update, model.critic_target.parameters(), strict=True)
+    )
+    assert moved == (when == "per_cycle")
+
+
+def test_the_action_penalty_reads_the_actions_or_their_pre_activation():
+    """An actor whose head answers 3 everywhere: its actions are tanh(3) ~ 0.995, the
+    penalty 0.99 on them and 9 on the pre-activation (the authors' code)."""
+    losses = {}
+    for on in ("action", "pre_activation"):
+        torch.manual_seed(0)
+        config = DDPGConfig(action_penalty_on=on, actor_lr=1e-12, critic_lr=1e-12)
+        model = DDPGAgent(OBS, GOAL, ACTION, NetworkConfig(hidden=[16, 16]), config)
+        constant_head(model.actor, 3.0)
+        constant_head(model.critic, 0.0)
+        losses[on] = model.update(batch())["actor_loss"]
+    assert losses["action"] == pytest.approx(np.tanh(3.0) ** 2, rel=1e-5)
+    assert losses["pre_activation"] == pytest.approx(9.0, rel=1e-5)

@@ -81,7 +81,7 @@ def grasp_gap(
         for _ in range(updates):
             for _ in range(run.train.updates_per_cycle):
                 agent.update(buffer.sample(run.train.ddpg.batch_size, rng))
-            agent.update_targets()
+            agent.end_cycle()
         after = _split_success(agent, run, episodes)
         critic_after = _relabelling(buffer, agent, run.train.ddpg.gamma, rng_seed=run.seed + 5)
     return {

@@ -44,6 +44,17 @@ class DDPGConfig(StrictModel):
         le=20_000_000,  # 20 M transitions of a 25-D task take about 5 GB
         description="replay capacity in transitions",
     )
+    target_update: Literal["per_cycle", "per_update"] = Field(
+        "per_cycle",
+        description="when the targets take their polyak step: once after each cycle's updates "
+        "(the HER baselines) or after every update (the authors' code: update_target_net() "
+        "after each train step, in HER/ddpg/training_look_ahead.py)",
+    )
+    action_penalty_on: Literal["action", "pre_activation"] = Field(
+        "action",
+        description="what the actor's L2 penalty (action_l2) reads: its tanh-bounded actions "
+        "(the HER baselines) or their pre-activation (the authors' code, HER/ddpg/ddpg.py)",
+    )
     compile: bool = Field(
         False,
         exclude=True,  # not part of a run's identity: the same update, fused
@@ -57,7 +68,7 @@ class DDPGConfig(StrictModel):
         "clipped double Q, Fujimoto et al. 2018; ours: the paper and its code use one critic)",
     )
 
-    LATER_FIELDS = ("twin_critics",)
+    LATER_FIELDS = ("twin_critics", "target_update", "action_penalty_on")
 
 
 class HERConfig(StrictModel):

@@ -119,6 +119,8 @@ class DDPGAgent:
         zero_gradients(self.flat_parameters)
         (critic_loss + actor_loss).backward()
         self.optim.step()
+        if self.config.target_update == "per_update":
+            self.update_targets()
         return {
             "critic_loss": critic_loss.item(),
             "actor_loss": actor_loss.item(),
@@ -159,9 +161,9 @@ class DDPGAgent:
         critic_loss = nn.functional.mse_loss(q, target)
         if self.twin is not None:
             critic_loss = critic_loss + nn.functional.mse_loss(self.twin(inputs, actions), target)
-        policy_actions = self.policy_actions(inputs)
+        policy_actions, penalised = self.penalised_policy_actions(inputs)
         policy_q = self.critic(inputs, policy_actions, frozen=True)
-        actor_loss = -policy_q.mean() + self.action_penalty(policy_actions)
+        actor_loss = -policy_q.mean() + self.action_penalty(penalised)
         return critic_loss, actor_loss, q.detach().mean()
 
     def target_actions(self, next_inputs: torch.Tensor) -> torch.Tensor:
@@ -172,12 +174,21 @@ class DDPGAgent:
         """The actor's actions, as the actor's loss shows them to the critic."""
         return self.actor(inputs)
 
+    def penalised_policy_actions(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's actions and what the action penalty reads of them: the same actions,
+        or their pre-activation (``action_penalty_on``)."""
+        if self.config.action_penalty_on == "action":
+            actions = self.policy_actions(inputs)
+            return actions, actions
+        pre_activation = self.actor.pre_activation(inputs)
+        return torch.tanh(pre_activation), pre_activation
+
     def discounts(self, batch: Batch) -> float | torch.Tensor:
         """The TD target's discount of each transition: gamma for one-step transitions."""
         return self.config.gamma
 
     def action_penalty(self, actions: torch.Tensor) -> torch.Tensor | float:
-        """The actor loss's L2 penalty on its (pre-noise) actions."""
+        """The actor loss's L2 penalty on its (pre-noise) actions, or their pre-activation."""
         return self.config.action_l2 * actions.square().mean()
 
     def _cloning_loss(self, demos: Batch, q_filter: bool) -> tuple[torch.Tensor, float]:
@@ -197,6 +208,12 @@ class DDPGAgent:
     def _online_names(self) -> tuple[str, ...]:
         """The trained networks, each with a polyak-averaged copy named ``NAME_target``."""
         return ("actor", "critic") if self.twin is None else ("actor", "critic", "twin")
+
+    def end_cycle(self) -> None:
+        """A cycle's updates are done: the targets' polyak step, unless they take one after
+        every update (``target_update="per_update"``)."""
+        if self.config.target_update == "per_cycle":
+            self.update_targets()
 
     @torch.no_grad()
     def update_targets(self) -> None:

@@ -128,6 +128,10 @@ class MacroAgent(DDPGAgent):
         """gamma^k of each macro transition of k low-level steps."""
         return torch.as_tensor(batch.discount)
 
+    def penalised_policy_actions(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        actions = self.policy_actions(inputs)  # unpenalised (action_penalty): no pre-activation
+        return actions, actions
+
     def action_penalty(self, actions: torch.Tensor) -> float:
         return 0.0  # the parameters are bounded by inverting gradients, not penalised
 
@@ -386,7 +390,7 @@ def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dic
             losses.extend(
                 agent.update(buffer.sample(cfg.ddpg.batch_size, rng)) for _ in range(updates)
             )
-            agent.update_targets()
+            agent.end_cycle()
 
         for _ in range(rounds):
             episode = run_macro_episode(envs, skills, explore, on_step, run.macro.commit)

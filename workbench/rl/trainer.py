@@ -153,7 +153,7 @@ def train(
                         for _ in range(cfg.updates_per_cycle)
                     ]
                     with clock.part("update/target"):
-                        agent.update_targets()
+                        agent.end_cycle()
             train_success.append(success)
             with clock.part("store"):
                 _store(buffer, agent, episode, rng)
