@@ -38,6 +38,8 @@ train:
     clip_target: true       # code: target Q clipped to [-1/(1-gamma), 0]
     action_l2: 1.0          # code: actor-reg, weight 1
     action_penalty_on: pre_activation  # code: the penalty on the actor's pre-activation
+    compile: true           # ours, speed only (no part of a run's identity): the update
+                            #   through torch.compile, ~13 % cheaper (docs/benchmarks.md)
   noise:
     random_eps: 0.2         # code: noise-type epsnorm_0.01_0.2: 20 % uniform random actions,
     noise_std: 0.01         #   else Gaussian sigma 0.01

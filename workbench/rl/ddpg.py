@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from workbench.errors import WorkbenchInputError
 from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
 from workbench.rl.flat_parameters import flat_optimizer_state, flatten, zero_gradients
 from workbench.rl.her_buffer import Batch
@@ -136,8 +137,17 @@ class DDPGAgent:
         inputs, next_inputs = (torch.zeros(size, obs_dim + goal_dim) for _ in range(2))
         actions, reward = torch.zeros(size, action_dim), torch.zeros(size)
         discount = self.config.gamma  # the value the updates pass (a compiled constant)
-        critic_loss, actor_loss, _ = self._losses(inputs, next_inputs, actions, reward, discount)
-        (critic_loss + actor_loss).backward()
+        try:
+            critic_loss, actor_loss, _ = self._losses(
+                inputs, next_inputs, actions, reward, discount
+            )
+            (critic_loss + actor_loss).backward()
+        except Exception as error:  # inductor's C++ build: no compiler, a broken toolchain
+            raise WorkbenchInputError(
+                f"train.ddpg.compile=true: torch.compile could not build the update "
+                f"({type(error).__name__}: {str(error).splitlines()[0][:200]}); set "
+                "train.ddpg.compile=false"
+            ) from None
         zero_gradients(self.flat_parameters)
         return time.perf_counter() - started
 
