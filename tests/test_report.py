@@ -7,13 +7,11 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
-from workbench.report.comparison import (
-    comparison_table,
-    difference_interval,
-    probability_of_improvement,
-)
-from workbench.report.curves import bootstrap_interval, success_curves, summary_table
+from workbench.pipeline.evaluate import wilson_interval
+from workbench.report.comparison import comparison_table
+from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import seed_counts
+from workbench.report.statistics import aggregates_with_intervals, compare
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 CURVES = {
@@ -61,28 +59,35 @@ def test_curves_follow_reused_stages_and_count_each_identity_once(home):
 
 
 def test_summary_figures(home):
+    """HER's two seeds: their means, each seed's value, and no interval (two seeds give at
+    most three resampled means: no 95 % interval)."""
     summary = summary_table(success_curves(track_runs(home), "exp")).set_index("method")
     her = summary.loc["her"]
     assert her["seeds"] == 2
-    assert her["final"] == pytest.approx(0.7)
+    assert her["final"] == pytest.approx(0.7) and her["final_per_seed"] == "0.90 / 0.50"
+    assert her["last3"] == pytest.approx((0.2 + 0.6 + 0.9 + 0.0 + 0.4 + 0.5) / 6)
     assert her["epochs_to_0.5"] == pytest.approx(3.5)  # epochs 3 and 4
     assert her["epochs_to_0.8_reached"] == 1 and her["epochs_to_0.8"] == pytest.approx(4)
-    assert her["final_low"] <= her["final"] <= her["final_high"]
+    assert np.isnan(her["final_low"]) and np.isnan(her["final_iqm_high"])
     assert summary.loc["herlase-K1", "epochs_to_0.5"] == 1
 
 
-def test_bootstrap_interval_brackets_the_mean():
-    low, high = bootstrap_interval(np.array([0.1, 0.2, 0.9, np.nan]))
-    assert low < 0.4 < high
-    assert bootstrap_interval(np.array([0.5, 0.5])) == (0.5, 0.5)
-    assert all(np.isnan(bootstrap_interval(np.array([np.nan]))))
+def test_intervals_start_at_three_seeds_and_bracket_the_mean_and_the_iqm():
+    values = np.array([0.1, 0.2, 0.9, 0.4, np.nan])
+    estimates = aggregates_with_intervals(values)
+    assert estimates["mean"] == pytest.approx(0.4)
+    assert estimates["iqm"] == pytest.approx(0.3)  # the middle half: 0.2 and 0.4
+    for name in ("mean", "iqm"):
+        assert estimates[f"{name}_low"] < estimates[name] < estimates[f"{name}_high"]
+    assert np.isnan(aggregates_with_intervals(np.array([0.5, 0.5]))["mean_low"])
+    assert all(np.isnan(v) for v in aggregates_with_intervals(np.array([np.nan])).values())
 
 
 def test_each_method_is_compared_with_her_on_its_task(home):
-    """HERLASE's one seed against HER's two: the differences of final success and area under
-    the curve, no interval (one seed says nothing of its side's spread), and a probability of
+    """HERLASE's one seed against HER's two: the differences of final success, the last 3
+    epochs and area under the curve, no interval (too few seeds), and a probability of
     improvement of 1 (it beats both)."""
-    table = comparison_table(success_curves(track_runs(home), "exp"))
+    table = comparison_table(per_seed_summary(success_curves(track_runs(home), "exp")))
     assert len(table) == 1
     row = table.iloc[0]
     assert (row["method"], row["baseline"], row["seeds"], row["baseline_seeds"]) == (
@@ -93,17 +98,29 @@ def test_each_method_is_compared_with_her_on_its_task(home):
     )
     assert row["final_difference"] == pytest.approx(1.0 - 0.7)
     assert row["auc_difference"] == pytest.approx(0.85 - (0.425 + 0.225) / 2)
-    for column in ("final", "auc"):
-        assert np.isnan(row[f"{column}_low"]) and np.isnan(row[f"{column}_high"])
+    for column in ("final", "last3", "auc"):
+        assert np.isnan(row[f"{column}_difference_low"]) and np.isnan(
+            row[f"{column}_difference_high"]
+        )
         assert row[f"{column}_p_improvement"] == 1.0
 
 
-def test_probability_of_improvement_counts_ties_half_and_the_interval_spans_noise():
-    assert probability_of_improvement(np.array([1.0, 2.0]), np.array([0.0, 2.0])) == 0.625
-    assert probability_of_improvement(np.array([0.3]), np.array([0.3])) == 0.5
-    low, high = difference_interval(np.array([0.2, 0.9, 0.5]), np.array([0.6, 0.1, 0.7]))
-    assert low < 0.0 < high  # seeds this spread resolve no difference
-    assert difference_interval(np.array([1.0, 1.0]), np.array([0.0, 0.0])) == (1.0, 1.0)
+def test_probability_of_improvement_counts_ties_half_and_its_interval_spans_noise():
+    assert compare(np.array([1.0, 2.0]), np.array([0.0, 2.0]))["p_improvement"] == 0.625
+    assert compare(np.array([0.3]), np.array([0.3]))["p_improvement"] == 0.5
+    noisy = compare(np.array([0.2, 0.9, 0.5]), np.array([0.6, 0.1, 0.7]))
+    assert noisy["difference_low"] < 0.0 < noisy["difference_high"]  # no difference resolved
+    assert noisy["p_improvement_low"] < 0.5 < noisy["p_improvement_high"]
+    apart = compare(np.array([0.8, 0.9, 1.0]), np.array([0.0, 0.1, 0.2]))
+    assert apart["p_improvement"] == 1.0 and apart["p_improvement_low"] == 1.0
+    assert 0.6 < apart["difference_low"] <= 0.8 <= apart["difference_high"] < 1.0
+
+
+def test_the_wilson_interval_covers_its_rate_and_stays_inside_zero_and_one():
+    low, high = wilson_interval(20, 40)
+    assert low < 0.5 < high and high - low == pytest.approx(0.30, abs=0.01)
+    assert wilson_interval(0, 40)[0] == 0.0 and 0.0 < wilson_interval(0, 40)[1] < 0.1
+    assert 0.9 < wilson_interval(40, 40)[0] < 1.0 == wilson_interval(40, 40)[1]
 
 
 def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):

@@ -14,7 +14,7 @@ import pandas as pd
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report.comparison import comparison_table, markdown_comparison
-from workbench.report.curves import summary_table
+from workbench.report.curves import per_seed_summary, summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
 from workbench.report.tables import (
     by_start_table,
@@ -58,15 +58,17 @@ def write_report(
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
         sections.append(
             f"## {title}\n\n![{name}]({png.name})\n\n"
-            f"Mean over seeds [95 % bootstrap interval].\n\n{markdown_table(summary)}\n"
+            "Mean and interquartile mean (IQM) over seeds [95 % stratified bootstrap interval, "
+            "rliable's, given from 3 seeds] or (each seed's value).\n\n"
+            f"{markdown_table(summary)}\n"
         )
-        compared = comparison_table(figure_curves)
+        compared = comparison_table(per_seed_summary(figure_curves))
         if not compared.empty:
             sections.append(
-                "Each method against HER on the same task: the difference of the means [95 % "
-                "bootstrap interval, each side's seeds resampled on their own] and the "
-                "probability of improvement (over every pair of a seed of each, how often the "
-                "method's figure is the higher; 0.5: no difference).\n\n"
+                "Each method against HER on the same task: the difference of the means and the "
+                "probability of improvement (rliable's: over every pair of a seed of each, how "
+                "often the method's figure is the higher; 0.5: no difference), each [95 % "
+                "interval, each side's seeds resampled on their own, from 3 seeds a side].\n\n"
                 f"{markdown_comparison(compared)}\n"
             )
             comparisons.append(compared.assign(figure=name))
@@ -77,7 +79,7 @@ def write_report(
             sections.append(
                 f"![{name}: model error]({png.name})\n\nThe look-ahead's model error: how far "
                 "(cm) the object ended from where T predicted, over each epoch's executed skill "
-                "calls, mean over seeds [95 % bootstrap interval].\n"
+                "calls, mean over seeds (band: 95 % stratified bootstrap, from 3 seeds).\n"
             )
         curves.append(figure_curves.assign(figure=name))
         summaries.append(summary.assign(figure=name))
@@ -110,6 +112,15 @@ def write_report(
             f"(`in_hand_probability` 0 and 1; each row in by-start.csv).\n\n"
             f"{plain_markdown_table(by_start_table(by_start))}\n"
         )
+        per_seed = by_start.pivot_table(
+            index=["task", "method", "seed"], columns="start", values="success"
+        ).reset_index()
+        compared = comparison_table(per_seed, list(by_start["start"].unique()))
+        if not compared.empty:
+            sections.append(
+                "Each method's final policies against HER's by start, as above.\n\n"
+                f"{markdown_comparison(compared)}\n"
+            )
     written["report"] = folder / "report.md"
     written["report"].write_text("\n".join(sections))
     return written

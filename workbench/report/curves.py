@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from workbench.report.statistics import aggregates_with_intervals, curve_band, seed_values
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 SUCCESS = "test/success_rate"
@@ -24,6 +25,9 @@ PER_EPOCH = {
 }
 """Curve column -> the metric it is read from, beside ``success``."""
 THRESHOLDS = (0.5, 0.8)
+LAST_EPOCHS = 3
+"""The last epochs whose mean success is a run's ``last3`` (steadier than its last epoch)."""
+SUMMARISED = ("final", "last3", "auc", *(f"epochs_to_{t}" for t in THRESHOLDS))
 
 
 def method_label(tags: dict[str, str]) -> str:
@@ -75,51 +79,24 @@ def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.D
     return curves.sort_values(["task", "method", "seed", "epoch"])
 
 
-def bootstrap_interval(
-    values: np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean (NaN values are left out)."""
-    values = np.asarray(values, dtype=float)
-    values = values[~np.isnan(values)]
-    if len(values) == 0:
-        return float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    return percentile_interval(bootstrap_means(values, resamples, rng), level)
-
-
-def bootstrap_means(values: np.ndarray, resamples: int, rng: np.random.Generator) -> np.ndarray:
-    """The means of ``resamples`` resamples of ``values`` with replacement."""
-    return rng.choice(values, (resamples, len(values))).mean(axis=1)
-
-
-def percentile_interval(samples: np.ndarray, level: float) -> tuple[float, float]:
-    """The central ``level`` interval of ``samples``."""
-    tail = (1 - level) / 2
-    return float(np.quantile(samples, tail)), float(np.quantile(samples, 1 - tail))
-
-
 def mean_band(curves: pd.DataFrame, column: str = "success") -> pd.DataFrame:
     """Per epoch of one method's curves: the mean of ``column`` over its runs (one per seed)
-    and its 95 % bootstrap interval (columns epoch, mean, low, high)."""
+    and its 95 % stratified bootstrap interval, NaN under ``MIN_SEEDS`` seeds (columns epoch,
+    mean, low, high)."""
     table = curves.pivot(index="epoch", columns="run_id", values=column)
-    bands = np.array([bootstrap_interval(row) for row in table.to_numpy()]).reshape(-1, 2)
-    return pd.DataFrame(
-        {
-            "epoch": table.index.to_numpy(),
-            "mean": table.mean(axis=1).to_numpy(),
-            "low": bands[:, 0],
-            "high": bands[:, 1],
-        }
-    )
+    mean, low, high = curve_band(table.to_numpy(dtype=float).T)
+    return pd.DataFrame({"epoch": table.index.to_numpy(), "mean": mean, "low": low, "high": high})
 
 
 def per_seed_summary(curves: pd.DataFrame) -> pd.DataFrame:
-    """Per run: final success, epochs to each threshold (NaN when never reached), and the area
-    under the curve (mean success over epochs)."""
+    """Per run: final success, the mean of its last ``LAST_EPOCHS`` epochs, epochs to each
+    threshold (NaN when never reached), and the area under the curve (mean success over
+    epochs)."""
 
     def summarize(run: pd.DataFrame) -> pd.Series:
         run = run.sort_values("epoch")
         out = {"epochs": int(run["epoch"].max()), "final": run["success"].iloc[-1]}
+        out["last3"] = run["success"].iloc[-LAST_EPOCHS:].mean()
         for threshold in THRESHOLDS:
             reached = run.loc[run["success"] >= threshold, "epoch"]
             out[f"epochs_to_{threshold}"] = float(reached.min()) if len(reached) else np.nan
@@ -131,17 +108,26 @@ def per_seed_summary(curves: pd.DataFrame) -> pd.DataFrame:
 
 
 def summary_table(curves: pd.DataFrame) -> pd.DataFrame:
-    """Per (task, method): seeds, and each per-seed figure's mean with its 95 % bootstrap
-    interval; epochs-to-threshold means are over the seeds that reached it (``reached``)."""
+    """Per (task, method): seeds and, per per-seed figure (``SUMMARISED``), its mean and IQM
+    with their 95 % stratified bootstrap intervals (``final``, ``final_low``, ``final_high``,
+    ``final_iqm``, ...; no interval under ``MIN_SEEDS``) and each seed's value
+    (``final_per_seed``); epochs-to-threshold figures are over the seeds that reached it
+    (``reached``)."""
     runs = per_seed_summary(curves)
     rows = []
     for (task, method), group in runs.groupby(["task", "method"]):
         row: dict[str, object] = {"task": task, "method": method, "seeds": len(group)}
-        for column in ["final", "auc", *(f"epochs_to_{t}" for t in THRESHOLDS)]:
-            values = group[column].to_numpy(dtype=float)
-            low, high = bootstrap_interval(values)
-            row[column] = float(np.nanmean(values)) if (~np.isnan(values)).any() else np.nan
-            row[f"{column}_low"], row[f"{column}_high"] = low, high
+        for column in SUMMARISED:
+            values = group.sort_values("seed")[column].to_numpy(dtype=float)
+            estimates = aggregates_with_intervals(values)
+            row[column] = estimates["mean"]
+            row[f"{column}_low"], row[f"{column}_high"] = (
+                estimates["mean_low"],
+                estimates["mean_high"],
+            )
+            for end in ("", "_low", "_high"):
+                row[f"{column}_iqm{end}"] = estimates[f"iqm{end}"]
+            row[f"{column}_per_seed"] = seed_values(values)
             if column.startswith("epochs_to"):
                 row[f"{column}_reached"] = int((~np.isnan(values)).sum())
         rows.append(row)

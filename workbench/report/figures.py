@@ -1,5 +1,6 @@
 """The paper's "success plot": test success (%) against epochs, one panel per task, one line
-per method, the mean over seeds with a 95 % bootstrap band; drawn the same way for any other
+per method, the mean over seeds over each seed's own thin line, with a 95 % stratified
+bootstrap band from three seeds on; drawn the same way for any other
 per-epoch column of the curves (the look-ahead's model error)."""
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from matplotlib.ticker import MaxNLocator
 
 from workbench.methods import METHODS
 from workbench.report.curves import mean_band
+from workbench.report.statistics import MIN_SEEDS
 
 
 def method_name(label: str) -> str:
@@ -65,6 +67,10 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
     )
     for axis, task in zip(axes[0], tasks, strict=True):
         for method, group in curves[curves["task"] == task].groupby("method"):
+            for _, run in group.groupby("run_id"):  # each seed thinly under the mean
+                axis.plot(
+                    run["epoch"], y.scale * run[y.column], color=colours[method], lw=0.7, alpha=0.35
+                )
             band = mean_band(group, y.column)
             axis.plot(band["epoch"], y.scale * band["mean"], color=colours[method])
             axis.fill_between(
@@ -93,8 +99,16 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
         for m, seeds in seed_counts(curves).items()
     ]
     columns = min(len(methods), 3 * len(tasks))  # about three labels fit under a panel
-    rows = -(-len(methods) // columns)
-    fig.legend(handles=handles, loc="lower center", ncol=columns, fontsize="small")
+    rows = -(-len(methods) // columns) + 1  # and the legend's title
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        ncol=columns,
+        fontsize="small",
+        title=f"mean over seeds (thin: each seed); band: 95 % stratified bootstrap, "
+        f"{MIN_SEEDS}+ seeds",
+        title_fontsize="small",
+    )
     fig.tight_layout(rect=(0, 0.02 + 0.06 * rows, 1, 1))
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     for path in paths:

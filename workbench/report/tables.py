@@ -8,7 +8,9 @@ from collections.abc import Mapping
 import pandas as pd
 
 COLUMNS = {
-    "final": "final success",
+    "final": "final success (mean)",
+    "final_iqm": "final success (IQM)",
+    "last3": "last 3 epochs",
     "epochs_to_0.5": "epochs to 0.5",
     "epochs_to_0.8": "epochs to 0.8",
     "auc": "area under curve",
@@ -16,24 +18,28 @@ COLUMNS = {
 
 
 def _cell(row: pd.Series, column: str) -> str:
+    """A figure [its 95 % interval]; with no interval (under ``MIN_SEEDS`` seeds) each seed's
+    value instead, in parentheses."""
     value = row[column]
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "never"
+    figure = column.removesuffix("_iqm")
+    digits = 1 if figure.startswith("epochs_to") else 2
     low, high = row[f"{column}_low"], row[f"{column}_high"]
-    counted = row[f"{column}_reached"] if column.startswith("epochs_to") else row["seeds"]
-    digits = 1 if column.startswith("epochs_to") else 2
-    # an interval over one seed says nothing: it is left out
-    text = f"{value:.{digits}f}" + (
-        f" [{low:.{digits}f}, {high:.{digits}f}]" if counted > 1 else ""
-    )
-    if column.startswith("epochs_to"):
-        text += f" ({row[f'{column}_reached']}/{row['seeds']})"
+    text = f"{value:.{digits}f}"
+    if not math.isnan(low):
+        text += f" [{low:.{digits}f}, {high:.{digits}f}]"
+    elif row["seeds"] > 1 and column == figure:
+        text += f" ({row[f'{figure}_per_seed']})"
+    if figure.startswith("epochs_to"):
+        text += f" ({row[f'{figure}_reached']}/{row['seeds']})"
     return text
 
 
 def markdown_table(summary: pd.DataFrame) -> str:
-    """Rows (task, method); mean [95 % bootstrap interval] over seeds; epochs-to-threshold
-    over the seeds that got there (count in brackets)."""
+    """Rows (task, method); each figure's mean or IQM over seeds [95 % stratified bootstrap
+    interval, from ``MIN_SEEDS`` seeds] or (each seed's value); epochs-to-threshold over the
+    seeds that got there (count in brackets)."""
     header = ["task", "method", "seeds", *COLUMNS.values()]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, row in summary.iterrows():

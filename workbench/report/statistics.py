@@ -1,0 +1,152 @@
+"""What a few seeds can show: aggregates with stratified bootstrap intervals, by rliable.
+
+rliable (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice") gives the
+interquartile mean (IQM) and the mean of per-seed scores with stratified bootstrap intervals,
+and the probability of improvement of one method over another. A percentile bootstrap over two
+seeds has at most three distinct resampled means and cannot cover 95 %: below ``MIN_SEEDS`` no
+interval is given (NaN), and the report shows each seed's value instead.
+
+Two methods' seeds are independent samples of different sizes, so a difference or a
+probability of improvement is bootstrapped by resampling each side on its own (rliable's
+``StratifiedBootstrap`` per side) and taking the statistic of each pair of resamples.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+from collections.abc import Iterator
+
+import numpy as np
+from rliable import library as rly
+from rliable import metrics
+
+MIN_SEEDS = 3
+"""The fewest seeds a side needs for an interval."""
+LEVEL = 0.95
+REPS = 1000
+"""Bootstrap resamples (rliable's default is 50,000; with a handful of seeds a 95 % bound of
+1,000 resamples is within a few hundredths of its limit, at a report's speed)."""
+
+AGGREGATES = ("iqm", "mean")
+
+
+@contextlib.contextmanager
+def _arch_quiet() -> Iterator[None]:
+    """rliable hands arch a ``RandomState`` (for repeatable intervals), which arch deprecates
+    with a FutureWarning on every bootstrap: silenced here."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        yield
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values, dtype=float)
+    return values[~np.isnan(values)]
+
+
+def _column(values: np.ndarray) -> np.ndarray:
+    """Per-seed scores as rliable's (runs x tasks) matrix of one task."""
+    return values.reshape(-1, 1)
+
+
+def _aggregates(scores: np.ndarray) -> np.ndarray:
+    return np.array([metrics.aggregate_iqm(scores), metrics.aggregate_mean(scores)])
+
+
+def aggregates_with_intervals(values: np.ndarray, seed: int = 0) -> dict[str, float]:
+    """IQM and mean of the finite ``values`` (``iqm``, ``mean``), each with its 95 %
+    stratified bootstrap interval (``iqm_low``, ``iqm_high``, ...: NaN below ``MIN_SEEDS``;
+    everything NaN with no value)."""
+    values = _finite(values)
+    nan = float("nan")
+    if not len(values):
+        return {f"{a}{end}": nan for a in AGGREGATES for end in ("", "_low", "_high")}
+    points = _aggregates(_column(values))
+    lows = highs = np.full(len(AGGREGATES), nan)
+    if len(values) >= MIN_SEEDS:
+        with _arch_quiet():
+            _, intervals = rly.get_interval_estimates(
+                {"scores": _column(values)},
+                _aggregates,
+                reps=REPS,
+                confidence_interval_size=LEVEL,
+                random_state=np.random.RandomState(seed),
+            )
+        lows, highs = intervals["scores"]
+    result: dict[str, float] = {}
+    for index, name in enumerate(AGGREGATES):
+        result[name] = float(points[index])
+        result[f"{name}_low"], result[f"{name}_high"] = float(lows[index]), float(highs[index])
+    return result
+
+
+def _pairwise_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) + P(X = Y) / 2 over every pair of a row of ``x`` and one of ``y``, per
+    resample (the last axis): rliable's probability of improvement of one task (its
+    Mann-Whitney U over the pairs), vectorised over the resamples."""
+    pairs = x[:, None, :] - y[None, :, :]
+    return (pairs > 0).mean(axis=(0, 1)) + 0.5 * (pairs == 0).mean(axis=(0, 1))
+
+
+def _resamples(values: np.ndarray, seed: int) -> np.ndarray:
+    """``REPS`` stratified bootstrap resamples of ``values`` (rliable's), as columns."""
+    with _arch_quiet():
+        bootstrap = rly.StratifiedBootstrap(
+            _column(values), random_state=np.random.RandomState(seed)
+        )
+        return np.stack([data[0][0][:, 0] for data in bootstrap.bootstrap(REPS)], axis=1)
+
+
+def _interval(replicates: np.ndarray) -> tuple[float, float]:
+    tail = 100 * (1 - LEVEL) / 2
+    low, high = np.percentile(replicates, [tail, 100 - tail])
+    return float(low), float(high)
+
+
+def compare(x: np.ndarray, y: np.ndarray, seed: int = 0) -> dict[str, float]:
+    """x against y, two independent sets of seeds: ``difference`` (of the means) and
+    ``p_improvement`` (rliable's probability of improvement of x over y), each with its 95 %
+    percentile interval over resamples of each side on its own (``_low``, ``_high``: NaN
+    below ``MIN_SEEDS`` on either side)."""
+    x, y = _finite(x), _finite(y)
+    result = {
+        "difference": float(
+            metrics.aggregate_mean(_column(x)) - metrics.aggregate_mean(_column(y))
+        ),
+        "p_improvement": float(metrics.probability_of_improvement(_column(x), _column(y))),
+    }
+    nan = (float("nan"), float("nan"))
+    difference_interval = improvement_interval = nan
+    if min(len(x), len(y)) >= MIN_SEEDS:
+        ours, theirs = _resamples(x, seed), _resamples(y, seed + 1)
+        difference_interval = _interval(ours.mean(axis=0) - theirs.mean(axis=0))
+        improvement_interval = _interval(_pairwise_improvement(ours, theirs))
+    result["difference_low"], result["difference_high"] = difference_interval
+    result["p_improvement_low"], result["p_improvement_high"] = improvement_interval
+    return result
+
+
+def curve_band(runs: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per epoch of a method's curves (``runs``: seeds x epochs, NaN where a seed has no such
+    epoch): the mean over its seeds and the 95 % stratified bootstrap interval of it, the
+    epochs as strata (NaN below ``MIN_SEEDS`` seeds)."""
+    mean = np.nanmean(runs, axis=0)
+    nan = np.full(runs.shape[1], np.nan)
+    if len(runs) < MIN_SEEDS or np.isnan(runs).any():
+        return mean, nan, nan.copy()
+    with _arch_quiet():
+        _, intervals = rly.get_interval_estimates(
+            {"curves": runs},
+            lambda scores: scores.mean(axis=0),
+            reps=REPS,
+            confidence_interval_size=LEVEL,
+            random_state=np.random.RandomState(seed),
+        )
+    low, high = intervals["curves"]
+    return mean, low, high
+
+
+def seed_values(values: np.ndarray, digits: int = 2) -> str:
+    """Each seed's value, for where no interval is given: ``0.82 / 0.35``."""
+    return " / ".join(f"{value:.{digits}f}" for value in _finite(values))
