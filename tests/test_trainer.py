@@ -321,3 +321,27 @@ def test_evaluate_keeps_the_runs_own_env_arguments_unless_told_otherwise(tmp_pat
     assert mine["env_kwargs"]["xy_threshold"] == 0.05
     other = evaluated("fedcba9876543210")
     assert other["env_kwargs_of_run"] == {} and "xy_threshold" not in other["env_kwargs"]
+
+
+def test_a_named_list_of_starts_is_the_same_whatever_the_policy_and_the_envs():
+    """``start_seeds``: episode k starts from the env seeded with the list's k-th seed, so
+    two policies, one stepped on two envs and one on three, meet the same five starts; another
+    list seed gives other starts."""
+    from workbench.rl.config import DDPGConfig, NetworkConfig
+    from workbench.rl.trainer import evaluate, start_seeds
+    from workbench.rl.vec_env import LockstepGoalEnvs
+
+    def first_observations(n_envs: int, list_seed: int, torch_seed: int) -> np.ndarray:
+        torch.manual_seed(torch_seed)
+        envs = LockstepGoalEnvs("workbench/PickAndMove-v0", n_envs, seed=n_envs, horizon=3)
+        agent = DDPGAgent(
+            envs.obs_dim, envs.goal_dim, envs.action_dim, NetworkConfig(), DDPGConfig()
+        )
+        seen: list[dict[str, np.ndarray]] = []
+        evaluate(agent, envs, 5, seen, starts=start_seeds(list_seed, 5, n_envs))
+        envs.close()
+        return np.array([episode["observation"][0] for episode in seen])
+
+    two, three = first_observations(2, 7, 0), first_observations(3, 7, 1)
+    np.testing.assert_array_equal(two, three)
+    assert not np.allclose(two, first_observations(2, 8, 0))

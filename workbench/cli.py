@@ -300,6 +300,12 @@ def report_command(
         "table and as many in hand (tasks with in-hand starts; policies from this home's "
         "stage cache)",
     ),
+    starts_seed: int = typer.Option(
+        0,
+        "--starts-seed",
+        min=0,
+        help="with --by-start: the seed of the list of starts every policy of a task meets",
+    ),
 ) -> None:
     """Success curves (PNG, SVG, CSV), summary tables, each method against HER and the
     timing table of a profile's runs, from MLflow alone (every finished run of its experiment
@@ -311,7 +317,9 @@ def report_command(
 
     config = load_config(PipelineConfig, profile, overrides or [])
     progress = Console(stderr=True)
-    written = build_report(ctx.obj, config, by_start, progress.print)
+    written = build_report(
+        ctx.obj, config, by_start, starts_seed=starts_seed, progress=progress.print
+    )
     console = Console()
     console.print(written["report"].read_text())
     console.print(f"written to {written['report'].parent}")

@@ -3,9 +3,10 @@ object on the table, or already in the gripper (``in_hand_probability`` 0 and 1)
 
 A run's logged test success mixes the two starts on Pick and Move (half of each) and the
 paper's claim is about the first: a policy that solves every in-hand start and no table start
-scores 0.5. ``workbench report PROFILE --by-start N`` evaluates each final policy on N fresh
-training-variant episodes from each start (``evaluate_policy``, seed 0 unless told) and adds the
-table to the report.
+scores 0.5. ``workbench report PROFILE --by-start N`` evaluates each final policy on N
+training-variant episodes from each start and adds the table to the report: the same N starts
+for every policy of a task, a list of env seeds drawn from ``--starts-seed`` (0 unless told;
+``evaluate_policy``'s ``starts_seed``), whatever the policy or its number of envs.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def success_by_start(
                 seed,
                 "train",
                 {"in_hand_probability": probability},
+                starts_seed=seed,
             )
             rows.append(start_row(result, tags, start, identity))
             progress(

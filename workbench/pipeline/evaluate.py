@@ -32,7 +32,7 @@ from workbench.rl.config import NoiseConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.pas import MacroAgent, evaluate_pas
 from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
-from workbench.rl.trainer import evaluate
+from workbench.rl.trainer import evaluate, start_seeds
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
@@ -79,6 +79,7 @@ def evaluate_policy(
     force: bool = False,
     video: Path | None = None,
     noise: NoiseConfig | None = None,
+    starts_seed: int | None = None,
 ) -> dict[str, Any]:
     """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
     ``env_kwargs`` are checked against that env and the variant before any episode runs (see
@@ -86,7 +87,9 @@ def evaluate_policy(
     env. A PAS or HER-PAS policy (its actions choose skills) is run with the skill library its
     stage trained with. With ``video`` (a folder) every episode is also written as an MP4.
     With ``noise`` the policy acts as HER's exploration does in training, through that action
-    noise, so one can see what the noise does to what the policy can do."""
+    noise, so one can see what the noise does to what the policy can do. With ``starts_seed``
+    a policy over primitive actions meets the seeded list of starts ``start_seeds`` names:
+    the same starts for every policy given the same seed."""
     payload = read_policy(path)
     env_id = payload["env"]
     try:
@@ -113,7 +116,8 @@ def evaluate_policy(
                 if noise is None
                 else ActionNoiseExplorer(noise, envs.action_dim, np.random.default_rng(seed))
             )
-            success, _ = evaluate(agent, envs, episodes, seen, explorer)
+            starts = None if starts_seed is None else start_seeds(starts_seed, episodes, n_envs)
+            success, _ = evaluate(agent, envs, episodes, seen, explorer, starts)
             if seen is not None:
                 phases = _phases(seen, agent)
         elif noise is not None:

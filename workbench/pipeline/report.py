@@ -57,6 +57,7 @@ def build_report(
     home: Home,
     config: PipelineConfig,
     by_start_episodes: int = 0,
+    starts_seed: int = 0,
     progress: Callable[[str], None] = lambda line: None,
 ) -> dict[str, Path]:
     """``reports/<experiment>/`` under the home, from MLflow alone, for a ``PipelineConfig``:
@@ -92,7 +93,7 @@ def build_report(
     timing = max(timed, key=lambda run: run.info.start_time).data.metrics if timed else None
     # the profile's finished stages in this home: the policies there are to evaluate
     by_start = (
-        success_by_start(home, cached, by_start_episodes, progress=progress)
+        success_by_start(home, cached, by_start_episodes, starts_seed, progress=progress)
         if by_start_episodes
         else None
     )

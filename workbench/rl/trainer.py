@@ -344,16 +344,19 @@ def evaluate(
     episodes: int,
     seen: list[dict[str, np.ndarray]] | None = None,
     explorer: Explorer | None = None,
+    starts: np.ndarray | None = None,
 ) -> tuple[float, RolloutRecorder]:
     """Success rate of the deterministic policy at the last step of fresh episodes, and the
     record of the first one; ``seen``, where given, gets each episode's observations and
     desired goals ([steps + 1, dim] each) and its success after each step ([steps]). With
     ``explorer`` the episodes act as training does, through it (at the end of training's
-    schedules)."""
+    schedules). With ``starts`` (``start_seeds``) episode k starts from the env seeded
+    ``starts[k]``: a list of starts that is the same for every policy, whatever the envs."""
     successes: list[np.ndarray] = []
     first = None
-    for _ in range(math.ceil(episodes / len(envs))):
-        obs = envs.reset()
+    for index in range(math.ceil(episodes / len(envs))):
+        chunk = None if starts is None else starts[index * len(envs) : (index + 1) * len(envs)]
+        obs = envs.reset(None if chunk is None else [int(seed) for seed in chunk])
         observed, solved = [obs], []  # kept for ``seen`` alone
         recording = first is None
         if recording:
@@ -377,6 +380,13 @@ def evaluate(
     if seen is not None:
         del seen[episodes:]
     return float(np.concatenate(successes)[:episodes].mean()), first
+
+
+def start_seeds(seed: int, episodes: int, n_envs: int) -> np.ndarray:
+    """A seeded list of env seeds, one per episode of ``evaluate`` (rounded up to whole
+    rounds of ``n_envs``): a named list of starts."""
+    rounds = math.ceil(episodes / n_envs)
+    return np.random.default_rng(seed).integers(0, 2**31 - 1, rounds * n_envs)
 
 
 EPISODE_KEYS = ("observation", "desired_goal")

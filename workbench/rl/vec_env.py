@@ -83,7 +83,7 @@ def _set_rng_state(env: gym.Env, state: dict) -> None:
 
 
 COMMANDS = {
-    "reset": lambda env, _: env.reset()[0],
+    "reset": lambda env, seed: env.reset(seed=seed)[0],
     "step": _step,
     "poses": lambda env, _: _poses(env),
     "physics_seconds": lambda env, _: _physics_seconds(env),
@@ -216,8 +216,10 @@ class LockstepGoalEnvs:
             handle.send(command, None if arguments is None else arguments[index])
         return [handle.receive() for handle in self.handles]
 
-    def reset(self) -> dict[str, np.ndarray]:
-        return _stack(self._all("reset"))
+    def reset(self, seeds: list[int] | None = None) -> dict[str, np.ndarray]:
+        """New episodes in every env; with ``seeds`` (one per env) each env's generator is
+        seeded anew first, so that its start is a function of its seed alone."""
+        return _stack(self._all("reset", seeds))
 
     def step(
         self, actions: np.ndarray
