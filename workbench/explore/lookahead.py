@@ -139,9 +139,9 @@ class LookaheadExplorer(Explorer):
                     self._plan(env, obs[env], goals[env])
             return list(self.running)
         wins = self.rng.random(len(obs)) < eps  # Algorithm 1: a draw per env and step
-        for env in np.flatnonzero(wins):
-            if env not in self.running and not reached[env]:
-                self._plan(int(env), obs[env], goals[env])
+        for won in np.flatnonzero(wins):
+            if int(won) not in self.running and not reached[won]:
+                self._plan(int(won), obs[won], goals[won])
         return [env for env in self.running if wins[env]]
 
     def _stops(self, skill: Skill, running: _Running, obs: np.ndarray, reached: bool) -> bool:
