@@ -213,6 +213,24 @@ def test_the_hand_over_draws_eps_at_every_step_or_once_per_call(eps, handover, l
     assert fraction == pytest.approx(sum(skill_steps) / 200)
 
 
+def test_a_committed_call_counts_the_steps_its_skill_acted():
+    """At eps 0.5 a call of commit 3 ends once its skill has acted 3 times (the authors'
+    num_skill_steps), however many policy steps came between."""
+    explorer, env = lookahead_explorer(eps=0.5, commit=3)
+    obs, calls, acted = env._observation(), [], []
+    for _ in range(120):
+        batch = {k: v[None] for k, v in obs.items()}
+        action = explorer.act(batch, policy, 0.0)
+        if explorer.labels()[0] != POLICY:
+            if not calls or calls[-1] is not explorer.running[0]:
+                calls.append(explorer.running[0])  # kept alive: no id is reused
+                acted.append(0)
+            acted[-1] += 1
+        obs = env.step(action[0])[0]
+    finished = acted[:-1]  # the last call may still run
+    assert len(finished) >= 5 and set(finished) == {3}
+
+
 def test_herlase_refits_a_skills_models_on_its_executed_calls_and_resumes_them():
     """Every finished call (sub-goal reached or step limit) is recorded with its start,
     sub-goal and outcome; every ``every_calls`` of a skill its T and u take Adam steps on them;

@@ -48,7 +48,7 @@ class LookaheadConfig(StrictModel):
     commit: int | None = Field(
         None,
         ge=1,
-        description="end a skill's call exactly this many steps after it began, ignoring its "
+        description="end a skill's call once its skill has acted this many steps, ignoring its "
         "sub-goal, step limit and the task's goal (authors' code: 10, commit_for); default: "
         "the paper's termination",
     )
@@ -58,7 +58,8 @@ class LookaheadConfig(StrictModel):
         "training loop: eps is drawn at every step, the running skill acts on the steps the "
         "draw wins and the policy (with noise) on the others, a new search starts only on a "
         "winning step with no skill running, and a call's termination is checked after every "
-        "step, whoever acted; 'per_call': eps is drawn only while no skill runs, and a skill "
+        "step, whoever acted (its step count: the steps its skill acted); 'per_call': eps is "
+        "drawn only while no skill runs, and a skill "
         "once chosen acts on every step until its call ends",
     )
 

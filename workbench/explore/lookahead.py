@@ -6,7 +6,8 @@ At every step of each env a draw wins with probability eps (linear from ``eps_st
 the env to the first skill of the chosen path. On a losing step the env gets the current
 policy's action plus HER's action noise, while the skill's call goes on. A call ends when its
 skill terminates (sub-goal reached, its step limit, or the task's goal reached), checked after
-every step whoever acted; the trainer's episode end drops it too. ``handover="per_call"``
+every step whoever acted, its steps counted where it acted (as the authors' training loop
+counts ``num_skill_steps``); the trainer's episode end drops it too. ``handover="per_call"``
 draws only while no skill runs and lets a chosen skill act on every step of its call. Either
 way the trainer stores the executed primitive actions in the HER buffer.
 """
@@ -119,8 +120,7 @@ class LookaheadExplorer(Explorer):
                 running = self.running[env]
                 skill = self.search.skills[running.skill]
                 actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
-        for running in self.running.values():  # a call's steps, whoever acted
-            running.steps += 1
+                running.steps += 1  # a call's steps are those its skill acted (the code's)
         self.counters.skill_steps += len(acting)
         self.counters.steps += len(obs)
         names = self.search.names
