@@ -1,5 +1,6 @@
-"""The shipped profiles: the authors-code profile equals docs/fidelity.md's table of the code's
-values, key by key, and every profile resolves."""
+"""The shipped profiles: the authors-code profile equals the table of the code's values
+(docs/authors-code-values.yaml), key by key, and so does docs/fidelity.md's table of it; every
+profile resolves."""
 
 from __future__ import annotations
 
@@ -13,11 +14,18 @@ from workbench.config import available_definitions, load_config
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
 
-FIDELITY = Path(__file__).resolve().parent.parent / "docs" / "fidelity.md"
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+FIDELITY = DOCS / "fidelity.md"
 SECTION = "## The authors' code as a profile"
+CODE_VALUES = DOCS / "authors-code-values.yaml"
 
 
-def code_table() -> dict[str, object]:
+def code_values() -> dict[str, object]:
+    """Key -> the authors' code's value, from CODE_VALUES."""
+    return {key: row["value"] for key, row in yaml.safe_load(CODE_VALUES.read_text()).items()}
+
+
+def fidelity_table() -> dict[str, object]:
     """Key -> value of the table under SECTION in docs/fidelity.md."""
     text = FIDELITY.read_text()
     section = text[text.index(SECTION) :].split("\n## ", 1)[0]
@@ -40,16 +48,20 @@ def resolved(config: dict, dotted: str) -> object:
     return value
 
 
-def test_authors_code_profile_is_the_code_column_of_fidelity():
-    table = code_table()
-    assert len(table) >= 30, "the table of the code's values was not found or lost rows"
+def test_authors_code_profile_takes_the_codes_values():
+    values = code_values()
+    assert len(values) >= 30, "the table of the code's values lost rows"
     config = load_config(PipelineConfig, "authors-code").model_dump(mode="json")
     differing = {
         key: (resolved(config, key), value)
-        for key, value in table.items()
+        for key, value in values.items()
         if resolved(config, key) != value
     }
-    assert not differing, f"profile value != docs/fidelity.md value: {differing}"
+    assert not differing, f"profile value != the code's value: {differing}"
+
+
+def test_fidelitys_table_of_the_profile_says_the_codes_values():
+    assert fidelity_table() == code_values()
 
 
 @pytest.mark.parametrize("profile", available_definitions())
