@@ -114,3 +114,6 @@ macro.commit:
 env_kwargs.workbench/PutAInsideB-v0.xy_threshold:
   value: 0.065
   code: 6.5 cm
+lookahead.search.availability_state:
+  value: root
+  code: 'the root state, every level (`MC_planning_with_memories_traj.py`: `env.obj_grasped(state)`)'

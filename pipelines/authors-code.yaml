@@ -61,6 +61,7 @@ lookahead:
     choose: last_leaf       # code's bug: the last leaf, not the best one, is executed
     goal_sampling: state_biased  # code: transit to object +-U(0.03), transfer to target +-U(0.1)
     availability: grasp_state    # code: transfer only while grasped, else transit or grasp
+    availability_state: root     # code: grasped or not read off the root state, every level
 macro:
   choice: gumbel_softmax    # code: Gumbel-softmax one-hot skill choice (PAS, if added)
   commit: 10                # code: a skill call runs up to 10 steps

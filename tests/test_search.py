@@ -116,6 +116,30 @@ def test_grasp_state_availability_offers_only_transfer_when_holding():
     assert "transfer" not in {NAMES[s] for s in tree.skill[1:]}
 
 
+@pytest.mark.parametrize(
+    ("state", "deeper"), [("parent", {"transit", "grasp"}), ("root", {"transfer"})]
+)
+def test_availability_reads_each_parent_or_the_root_at_every_level(state, deeper):
+    """In hand at the root: transfer alone below it. T moves the object out of the gripper:
+    read off those predicted states, the next level offers transit and grasp; read off the
+    root, as the authors' planner does, transfer again."""
+    search, models = make_search(
+        availability="grasp_state", availability_state=state, accept_all=True, max_height=2
+    )
+    for model in models:  # T also leaves the object 30 cm from the gripper: not held
+
+        def final_states(states, subgoals, scripted=model.final_states):
+            finals = scripted(states, subgoals)
+            finals[:, 6:9] = 0.3
+            return finals
+
+        model.final_states = final_states
+    held = task_env("workbench/Transfer-v0", seed=0)._observation()["observation"]
+    tree = search.plan(held.astype(np.float32), np.zeros(3, np.float32))
+    assert {NAMES[s] for s in tree.skill[tree.depth == 1]} == {"transfer"}
+    assert {NAMES[s] for s in tree.skill[tree.depth == 2]} == deeper
+
+
 def test_held_means_fingers_closed_on_a_near_object():
     """In hand with the block off-centre (up to 3.4 cm from the grip site) is held; open
     fingers around the object (the grasp scene's start) are not."""

@@ -14,6 +14,8 @@ from workbench.skills.library import GoalSampling
 class SearchConfig(StrictModel):
     """Shape and scoring of the look-ahead tree."""
 
+    LATER_FIELDS = ("availability_state",)
+
     branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
     max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
     success_threshold: float = Field(
@@ -30,6 +32,12 @@ class SearchConfig(StrictModel):
     )
     availability: Literal["any", "grasp_state"] = Field(
         "any", description="which skills may be sampled: any, or the authors' rule by grasp"
+    )
+    availability_state: Literal["parent", "root"] = Field(
+        "parent",
+        description="the state the grasp_state rule reads: each child's parent (its predicted "
+        "state), or the root, the real state, at every level (the authors' code: "
+        "env.obj_grasped(state) in HER/planning/MC_planning_with_memories_traj.py)",
     )
     choose: Literal["best_leaf", "last_leaf"] = Field(
         "best_leaf", description="path to the max-utility leaf, or the authors' last leaf"

@@ -79,7 +79,11 @@ class LookaheadSearch:
                 break
             parents = open_ids.repeat_interleave(cfg.branching_factor)
             parent_states = open_states.repeat_interleave(cfg.branching_factor, dim=0)
-            skills = self._sample_skills(parent_states)
+            skills = self._sample_skills(
+                parent_states
+                if cfg.availability_state == "parent"
+                else root.expand_as(parent_states)
+            )
             n = len(parents)
             subgoals = torch.zeros(n, 3)
             finals = torch.full_like(parent_states, float("nan"))  # a pruned child's stays NaN
