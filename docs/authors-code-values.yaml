@@ -117,3 +117,6 @@ env_kwargs.workbench/PutAInsideB-v0.xy_threshold:
 lookahead.search.availability_state:
   value: root
   code: 'the root state, every level (`MC_planning_with_memories_traj.py`: `env.obj_grasped(state)`)'
+lookahead.search.goal_leaves:
+  value: true
+  code: 'a child at the goal is a leaf before height H (`MC_planning_with_memories_traj.py`: `calc_reward(next_state) == 0`)'

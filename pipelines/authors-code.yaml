@@ -62,6 +62,7 @@ lookahead:
     goal_sampling: state_biased  # code: transit to object +-U(0.03), transfer to target +-U(0.1)
     availability: grasp_state    # code: transfer only while grasped, else transit or grasp
     availability_state: root     # code: grasped or not read off the root state, every level
+    goal_leaves: true            # code: a child at the goal is a leaf before height H
 macro:
   choice: gumbel_softmax    # code: Gumbel-softmax one-hot skill choice (PAS, if added)
   commit: 10                # code: a skill call runs up to 10 steps

@@ -140,6 +140,25 @@ def test_availability_reads_each_parent_or_the_root_at_every_level(state, deeper
     assert {NAMES[s] for s in tree.skill[tree.depth == 2]} == deeper
 
 
+@pytest.mark.parametrize("reached", [True, False])
+def test_a_child_at_the_goal_is_a_leaf_with_goal_leaves(reached):
+    """goal_leaves (the authors' planner): a child whose predicted object position passes the
+    task's success test is not expanded; with none at the goal the tree grows to H."""
+    skills = [untrained_skill(name, seed) for seed, name in enumerate(NAMES)]
+    models = [ScriptedModel(accept_all=True) for _ in NAMES]
+    config = SearchConfig(branching_factor=3, max_height=3, goal_leaves=True)
+
+    def success(achieved, goals):
+        return np.full(len(achieved), reached)
+
+    search = LookaheadSearch(skills, models, config, torch.Generator().manual_seed(0), success)
+    tree = search.plan(*start_state())
+    assert tree.depth.max() == (1 if reached else 3)
+    assert len(tree.path) == (1 if reached else 3)
+    with pytest.raises(ValueError, match="goal_leaves needs"):
+        LookaheadSearch(skills, models, config, torch.Generator())
+
+
 def test_held_means_fingers_closed_on_a_near_object():
     """In hand with the block off-centre (up to 3.4 cm from the grip site) is held; open
     fingers around the object (the grasp scene's start) are not."""

@@ -283,14 +283,15 @@ def explorer_for_run(
     lookahead, skill_set = run.lookahead, run.skill_set
     assert lookahead is not None and skill_set is not None, "a herlase run carries both"
     chosen, models = skills.select(skill_set)
+    reached = task_success_test(envs.compute_reward, envs.info_keys)
     search = LookaheadSearch(
-        chosen, models, lookahead.search, torch.Generator().manual_seed(run.seed)
+        chosen, models, lookahead.search, torch.Generator().manual_seed(run.seed), reached
     )
     return LookaheadExplorer(
         search,
         lookahead,
         ActionNoiseExplorer(run.train.noise, envs.action_dim, rng),
-        task_success_test(envs.compute_reward, envs.info_keys),
+        reached,
         rng,
         run.train.episodes_per_epoch,
     )

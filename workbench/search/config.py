@@ -14,7 +14,7 @@ from workbench.skills.library import GoalSampling
 class SearchConfig(StrictModel):
     """Shape and scoring of the look-ahead tree."""
 
-    LATER_FIELDS = ("availability_state",)
+    LATER_FIELDS = ("availability_state", "goal_leaves")
 
     branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
     max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
@@ -38,6 +38,12 @@ class SearchConfig(StrictModel):
         description="the state the grasp_state rule reads: each child's parent (its predicted "
         "state), or the root, the real state, at every level (the authors' code: "
         "env.obj_grasped(state) in HER/planning/MC_planning_with_memories_traj.py)",
+    )
+    goal_leaves: bool = Field(
+        False,
+        description="a child whose predicted state reaches the task's goal is a leaf, not "
+        "expanded further (the authors' planner: calc_reward(next_state) == 0 goes to its "
+        "leaf list before height H); off: every kept child is expanded to H",
     )
     choose: Literal["best_leaf", "last_leaf"] = Field(
         "best_leaf", description="path to the max-utility leaf, or the authors' last leaf"

@@ -18,6 +18,8 @@ code) or 1 (the paper), ``choose="last_leaf"`` (the code's bug: the last leaf, n
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 
@@ -39,11 +41,17 @@ class LookaheadSearch:
         models: list[SkillModel],
         config: SearchConfig,
         generator: torch.Generator,
+        reached: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     ) -> None:
+        """``reached`` (achieved goals, goals -> bool per row) is the task's success test, which
+        ``goal_leaves`` asks of each child's predicted object position."""
         if len(skills) != len(models) or not skills:
             raise ValueError("the search needs one fitted model per skill, and some skills")
         self.skills, self.models, self.config = skills, models, config
         self.generator = generator
+        if config.goal_leaves and reached is None:
+            raise ValueError("goal_leaves needs the task's success test (reached)")
+        self.reached = reached
         self.names = tuple(skill.name for skill in skills)
         self.networks = SearchNetworks(skills, models, config.device)
 
@@ -118,6 +126,10 @@ class LookaheadSearch:
             ):
                 nodes[key].append(value)
             kept = ~pruned
+            if cfg.goal_leaves and self.reached is not None:  # the goal reached: a leaf
+                achieved = finals[:, ObservationLayout.OBJECT_POS].numpy()
+                goals = task_goals.numpy()
+                kept &= ~torch.as_tensor(self.reached(achieved, goals) & kept.numpy())
             open_ids, open_states, open_values = ids[kept], finals[kept], values[kept]
         arrays = {key: torch.cat(values).numpy() for key, values in nodes.items()}
         return self._finish(arrays, goal_t.numpy())
