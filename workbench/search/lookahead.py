@@ -126,10 +126,9 @@ class LookaheadSearch:
             ):
                 nodes[key].append(value)
             kept = ~pruned
-            if cfg.goal_leaves and self.reached is not None:  # the goal reached: a leaf
-                achieved = finals[:, ObservationLayout.OBJECT_POS].numpy()
-                goals = task_goals.numpy()
-                kept &= ~torch.as_tensor(self.reached(achieved, goals) & kept.numpy())
+            if self.reached is not None and cfg.goal_leaves:  # at the goal: a leaf
+                achieved = finals[:, ObservationLayout.OBJECT_POS].numpy()  # NaN where pruned
+                kept &= ~torch.as_tensor(self.reached(achieved, task_goals.numpy()))
             open_ids, open_states, open_values = ids[kept], finals[kept], values[kept]
         arrays = {key: torch.cat(values).numpy() for key, values in nodes.items()}
         return self._finish(arrays, goal_t.numpy())
