@@ -113,11 +113,12 @@ def two_stage_pipeline(trace_file: str, epochs: int = 6, pause: float = 0.0) -> 
     from workbench.pipeline import Stage
 
     return [
-        Stage("data", make_dataset, DatasetConfig(trace=trace_file)),
+        Stage("data", make_dataset, DatasetConfig(trace=trace_file), kind="test.data"),
         Stage(
             "fit",
             fit_regressor,
             FitConfig(trace=trace_file, epochs=epochs, pause=pause),
             needs=("data",),
+            kind="test.fit",
         ),
     ]

@@ -19,6 +19,7 @@ if __name__ == "__main__":
             fit_regressor,
             FitConfig(trace=f"{trace_file}.sib{n}", epochs=epochs, pause=pause),
             ("data",),
+            kind="test.fit",
         )
         for n in range(siblings)
     ]

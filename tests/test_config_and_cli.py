@@ -7,6 +7,7 @@ import pytest
 from tests.conftest import run_cli
 from workbench.config import apply_overrides, load_config
 from workbench.errors import WorkbenchInputError
+from workbench.pipeline.identity import identity_values
 from workbench.pipeline.profile import PipelineConfig, build_stages
 
 
@@ -92,7 +93,7 @@ def test_the_meta_controller_section_belongs_to_pas_and_her_pas_alone():
     stages = {stage.name: stage for stage in build_stages(config)}
     her = stages["train/workbench/PickAndMove-v0/her/seed0"]
     assert her.config.macro is None
-    assert "macro" not in her.config.model_dump(), "her's identity is as before the section"
+    assert "macro" not in identity_values(her.config), "no section of PAS in her's identity"
     for method in ("pas", "her_pas"):
         run = stages[f"train/workbench/PickAndMove-v0/{method}-K1/seed0"].config
         assert run.macro.choice == "scores" and run.lookahead is None

@@ -5,7 +5,6 @@ its compiled update (``ddpg.compile``) is its eager one up to float rounding."""
 from __future__ import annotations
 
 import copy
-import io
 
 import numpy as np
 import pytest
@@ -115,10 +114,9 @@ def test_the_compiled_update_is_the_eager_update_up_to_rounding():
     assert not all(torch.equal(p, q) for p, q in zip(before, eager.actor.parameters(), strict=True))
 
 
-def test_a_per_layer_adam_state_continues_bit_for_bit_on_the_flat_parameters():
-    """Checkpoints and policy files written before the flattening hold Adam's state per layer:
-    loaded into the agent (one flat parameter per group) it takes the very step the per-layer
-    optimiser takes, bit for bit, and the flat state it then saves loads as it is."""
+def test_adam_over_the_flat_parameters_takes_the_per_layer_steps_bit_for_bit():
+    """One flat parameter per network (what the agent's Adam steps) gives the very weights
+    an Adam over each layer's parameters gives, bit for bit, update after update."""
     flat = agent(twin=False)
     layered = copy.deepcopy(flat)
     per_layer = [list(layered.actor.parameters()), list(layered.critic.parameters())]
@@ -130,24 +128,30 @@ def test_a_per_layer_adam_state_continues_bit_for_bit_on_the_flat_parameters():
         for p in params:  # the per-layer optimiser's gradients are tensors of their own
             p.grad = None
     layered.flat_parameters = []  # update() zeroes nothing; the per-layer grads are None
-
-    def step(model: DDPGAgent) -> None:
-        if not model.flat_parameters:
-            model.optim.zero_grad(set_to_none=True)
-        model.update(batch())
-
-    step(layered)
-    saved = io.BytesIO()  # as a file holds it: no tensor shared with the live optimiser
-    torch.save(layered.state_dict(), saved)
-    saved.seek(0)
-    flat.load_state_dict(torch.load(saved, weights_only=True))
-    step(layered)
-    step(flat)
+    before = [p.clone() for p in flat.critic.parameters()]
+    for _ in range(3):
+        layered.optim.zero_grad(set_to_none=True)
+        torch.manual_seed(1)
+        layered.update(batch())
+        torch.manual_seed(1)
+        flat.update(batch())
     for mine, theirs in zip(flat.critic.parameters(), layered.critic.parameters(), strict=True):
         assert torch.equal(mine, theirs)
-    groups = flat.state_dict()["optim"]["param_groups"]
-    assert [group["params"] for group in groups] == [[0], [1]]
-    flat.load_state_dict(flat.state_dict())
+    assert not all(torch.equal(p, q) for p, q in zip(before, flat.critic.parameters(), strict=True))
+
+
+def test_a_policy_file_loads_without_its_optimiser_state():
+    """Acting needs the networks and the normalisers: a policy's state whose optimiser
+    entry is not this agent's (a file written before the flat parameters) still loads."""
+    source = agent(twin=False)
+    source.update(batch())
+    state = source.state_dict()
+    state["optim"] = {"state": {}, "param_groups": []}
+    loaded = agent(twin=False)
+    assert not torch.equal(loaded.actor.head.weight, source.actor.head.weight)
+    loaded.load_policy_state(state)
+    for mine, theirs in zip(loaded.actor.parameters(), source.actor.parameters(), strict=True):
+        assert torch.equal(mine, theirs)
 
 
 @pytest.mark.parametrize("when", ["per_cycle", "per_update"])

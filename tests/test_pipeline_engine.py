@@ -28,6 +28,7 @@ from workbench.pipeline import Stage, run_pipeline
 from workbench.tracking import ERROR_TAG, STAGE_TAG, Tracker
 
 REPO = Path(__file__).resolve().parent.parent
+FIT = "test.fit"
 
 
 def stage_runs(home, experiment: str, parent_run_id: str) -> dict[str, object]:
@@ -254,6 +255,7 @@ def test_a_killed_stage_worker_fails_its_own_stage_alone(home, tmp_path):
             fit_regressor,
             FitConfig(trace=str(sibling), epochs=epochs, pause=0.3),
             ("data",),
+            kind="test.fit",
         ),
     ]
     result = run_pipeline(stages, home=home, experiment="engine-test", config={"epochs": epochs})
@@ -299,10 +301,10 @@ def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(
 def test_failing_stage_is_marked_failed_and_siblings_finish(home, tmp_path):
     trace = str(tmp_path / "trace")
     stages = [
-        Stage("data", make_dataset, DatasetConfig(trace=trace)),
-        Stage("bad", fit_regressor, FitConfig(trace=trace, fail=True), needs=("data",)),
-        Stage("good", fit_regressor, FitConfig(trace=trace, epochs=2), needs=("data",)),
-        Stage("after-bad", fit_regressor, FitConfig(trace=trace, epochs=1), needs=("bad",)),
+        Stage("data", make_dataset, DatasetConfig(trace=trace), kind="test.data"),
+        Stage("bad", fit_regressor, FitConfig(trace=trace, fail=True), ("data",), kind=FIT),
+        Stage("good", fit_regressor, FitConfig(trace=trace, epochs=2), ("data",), kind=FIT),
+        Stage("after-bad", fit_regressor, FitConfig(trace=trace, epochs=1), ("bad",), kind=FIT),
     ]
     result = run_pipeline(stages, home=home, experiment="e", config={}, jobs=2)
     assert not result.ok
@@ -336,6 +338,7 @@ def test_independent_stages_run_in_parallel(home, tmp_path):
             name,
             rendezvous,
             RendezvousConfig(me=name, folder=str(folder), peers=["a", "b"], timeout=30),
+            kind="test.rendezvous",
         )
         for name in ("a", "b")
     ]

@@ -252,7 +252,9 @@ def test_a_kill_between_a_stages_final_metrics_and_its_publish_logs_them_once(
 
     tracker = Tracker(home.create().tracking_uri, home.artifact_root)
     experiment = tracker.experiment("e")
-    stage = Stage("data", make_dataset, DatasetConfig(trace=str(tmp_path / "trace")))
+    stage = Stage(
+        "data", make_dataset, DatasetConfig(trace=str(tmp_path / "trace")), kind="test.data"
+    )
     parent = tracker.start_run(experiment, "pipeline")
     job = StageJob(
         stage=stage,

@@ -288,24 +288,22 @@ def test_evaluate_keeps_the_runs_own_env_arguments_unless_told_otherwise(tmp_pat
 
     from tests.conftest import run_cli
     from workbench.pipeline.artifacts import MANIFEST
-    from workbench.pipeline.evaluate import TASK_RUN_FUNCTION
     from workbench.pipeline.profile import task_run_stage
+    from workbench.pipeline.stages import TASK_RUN_KIND
     from workbench.rl.policy_file import POLICY_FILE, save_policy
 
     config = TrainConfig()
     agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
     checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
     run = TaskRunConfig(env="workbench/PutAInsideB-v0", env_kwargs={"xy_threshold": 0.065})
-    assert task_run_stage(run).function_path == TASK_RUN_FUNCTION
+    assert task_run_stage(run).kind == TASK_RUN_KIND
     home = tmp_path / "home"
-    for identity, function in (
-        ("0123456789abcdef", TASK_RUN_FUNCTION),
-        ("fedcba9876543210", "x:y"),
-    ):
+    kinds = (("0123456789abcdef", TASK_RUN_KIND), ("fedcba9876543210", "skill.fit"))
+    for identity, kind in kinds:
         folder = home / "stages" / identity
         folder.mkdir(parents=True)
         save_policy(folder / POLICY_FILE, run.env, (25, 3, 4), config, checkpoint)
-        manifest = {"function": function, "config": run.model_dump(mode="json")}
+        manifest = {"kind": kind, "config": run.model_dump(mode="json")}
         (folder / MANIFEST).write_text(json.dumps(manifest))
 
     def evaluated(identity: str, *extra: str) -> dict:

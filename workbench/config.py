@@ -20,10 +20,10 @@ import typing
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError, model_serializer, model_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from workbench.errors import WorkbenchInputError
 
@@ -47,19 +47,6 @@ class StrictModel(BaseModel):
                 field = cls.model_fields.get(name) if isinstance(name, str) else None
                 if isinstance(value, bool) and field is not None and _numeric(field.annotation):
                     raise ValueError(f"'{name}' takes a number, not {str(value).lower()}")
-        return data
-
-    LATER_FIELDS: ClassVar[tuple[str, ...]] = ()
-    """Fields added after results were cached under this config: left out of its dump while
-    they hold their defaults, so that an identity (a hash of the dump) made before they
-    existed still holds, and the cached result stays valid."""
-
-    @model_serializer(mode="wrap")
-    def _without_later_defaults(self, serialize: Any) -> dict[str, Any]:
-        data = serialize(self)
-        for name in self.LATER_FIELDS:
-            if name in data and getattr(self, name) == type(self).model_fields[name].default:
-                del data[name]
         return data
 
 
@@ -245,7 +232,7 @@ def speed_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
     for name, field in model.model_fields.items():
         if field.exclude:
             keys.append(f"{prefix}{name}")
-        section = _keyed_section(field.annotation)
+        section = section_model(field.annotation)
         if section is not None:
             keys += speed_keys(section, f"{prefix}{name}.")
     return keys
@@ -388,13 +375,13 @@ def describe_keys(
                 + (" (not part of a run's identity)" if field.exclude else ""),
             }
         )
-        nested = _keyed_section(field.annotation)
+        nested = section_model(field.annotation)
         if nested is not None:
             rows += describe_keys(nested, value if isinstance(value, Mapping) else {}, f"{key}.")
     return rows
 
 
-def _keyed_section(annotation: Any) -> Any:
+def section_model(annotation: Any) -> Any:
     """The model whose fields are dotted keys under a field of this type: a section, or an
     optional one; not the items of a list or a dict."""
     if typing.get_origin(annotation) in (list, dict):

@@ -28,8 +28,6 @@ RUN_SECTIONS = ("train", *SECTIONS, "env_kwargs")
 class TaskRunConfig(StrictModel):
     """One training run of one method on one task with one seed."""
 
-    LATER_FIELDS = ("env_kwargs", "macro")
-
     env: EnvId = Field(description="goal-env id of the task")
     env_kwargs: dict[str, Any] = Field(
         {},

@@ -32,8 +32,6 @@ class RefitConfig(StrictModel):
 class LookaheadConfig(StrictModel):
     """HERLASE: when to plan, and the search it plans with."""
 
-    LATER_FIELDS = ("refit", "commit", "imitation")
-
     eps_start: float = Field(1.0, ge=0, le=1, description="planning probability at the start")
     eps_end: float = Field(0.001, ge=0, le=1, description="planning probability at the end")
     search: SearchConfig = SearchConfig()

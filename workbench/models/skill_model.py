@@ -27,8 +27,6 @@ MODEL_FILE = "skill_model.pt"
 class SkillModelConfig(StrictModel):
     """Architecture and fitting of T and u (defaults: the paper; see docs/fidelity.md)."""
 
-    LATER_FIELDS = ("successor_data",)
-
     successor_data: Literal["all", "successes"] = Field(
         "all",
         description="records T is fitted on: all (the paper), or only those that reached their "

@@ -4,9 +4,9 @@ A bundle is a gzipped tar holding ``bundle.json`` and ``stages/<identity>/...``,
 finished stages as the cache keeps them. ``bundle.json`` lists, per stage, its identity and the
 SHA-256 and size of every file. Importing checks everything before it moves anything into the
 cache: the member names (regular files under the listed stage folders, nothing else), the
-checksums, and each stage's identity, recomputed from its manifest (function, version, config,
-input identities) exactly as the pipeline computes it. A bundle that fails any check is
-refused whole; a stage already finished in the home is kept as it is.
+checksums, and each stage's identity, recomputed from its manifest (kind, schema, the
+config's identity values, input identities) exactly as the pipeline computes it. A bundle
+that fails any check is refused whole; a stage already finished in the home is kept as it is.
 """
 
 from __future__ import annotations
@@ -24,10 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from workbench.config import stable_hash
+from pydantic import BaseModel
+
+from workbench.config import validate
 from workbench.errors import WorkbenchInputError
 from workbench.files import atomic_path
 from workbench.pipeline.artifacts import MANIFEST, StageFolder
+from workbench.pipeline.identity import identity_values, stage_identity
 
 BUNDLE_FORMAT = 1
 INDEX = "bundle.json"
@@ -136,8 +139,12 @@ def read_index(path: Path) -> dict[str, Any]:
     return index
 
 
-def import_bundle(path: Path, stages_root: Path) -> list[ImportedStage]:
-    """Unpack the bundle into the stage cache ``stages_root``, all of it or nothing."""
+def import_bundle(
+    path: Path, stages_root: Path, configs: Mapping[str, type[BaseModel]]
+) -> list[ImportedStage]:
+    """Unpack the bundle into the stage cache ``stages_root``, all of it or nothing; its
+    stages may be of the kinds of ``configs`` (kind -> config model), each stage's config
+    valid for its kind."""
     index = read_index(path)
     expected = {
         f"stages/{entry['identity']}/{relative}": (name, entry["files"][relative])
@@ -149,7 +156,7 @@ def import_bundle(path: Path, stages_root: Path) -> list[ImportedStage]:
         unpacked = Path(scratch)
         _extract_listed(path, expected, unpacked)
         for name, entry in index["stages"].items():
-            _check_stage(path, name, entry, unpacked / "stages" / entry["identity"])
+            _check_stage(path, name, entry, unpacked / "stages" / entry["identity"], configs)
         results = []
         for name, entry in index["stages"].items():
             identity = entry["identity"]
@@ -194,7 +201,13 @@ def _extract_listed(path: Path, expected: Mapping[str, Any], target: Path) -> No
         raise WorkbenchInputError(f"bundle '{path}' lacks '{missing[0]}', which it lists")
 
 
-def _check_stage(path: Path, name: str, entry: Mapping[str, Any], folder: Path) -> None:
+def _check_stage(
+    path: Path,
+    name: str,
+    entry: Mapping[str, Any],
+    folder: Path,
+    configs: Mapping[str, type[BaseModel]],
+) -> None:
     for relative, listed in entry["files"].items():
         file = folder / relative
         if file.stat().st_size != listed.get("bytes") or sha256(file) != listed.get("sha256"):
@@ -203,13 +216,29 @@ def _check_stage(path: Path, name: str, entry: Mapping[str, Any], folder: Path) 
             )
     try:
         manifest = json.loads((folder / MANIFEST).read_text())
-        identity = stable_hash(
-            {
-                "function": manifest["function"],
-                "version": manifest["version"],
-                "config": manifest["config"],
-                "inputs": {need: Path(p).name for need, p in manifest["inputs"].items()},
-            }
+        if "kind" not in manifest and "function" in manifest:
+            raise WorkbenchInputError(
+                f"bundle '{path}': stage '{name}' was written before identities by stage kind "
+                "and schema; its identity would match no stage of this version, so run the "
+                "stage again"
+            )
+        kind = manifest["kind"]
+        if kind not in configs:
+            raise WorkbenchInputError(
+                f"bundle '{path}': stage '{name}' is of kind '{kind}'; this bundle may hold "
+                f"{', '.join(configs)}"
+            )
+        try:
+            config = validate(configs[kind], manifest["config"])
+        except WorkbenchInputError as error:
+            raise WorkbenchInputError(
+                f"bundle '{path}': the config of stage '{name}' is not valid: {error}"
+            ) from None
+        identity = stage_identity(
+            kind,
+            manifest["schema"],
+            identity_values(config),
+            {need: Path(p).name for need, p in manifest["inputs"].items()},
         )
     except (KeyError, TypeError, AttributeError, json.JSONDecodeError) as error:
         raise WorkbenchInputError(

@@ -26,8 +26,7 @@ from workbench.errors import WorkbenchInputError
 from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.home import Home
 from workbench.pipeline.artifacts import MANIFEST, read_json
-from workbench.pipeline.stage import function_path
-from workbench.pipeline.stages import train_task
+from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.config import NoiseConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.pas import MacroAgent, evaluate_pas
@@ -39,8 +38,6 @@ from workbench.skills.loaded import SkillLibrary
 from workbench.tracking import HASH_TAG
 
 STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
-TASK_RUN_FUNCTION = function_path(train_task)
-"""What a task run's stage manifest names as its function."""
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
 
 
@@ -186,12 +183,12 @@ def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:
 
 def stage_run(path: Path) -> TaskRunConfig | None:
     """The task run whose finished stage folder holds the policy ``path`` (None for a policy
-    file elsewhere, or a skill's: a manifest naming another stage function)."""
+    file elsewhere, or a skill's: a manifest of another stage kind)."""
     manifest = path.parent / MANIFEST
     if not manifest.is_file():
         return None
     stage = read_json(manifest)
-    if stage.get("function", TASK_RUN_FUNCTION) != TASK_RUN_FUNCTION:
+    if stage.get("kind") != TASK_RUN_KIND:
         return None
     return TaskRunConfig.model_validate(stage["config"])
 

@@ -13,7 +13,7 @@ from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
 from workbench.methods import SKILL_METHODS, Method
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
-from workbench.pipeline.stages import report_runs, time_search, train_task
+from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, train_task
 from workbench.report.build import MAIN_FIGURE
 from workbench.rl.config import MacroConfig, TrainConfig
 from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit
@@ -158,11 +158,11 @@ def task_run_stage(run: TaskRunConfig) -> Stage:
     """The stage of one task run; a skill-based method's run needs the skill library."""
     return Stage(
         name=f"train/{run.env}/{run.label}/seed{run.seed}",
+        kind=TASK_RUN_KIND,
         run=train_task,
         config=run,
         needs=LIBRARY_OUTPUTS if run.method in SKILL_METHODS else (),
         tags=run.tags(),
-        version=2,  # 2: policy.pt describes itself (workbench.rl.policy_file)
     )
 
 
@@ -204,6 +204,7 @@ class TimingRun(StrictModel):
 def timing_stage(timing: TimingConfig, search: SearchConfig) -> Stage:
     return Stage(
         name=TIMING_STAGE,
+        kind="timing",
         run=time_search,
         config=TimingRun(timing=timing, search=search),
         needs=LIBRARY_OUTPUTS,
@@ -220,6 +221,7 @@ def report_stage(experiment: str, figures: dict[str, list[str]], timing: bool) -
     runs = tuple(dict.fromkeys(name for names in figures.values() for name in names))
     return Stage(
         name=REPORT_STAGE,
+        kind="report",
         run=report_runs,
         config=ReportRun(experiment=experiment, figures=figures, timing=timing),
         needs=runs + ((TIMING_STAGE,) if timing else ()),

@@ -29,7 +29,7 @@ from workbench.pipeline.bundle import (
     write_bundle,
 )
 from workbench.pipeline.runner import stage_identities, stage_order
-from workbench.pipeline.skill_stages import skill_stages
+from workbench.pipeline.skill_stages import SKILL_STAGE_CONFIGS, skill_stages
 from workbench.search.agreement import search_agreement
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.loaded import SkillLibrary
@@ -120,4 +120,4 @@ def import_library(home: Home, name: str) -> list[ImportedStage]:
     """Import a shipped or saved bundle; a bad one is refused before the home is touched."""
     path = find_bundle(name)
     read_index(path)
-    return import_bundle(path, home.create().stages)
+    return import_bundle(path, home.create().stages, SKILL_STAGE_CONFIGS)

@@ -43,6 +43,12 @@ class SkillFitRun(StrictModel):
 
 
 STEPS = ("train", "collect", "fit")
+SKILL_STAGE_CONFIGS: dict[str, type[StrictModel]] = {
+    "skill.train": SkillTrainRun,
+    "skill.collect": SkillCollectRun,
+    "skill.fit": SkillFitRun,
+}
+"""The library's stage kinds and the config model of each."""
 
 
 def skill_stage_name(skill: str, step: str) -> str:
@@ -59,6 +65,7 @@ def skill_stages(config: SkillLibraryConfig, until: str = "fit") -> list[Stage]:
         stages.append(
             Stage(
                 name=skill_stage_name(skill, "train"),
+                kind="skill.train",
                 run=train_skill,
                 config=SkillTrainRun(
                     skill=skill,
@@ -73,6 +80,7 @@ def skill_stages(config: SkillLibraryConfig, until: str = "fit") -> list[Stage]:
             stages.append(
                 Stage(
                     name=skill_stage_name(skill, "collect"),
+                    kind="skill.collect",
                     run=collect_skill,
                     config=SkillCollectRun(skill=skill, seed=config.seed, collect=config.collect),
                     needs=tuple(skill_stage_name(s, "train") for s in SKILLS),
@@ -83,6 +91,7 @@ def skill_stages(config: SkillLibraryConfig, until: str = "fit") -> list[Stage]:
             stages.append(
                 Stage(
                     name=skill_stage_name(skill, "fit"),
+                    kind="skill.fit",
                     run=fit_skill,
                     config=SkillFitRun(skill=skill, seed=config.seed, models=config.models),
                     needs=(skill_stage_name(skill, "collect"),),

@@ -15,9 +15,9 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 
-from workbench.config import stable_hash
 from workbench.errors import WorkbenchInputError
 from workbench.files import atomic_path
+from workbench.pipeline.identity import identity_values, stage_identity
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue
@@ -35,17 +35,13 @@ class StageStopped(KeyboardInterrupt):
     KeyboardInterrupt, so that no ``except Exception`` in a stage swallows it."""
 
 
-def function_path(function: StageFunction) -> str:
-    """``module:qualname`` of a stage function, as manifests and identities name it."""
-    return f"{function.__module__}:{function.__qualname__}"
-
-
 @dataclass(frozen=True)
 class Stage:
     """One node of the pipeline graph.
 
-    ``version`` is part of the identity: bump it when a change of the stage's code must
-    invalidate results cached under the old code.
+    ``kind`` names what the stage computes (``task.train``), stably across refactors;
+    ``schema`` is that kind's version: bump it when a new default or a change of the stage's
+    code must invalidate results cached under the old one (``workbench.pipeline.identity``).
     """
 
     name: str
@@ -53,24 +49,16 @@ class Stage:
     config: BaseModel
     needs: tuple[str, ...] = ()
     tags: Mapping[str, str] = field(default_factory=dict)
-    version: int = 1
-
-    @property
-    def function_path(self) -> str:
-        return function_path(self.run)
+    kind: str = field(kw_only=True)
+    schema: int = field(default=1, kw_only=True)
 
     def config_dict(self) -> dict[str, Any]:
         return self.config.model_dump(mode="json")
 
     def identity(self, input_identities: Mapping[str, str]) -> str:
-        """Hash of what determines the result: code, version, config and inputs."""
-        return stable_hash(
-            {
-                "function": self.function_path,
-                "version": self.version,
-                "config": self.config_dict(),
-                "inputs": dict(input_identities),
-            }
+        """Hash of what determines the result: kind, schema, config and inputs."""
+        return stage_identity(
+            self.kind, self.schema, identity_values(self.config), input_identities
         )
 
 

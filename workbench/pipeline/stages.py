@@ -29,6 +29,8 @@ RECORDS_FILE = "records.npz"
 RECORDS_MANIFEST = "records.json"
 MODEL_METRICS = "metrics.json"
 SKILL_FINAL_EVAL_SEED = 200_000
+TASK_RUN_KIND = "task.train"
+"""The stage kind of one task run (what its manifest names)."""
 
 
 def train_task(ctx: StageContext) -> dict[str, float]:

@@ -162,8 +162,8 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
         {
             "stage": name,
             "identity": job.identity,
-            "function": job.stage.function_path,
-            "version": job.stage.version,
+            "kind": job.stage.kind,
+            "schema": job.stage.schema,
             "config": job.stage.config_dict(),
             "inputs": {need: str(path) for need, path in job.inputs.items()},
             "run_id": run_id,

@@ -68,8 +68,6 @@ class DDPGConfig(StrictModel):
         "clipped double Q, Fujimoto et al. 2018; ours: the paper and its code use one critic)",
     )
 
-    LATER_FIELDS = ("twin_critics", "target_update", "action_penalty_on")
-
 
 class HERConfig(StrictModel):
     strategy: Literal["final", "future", "none"] = Field(
@@ -92,12 +90,8 @@ class HERConfig(StrictModel):
         "desired goal (0: every relabelled goal is used, as HER and the paper do; ours)",
     )
 
-    LATER_FIELDS = ("min_goal_travel",)
-
 
 class NoiseConfig(StrictModel):
-    LATER_FIELDS = ("grip",)
-
     random_eps: float = Field(0.3, ge=0, le=1, description="probability of a uniform random action")
     noise_std: float = Field(0.2, ge=0, description="std of Gaussian noise on policy actions")
     grip: Literal["noisy", "policy"] = Field(
@@ -113,8 +107,6 @@ class ImitationConfig(StrictModel):
     """A behaviour-cloning term on the actor for the steps the look-ahead's skills executed,
     Q-filtered as Nair et al. (2018) do with demonstrations: the actor is pulled towards a
     skill's action only where the critic rates that action above the actor's own."""
-
-    LATER_FIELDS = ("goals", "moved_m")
 
     weight: float = Field(
         1.0, gt=0, description="weight of the squared action error in the actor's loss"

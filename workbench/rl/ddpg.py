@@ -11,7 +11,7 @@ from torch import nn
 
 from workbench.errors import WorkbenchInputError
 from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
-from workbench.rl.flat_parameters import flat_optimizer_state, flatten, zero_gradients
+from workbench.rl.flat_parameters import flatten, zero_gradients
 from workbench.rl.her_buffer import Batch
 from workbench.rl.networks import Actor, Critic
 from workbench.rl.normalizer import RunningNormalizer
@@ -247,9 +247,14 @@ class DDPGAgent:
         }
 
     def load_state_dict(self, state: dict[str, object]) -> None:
+        """The whole state of a checkpoint, to train on from it."""
+        self.load_policy_state(state)
+        self.optim.load_state_dict(state["optim"])
+
+    def load_policy_state(self, state: dict[str, object]) -> None:
+        """The networks and normalisers of ``state``, all that acting and evaluating use;
+        the optimiser's state, which a policy file also holds, is left alone."""
         for name in self._network_names():
             getattr(self, name).load_state_dict(state[name])
-        groups = len(self.flat_parameters)
-        self.optim.load_state_dict(flat_optimizer_state(state["optim"], groups))
         self.obs_norm.load_state_dict(state["obs_norm"])
         self.goal_norm.load_state_dict(state["goal_norm"])

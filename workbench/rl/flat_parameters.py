@@ -10,7 +10,6 @@ accumulates into in place; so gradients are zeroed (``zero_gradients``), never s
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any
 
 import torch
 from torch import nn
@@ -37,30 +36,3 @@ def zero_gradients(flats: Iterable[nn.Parameter]) -> None:
     for flat in flats:
         assert flat.grad is not None, "a flat parameter's gradient is never None"
         flat.grad.zero_()
-
-
-def flat_optimizer_state(state: dict[str, Any], groups: int) -> dict[str, Any]:
-    """An Adam state of one parameter per group from one of a parameter per layer (what
-    checkpoints and policy files written before the flattening hold): each group's per-layer
-    moments concatenated in order, its step count kept. A flat state passes unchanged."""
-    param_groups = state["param_groups"]
-    if all(len(group["params"]) == 1 for group in param_groups):
-        return state
-    if len(param_groups) != groups:
-        raise ValueError(f"an optimiser state of {len(param_groups)} groups, expected {groups}")
-    flat_state: dict[int, dict[str, Any]] = {}
-    for index, group in enumerate(param_groups):
-        layers = [state["state"][p] for p in group["params"] if p in state["state"]]
-        if not layers:  # never stepped
-            continue
-        flat_state[index] = {
-            "step": layers[0]["step"],
-            **{
-                key: torch.cat([layer[key].reshape(-1) for layer in layers])
-                for key in ("exp_avg", "exp_avg_sq")
-            },
-        }
-    return {
-        "state": flat_state,
-        "param_groups": [{**group, "params": [index]} for index, group in enumerate(param_groups)],
-    }

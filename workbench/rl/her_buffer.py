@@ -248,8 +248,7 @@ class HerReplayBuffer:
         self.action[:n] = state["action"].numpy()
         for key, values in self.info.items():
             values[:n] = state["info"][key].numpy()
-        if "marked" in state:  # checkpoints written before marks existed hold none
-            self.marked[:n] = state["marked"].numpy()
+        self.marked[:n] = state["marked"].numpy()
         self._marked_steps = {}
         self.size = n
         self.next_slot = int(state["next_slot"])

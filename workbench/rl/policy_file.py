@@ -64,7 +64,7 @@ def agent_from_payload(
         DDPGConfig(**payload["ddpg"]),
         **options,
     )
-    agent.load_state_dict(payload["agent"])
+    agent.load_policy_state(payload["agent"])
     return agent
 
 

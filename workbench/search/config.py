@@ -14,8 +14,6 @@ from workbench.skills.library import GoalSampling
 class SearchConfig(StrictModel):
     """Shape and scoring of the look-ahead tree."""
 
-    LATER_FIELDS = ("availability_state", "goal_leaves")
-
     branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
     max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
     success_threshold: float = Field(
