@@ -1,15 +1,32 @@
 # The paper's experiments (CoRL 2018, "Model Learning for Look-ahead Exploration in Continuous
-# Control"). Copy this file and edit it, or override keys on the command line, e.g.
-#   workbench run-pipeline paper tasks=[workbench/PickAndMove-v0] seeds=[0,1]
+# Control") at the settings where its tasks are learned: the learner as the authors' code ran it
+# (pipelines/authors-code.yaml, which this profile extends) at the code's data volume, 16,000 env
+# steps per epoch, with one update per env step (the paper's 40 updates per cycle of 2 episodes,
+# here 400 cycles of 40), the paper's per-step hand-over to skills (Algorithm 1), and the paper's
+# tasks (Put A inside B's 5 cm, not the code's 6.5). At the printed budget (16 episodes per
+# epoch) no method learns a table start: that profile is paper-printed. docs/fidelity.md says
+# why this is the default.
+#   workbench run-pipeline paper --jobs 2
+# One run is 160,000 env steps, about 30-40 minutes of a core here (docs/benchmarks.md, "Where a
+# run's time goes"); a cell at a time, e.g.:
+#   workbench run-pipeline paper "tasks=[workbench/PickAndMove-v0]" "methods=[her, herlase]" "seeds=[0]"
+extends: authors-code
 experiment: paper
 tasks:
   - workbench/PickAndMove-v0
   - workbench/PutAInsideB-v0
   - workbench/StackAOnB-v0
   - workbench/TakeAOutOfB-v0
-methods: [her, her_paramnoise, pas, her_pas, herlase]
+methods: [her, her-grip-policy, her_paramnoise, pas, her_pas, herlase]
 seeds: [0, 1, 2, 3, 4]
 skill_sets: [K1]
+# HER whose exploratory actions keep the policy's gripper command (ours): the paper's noise drops
+# a held object (docs/benchmarks.md, "The noise drops what is held"), so "HERLASE learns what HER
+# cannot" is judged against this stronger HER too, a line of its own.
+variants:
+  her-grip-policy:
+    method: her
+    set: [train.noise.grip=policy]
 # The paper's further experiments, each with its own figure in the report (runs they share
 # with the grid above are run once): which skills matter (K1, K2, K3), and how model error
 # hurts (one container wall too high to pass over, which no skill data has seen).
@@ -18,22 +35,16 @@ experiments:
     tasks: [workbench/PickAndMove-v0, workbench/PutAInsideB-v0]
     methods: [her, herlase]  # HER: the paper's "random exploration" line in this figure
     skill_sets: [K1, K2, K3]
+    seeds: [0, 1, 2]
   model_error:
     tasks: [workbench/PutAInsideB-v0, workbench/PutAInsideBHighWall-v0]
     methods: [her, herlase]
+    seeds: [0, 1, 2]
 # The branching-factor timing table (the paper's: 17, 71, 286 s per episode at B = 5, 10, 15).
 timing: {branching_factors: [5, 10, 15], episodes: 5}
-# Every method learns with the same DDPG + HER; relabelling is the HER paper's 'future'
-# (replay_k 4): with the paper's 'final' our skills stay near 0 success for 15-40 epochs
-# (docs/fidelity.md). train.her.strategy=final gives the paper's.
+env_kwargs:
+  workbench/PutAInsideB-v0:
+    xy_threshold: 0.05      # the paper's 5 cm (the code's 6.5 cm is authors-code's)
 train:
-  epochs: 50
-  her: {strategy: future, replay_k: 4}
-lookahead:
-  eps_start: 1.0
-  eps_end: 0.001
-  search: {branching_factor: 5, max_height: 3}
-# The skill library every skill-based method shares (defaults: transit 60, grasp 40, transfer
-# 30 epochs with 'future' relabelling; 20,000 outcome records per skill; T 3 x 1000, u (50, 100)).
-skills:
-  seed: 0
+  epochs: 10                # 160,000 env steps per run
+  cycles: 400               # x 40 updates: one update per env step

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from tests.conftest import run_cli
 from workbench.config import apply_overrides, load_config
 from workbench.errors import WorkbenchInputError
 from workbench.pipeline.identity import identity_values
-from workbench.pipeline.profile import PipelineConfig, build_stages
+from workbench.pipeline.profile import PipelineConfig, build_stages, run_budget
 
 
 def test_profile_and_overrides_resolve_to_the_expected_config():
@@ -56,17 +58,74 @@ def test_identity_follows_the_config():
 
 
 def test_further_grids_add_their_runs_once_and_a_figure_each():
-    config = load_config(PipelineConfig, "paper", ["seeds=[0]"])
+    one_seed = [
+        "seeds=[0]",
+        "experiments.skill_sets.seeds=[0]",
+        "experiments.model_error.seeds=[0]",
+    ]
+    config = load_config(PipelineConfig, "paper", one_seed)
     stages = {stage.name: stage for stage in build_stages(config)}
     figures = stages["report"].config.figures
     assert set(figures) == {"main", "skill_sets", "model_error"}
-    assert len(figures["main"]) == 20 and len(figures["skill_sets"]) == 8, "HER and 3 sets"
+    assert len(figures["main"]) == 24, "4 tasks x (5 methods + HER with the policy's grip)"
+    assert len(figures["skill_sets"]) == 8, "HER and 3 sets"
     shared = "train/workbench/PutAInsideB-v0/herlase-K1/seed0"
     assert shared in figures["main"] and shared in figures["skill_sets"]
     assert shared in figures["model_error"]
     runs = [name for name in stages if name.startswith("train/")]
-    assert len(runs) == 20 + 4 + 2, "main, then K2 and K3 on two tasks, then the high wall"
+    assert len(runs) == 24 + 4 + 2, "main, then K2 and K3 on two tasks, then the high wall"
     assert set(stages["timing"].needs) == set(stages[shared].needs), "the library"
+
+
+def test_a_variant_runs_its_method_with_its_keys_under_its_own_name():
+    config = load_config(PipelineConfig, "paper", ["seeds=[0]", "tasks=[workbench/PickAndMove-v0]"])
+    stages = {stage.name: stage for stage in build_stages(config)}
+    her = stages["train/workbench/PickAndMove-v0/her/seed0"]
+    variant = stages["train/workbench/PickAndMove-v0/her-grip-policy/seed0"]
+    assert variant.config.method == "her" and variant.config.train.noise.grip == "policy"
+    assert her.config.train.noise.grip == "noisy"
+    assert variant.tags == {**her.tags, "variant": "her-grip-policy"}
+    assert variant.config.train.ddpg.compile, "a speed key of the profile survives the variant"
+    assert variant.identity({}) != her.identity({})
+    assert variant.name in stages["report"].config.figures["main"]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["methods=[her, hre]"], "'hre' is neither a method (her, "),
+        (["variants.her={method: her, set: [train.noise.grip=policy]}"], "variant name 'her'"),
+        (["variants.v={method: her, set: [train.noise.grip=tight]}", "methods=[v]"], "variant 'v'"),
+        (["variants.v={method: her, set: [train.noise.grip]}"], "must look like key.subkey=value"),
+    ],
+)
+def test_a_bad_variant_is_named_before_any_work(overrides, message):
+    with pytest.raises(WorkbenchInputError, match=re.escape(message)):
+        build_stages(load_config(PipelineConfig, "smoke", overrides))
+
+
+def test_a_profile_extends_another_key_by_key(tmp_path):
+    base = tmp_path / "base.yaml"
+    base.write_text("experiment: b\ntasks: [FetchReach-v4]\ntrain: {epochs: 3, cycles: 4}\n")
+    child = tmp_path / "child.yaml"
+    child.write_text(f"extends: {base}\nexperiment: c\ntrain: {{epochs: 5}}\n")
+    config = load_config(PipelineConfig, str(child))
+    assert (config.experiment, config.tasks) == ("c", ["FetchReach-v4"])
+    assert (config.train.epochs, config.train.cycles) == (5, 4)
+    base.write_text(f"extends: {child}\nexperiment: b\n")
+    with pytest.raises(WorkbenchInputError, match="extends itself"):
+        load_config(PipelineConfig, str(child))
+
+
+def test_the_paper_profile_runs_the_code_s_learner_at_one_update_per_env_step():
+    config = load_config(PipelineConfig, "paper")
+    authors = load_config(PipelineConfig, "authors-code")
+    run = config.task_run("workbench/PutAInsideB-v0", "herlase")
+    assert run_budget(run) == (160_000, 160_000)
+    assert run.env_kwargs == {"xy_threshold": 0.05}, "the paper's task"
+    assert run.lookahead == authors.lookahead and run.lookahead.handover == "per_step"
+    assert config.train.model_copy(update={"cycles": 20}) == authors.train
+    assert config.seeds == [0, 1, 2, 3, 4]
 
 
 def test_skill_based_runs_need_the_skill_library():
@@ -110,8 +169,7 @@ BAD_INPUTS = [
     (["run-pipeline", "smoke", "tasks=[FetchFly-v9]"], "'FetchFly-v9' (unknown env id; allowed: "),
     (
         ["run-pipeline", "smoke", "methods=[sac]"],
-        "'methods.0': 'sac' (input should be 'her', 'her_paramnoise', 'pas', 'her_pas' or "
-        "'herlase')",
+        "'methods': 'sac' is neither a method (her, her_paramnoise, pas, her_pas, herlase)",
     ),
     (["run-pipeline", "smoke", "train.her.strategy=past"], "'past' (input should be 'final'"),
     (
@@ -140,7 +198,7 @@ BAD_INPUTS = [
     (["skills", "report", "smoke"], "skill stages not finished for this config: skills/transit"),
     (
         ["run-pipeline", "smoke", "tasks=[FetchReach-v4]", "methods=[herlase]"],
-        "invalid config: method 'herlase' explores with the skills, which need one of the "
+        "invalid config: 'methods': method 'herlase' explores with the skills, which need one of the "
         "paper's tasks, not 'FetchReach-v4'",
     ),
     (["train", "--env", "FetchPush-v4", "--method", "herlase"], "not 'FetchPush-v4'; allowed"),
@@ -191,7 +249,7 @@ BAD_INPUTS = [
     (["study", "run", "branching_factor", "space[a.b]c=1"], "override 'space[a.b]c=1' must"),
     (
         ["run-pipeline", "smoke", "experiments={walls: {tasks: [FetchReach-v4]}}"],
-        "invalid section 'experiments.walls': method 'herlase' explores with the skills",
+        "'experiments.walls.methods': method 'herlase' explores with the skills",
     ),
     (
         ["run-pipeline", "smoke", "experiments={main: {tasks: [workbench/PickAndMove-v0]}}"],
@@ -276,7 +334,9 @@ def test_train_takes_run_pipelines_namespace_and_dry_runs(tmp_path, capsys):
     assert code == 0, err
     resolved = yaml.safe_load(out.split("\n\n")[0])
     assert resolved["lookahead"]["search"]["branching_factor"] == 3
-    assert resolved["train"]["her"] == {"strategy": "future", "replay_k": 4}
+    assert (
+        resolved["train"]["her"] | {"strategy": "future", "replay_k": 4} == resolved["train"]["her"]
+    )
     assert "train/workbench/PickAndMove-v0/herlase-K1/seed0" in out
     assert not (tmp_path / "home" / "stages").exists(), "a dry run writes nothing"
 

@@ -503,6 +503,25 @@ def cell_text(value: Any) -> str:
     return f"{value:.3f}" if isinstance(value, float) else ("" if value is None else str(value))
 
 
+def budget_lines(stages: list[Stage]) -> list[str]:
+    """What the task runs among ``stages`` cost, one line per distinct budget."""
+    from collections import Counter
+
+    from workbench.pipeline.profile import run_budget
+    from workbench.run_config import TaskRunConfig
+
+    budgets = Counter(
+        (run_budget(stage.config), stage.config.train.epochs)
+        for stage in stages
+        if isinstance(stage.config, TaskRunConfig)
+    )
+    return [
+        f"{count} task run(s) of {epochs} epochs: {steps:,} env steps and {updates:,} "
+        f"gradient updates each ({updates / steps:.2g} per env step)"
+        for ((steps, updates), epochs), count in sorted(budgets.items())
+    ]
+
+
 def _run_stages(
     home: Home,
     experiment: str,
@@ -538,6 +557,8 @@ def _run_stages(
             )
             plan.add_row(stage.name, identities[stage.name], cached)
         plan_console.print(plan)
+        for line in budget_lines(stages):
+            plan_console.print(line, markup=False)
         return
     result = run_pipeline(
         stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console

@@ -289,8 +289,49 @@ def load_config(
     kind: str = "profile",
 ) -> ModelT:
     """Profile (or study definition) + overrides -> validated config."""
-    document = read_yaml(find_definition(profile, folder, kind))
+    document = read_definition(profile, folder, kind)
     return validate(model, apply_overrides(document, overrides))
+
+
+EXTENDS = "extends"
+MAX_EXTENDS = 8
+
+
+def read_definition(name: str, folder: str = "pipelines", kind: str = "profile") -> dict[str, Any]:
+    """A definition's mapping, merged over the one it ``extends`` (by name or path; that
+    one's own ``extends`` first): mappings merge key by key, any other value replaces."""
+    chain: list[Path] = []
+    document: dict[str, Any] = {}
+    layers = []
+    while True:
+        path = find_definition(name, folder, kind)
+        if path.resolve() in chain:
+            raise WorkbenchInputError(f"{kind} '{name}' extends itself ({path})")
+        if len(chain) == MAX_EXTENDS:
+            raise WorkbenchInputError(f"{kind} '{name}': more than {MAX_EXTENDS} levels of extends")
+        chain.append(path.resolve())
+        layer = read_yaml(path)
+        base = layer.pop(EXTENDS, None)
+        layers.append(layer)
+        if base is None:
+            break
+        if not isinstance(base, str) or not base:
+            raise WorkbenchInputError(
+                f"{kind} '{path}': '{EXTENDS}' takes the name of a {kind}, not {base!r}"
+            )
+        name = base
+    for layer in reversed(layers):
+        document = _merged(document, layer)
+    return document
+
+
+def _merged(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in over.items():
+        below = merged.get(key)
+        both = isinstance(below, Mapping) and isinstance(value, Mapping)
+        merged[key] = _merged(below, value) if both else value
+    return merged
 
 
 def describe_validation_error(model: type[BaseModel], error: ValidationError) -> str:

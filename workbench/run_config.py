@@ -35,6 +35,11 @@ class TaskRunConfig(StrictModel):
         "1.0; the test variant's own arguments apply over them",
     )
     method: Method = Field("her", description="exploration / learning method")
+    variant: str | None = Field(
+        None,
+        description="the name of the profile's variant of the method this run is (its line "
+        "in the report), with that variant's keys set; None for the method as it is",
+    )
     seed: int = Field(0, ge=0, description="seeds torch, numpy and the envs")
     skill_set: SkillSet | None = Field(
         None, description="skills a skill-based method explores with (default K1)"
@@ -83,8 +88,9 @@ class TaskRunConfig(StrictModel):
 
     @property
     def label(self) -> str:
-        """The method as runs are grouped: with its skill set where it uses skills."""
-        return f"{self.method}-{self.skill_set}" if self.skill_set is not None else self.method
+        """The method (or its variant) as runs are grouped: with its skill set where it uses
+        skills."""
+        return method_label(self.tags())
 
     def tags(self) -> dict[str, str]:
         """The MLflow tags of the run's stage: task, method, seed, and the skill set of a
@@ -92,7 +98,17 @@ class TaskRunConfig(StrictModel):
         tags = {"task": self.env, "method": self.method, "seed": str(self.seed)}
         if self.skill_set is not None:
             tags["skill_set"] = self.skill_set
+        if self.variant is not None:
+            tags["variant"] = self.variant
         return tags
+
+
+def method_label(tags: dict[str, str]) -> str:
+    """How runs are grouped into a line: the method, or the profile's variant of it, with
+    the skill set of a skill-based one."""
+    name = tags.get("variant") or tags["method"]
+    skill_set = tags.get("skill_set")
+    return f"{name}-{skill_set}" if skill_set else name
 
 
 def check_skills_fit(method: str, env: str) -> None:

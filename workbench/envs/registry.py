@@ -46,6 +46,14 @@ def register_envs() -> None:
             )
 
 
+def episode_steps(env_id: str) -> int:
+    """The registered time limit of a goal env's episodes."""
+    register_envs()
+    steps = gym.spec(env_id).max_episode_steps
+    assert steps is not None, f"{env_id} is registered without a time limit"
+    return steps
+
+
 def goal_env_ids() -> list[str]:
     """Ids of the goal envs the workbench trains on."""
     register_envs()

@@ -19,8 +19,8 @@ import pandas as pd
 from workbench.envs.registry import check_env_kwargs
 from workbench.home import Home
 from workbench.pipeline.evaluate import evaluate_policy
-from workbench.report.curves import method_label
 from workbench.rl.policy_file import POLICY_FILE
+from workbench.run_config import method_label
 
 STARTS = {"from the table": 0.0, "in hand": 1.0}
 """Each start's ``in_hand_probability``."""

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import re
+from collections.abc import Iterator, Mapping
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, Field, model_validator
 
-from workbench.config import StrictModel
-from workbench.envs.registry import check_env_kwargs
+from workbench.config import StrictModel, parse_override, with_settings
+from workbench.envs.registry import check_env_kwargs, episode_steps
+from workbench.errors import WorkbenchInputError
 from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
-from workbench.methods import SKILL_METHODS, Method
+from workbench.methods import METHODS, SKILL_METHODS, Method
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, train_task
@@ -33,30 +35,48 @@ Listed = AfterValidator(_no_repeats)
 Seeds = Annotated[list[Annotated[int, Field(ge=0)]], Listed]
 
 
+VARIANT_NAME = re.compile(r"[a-z0-9][a-z0-9_-]*")
+
+
+class Variant(StrictModel):
+    """A method run with keys of its own, a line of its own in the figures and tables under
+    its name (the profile's ``variants``), listed in ``methods`` as a method is."""
+
+    method: Method = Field(description="the method the variant runs")
+    set: list[str] = Field(
+        min_length=1, description="dotted overrides of its task runs, e.g. train.noise.grip=policy"
+    )
+
+    @model_validator(mode="after")
+    def _overrides_parse(self) -> Variant:
+        for text in self.set:
+            parse_override(text)
+        return self
+
+
+MethodOrVariant = Annotated[str, Field(min_length=1)]
+
+
 class RunGrid(StrictModel):
     """A further grid of task runs with a figure of its own (the paper's skill-set and
     high-wall experiments); runs it shares with the main grid are run once."""
 
     tasks: Annotated[list[EnvId], Listed] = Field(min_length=1, description="goal-env ids")
-    methods: Annotated[list[Method], Listed] = Field(["herlase"], min_length=1)
+    methods: Annotated[list[MethodOrVariant], Listed] = Field(
+        ["herlase"], min_length=1, description="methods, or variants of the profile's"
+    )
     skill_sets: Annotated[list[SkillSet], Listed] = Field(["K1"], min_length=1)
     seeds: Seeds | None = Field(None, min_length=1, description="default: the profile's seeds")
 
-    @model_validator(mode="after")
-    def _skill_methods_on_tasks(self) -> RunGrid:
-        for method in self.methods:
-            for task in self.tasks:
-                check_skills_fit(method, task)
-        return self
-
-    def cells(self) -> Iterator[tuple[str, str, str | None, int]]:
-        """(task, method, skill set, seed) of every run, a skill set only for a skill-based
-        method (seeds: those filled in by ``PipelineConfig.grids``)."""
+    def cells(self, variants: Mapping[str, Variant]) -> Iterator[tuple[str, str, str | None, int]]:
+        """(task, method or variant, skill set, seed) of every run, a skill set only for a
+        skill-based method (seeds: those filled in by ``PipelineConfig.grids``)."""
         for task in self.tasks:
-            for method in self.methods:
+            for name in self.methods:
+                method = variants[name].method if name in variants else name
                 for skill_set in self.skill_sets if method in SKILL_METHODS else [None]:
                     for seed in self.seeds or []:
-                        yield task, method, skill_set, seed
+                        yield task, name, skill_set, seed
 
 
 class TimingConfig(StrictModel):
@@ -83,12 +103,17 @@ class PipelineConfig(StrictModel):
     tasks: Annotated[list[EnvId], Listed] = Field(
         min_length=1, description="goal-env ids to train on"
     )
-    methods: Annotated[list[Method], Listed] = Field(
-        ["her"], min_length=1, description="methods to compare"
+    methods: Annotated[list[MethodOrVariant], Listed] = Field(
+        ["her"], min_length=1, description="methods to compare, or variants of them"
     )
     seeds: Seeds = Field([0], min_length=1, description="seeds")
     skill_sets: Annotated[list[SkillSet], Listed] = Field(
         ["K1"], min_length=1, description="skill sets of the skill-based methods (K1, K2, K3)"
+    )
+    variants: dict[str, Variant] = Field(
+        {},
+        description="methods run with keys of their own, by name, each a line of its own "
+        "(e.g. her-grip-policy: {method: her, set: [train.noise.grip=policy]})",
     )
     experiments: dict[str, RunGrid] = Field(
         {}, description="further grids of task runs by name, each with its own figure"
@@ -107,10 +132,27 @@ class PipelineConfig(StrictModel):
     skills: SkillLibraryConfig = SkillLibraryConfig()
 
     @model_validator(mode="after")
-    def _skill_methods_on_tasks(self) -> PipelineConfig:
-        for method in self.methods:
-            for task in self.tasks:
-                check_skills_fit(method, task)
+    def _methods_on_tasks(self) -> PipelineConfig:
+        for name in self.variants:
+            if not VARIANT_NAME.fullmatch(name) or name in METHODS:
+                raise ValueError(
+                    f"variant name '{name}' must be lower-case letters, digits, '-' and '_', "
+                    f"and no method's ({', '.join(METHODS)})"
+                )
+        grids = {"": self, **{f"experiments.{k}.": g for k, g in self.experiments.items()}}
+        for where, grid in grids.items():
+            for name in grid.methods:
+                if name not in METHODS and name not in self.variants:
+                    raise ValueError(
+                        f"'{where}methods': '{name}' is neither a method ({', '.join(METHODS)}) "
+                        f"nor a variant of this profile ({', '.join(self.variants) or 'none'})"
+                    )
+                method = self.variants[name].method if name in self.variants else name
+                for task in grid.tasks:
+                    try:
+                        check_skills_fit(method, task)
+                    except ValueError as error:
+                        raise ValueError(f"'{where}methods': {error}") from None
         if MAIN_FIGURE in self.experiments:
             raise ValueError(f"'{MAIN_FIGURE}' names the main grid; name the experiment otherwise")
         # Arguments for a task no grid trains on are checked and left unused, so that
@@ -127,12 +169,14 @@ class PipelineConfig(StrictModel):
         skill_set: str | None = None,
         train: TrainConfig | None = None,
     ) -> TaskRunConfig:
-        """The task run of (env, method, seed, skill set) under this profile's settings (its
-        ``train`` section unless another is given)."""
-        return TaskRunConfig(
+        """The task run of (env, method or variant, seed, skill set) under this profile's
+        settings (its ``train`` section unless another is given), a variant's keys set."""
+        variant = self.variants.get(method)
+        run = TaskRunConfig(
             env=env,
             env_kwargs=self.env_kwargs.get(env, {}),
-            method=method,
+            method=variant.method if variant else method,
+            variant=method if variant else None,
             seed=seed,
             skill_set=skill_set,
             train=train or self.train,
@@ -140,6 +184,12 @@ class PipelineConfig(StrictModel):
             param_noise=self.param_noise,
             macro=self.macro,
         )
+        if variant is None:
+            return run
+        try:
+            return with_settings(run, (parse_override(text) for text in variant.set))
+        except WorkbenchInputError as error:
+            raise WorkbenchInputError(f"variant '{method}': {error}") from None
 
     def grids(self) -> dict[str, RunGrid]:
         """The main grid (tasks x methods x skill sets x seeds) and every further one."""
@@ -166,6 +216,15 @@ def task_run_stage(run: TaskRunConfig) -> Stage:
     )
 
 
+def run_budget(run: TaskRunConfig) -> tuple[int, int]:
+    """(env steps, gradient updates) of a task run, evaluation episodes aside."""
+    train = run.train
+    steps = (
+        train.epochs * train.episodes_per_epoch * (train.episode_length or episode_steps(run.env))
+    )
+    return steps, train.epochs * train.cycles * train.updates_per_cycle
+
+
 def with_library(stages: list[Stage], library: SkillLibraryConfig) -> list[Stage]:
     """``stages`` preceded by the skill library's, when one of them needs it."""
     if any(set(stage.needs) & set(LIBRARY_OUTPUTS) for stage in stages):
@@ -180,7 +239,7 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
     figures: dict[str, list[str]] = {}
     for name, grid in config.grids().items():
         figures[name] = []
-        for task, method, skill_set, seed in grid.cells():
+        for task, method, skill_set, seed in grid.cells(config.variants):
             stage = task_run_stage(config.task_run(task, method, seed, skill_set))
             runs.setdefault(stage.name, stage)
             figures[name].append(stage.name)

@@ -13,20 +13,29 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.by_start import splits_starts, success_by_start
-from workbench.pipeline.profile import TIMING_STAGE, PipelineConfig, RunGrid, build_stages
+from workbench.pipeline.profile import (
+    TIMING_STAGE,
+    PipelineConfig,
+    RunGrid,
+    Variant,
+    build_stages,
+)
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.report.build import report_folder, write_report
-from workbench.report.curves import method_label, success_curves
+from workbench.report.curves import success_curves
+from workbench.run_config import method_label
 from workbench.tracking import STAGE_TAG, Tracker, redacted
 
 
-def grid_curves(curves: pd.DataFrame, grids: Mapping[str, RunGrid]) -> dict[str, pd.DataFrame]:
-    """The curves of each grid's runs."""
+def grid_curves(
+    curves: pd.DataFrame, grids: Mapping[str, RunGrid], variants: Mapping[str, Variant]
+) -> dict[str, pd.DataFrame]:
+    """The curves of each grid's runs (a variant's under its name)."""
     figures = {}
     for name, grid in grids.items():
         labels = {
             method_label({"method": method, "skill_set": skill_set})
-            for _, method, skill_set, _ in grid.cells()
+            for _, method, skill_set, _ in grid.cells(variants)
         }
         figures[name] = curves[
             curves["task"].isin(grid.tasks)
@@ -98,5 +107,5 @@ def build_report(
         else None
     )
     folder = report_folder(home, config.experiment)
-    figures = grid_curves(curves, config.grids())
+    figures = grid_curves(curves, config.grids(), config.variants)
     return write_report(folder, config.experiment, figures, timing, by_start)

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from workbench.report.statistics import aggregates_with_intervals, curve_band, seed_values
+from workbench.run_config import method_label
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 SUCCESS = "test/success_rate"
@@ -28,11 +29,6 @@ THRESHOLDS = (0.5, 0.8)
 LAST_EPOCHS = 3
 """The last epochs whose mean success is a run's ``last3`` (steadier than its last epoch)."""
 SUMMARISED = ("final", "last3", "auc", *(f"epochs_to_{t}" for t in THRESHOLDS))
-
-
-def method_label(tags: dict[str, str]) -> str:
-    skill_set = tags.get("skill_set")
-    return f"{tags['method']}-{skill_set}" if skill_set else tags["method"]
 
 
 def success_curves(

@@ -20,12 +20,15 @@ from matplotlib.ticker import MaxNLocator
 from workbench.methods import METHODS
 from workbench.report.curves import mean_band
 from workbench.report.statistics import MIN_SEEDS
+from workbench.skills.library import SKILL_SETS
 
 
 def method_name(label: str) -> str:
-    """A figure's name of a method label (``herlase-K1`` -> ``HERLASE (K1)``)."""
-    method, _, skill_set = label.partition("-")
-    name = METHODS[method].label if method in METHODS else method
+    """A figure's name of a method label (``herlase-K1`` -> ``HERLASE (K1)``); a variant's
+    label (``her-grip-policy``) is its name."""
+    head, _, tail = label.rpartition("-")
+    base, skill_set = (head, tail) if head and tail in SKILL_SETS else (label, "")
+    name = METHODS[base].label if base in METHODS else base
     return f"{name} ({skill_set})" if skill_set else name
 
 
