@@ -198,8 +198,8 @@ BAD_INPUTS = [
     (["skills", "report", "smoke"], "skill stages not finished for this config: skills/transit"),
     (
         ["run-pipeline", "smoke", "tasks=[FetchReach-v4]", "methods=[herlase]"],
-        "invalid config: 'methods': method 'herlase' explores with the skills, which need one of the "
-        "paper's tasks, not 'FetchReach-v4'",
+        "invalid config: 'methods': method 'herlase' explores with the skills, which need one "
+        "of the paper's tasks, not 'FetchReach-v4'",
     ),
     (["train", "--env", "FetchPush-v4", "--method", "herlase"], "not 'FetchPush-v4'; allowed"),
     (["run-pipeline", "missing.yaml"], "profile file 'missing.yaml' does not exist"),

@@ -228,3 +228,68 @@ def test_report_by_start_on_tasks_without_in_hand_starts_is_an_input_error(home,
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "--by-start: no task of the profile (workbench/TakeAOutOfB-v0) starts with the " in err
     assert "those that do: workbench/PickAndMove-v0, workbench/PutAInsideB-v0" in err
+
+
+def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, capsys):
+    """Two seeds run in two homes, each exported, both imported into a third: its report
+    holds both seeds' curves as the homes logged them, by-start evaluates both policies, a
+    second import changes nothing, and a bundle of another kind is refused whole."""
+    import json
+
+    from workbench.home import Home
+    from workbench.pipeline.run_bundle import RUN_RECORD
+
+    profile = tmp_path / "p.yaml"
+    profile.write_text(
+        "experiment: moved\ntasks: [workbench/PickAndMove-v0]\nseeds: [0, 1]\nreport: false\n"
+        "train: {epochs: 3, episodes_per_epoch: 2, cycles: 1, updates_per_cycle: 2, "
+        "eval_episodes: 2}\n"
+    )
+    bundles = []
+    for seed in (0, 1):
+        source = tmp_path / f"run{seed}"
+        args = ["--home", str(source), "run-pipeline", str(profile), f"seeds=[{seed}]"]
+        assert run_cli(args, capsys)[0] == 0
+        bundle = tmp_path / f"seed{seed}.tar.gz"
+        args = ["--home", str(source), "runs", "export", str(profile), str(bundle)]
+        args += ["--rollout-epochs", "2"]
+        code, out, err = run_cli(args, capsys)
+        assert code == 0 and "1 task run(s)" in out, err
+        bundles.append(bundle)
+    for bundle in bundles:
+        code, out, err = run_cli(["--home", str(home.root), "runs", "import", str(bundle)], capsys)
+        assert code == 0 and "imported" in out, err
+    code, out, _ = run_cli(["--home", str(home.root), "runs", "import", str(bundles[0])], capsys)
+    assert code == 0 and "already present" in out
+    finished = [p for p in home.stages.iterdir() if (p / RUN_RECORD).is_file()]
+    assert len(finished) == 2
+    for folder in finished:
+        rollouts = sorted(p.name for p in (folder / "rollouts").iterdir())
+        assert rollouts == [f"epoch000{e}_{v}.npz" for e in (0, 2) for v in ("test", "train")]
+    code, out, err = run_cli(
+        ["--home", str(home.root), "report", str(profile), "--by-start", "2"], capsys
+    )
+    assert code == 0, err
+    curves = pd.read_csv(home.root / "reports" / "moved" / "curves.csv")
+    assert sorted(curves["seed"].unique()) == [0, 1] and set(curves["epoch"]) == {1, 2, 3}
+    for seed, folder in enumerate(
+        sorted(
+            finished, key=lambda p: json.loads((p / "manifest.json").read_text())["config"]["seed"]
+        )
+    ):
+        logged = json.loads((folder / RUN_RECORD).read_text())["metrics"]["test/success_rate"]
+        mine = curves[curves["seed"] == seed].sort_values("epoch")["success"].tolist()
+        assert mine == [value for _, value in logged]
+    by_start = pd.read_csv(home.root / "reports" / "moved" / "by-start.csv")
+    assert sorted(by_start["seed"].unique()) == [0, 1]
+    code, _, err = run_cli(
+        [
+            "--home",
+            str(Home.resolve(tmp_path / "h").root),
+            "runs",
+            "import",
+            "pipelines/skills/paper.tar.gz",
+        ],
+        capsys,
+    )
+    assert code == 2 and "is not one of task runs" in err, err

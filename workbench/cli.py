@@ -38,6 +38,11 @@ skills_app = typer.Typer(
     "successor and success models, report the models' held-out scores."
 )
 app.add_typer(skills_app, name="skills")
+runs_app = typer.Typer(
+    help="Finished task runs as one file: exported from the home that ran them, imported with "
+    "their MLflow runs into another, so that a campaign on several machines ends in one home."
+)
+app.add_typer(runs_app, name="runs")
 app.add_typer(study_app, name="study")
 app.command("worker")(worker_command)
 
@@ -460,6 +465,44 @@ def skills_import_command(
 
     table = Table("stage", "identity", "status", title="skill library")
     for stage in import_library(ctx.obj, bundle):
+        table.add_row(stage.name, stage.identity, stage.status)
+    Console().print(table)
+
+
+@runs_app.command("export")
+def runs_export_command(
+    ctx: typer.Context,
+    profile: str = typer.Argument(..., help="profile whose finished task runs to pack"),
+    path: Path = typer.Argument(..., help="the bundle to write, a .tar.gz file"),
+    overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
+    rollout_epochs: int = typer.Option(
+        3, "--rollout-epochs", help="epochs whose recorded rollouts go along, first to last"
+    ),
+) -> None:
+    """Pack the profile's task runs finished in this home (narrowed by overrides such as
+    "seeds=[0]"): stage folders, MLflow params and metrics, a few epochs' rollouts."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.pipeline.run_bundle import export_runs
+
+    config = load_config(PipelineConfig, profile, overrides or [])
+    about = export_runs(ctx.obj, config, path, rollout_epochs)
+    typer.echo(f"wrote {path}: {about['runs']} task run(s), {about['bytes'] / 2**20:.1f} MiB")
+
+
+@runs_app.command("import")
+def runs_import_command(
+    ctx: typer.Context,
+    bundle: Path = typer.Argument(..., help="a bundle written by 'workbench runs export'"),
+) -> None:
+    """Put a bundle's task runs into this home's stage cache and its MLflow store; a bundle
+    with any mismatch is refused whole, a run the home already holds is kept as it is."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.pipeline.run_bundle import import_runs
+
+    table = Table("stage", "identity", "status", title="task runs")
+    for stage in import_runs(ctx.obj, bundle):
         table.add_row(stage.name, stage.identity, stage.status)
     Console().print(table)
 

@@ -39,7 +39,8 @@ MAX_INDEX_BYTES = 1 << 20
 
 FileTransform = Callable[[Path, Path], bool]
 """``(source file, target file) -> handled``: writes ``target`` itself (a smaller encoding of
-the file) and returns True, or returns False to have the file copied as it is."""
+the file) or leaves it unwritten (the file left out) and returns True, or returns False to
+have the file copied as it is."""
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from workbench.pipeline.profile import (
     Variant,
     build_stages,
 )
+from workbench.pipeline.run_bundle import tracked_run_id
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.report.build import report_folder, write_report
 from workbench.report.curves import success_curves
@@ -56,8 +57,8 @@ def cached_task_runs(
     for stage in stages:
         folder = StageFolder(home.stages, identities[stage.name])
         if stage.name.startswith("train/") and folder.is_finished():
-            run_id = folder.manifest().get("run_id")
-            if run_id and tracker.run_exists(run_id):
+            run_id = tracked_run_id(folder, tracker)
+            if run_id is not None:
                 runs[folder.identity] = (run_id, {k: str(v) for k, v in stage.tags.items()})
     return runs
 
