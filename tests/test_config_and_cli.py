@@ -349,3 +349,14 @@ def test_skill_epochs_given_in_skills_train_are_refused_not_ignored(tmp_path, ca
     assert "skills.train.epochs=3 would be ignored" in err
     assert "skills.epochs.transit" in err and len(err.strip().splitlines()) == 1
     assert not home.exists()
+
+
+def test_version_and_a_home_given_after_the_subcommand(tmp_path, capsys):
+    from workbench import __version__
+
+    code, out, _ = run_cli(["--version"], capsys)
+    assert code == 0 and out.strip() == f"workbench {__version__}"
+    home = tmp_path / "after"
+    for args in (["report", "smoke", "--home", str(home)], ["report", f"--home={home}", "smoke"]):
+        code, _, err = run_cli(args, capsys)
+        assert code == 2 and str(home) in err, err

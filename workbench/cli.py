@@ -60,7 +60,15 @@ def _root(
         "Optuna storage); MLFLOW_TRACKING_URI, when set, overrides the MLflow store",
         show_default="./workbench-home",
     ),
+    version: bool = typer.Option(
+        False, "--version", is_eager=True, help="print the workbench's version and exit"
+    ),
 ) -> None:
+    if version:
+        from workbench import __version__
+
+        typer.echo(f"workbench {__version__}")
+        raise typer.Exit(0)
     ctx.obj = Home.resolve(home)
     if ctx.invoked_subcommand is None:
         typer.echo(ctx.get_help())
@@ -657,7 +665,8 @@ def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> P
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: usage and input errors become one line and exit status 2."""
     try:
-        code = app(args=argv, prog_name="workbench", standalone_mode=False)
+        args = home_first(sys.argv[1:] if argv is None else list(argv))
+        code = app(args=args, prog_name="workbench", standalone_mode=False)
     except typer.Abort:
         sys.exit(130)
     except typer.TyperException as error:  # usage errors (exit 2) and other CLI errors
@@ -665,6 +674,18 @@ def main(argv: list[str] | None = None) -> None:
     except WorkbenchInputError as error:
         _fail(str(error))
     sys.exit(code if isinstance(code, int) else 0)
+
+
+def home_first(args: list[str]) -> list[str]:
+    """``--home H`` (or ``--home=H``) moved before the subcommand, wherever it was given:
+    ``workbench dashboard --home H`` means what ``workbench --home H dashboard`` does."""
+    end = args.index("--") if "--" in args else len(args)
+    for index, arg in enumerate(args[:end]):
+        if arg.startswith("--home="):
+            return [arg, *args[:index], *args[index + 1 :]]
+        if arg == "--home" and index + 1 < end:
+            return [arg, args[index + 1], *args[:index], *args[index + 2 :]]
+    return args
 
 
 def _fail(message: str, code: int = 2) -> None:
