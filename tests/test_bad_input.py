@@ -74,6 +74,42 @@ def test_redacted_hides_only_the_password():
 
     assert redacted("postgresql://bob:pw@db:5432/x") == "postgresql://bob:***@db:5432/x"
     assert redacted("sqlite:////tmp/h/mlflow.db") == "sqlite:////tmp/h/mlflow.db"
+    assert redacted("http://host:5000/a@b") == "http://host:5000/a@b"
+
+
+@pytest.mark.parametrize(
+    ("text", "shown"),
+    [
+        ("postgresql://u@h:5432/db?password=Pw&x=1", "postgresql://u@h:5432/db?password=***&x=1"),
+        ("postgresql:/u:Pw@host/db is not a database URL", "postgresql:/u:***@host/db is not"),
+        ("postgresql://u:p@ss@host/db", "postgresql://u:***@host/db"),
+        ("cannot reach 'http://u:p@[::1' (ValueError)", "'http://u:***@[::1' (ValueError)"),
+        ("https://h/x?token=abc#top", "https://h/x?token=***#top"),
+    ],
+)
+def test_no_password_survives_redaction_in_a_message(text, shown):
+    from workbench.tracking import redacted
+
+    assert shown in redacted(text)
+    for secret in ("Pw", "p@ss", ":p@", "abc"):
+        assert secret not in redacted(text).replace("u:***@", "")
+
+
+def test_mlflow_prints_no_run_link_with_the_password():
+    """MLflow's own "View run ... at: URL" (a tracking server's URL, user info and all) is
+    switched off: the client returns before it asks the server anything or prints."""
+    import io
+    from contextlib import redirect_stdout
+
+    from mlflow import MlflowClient
+
+    import workbench.tracking  # noqa: F401  (it switches the link off)
+
+    client = MlflowClient("http://alice:S3cret-ML@127.0.0.1:9")
+    printed = io.StringIO()
+    with redirect_stdout(printed):
+        client._tracking_client._log_url("0" * 32)
+    assert printed.getvalue() == ""
 
 
 def test_dashboard_refuses_an_address_it_cannot_listen_on(capsys):

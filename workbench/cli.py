@@ -689,5 +689,7 @@ def home_first(args: list[str]) -> list[str]:
 
 
 def _fail(message: str, code: int = 2) -> None:
-    print(f"workbench: error: {' '.join(message.split())}", file=sys.stderr)
+    from workbench.tracking import redacted  # no message shows a password, whatever raised it
+
+    print(f"workbench: error: {redacted(' '.join(message.split()))}", file=sys.stderr)
     sys.exit(code)

@@ -15,6 +15,7 @@ import fcntl
 import functools
 import logging
 import os
+import re
 import socket
 import time
 import urllib.error
@@ -45,6 +46,10 @@ _MAX_PARAMS_PER_BATCH = 100
 _MAX_METRICS_PER_BATCH = 1000
 _MAX_ERROR_LENGTH = 5000
 
+# MLflow prints "View run ... at: URL" for a tracking server, password and all: the workbench
+# prints its own line, redacted
+os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
+
 for _noisy in ("mlflow", "alembic"):
     logging.getLogger(_noisy).setLevel(logging.WARNING)
 
@@ -66,13 +71,20 @@ def _chunks(items: list[Any], size: int) -> Iterator[list[Any]]:
         yield items[start : start + size]
 
 
-def redacted(uri: str) -> str:
-    """``uri`` with any password replaced by ``***``, for printing and logging."""
-    parts = urllib.parse.urlsplit(uri)
-    if parts.password is None:
-        return uri
-    host = parts.netloc.rpartition("@")[2]
-    return urllib.parse.urlunsplit(parts._replace(netloc=f"{parts.username}:***@{host}"))
+# user:password@ in a URL, however malformed the rest ("postgresql:/u:pw@host"); the password
+# runs to the last "@" before the path, so one holding "@" is hidden whole
+_USERINFO = re.compile(r"(^|[/:])([^/:@\s]*):([^/\s]*)@")
+# query parameters that carry a secret (?password=..., &token=...)
+_SECRET_PARAMETER = re.compile(
+    r"(?i)([?&;](?:password|passwd|pwd|pass|secret|token|api_key|apikey)=)[^&;#\s'\"]*"
+)
+
+
+def redacted(text: str) -> str:
+    """``text`` (a URL, or a message holding URLs) with every password in a URL's user info
+    or in a secret-naming query parameter replaced by ``***``, for printing and logging."""
+    text = _USERINFO.sub(lambda m: f"{m.group(1)}{m.group(2)}:***@", text)
+    return _SECRET_PARAMETER.sub(lambda m: f"{m.group(1)}***", text)
 
 
 def _now_ms() -> int:

@@ -65,7 +65,7 @@ def open_storage(
         )
     except Exception as error:
         raise WorkbenchInputError(
-            f"cannot open storage '{_redacted(url)}': {type(error).__name__}: "
+            f"cannot open storage '{redacted(url)}': {type(error).__name__}: "
             f"{str(error).splitlines()[0]}"
         ) from None
 
@@ -73,14 +73,5 @@ def open_storage(
 def describe(storage: BaseStorage) -> str:
     """The storage, for messages (no password)."""
     if isinstance(storage, RDBStorage):
-        return _redacted(str(storage.engine.url))
+        return redacted(str(storage.engine.url))
     return "journal file"
-
-
-def _redacted(url: str) -> str:
-    head, at, tail = url.rpartition("@")
-    if not at:
-        return url
-    scheme, _, credentials = head.partition("://")
-    user = credentials.partition(":")[0]
-    return f"{scheme}://{user}:***@{tail}"
