@@ -58,15 +58,48 @@ def test_the_homes_database_stays_inside_a_home_whose_name_looks_like_a_uri(tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a%41b", "x?mode=ro"]
 
 
-def test_an_unreachable_tracking_server_fails_fast_without_its_password(
-    tmp_path, capsys, monkeypatch
+@pytest.fixture
+def not_mlflow():
+    """An HTTP server that answers 404 to everything (a web page, not MLflow)."""
+    import threading
+    from http.server import BaseHTTPRequestHandler, HTTPServer
+
+    class NotFound(BaseHTTPRequestHandler):
+        def do_GET(self):
+            self.send_error(404)
+
+        do_POST = do_GET
+
+        def log_message(self, *args):
+            pass
+
+    server = HTTPServer(("127.0.0.1", 0), NotFound)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield f"http://u:Pw@127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+
+
+@pytest.mark.parametrize(
+    ("uri", "message"),
+    [
+        ("http://u:Pw@[::1", "is malformed"),
+        ("NOT_MLFLOW", "is no MLflow tracking server (HTTP 404 at /health)"),
+        ("http://u:Pw@127.0.0.1:9", "cannot be reached"),
+    ],
+)
+@pytest.mark.parametrize("command", ["train", "evaluate"])
+def test_a_bad_tracking_uri_is_one_line_within_seconds(
+    uri, message, command, not_mlflow, tmp_path, capsys, monkeypatch
 ):
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://alice:S3cret@127.0.0.1:9")
-    args = ["--home", str(tmp_path / "h"), "train", "--env", "FetchReach-v4", "--epochs", "1"]
-    code, out, err = run_cli(args, capsys)
-    assert code == 2 and len(err.strip().splitlines()) == 1
-    assert "cannot be reached" in err and "alice:***@127.0.0.1:9" in err
-    assert "S3cret" not in err + out
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", not_mlflow if uri == "NOT_MLFLOW" else uri)
+    home = ["--home", str(tmp_path / "h")]
+    args = {
+        "train": ["train", "--env", "FetchReach-v4", "--epochs", "1"],
+        "evaluate": ["evaluate", "0" * 32],
+    }[command]
+    code, out, err = run_cli(home + args, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert message in err and "Pw" not in err + out
 
 
 def test_redacted_hides_only_the_password():

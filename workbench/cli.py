@@ -673,6 +673,12 @@ def main(argv: list[str] | None = None) -> None:
         _fail(error.format_message(), getattr(error, "exit_code", 1))
     except WorkbenchInputError as error:
         _fail(str(error))
+    except Exception as error:
+        if not type(error).__module__.startswith("mlflow."):
+            raise
+        # the tracking store refused a request (a server of another version, say): one line
+        first = str(error).strip().splitlines()[0][:300] if str(error).strip() else ""
+        _fail(f"the MLflow tracking store refused a request: {type(error).__name__}: {first}")
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -98,7 +98,13 @@ REACH_TIMEOUT_S = 10
 def check_reachable(tracking_uri: str) -> None:
     """A tracking server that does not answer is a one-line input error within seconds (MLflow
     itself retries for minutes), naming the server without its password."""
-    parts = urllib.parse.urlsplit(tracking_uri)
+    try:
+        parts = urllib.parse.urlsplit(tracking_uri)
+    except ValueError as error:
+        raise WorkbenchInputError(
+            f"MLflow tracking URI '{redacted(tracking_uri)}' is malformed ({error}); check "
+            "MLFLOW_TRACKING_URI"
+        ) from None
     if parts.scheme not in ("http", "https"):
         return
     host = parts.netloc.rpartition("@")[2]
@@ -107,8 +113,12 @@ def check_reachable(tracking_uri: str) -> None:
     )
     try:
         urllib.request.urlopen(probe, timeout=REACH_TIMEOUT_S).close()
-    except urllib.error.HTTPError:
-        return  # it answered: a server without /health is still a server
+    except urllib.error.HTTPError as error:
+        if error.code == 404:  # every MLflow server answers /health; a 401 or 403 is a proxy
+            raise WorkbenchInputError(
+                f"{redacted(tracking_uri)} answers, but is no MLflow tracking server (HTTP 404 "
+                "at /health); check MLFLOW_TRACKING_URI"
+            ) from None
     except (OSError, ValueError) as error:
         reason = getattr(error, "reason", error)
         raise WorkbenchInputError(

@@ -35,7 +35,7 @@ from workbench.rl.trainer import evaluate, start_seeds
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
-from workbench.tracking import HASH_TAG
+from workbench.tracking import HASH_TAG, check_reachable
 
 STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
@@ -49,6 +49,7 @@ def find_policy(home: Home, reference: str) -> Path:
 
         if not home.has_tracking_store():
             raise WorkbenchInputError(f"no MLflow run '{reference}' in {home.root} (no runs yet)")
+        check_reachable(home.tracking_uri)
         try:
             run = MlflowClient(home.tracking_uri).get_run(reference)
         except Exception:
