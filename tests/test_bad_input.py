@@ -353,3 +353,53 @@ def test_fuzzed_profile_shapes_are_accepted_or_refused_in_one_line(text, tmp_pat
     if code == 2:
         assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: "), err
     assert not home.exists(), "a dry run or a refused profile writes nothing"
+
+
+def crafted_policies(folder):
+    """name -> (a crafted policy file, what its one-line refusal says)."""
+    import copy
+    import zipfile
+
+    import torch
+
+    from workbench.rl.config import TrainConfig
+    from workbench.rl.ddpg import DDPGAgent
+    from workbench.rl.policy_file import save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(10, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 8}
+    good = folder / "good.pt"
+    save_policy(good, "FetchReach-v4", (10, 3, 4), config, checkpoint)
+    payload = torch.load(good, weights_only=True)
+
+    def variant(name, **changes):
+        path = folder / f"{name}.pt"
+        torch.save({**copy.deepcopy(payload), **changes}, path)
+        return path
+
+    files = {
+        "list": (folder / "list.pt", "holds a list, not a mapping"),
+        "scalar": (folder / "scalar.pt", "holds a Tensor, not a mapping"),
+        "dims": (variant("dims", dims=[10, 3]), "are not three sizes"),
+        "network": (variant("network", network={"hidden": "wide"}), "'hidden'"),
+        "agent": (variant("agent", agent={}), "does not fit its dims"),
+        "relabelled": (variant("relabelled", env="FetchPush-v4"), "a policy of another env"),
+        "unknown env": (variant("env", env="FetchFly-v9"), "unknown env id"),
+        "not zip": (folder / "text.pt", "no zip archive"),
+        "bomb": (folder / "bomb.pt", "unpacks to"),
+    }
+    torch.save([1, 2], files["list"][0])
+    torch.save(torch.tensor(3.0), files["scalar"][0])
+    files["not zip"][0].write_text("hello")
+    with zipfile.ZipFile(files["bomb"][0], "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("data.pkl", b"\0" * (300 << 20))  # 300 MiB of zeros: ~300 KB here
+    return files
+
+
+def test_crafted_policy_files_are_refused_in_one_line(tmp_path, capsys):
+    for name, (path, message) in crafted_policies(tmp_path).items():
+        args = ["--home", str(tmp_path / "h"), "evaluate", str(path), "--episodes", "1"]
+        code, _, err = run_cli(args, capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1, (name, err)
+        assert message in err, (name, err)

@@ -18,6 +18,7 @@ from workbench.config import apply_overrides, validate
 from workbench.envs.phases import closest_approach, episode_phases, heading, held
 from workbench.envs.registry import (
     TASK_ENVS,
+    check_env_id,
     check_env_kwargs,
     env_arguments_in_effect,
     variant_env_kwargs,
@@ -91,6 +92,10 @@ def evaluate_policy(
     payload = read_policy(path)
     env_id = payload["env"]
     try:
+        check_env_id(env_id)
+    except ValueError as error:
+        raise WorkbenchInputError(f"policy '{path}' is of env '{env_id}': {error}") from None
+    try:
         check_env_kwargs(env_id, env_kwargs)
     except ValueError as error:
         raise WorkbenchInputError(str(error)) from None
@@ -108,6 +113,12 @@ def evaluate_policy(
     phases = None
     try:
         if envs.action_dim == payload["dims"][2]:
+            expected = [envs.obs_dim, envs.goal_dim, envs.action_dim]
+            if payload["dims"] != expected:
+                raise WorkbenchInputError(
+                    f"policy '{path}' takes dims {payload['dims']} (obs, goal, action), but its "
+                    f"env {env_id} has {expected}: a policy of another env"
+                )
             agent = agent_from_payload(payload)
             explorer = (
                 None

@@ -7,11 +7,13 @@ skill, the dashboard or a report can load it without the run's config.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from workbench.config import validate
 from workbench.errors import WorkbenchInputError
 from workbench.files import atomic_path
 from workbench.rl.config import DDPGConfig, NetworkConfig
@@ -36,18 +38,65 @@ def save_policy(
         torch.save(payload, temporary)
 
 
+MAX_POLICY_BYTES = 256 << 20
+"""What a policy file may unpack to: a paper-sized one is under 1 MB, a 3 x 1000 one ~50 MB."""
+MAX_DIM = 10_000
+
+
 def read_policy(path: Path) -> dict[str, Any]:
-    """The raw contents of a policy file, loaded without pickle."""
+    """The contents of a policy file, loaded without pickle and checked for shape: its
+    unpacked size before anything is loaded, then its env id, sizes and configs."""
+    if not path.is_file():
+        raise WorkbenchInputError(f"policy file '{path}' is not a file")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            unpacked = sum(member.file_size for member in archive.infolist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        raise WorkbenchInputError(
+            f"policy file '{path}' is not one torch.save wrote (no zip archive)"
+        ) from None
+    if unpacked > MAX_POLICY_BYTES:
+        raise WorkbenchInputError(
+            f"policy file '{path}' unpacks to {unpacked:,} bytes; a policy file may hold "
+            f"{MAX_POLICY_BYTES:,}"
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:
         raise WorkbenchInputError(
             f"policy file '{path}' cannot be read ({type(error).__name__})"
         ) from None
+    try:
+        check_payload(payload)
+    except (ValueError, WorkbenchInputError) as error:
+        raise WorkbenchInputError(f"policy file '{path}' is no policy: {error}") from None
+    return payload
+
+
+def check_payload(payload: Any) -> None:
+    """ValueError naming the first thing ``payload`` lacks to describe an agent."""
+    if not isinstance(payload, dict):
+        raise ValueError(f"it holds a {type(payload).__name__}, not a mapping")
     missing = {"env", "dims", "network", "ddpg", "agent"} - set(payload)
     if missing:
-        raise WorkbenchInputError(f"policy file '{path}' lacks {', '.join(sorted(missing))}")
-    return payload
+        raise ValueError(f"it lacks {', '.join(sorted(missing))}")
+    if not isinstance(payload["env"], str):
+        raise ValueError(f"its env is {payload['env']!r}, not an env id")
+    dims = payload["dims"]
+    if not (
+        isinstance(dims, list)
+        and len(dims) == 3
+        and all(isinstance(d, int) and not isinstance(d, bool) and 0 < d <= MAX_DIM for d in dims)
+    ):
+        raise ValueError(
+            f"its dims {dims!r} are not three sizes (obs, goal, action) in 1-{MAX_DIM}"
+        )
+    for key, model in (("network", NetworkConfig), ("ddpg", DDPGConfig)):
+        if not isinstance(payload[key], dict):
+            raise ValueError(f"its {key} is a {type(payload[key]).__name__}, not a mapping")
+        validate(model, payload[key])
+    if not isinstance(payload["agent"], dict):
+        raise ValueError(f"its agent is a {type(payload['agent']).__name__}, not a mapping")
 
 
 def agent_from_payload(
@@ -64,7 +113,14 @@ def agent_from_payload(
         DDPGConfig(**payload["ddpg"]),
         **options,
     )
-    agent.load_policy_state(payload["agent"])
+    try:
+        agent.load_policy_state(payload["agent"])
+    except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as error:
+        first = str(error).strip().splitlines()[0][:200] if str(error).strip() else ""
+        raise WorkbenchInputError(
+            f"the policy's agent state does not fit its dims {payload['dims']} and network "
+            f"({type(error).__name__}: {first})"
+        ) from None
     return agent
 
 
