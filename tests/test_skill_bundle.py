@@ -3,6 +3,7 @@ match, and the shipped paper library seeding a home so that no skill stage runs.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import tarfile
@@ -14,6 +15,7 @@ from tests.conftest import TINY_LIBRARY, run_cli
 from workbench.cli import main
 from workbench.config import load_config
 from workbench.models.skill_model import MODEL_FILE, load_skill_model
+from workbench.pipeline.artifacts import MANIFEST as MANIFEST_NAME
 from workbench.pipeline.bundle import INDEX
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
@@ -126,12 +128,56 @@ def _escape_the_cache(name, data):
     return ("../../escaped" if name.endswith("metrics.json") else name), data
 
 
+def _indexed(edit):
+    """A change of ``bundle.json`` alone: ``edit(index)`` on its first listed stage."""
+
+    def change(name, data):
+        if name == INDEX:
+            index = json.loads(data)
+            edit(next(iter(index["stages"].values())))
+            data = json.dumps(index).encode()
+        return name, data
+
+    return change
+
+
+def _nest_the_index(name, data):
+    return name, (b"[" * 200_000 + b"]" * 200_000 if name == INDEX else data)
+
+
+NOT_UTF8 = b"\xff\xfe not text"
+
+
+def _a_manifest_of_bytes():
+    """The first stage's manifest replaced by bytes that are not UTF-8, its checksum right
+    (``bundle.json`` comes first, so it names the manifest to replace)."""
+    replaced = []
+
+    def change(name, data):
+        if name == INDEX:
+            index = json.loads(data)
+            first = next(iter(index["stages"].values()))
+            replaced.append(f"stages/{first['identity']}/{MANIFEST_NAME}")
+            sha = hashlib.sha256(NOT_UTF8).hexdigest()
+            first["files"][MANIFEST_NAME].update(bytes=len(NOT_UTF8), sha256=sha)
+            return name, json.dumps(index).encode()
+        return name, (NOT_UTF8 if name in replaced else data)
+
+    return change
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
         (_flip_a_policy_byte, "does not match its checksum"),
-        (_relabel_a_manifest, "does not match its checksum"),
+        (_relabel_a_manifest, "its bundle.json lists"),  # its size changed with it
         (_escape_the_cache, "does not list as a file"),
+        (_nest_the_index, "cannot be read (RecursionError)"),
+        (_indexed(lambda e: e["files"].update({MANIFEST_NAME: "x"})), "without a size in bytes"),
+        (_indexed(lambda e: e["files"].update({"/etc/passwd": {}})), "no relative path inside"),
+        (_indexed(lambda e: e["files"].update({"": {}})), "no relative path inside"),
+        (_indexed(lambda e: e["files"][MANIFEST_NAME].update(bytes=1)), "its bundle.json lists 1"),
+        (_a_manifest_of_bytes(), "is malformed (UnicodeDecodeError)"),
     ],
 )
 def test_a_bundle_that_does_not_match_is_refused_whole(
@@ -142,7 +188,8 @@ def test_a_bundle_that_does_not_match_is_refused_whole(
     home = tmp_path / "fresh"
     code, _, err = run_cli(["--home", str(home), "skills", "import", str(bad)], capsys)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
-    assert [p.name for p in (home / "stages").iterdir() if not p.name.startswith(".")] == []
+    stages = home / "stages"
+    assert not stages.exists() or [p for p in stages.iterdir() if not p.name.startswith(".")] == []
     assert not (tmp_path / "escaped").exists()
 
 

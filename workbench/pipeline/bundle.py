@@ -15,6 +15,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import shutil
 import tarfile
 import tempfile
@@ -114,10 +115,17 @@ def read_index(path: Path) -> dict[str, Any]:
                 raise WorkbenchInputError(f"bundle '{path}': {INDEX} is over 1 MiB")
             handle = tar.extractfile(member)
             index = json.loads(handle.read()) if handle else None
-    except (tarfile.TarError, OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (
+        tarfile.TarError,
+        OSError,
+        EOFError,
+        json.JSONDecodeError,
+        UnicodeDecodeError,
+        RecursionError,
+    ) as e:
         raise WorkbenchInputError(
             f"bundle '{path}' cannot be read ({type(e).__name__}); expected a .tar.gz "
-            "written by 'workbench skills export'"
+            "written by 'workbench skills export' or 'workbench runs export'"
         ) from None
     if not isinstance(index, dict) or index.get("format") != BUNDLE_FORMAT:
         raise WorkbenchInputError(
@@ -137,7 +145,33 @@ def read_index(path: Path) -> dict[str, Any]:
             and MANIFEST in entry["files"]
         ):
             raise WorkbenchInputError(f"bundle '{path}': stage '{name}' is listed malformed")
+        for relative, listed in entry["files"].items():
+            problem = _listed_file_problem(relative, listed)
+            if problem:
+                raise WorkbenchInputError(
+                    f"bundle '{path}': stage '{name}' lists file {relative!r}, {problem}"
+                )
     return index
+
+
+SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+def _listed_file_problem(relative: str, listed: Any) -> str | None:
+    """What is wrong with one entry of a stage's file list (None when nothing is)."""
+    parts = PurePosixPath(relative).parts
+    if not relative or relative.startswith("/") or any(p in ("", ".", "..") for p in parts):
+        return "which is no relative path inside the stage's folder"
+    if not (
+        isinstance(listed, dict)
+        and isinstance(listed.get("bytes"), int)
+        and not isinstance(listed["bytes"], bool)
+        and listed["bytes"] >= 0
+        and isinstance(listed.get("sha256"), str)
+        and SHA256.fullmatch(listed["sha256"])
+    ):
+        return "without a size in bytes and a SHA-256"
+    return None
 
 
 def import_bundle(
@@ -190,6 +224,12 @@ def _extract_listed(path: Path, expected: Mapping[str, Any], target: Path) -> No
             parts = PurePosixPath(member.name).parts
             if any(part in ("", ".", "..") for part in parts):
                 raise WorkbenchInputError(f"bundle '{path}' holds an unsafe path '{member.name}'")
+            listed = expected[member.name][1]["bytes"]
+            if member.size != listed:  # before a byte is written: no 200 MiB behind "bytes: 1"
+                raise WorkbenchInputError(
+                    f"bundle '{path}': '{member.name}' holds {member.size:,} bytes, its "
+                    f"{INDEX} lists {listed:,}"
+                )
             seen.add(member.name)
             destination = target.joinpath(*parts)
             destination.parent.mkdir(parents=True, exist_ok=True)
@@ -216,7 +256,7 @@ def _check_stage(
                 f"bundle '{path}': '{name}/{relative}' does not match its checksum"
             )
     try:
-        manifest = json.loads((folder / MANIFEST).read_text())
+        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
         if "kind" not in manifest and "function" in manifest:
             raise WorkbenchInputError(
                 f"bundle '{path}': stage '{name}' was written before identities by stage kind "
@@ -241,7 +281,14 @@ def _check_stage(
             identity_values(config),
             {need: Path(p).name for need, p in manifest["inputs"].items()},
         )
-    except (KeyError, TypeError, AttributeError, json.JSONDecodeError) as error:
+    except (
+        KeyError,
+        TypeError,
+        AttributeError,
+        json.JSONDecodeError,
+        UnicodeDecodeError,
+        RecursionError,
+    ) as error:
         raise WorkbenchInputError(
             f"bundle '{path}': the manifest of '{name}' is malformed ({type(error).__name__})"
         ) from None
