@@ -159,6 +159,13 @@ def test_the_meta_controller_section_belongs_to_pas_and_her_pas_alone():
 
 
 BAD_INPUTS = [
+    (["run-pipeline", "smoke", "train.network.hidden=[100000000]"], "less than or equal to 4096"),
+    (["run-pipeline", "smoke", "train.network.hidden=[-1]"], "greater than or equal to 1"),
+    (["train", "--env", "FetchReach-v4", "--seed", "9" * 23], "less than or equal to 1000000"),
+    (["run-pipeline", "smoke", "seeds=[0, 10000000]"], "less than or equal to 1000000"),
+    (["run-pipeline", "smoke", f"experiment={'é' * 60}"], "folder would be over 255 bytes"),
+    (["run-pipeline", "smoke", f"experiment={'x' * 120_000}"], "1-100 characters, not 120000"),
+    (["train", "--env", "FetchReach-v4", "--experiment", ".."], "'..' is not allowed"),
     (["run-pipeline", "smoke", "bogus=1"], "unknown key 'bogus'; allowed: experiment, tasks"),
     (
         ["run-pipeline", "smoke", "train.ddpg.lr=1"],

@@ -54,11 +54,20 @@ def _plan(out: str) -> dict[str, str]:
 
 
 def test_imported_library_is_reused_and_its_collection_not_needed(tiny_library, tmp_path, capsys):
+    import os
+
     _, bundle = tiny_library
     home = str(tmp_path / "fresh")
+    # what imports killed with SIGKILL left behind: a dead process's goes, a live one's stays
+    abandoned, running = (
+        tmp_path / "fresh" / "stages" / f".import-{p}-x" for p in (0, os.getpid())
+    )
+    for scratch in (abandoned, running):
+        (scratch / "stages").mkdir(parents=True)
     code, out, err = run_cli(["--home", home, "skills", "import", str(bundle)], capsys)
     assert code == 0, err
     assert out.count("imported") == 6  # train and fit of three skills; no records
+    assert not abandoned.exists() and running.exists()
     with tarfile.open(bundle) as tar:
         index = json.load(tar.extractfile(INDEX))
     assert index["precision"] == "float16"

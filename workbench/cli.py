@@ -176,10 +176,20 @@ def train_command(
     """Train one method on one env as a pipeline stage (reused once it finished); a
     skill-based method runs the skill library's stages first where they are not cached."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
-    from workbench.config import load_config, parse_override, validate, with_values
+    from workbench.config import (
+        check_experiment_name,
+        load_config,
+        parse_override,
+        validate,
+        with_values,
+    )
     from workbench.pipeline.profile import PipelineConfig, task_run_stage, with_library
     from workbench.run_config import RUN_SECTIONS, TaskRunConfig
 
+    try:
+        check_experiment_name(experiment)
+    except ValueError as error:
+        raise WorkbenchInputError(f"--experiment: {error}") from None
     run: dict[str, Any] = {"env": env, "method": method, "seed": seed, "skill_set": skill_set}
     if epochs is not None:
         run["train"] = {"epochs": epochs}

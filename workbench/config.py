@@ -17,13 +17,21 @@ import json
 import re
 import types
 import typing
+import urllib.parse
 from collections.abc import Iterable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from workbench.errors import WorkbenchInputError
 
@@ -48,6 +56,31 @@ class StrictModel(BaseModel):
                 if isinstance(value, bool) and field is not None and _numeric(field.annotation):
                     raise ValueError(f"'{name}' takes a number, not {str(value).lower()}")
         return data
+
+
+MAX_SEED = 1_000_000
+"""Seeds go up to here: envs are seeded with seed x 1000 + offsets, which must stay 32-bit."""
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+MAX_WIDTH = 4096
+"""The widest layer a network may have (a 3 x 4096 critic is ~35 M parameters)."""
+MAX_NAME_LENGTH = 100
+
+
+def check_experiment_name(name: str) -> str:
+    """Pydantic-style check of an MLflow experiment name, which also names a folder under the
+    home: 1-100 printable characters, not '.' or '..'."""
+    if not 1 <= len(name) <= MAX_NAME_LENGTH:
+        raise ValueError(f"an experiment name has 1-{MAX_NAME_LENGTH} characters, not {len(name)}")
+    if name in (".", "..") or not name.isprintable():
+        raise ValueError(
+            f"experiment name {name[:40]!r} is not allowed (printable, not '.' or '..')"
+        )
+    if len(urllib.parse.quote(name, safe="").encode()) > 255:
+        raise ValueError("the experiment name's folder would be over 255 bytes; shorten it")
+    return name
+
+
+ExperimentName = Annotated[str, AfterValidator(check_experiment_name)]
 
 
 def definitions_dir(folder: str) -> Path:

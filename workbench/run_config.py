@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, Field, model_validator
 
-from workbench.config import StrictModel, with_settings
+from workbench.config import Seed, StrictModel, with_settings
 from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
 from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
 from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
@@ -40,7 +40,7 @@ class TaskRunConfig(StrictModel):
         description="the name of the profile's variant of the method this run is (its line "
         "in the report), with that variant's keys set; None for the method as it is",
     )
-    seed: int = Field(0, ge=0, description="seeds torch, numpy and the envs")
+    seed: Seed = Field(0, description="seeds torch, numpy and the envs")
     skill_set: SkillSet | None = Field(
         None, description="skills a skill-based method explores with (default K1)"
     )

@@ -30,6 +30,7 @@ from mlflow.entities import Metric, Param, RunTag
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
 
 from workbench.errors import WorkbenchInputError
+from workbench.files import pid_alive
 
 STAGE_TAG = "workbench.stage"
 HASH_TAG = "workbench.hash"
@@ -323,16 +324,3 @@ class Tracker:
     def download_artifact(self, run_id: str, path: str, destination: Path) -> Path:
         destination.mkdir(parents=True, exist_ok=True)
         return Path(self.client.download_artifacts(run_id, path, str(destination)))
-
-
-def pid_alive(pid: int) -> bool:
-    """Whether process ``pid`` exists on this host."""
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

@@ -29,13 +29,14 @@ from pydantic import BaseModel
 
 from workbench.config import validate
 from workbench.errors import WorkbenchInputError
-from workbench.files import atomic_path
+from workbench.files import atomic_path, pid_alive
 from workbench.pipeline.artifacts import MANIFEST, StageFolder
 from workbench.pipeline.identity import identity_values, stage_identity
 
 BUNDLE_FORMAT = 1
 INDEX = "bundle.json"
 IMPORT_RECORD = "imported.json"
+IMPORT_PREFIX = ".import-"
 MAX_INDEX_BYTES = 1 << 20
 
 FileTransform = Callable[[Path, Path], bool]
@@ -187,7 +188,9 @@ def import_bundle(
         for relative in entry["files"]
     }
     stages_root.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=stages_root, prefix=".import-") as scratch:
+    remove_abandoned_imports(stages_root)
+    prefix = f"{IMPORT_PREFIX}{os.getpid()}-"
+    with tempfile.TemporaryDirectory(dir=stages_root, prefix=prefix) as scratch:
         unpacked = Path(scratch)
         _extract_listed(path, expected, unpacked)
         for name, entry in index["stages"].items():
@@ -207,6 +210,14 @@ def import_bundle(
                 os.replace(source, folder.final)
                 results.append(ImportedStage(name, identity, "imported"))
     return results
+
+
+def remove_abandoned_imports(stages_root: Path) -> None:
+    """The scratch folders of imports whose process is gone (a SIGKILL skips clean-up)."""
+    for folder in stages_root.glob(f"{IMPORT_PREFIX}*"):
+        pid = folder.name.removeprefix(IMPORT_PREFIX).partition("-")[0]
+        if not (pid.isdigit() and pid_alive(int(pid))):
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def _extract_listed(path: Path, expected: Mapping[str, Any], target: Path) -> None:

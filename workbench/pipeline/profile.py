@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, Field, model_validator
 
-from workbench.config import StrictModel, parse_override, with_settings
+from workbench.config import ExperimentName, Seed, StrictModel, parse_override, with_settings
 from workbench.envs.registry import check_env_kwargs, episode_steps
 from workbench.errors import WorkbenchInputError
 from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
@@ -32,7 +32,7 @@ def _no_repeats(values: list) -> list:
 
 
 Listed = AfterValidator(_no_repeats)
-Seeds = Annotated[list[Annotated[int, Field(ge=0)]], Listed]
+Seeds = Annotated[list[Seed], Listed]
 
 
 VARIANT_NAME = re.compile(r"[a-z0-9][a-z0-9_-]*")
@@ -99,7 +99,7 @@ class TimingConfig(StrictModel):
 class PipelineConfig(StrictModel):
     """A profile: which tasks, methods and seeds, at which budgets."""
 
-    experiment: str = Field(min_length=1, description="MLflow experiment holding the runs")
+    experiment: ExperimentName = Field(description="MLflow experiment holding the runs")
     tasks: Annotated[list[EnvId], Listed] = Field(
         min_length=1, description="goal-env ids to train on"
     )

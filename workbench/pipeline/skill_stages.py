@@ -11,7 +11,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from workbench.config import StrictModel
+from workbench.config import Seed, StrictModel
 from workbench.models.skill_model import SkillModelConfig
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import collect_skill, fit_skill, train_skill
@@ -25,20 +25,20 @@ SkillName = Literal["transit", "grasp", "transfer"]
 
 class SkillTrainRun(StrictModel):
     skill: SkillName
-    seed: int = Field(ge=0)
+    seed: Seed
     train: TrainConfig
     final_eval_episodes: int = Field(ge=1)
 
 
 class SkillCollectRun(StrictModel):
     skill: SkillName
-    seed: int = Field(ge=0)
+    seed: Seed
     collect: CollectConfig
 
 
 class SkillFitRun(StrictModel):
     skill: SkillName
-    seed: int = Field(ge=0)
+    seed: Seed
     models: SkillModelConfig
 
 

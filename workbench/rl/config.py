@@ -3,17 +3,19 @@ they follow its authors' code or the HER paper it builds on (see docs/fidelity.m
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from workbench.config import StrictModel
+from workbench.config import MAX_WIDTH, StrictModel
 
 EnvStepping = Literal["serial", "threads", "processes"]
 
 
 class NetworkConfig(StrictModel):
-    hidden: list[int] = Field([64, 64, 64], min_length=1, description="hidden layer widths")
+    hidden: list[Annotated[int, Field(ge=1, le=MAX_WIDTH)]] = Field(
+        [64, 64, 64], min_length=1, max_length=16, description="hidden layer widths"
+    )
     layer_norm: bool = Field(False, description="LayerNorm after each hidden layer (authors' code)")
     critic_action: Literal["input", "first_hidden"] = Field(
         "input",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
-from workbench.config import StrictModel
+from workbench.config import Seed, StrictModel
 from workbench.models.skill_model import SkillModelConfig
 from workbench.rl.config import HERConfig, TrainConfig
 from workbench.skills.collect import CollectConfig
@@ -26,7 +26,7 @@ class SkillLibraryConfig(StrictModel):
     """How the three skills are trained, their outcomes recorded and T and u fitted. The
     library always holds all three; a skill set (K1, K2, K3) picks from it per task run."""
 
-    seed: int = Field(0, ge=0, description="seeds skill training, collection and fitting")
+    seed: Seed = Field(0, description="seeds skill training, collection and fitting")
     epochs: SkillEpochs = SkillEpochs()
     train: TrainConfig = Field(
         default_factory=_skill_training,

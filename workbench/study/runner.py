@@ -26,6 +26,7 @@ from optuna.trial import TrialState
 from rich.console import Console
 
 from workbench.errors import WorkbenchInputError
+from workbench.files import pid_alive
 from workbench.home import Home
 from workbench.pipeline.worker import die_with
 from workbench.pipeline.worker_pools import WorkerPools, worker_died
@@ -39,7 +40,7 @@ from workbench.study.storage import (
     open_storage,
 )
 from workbench.study.trial import HOST_ATTR, MLFLOW_RUN_ATTR, PID_ATTR, TrialFailed
-from workbench.tracking import KIND_TAG, Tracker, flatten, pid_alive
+from workbench.tracking import KIND_TAG, Tracker, flatten
 
 STUDY_KIND = "study"
 FINISHED_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
