@@ -7,6 +7,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -415,3 +416,32 @@ def test_a_copied_home_writes_only_into_itself(home, tmp_path):
     assert len(runs) >= 4 and all(
         r.info.artifact_uri.startswith(copy.artifacts.as_uri()) for r in runs
     )
+
+
+def test_a_stage_waiting_on_its_lock_hears_who_holds_it(tmp_path, monkeypatch):
+    import threading
+
+    from workbench.pipeline import artifacts
+    from workbench.pipeline.artifacts import StageFolder
+
+    monkeypatch.setattr(artifacts, "LOCK_WAIT_REPORT_S", 0.3)
+    folder = StageFolder(tmp_path, "0123456789abcdef")
+    held, release = threading.Event(), threading.Event()
+
+    def holder():
+        with folder.lock():
+            held.set()
+            release.wait(10)
+
+    thread = threading.Thread(target=holder)
+    thread.start()
+    held.wait(10)
+    heard: list[tuple[str, float]] = []
+    threading.Timer(1.0, release.set).start()
+    with folder.lock(lambda who, seconds: heard.append((who, seconds))):
+        pass
+    thread.join()
+    assert len(heard) >= 2 and all(
+        who == f"pid {os.getpid()} on {socket.gethostname()}" for who, _ in heard
+    )
+    assert heard[0][1] < heard[-1][1] < 5

@@ -13,12 +13,18 @@ import fcntl
 import json
 import os
 import shutil
-from collections.abc import Iterator
+import socket
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from workbench.files import atomic_path
+
+LockWait = Callable[[str, float], None]
+LOCK_WAIT_REPORT_S = 10.0
+LOCK_POLL_S = 0.2
 
 
 def write_json(path: Path, payload: Any) -> None:
@@ -82,13 +88,31 @@ class StageFolder:
         shutil.rmtree(self.partial, ignore_errors=True)
 
     @contextlib.contextmanager
-    def lock(self) -> Iterator[None]:
-        """Exclusive while held: two pipelines sharing a home never run the same stage at once."""
+    def lock(self, waiting: LockWait | None = None) -> Iterator[None]:
+        """Exclusive while held: two pipelines sharing a home never run the same stage at once.
+        While another process holds it, ``waiting(holder, seconds)`` hears every
+        ``LOCK_WAIT_REPORT_S`` who (the holder's pid and host, as it wrote them)."""
         locks = self.stages_root / ".locks"
         locks.mkdir(parents=True, exist_ok=True)
-        with open(locks / self.identity, "w") as handle:
-            fcntl.flock(handle, fcntl.LOCK_EX)
+        with open(locks / self.identity, "a+") as handle:
+            started, told = time.monotonic(), -LOCK_WAIT_REPORT_S
+            while True:
+                try:
+                    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    waited = time.monotonic() - started
+                    if waiting is not None and waited - told >= LOCK_WAIT_REPORT_S:
+                        handle.seek(0)
+                        waiting(handle.read().strip() or "another process", waited)
+                        told = waited
+                    time.sleep(LOCK_POLL_S)
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"pid {os.getpid()} on {socket.gethostname()}")
+            handle.flush()
             try:
                 yield
             finally:
+                handle.truncate(0)
                 fcntl.flock(handle, fcntl.LOCK_UN)

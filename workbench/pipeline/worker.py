@@ -89,7 +89,16 @@ def execute_stage(job: StageJob) -> StageOutcome:
         return StageOutcome(job.stage.name, "stopped", job.identity, error="stopped")
     folder = StageFolder(job.stages_root, job.identity)
     tracker = Tracker(job.tracking_uri, job.artifact_root)
-    with folder.lock():
+
+    def waiting(holder: str, seconds: float) -> None:
+        print(
+            f"workbench: {job.stage.name} waits for its stage lock, held by {holder} "
+            f"({seconds:.0f} s so far)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    with folder.lock(waiting):
         if folder.is_finished():  # another pipeline on the same home finished it meanwhile
             return record_reuse(job, folder)
         return _run_locked(tracker, job, folder)
