@@ -16,6 +16,7 @@ import pandas as pd
 import viser
 
 from dashboard.curves import success_chart
+from dashboard.guard import guarded
 from dashboard.outcome import Outcome, executed_outcome
 from dashboard.records import Rollout, RunCatalog, TaskRun
 from dashboard.scene import SceneReplay, task_model
@@ -49,7 +50,8 @@ class Dashboard:
 
     def __init__(self, home: Home, host: str = "127.0.0.1", port: int = 8080) -> None:
         self.catalog = RunCatalog(home)
-        self.server = viser.ViserServer(host=host, port=port, label="workbench", verbose=False)
+        with guarded():  # Host and Origin checked before viser answers (dashboard/guard.py)
+            self.server = viser.ViserServer(host=host, port=port, label="workbench", verbose=False)
         self.server.scene.set_up_direction("+z")
         self.server.initial_camera.position = CAMERA["position"]
         self.server.initial_camera.look_at = CAMERA["look_at"]
@@ -363,7 +365,8 @@ def serve(home: Home, host: str = "127.0.0.1", port: int = 8080) -> None:
     dashboard = Dashboard(home, host, port)
     print(f"workbench dashboard on {dashboard.url} (home {home.root}); Ctrl-C stops it")
     if host not in LOCAL_HOSTS:
-        print(f"listening on {host}: whoever reaches this address sees the home's runs")
+        where = "all interfaces" if host in ("0.0.0.0", "::") else host
+        print(f"listening on {where}: whoever reaches this address sees the home's runs")
     try:
         while True:
             time.sleep(3600)

@@ -341,3 +341,35 @@ def test_the_command_listens_on_localhost_unless_told(recorded, monkeypatch, cap
         assert dashboard.server.get_host() == "127.0.0.1"
     finally:
         dashboard.stop()
+
+
+def test_only_pages_of_its_own_address_reach_the_server(recorded, capsys):
+    """A websocket from another site's page (its Origin) is refused, as is any request under
+    a name that is not this server's (DNS rebinding); the dashboard's own page connects."""
+    import http.client
+
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    home, _ = recorded
+    dashboard = Dashboard(home, port=0)
+    port = dashboard.server.get_port()
+    own = f"127.0.0.1:{port}"
+
+    def page(host: str) -> int:
+        connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+        connection.request("GET", "/", headers={"Host": host})
+        return connection.getresponse().status
+
+    try:
+        assert page(own) == 200 and page(f"localhost:{port}") == 200
+        assert page(f"rebound.example.com:{port}") == 403
+        with connect(f"ws://{own}", origin=f"http://{own}", open_timeout=10):
+            pass
+        for origin in ("http://evil.example.com", f"http://evil.example.com:{port}", "null"):
+            with pytest.raises(InvalidStatus, match="403"):
+                connect(f"ws://{own}", origin=origin, open_timeout=10)
+    finally:
+        dashboard.stop()
+    code, _, err = run_cli(["--home", str(home.root), "dashboard", "--host", ""], capsys)
+    assert code == 2 and "every interface" in err

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from mlflow import MlflowClient
 
 from tests.conftest import read_trace
@@ -445,3 +446,28 @@ def test_a_stage_waiting_on_its_lock_hears_who_holds_it(tmp_path, monkeypatch):
         who == f"pid {os.getpid()} on {socket.gethostname()}" for who, _ in heard
     )
     assert heard[0][1] < heard[-1][1] < 5
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda manifest: manifest.write_text(manifest.read_text()[:40]),  # a disk that filled
+        lambda manifest: manifest.unlink(),  # the output stays, its manifest gone
+        lambda manifest: manifest.write_bytes(b"\xff\xfe"),  # not text
+    ],
+    ids=["truncated", "missing", "not text"],
+)
+def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, capfd, damage):
+    trace = tmp_path / "trace"
+    first = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    identity = first.outcomes["fit"].identity
+    damage(home.stages / identity / "manifest.json")
+    again = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    assert [o.status for o in again.outcomes.values()] == ["reused", "finished"]
+    assert read_trace(trace).count("fit epoch 0") == 2
+    assert (
+        json.loads((home.stages / identity / "manifest.json").read_text())["identity"] == identity
+    )
+    (aside,) = home.stages.glob(f"{identity}.damaged-*")
+    assert (aside / "weights.json").is_file(), "the damaged result is kept, not deleted"
+    assert f"kept as {aside.name}, and the stage runs again" in capfd.readouterr().err

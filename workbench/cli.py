@@ -374,6 +374,11 @@ def _check_listen_address(host: str) -> None:
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     import socket
 
+    if not host.strip():
+        raise WorkbenchInputError(
+            "--host '' would listen on every interface; give 127.0.0.1 (this machine alone) "
+            "or, to let other machines connect, 0.0.0.0 (all interfaces)"
+        )
     try:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         with socket.socket(family, socket.SOCK_STREAM) as probe:

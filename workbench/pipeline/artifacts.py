@@ -67,7 +67,22 @@ class StageFolder:
         return self.partial / "run_id"
 
     def is_finished(self) -> bool:
-        return (self.final / MANIFEST).is_file()
+        """The final folder holds a manifest that reads back as this stage's."""
+        try:
+            manifest = read_json(self.final / MANIFEST)
+        except (OSError, ValueError):  # missing, a folder, truncated, not UTF-8, not JSON
+            return False
+        return isinstance(manifest, dict) and manifest.get("identity") == self.identity
+
+    def set_aside_damaged(self) -> Path | None:
+        """A final folder that is not a finished stage's (its manifest missing or unreadable:
+        a disk that filled, a hand that edited) renamed aside, so that the stage runs again;
+        where it went, or None when there was none."""
+        if not self.final.exists() or self.is_finished():
+            return None
+        aside = self.stages_root / f"{self.identity}.damaged-{time.strftime('%Y%m%d-%H%M%S')}"
+        os.replace(self.final, aside)
+        return aside
 
     def manifest(self) -> dict[str, Any]:
         return read_json(self.final / MANIFEST)

@@ -207,6 +207,7 @@ def import_bundle(
                 about = {k: v for k, v in index.items() if k not in ("stages", "format")}
                 record = {"bundle": path.name, **about}
                 (source / IMPORT_RECORD).write_text(json.dumps(record, indent=2, sort_keys=True))
+                folder.set_aside_damaged()
                 os.replace(source, folder.final)
                 results.append(ImportedStage(name, identity, "imported"))
     return results
@@ -303,7 +304,8 @@ def _check_stage(
         raise WorkbenchInputError(
             f"bundle '{path}': the manifest of '{name}' is malformed ({type(error).__name__})"
         ) from None
-    if manifest.get("stage") != name or identity != entry["identity"]:
+    # the identity recomputed from the config, and the one the manifest states, are the listed
+    if manifest.get("stage") != name or {identity, manifest.get("identity")} != {entry["identity"]}:
         raise WorkbenchInputError(
             f"bundle '{path}': stage '{name}' is listed as {entry['identity']}, but its "
             f"manifest is of '{manifest.get('stage')}' with identity {identity}"

@@ -101,6 +101,14 @@ def execute_stage(job: StageJob) -> StageOutcome:
     with folder.lock(waiting):
         if folder.is_finished():  # another pipeline on the same home finished it meanwhile
             return record_reuse(job, folder)
+        aside = folder.set_aside_damaged()
+        if aside is not None:
+            print(
+                f"workbench: {job.stage.name}: its cached result had no readable manifest; "
+                f"kept as {aside.name}, and the stage runs again",
+                file=sys.stderr,
+                flush=True,
+            )
         return _run_locked(tracker, job, folder)
 
 
