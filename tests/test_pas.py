@@ -201,6 +201,7 @@ def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, caps
     from tests.conftest import run_cli
     from workbench.models.skill_model import MODEL_FILE, save_skill_model
     from workbench.pipeline.artifacts import MANIFEST, write_json
+    from workbench.pipeline.stages import TASK_RUN_KIND
     from workbench.rl.policy_file import POLICY_FILE, save_policy
 
     stages, skills = tmp_path / "home" / "stages", library()
@@ -222,7 +223,8 @@ def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, caps
     policy = stages / identity / POLICY_FILE
     policy.parent.mkdir()
     save_policy(policy, run.env, (25, 3, 12), run.train, checkpoint)
-    write_json(policy.parent / MANIFEST, {"config": run.model_dump(mode="json"), "inputs": inputs})
+    manifest = {"kind": TASK_RUN_KIND, "config": run.model_dump(mode="json"), "inputs": inputs}
+    write_json(policy.parent / MANIFEST, manifest)
     base = ["--home", str(tmp_path / "home"), "evaluate", identity, "--episodes", "4", "--json"]
     code, out, err = run_cli(base + ["--env-kwarg", "distance_threshold=10"], capsys)
     assert code == 0, err
