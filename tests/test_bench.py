@@ -68,7 +68,7 @@ def test_bench_envs_reports_speed_against_the_physics_limit(capsys):
 HORIZON = 4
 
 
-def three_stored_episodes(min_goal_travel: float = 0.0, marked=None):
+def three_stored_episodes(marked=None):
     """A Pick and Move buffer of three 4-step episodes: in hand; on the table and never
     touched; on the table, lifted to the goal at step 2 (the gripper 10 cm above the object at
     the table starts)."""
@@ -85,9 +85,7 @@ def three_stored_episodes(min_goal_travel: float = 0.0, marked=None):
     obs[2, 2:, ObservationLayout.OBJECT_POS.stop - 1] = 0.525  # lifted 10 cm
     achieved = obs[:, :, ObservationLayout.OBJECT_POS].copy()
     goal = np.tile(np.array([1.3, 0.75, 0.525], np.float32), (3, HORIZON, 1))
-    buffer = HerReplayBuffer(
-        8, HORIZON, 25, 3, 4, env.compute_reward, min_goal_travel=min_goal_travel
-    )
+    buffer = HerReplayBuffer(8, HORIZON, 25, 3, 4, env.compute_reward)
     actions = np.zeros((3, HORIZON, 4), np.float32)
     buffer.add_episodes(obs, achieved, goal, actions, None, marked)
     return buffer
@@ -110,7 +108,7 @@ def test_grasp_gap_counts_the_table_starts_that_lift_and_solve():
 def test_grasp_gap_counts_the_goals_reached_before_their_step():
     """Relabelled with the final goal: the untouched table start's relabelled samples (half
     of its samples) and the lifted one's samples after the lift (half) are rewarded whatever
-    the action; with her.min_goal_travel the untouched one's are not."""
+    the action."""
     import numpy as np
 
     from workbench.bench.grasp_gap import _relabelling
@@ -118,14 +116,10 @@ def test_grasp_gap_counts_the_goals_reached_before_their_step():
     from workbench.rl.ddpg import DDPGAgent
 
     agent = DDPGAgent(25, 3, 4, NetworkConfig(hidden=[8]), DDPGConfig())
-    trivial = {}
-    for travel in (0.0, 0.03):
-        found = _relabelling(three_stored_episodes(travel), agent, 0.98, rng_seed=0, samples=8000)
-        trivial[travel] = found["trivially_rewarded_fraction"]
-        to_go = [-(1 - 0.98 ** (HORIZON - t)) / 0.02 for t in range(HORIZON)]  # never reached
-        assert found["return_to_go_unlifted"] == pytest.approx(np.mean(to_go), abs=0.1)
-    assert trivial[0.0] == pytest.approx(0.5, abs=0.03)
-    assert trivial[0.03] == pytest.approx(0.25, abs=0.03)
+    found = _relabelling(three_stored_episodes(), agent, 0.98, rng_seed=0, samples=8000)
+    to_go = [-(1 - 0.98 ** (HORIZON - t)) / 0.02 for t in range(HORIZON)]  # never reached
+    assert found["return_to_go_unlifted"] == pytest.approx(np.mean(to_go), abs=0.1)
+    assert found["trivially_rewarded_fraction"] == pytest.approx(0.5, abs=0.03)
 
 
 def test_grasp_gap_clones_the_solved_episodes_by_who_acted():

@@ -1,6 +1,5 @@
-"""The DDPG agent's twin critics (``ddpg.twin_critics``): the TD target takes the smaller of
-the two target critics' values, both critics learn towards it, and a checkpoint carries both;
-its compiled update (``ddpg.compile``) is its eager one up to float rounding."""
+"""The DDPG agent: its TD target, its checkpoint, its flat parameters (Adam's steps bit for
+bit), and its compiled update (``ddpg.compile``), its eager one up to float rounding."""
 
 from __future__ import annotations
 
@@ -17,9 +16,9 @@ from workbench.rl.her_buffer import Batch
 OBS, GOAL, ACTION = 6, 3, 4
 
 
-def agent(twin: bool) -> DDPGAgent:
+def agent() -> DDPGAgent:
     torch.manual_seed(0)
-    config = DDPGConfig(twin_critics=twin, action_l2=0.0)
+    config = DDPGConfig(action_l2=0.0)
     return DDPGAgent(OBS, GOAL, ACTION, NetworkConfig(hidden=[16, 16]), config)
 
 
@@ -41,46 +40,27 @@ def constant_head(critic: torch.nn.Module, value: float) -> None:
         critic.head.bias.fill_(value)
 
 
-@pytest.mark.parametrize(("first", "second"), [(-2.0, -10.0), (-10.0, -2.0)])
-def test_the_td_target_is_the_smaller_target_value(first, second):
-    twin = agent(twin=True)
-    assert twin.twin is not None and twin.twin_target is not None
-    constant_head(twin.critic_target, first)
-    constant_head(twin.twin_target, second)
+@pytest.mark.parametrize("value", [-2.0, -10.0, -60.0])
+def test_the_td_target_is_the_reward_plus_the_discounted_clipped_target_value(value):
+    model = agent()
+    constant_head(model.critic_target, value)
     data = batch()
-    inputs = twin.inputs(data.obs, data.goal)
-    actions = torch.as_tensor(data.action)
+    inputs = model.inputs(data.obs, data.goal)
     with torch.no_grad():
-        q1, q2 = twin.critic(inputs, actions), twin.twin(inputs, actions)
-    target = -1.0 + twin.config.gamma * min(first, second)
-    expected = ((q1 - target) ** 2).mean() + ((q2 - target) ** 2).mean()
-    logged = twin.update(data)
-    assert logged["critic_loss"] == pytest.approx(expected.item(), rel=1e-5)
+        q = model.critic(inputs, torch.as_tensor(data.action))
+    target = max(-1.0 + model.config.gamma * value, model.q_min)
+    logged = model.update(data)
+    assert logged["critic_loss"] == pytest.approx(((q - target) ** 2).mean().item(), rel=1e-5)
 
 
-def test_both_critics_learn_and_one_critic_stays_as_it_was():
-    single, twin = agent(twin=False), agent(twin=True)
-    assert single.twin is None and "twin" not in single.state_dict()
-    # the second critic is made after everything a single-critic agent makes: same first nets
-    for name in ("actor", "critic"):
-        for a, b in zip(
-            getattr(single, name).parameters(), getattr(twin, name).parameters(), strict=True
-        ):
-            torch.testing.assert_close(a, b)
-    assert twin.twin is not None
-    before = [p.clone() for p in twin.twin.parameters()]
-    twin.update(batch())
-    assert any(not torch.equal(a, b) for a, b in zip(before, twin.twin.parameters(), strict=True))
-
-
-def test_a_checkpoint_carries_both_critics_and_their_targets():
-    trained = agent(twin=True)
+def test_a_checkpoint_carries_the_networks_and_their_targets():
+    trained = agent()
     for _ in range(3):
         trained.update(batch())
         trained.update_targets()
-    restored = agent(twin=True)
+    restored = agent()
     restored.load_state_dict(trained.state_dict())
-    for name in ("critic", "twin", "critic_target", "twin_target"):
+    for name in ("actor", "critic", "actor_target", "critic_target"):
         for a, b in zip(
             getattr(trained, name).parameters(), getattr(restored, name).parameters(), strict=True
         ):
@@ -117,7 +97,7 @@ def test_the_compiled_update_is_the_eager_update_up_to_rounding():
 def test_adam_over_the_flat_parameters_takes_the_per_layer_steps_bit_for_bit():
     """One flat parameter per network (what the agent's Adam steps) gives the very weights
     an Adam over each layer's parameters gives, bit for bit, update after update."""
-    flat = agent(twin=False)
+    flat = agent()
     layered = copy.deepcopy(flat)
     per_layer = [list(layered.actor.parameters()), list(layered.critic.parameters())]
     layered.optim = torch.optim.Adam(
@@ -143,11 +123,11 @@ def test_adam_over_the_flat_parameters_takes_the_per_layer_steps_bit_for_bit():
 def test_a_policy_file_loads_without_its_optimiser_state():
     """Acting needs the networks and the normalisers: a policy's state whose optimiser
     entry is not this agent's (a file written before the flat parameters) still loads."""
-    source = agent(twin=False)
+    source = agent()
     source.update(batch())
     state = source.state_dict()
     state["optim"] = {"state": {}, "param_groups": []}
-    loaded = agent(twin=False)
+    loaded = agent()
     assert not torch.equal(loaded.actor.head.weight, source.actor.head.weight)
     loaded.load_policy_state(state)
     for mine, theirs in zip(loaded.actor.parameters(), source.actor.parameters(), strict=True):

@@ -152,29 +152,3 @@ def test_solved_episodes_give_every_step_towards_their_own_goal():
     assert set(batch.obs[:, 0].astype(int)) == {1}
     assert set(batch.obs[:, 1].astype(int)) == set(range(HORIZON)), "every step, marked or not"
     assert np.allclose(batch.goal, [0.1, 0.0, 0.0])
-
-
-def test_goals_reached_before_the_step_are_not_relabelled_with_min_goal_travel():
-    """Episode 0's object never moves: HER's every relabelled goal there is where it rests,
-    rewarded whatever the action; with min_goal_travel none is used. Episode 1's moves one unit
-    per step: its relabelled goals all lie at least that far away, and are kept."""
-    samples = {}
-    for travel in (0.0, 0.5):
-        buffer = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward, "future", 4, (), travel)
-        achieved = np.zeros((2, HORIZON + 1, 3), np.float32)
-        achieved[1, :, 0] = np.arange(HORIZON + 1)
-        obs = np.zeros((2, HORIZON + 1, 2), np.float32)
-        obs[1, :, 0] = 1.0
-        goal = np.full((2, HORIZON, 3), -7.0, np.float32)
-        buffer.add_episodes(obs, achieved, goal, np.zeros((2, HORIZON, 1), np.float32))
-        samples[travel] = buffer.sample(4000, np.random.default_rng(5))
-    for travel, batch in samples.items():
-        resting, moving = batch.obs[:, 0] == 0, batch.obs[:, 0] == 1
-        relabelled = batch.goal[:, 0] != -7.0
-        assert relabelled[moving].mean() == pytest.approx(0.8, abs=0.04)
-        if travel == 0:
-            assert relabelled[resting].mean() == pytest.approx(0.8, abs=0.04)
-            assert (batch.reward[resting] == 0).mean() == pytest.approx(0.8, abs=0.04)
-        else:
-            assert not relabelled[resting].any()
-            assert np.all(batch.reward[resting] == -1)

@@ -64,11 +64,6 @@ class DDPGConfig(StrictModel):
         "needs a C++ compiler; about a minute to compile once per process): the same "
         "update up to float rounding, fewer and fused ops; for the DDPG + HER methods",
     )
-    twin_critics: bool = Field(
-        False,
-        description="two critics, the TD target the smaller of their target values (TD3's "
-        "clipped double Q, Fujimoto et al. 2018; ours: the paper and its code use one critic)",
-    )
 
 
 class HERConfig(StrictModel):
@@ -83,13 +78,6 @@ class HERConfig(StrictModel):
         ge=1,
         description="relabelled : original samples in a batch is replay_k : 1 (1 = the authors' "
         "original + relabelled copy of every transition; the HER paper uses 4 with 'future')",
-    )
-    min_goal_travel: float = Field(
-        0.0,
-        ge=0,
-        description="a relabelled goal closer than this (m) to the transition's own achieved "
-        "goal, one reached before the step is taken, is not used: the transition keeps its "
-        "desired goal (0: every relabelled goal is used, as HER and the paper do; ours)",
     )
 
 

@@ -18,9 +18,7 @@ from workbench.rl.normalizer import RunningNormalizer
 
 
 class DDPGAgent:
-    """Actor, critic, their polyak-averaged targets, Adam optimisers and input normalisers;
-    with ``twin_critics`` a second critic (``twin``) whose target value bounds the first's in
-    the TD target. The actor, ``q_value`` and the Q filter read the first critic alone."""
+    """Actor, critic, their polyak-averaged targets, Adam optimisers and input normalisers."""
 
     def __init__(
         self,
@@ -38,15 +36,10 @@ class DDPGAgent:
         self.critic = Critic(input_dim, action_dim, network)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.twin = Critic(input_dim, action_dim, network) if config.twin_critics else None
-        self.twin_target = (
-            None if self.twin is None else copy.deepcopy(self.twin).requires_grad_(False)
-        )
-        critics = [self.critic] if self.twin is None else [self.critic, self.twin]
         # One optimiser, one parameter group each: both gradients come from the same
         # parameters and are applied together, as in the HER baselines (one fused step), each
         # group one flat parameter (``flatten``: the same step, cheaper)
-        self.flat_parameters = [flatten([self.actor]), flatten(critics)]
+        self.flat_parameters = [flatten([self.actor]), flatten([self.critic])]
         self.optim = torch.optim.Adam(
             [
                 {"params": [self.flat_parameters[0]], "lr": config.actor_lr},
@@ -68,9 +61,6 @@ class DDPGAgent:
         ``act`` and ``q_value`` return numpy, so they need the CPU)."""
         for network in (self.actor, self.critic, self.actor_target, self.critic_target):
             network.to(device)
-        for network in (self.twin, self.twin_target):
-            if network is not None:
-                network.to(device)
         self.obs_norm.to(device)
         self.goal_norm.to(device)
         return self
@@ -164,13 +154,9 @@ class DDPGAgent:
         with torch.no_grad():
             next_actions = self.target_actions(next_inputs)
             next_q = self.critic_target(next_inputs, next_actions)
-            if self.twin_target is not None:
-                next_q = torch.minimum(next_q, self.twin_target(next_inputs, next_actions))
             target = torch.clamp(reward + discount * next_q, self.q_min, self.q_max)
         q = self.critic(inputs, actions)
         critic_loss = nn.functional.mse_loss(q, target)
-        if self.twin is not None:
-            critic_loss = critic_loss + nn.functional.mse_loss(self.twin(inputs, actions), target)
         policy_actions, penalised = self.penalised_policy_actions(inputs)
         policy_q = self.critic(inputs, policy_actions, frozen=True)
         actor_loss = -policy_q.mean() + self.action_penalty(penalised)
@@ -217,7 +203,7 @@ class DDPGAgent:
 
     def _online_names(self) -> tuple[str, ...]:
         """The trained networks, each with a polyak-averaged copy named ``NAME_target``."""
-        return ("actor", "critic") if self.twin is None else ("actor", "critic", "twin")
+        return ("actor", "critic")
 
     def end_cycle(self) -> None:
         """A cycle's updates are done: the targets' polyak step, unless they take one after

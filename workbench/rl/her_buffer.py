@@ -4,9 +4,6 @@ An episode of T steps is stored as observations and achieved goals at t = 0..T, 
 and actions at t = 0..T-1. A sampled transition (episode e, step t) keeps its desired goal
 with probability 1 / (1 + replay_k); otherwise the goal is replaced by an achieved goal of the
 same episode: at a uniformly chosen later step t' in (t, T] for ``future``, at T for ``final``.
-With ``min_goal_travel``, a relabelled goal closer than that to the transition's own achieved
-goal (a goal reached before the step is taken: in an episode whose object never moves, every
-one) is not used, and the transition keeps its desired goal.
 Rewards are recomputed for every sample with the env's vectorised ``compute_reward``; envs
 whose success test needs more than the goal (contact, say) name per-step ``info_keys``, which
 are stored with each step and passed back to it.
@@ -65,10 +62,8 @@ class HerReplayBuffer:
         strategy: str = "final",
         replay_k: int = 1,
         info_keys: tuple[str, ...] = (),
-        min_goal_travel: float = 0.0,
     ) -> None:
         self.capacity = capacity_episodes
-        self.min_goal_travel = min_goal_travel
         self.horizon = horizon
         self.reward_fn = reward_fn
         self.strategy = strategy
@@ -100,7 +95,6 @@ class HerReplayBuffer:
             her.strategy,
             her.replay_k,
             envs.info_keys,
-            her.min_goal_travel,
         )
 
     def add_episodes(
@@ -210,9 +204,6 @@ class HerReplayBuffer:
             later = steps + 1 + (rng.random(n) * (self.horizon - steps)).astype(int)
         else:
             later = np.full(n, self.horizon)
-        if self.min_goal_travel > 0:
-            travel = achieved[episodes, later] - achieved[episodes, steps]
-            relabel &= np.linalg.norm(travel, axis=-1) >= self.min_goal_travel
         goals[relabel] = achieved[episodes[relabel], later[relabel]]
         return Batch(
             obs=obs[episodes, steps],
