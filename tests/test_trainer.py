@@ -343,3 +343,28 @@ def test_a_named_list_of_starts_is_the_same_whatever_the_policy_and_the_envs():
     two, three = first_observations(2, 7, 0), first_observations(3, 7, 1)
     np.testing.assert_array_equal(two, three)
     assert not np.allclose(two, first_observations(2, 8, 0))
+
+
+def test_a_policy_file_acts_from_python_as_the_docs_show(tmp_path):
+    import gymnasium as gym
+    import numpy as np
+
+    import workbench
+    from workbench.rl.policy_file import save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(10, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 3, "env_steps": 8}
+    save_policy(tmp_path / "policy.pt", "FetchReach-v4", (10, 3, 4), config, checkpoint)
+    policy = workbench.load_policy(tmp_path / "policy.pt")
+    assert (policy.env_id, policy.epoch) == ("FetchReach-v4", 3)
+    env = gym.make(policy.env_id)
+    observation, _ = env.reset(seed=0)
+    action = policy.predict(observation)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1)
+    env.step(action)
+    expected = agent.act(observation["observation"][None], observation["desired_goal"][None])[0]
+    assert np.array_equal(action, expected)
+    batch = {key: np.stack([observation[key]] * 3) for key in ("observation", "desired_goal")}
+    assert policy.predict(batch).shape == (3, 4)
+    env.close()

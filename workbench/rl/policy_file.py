@@ -8,9 +8,12 @@ skill, the dashboard or a report can load it without the run's config.
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from workbench.config import validate
@@ -122,6 +125,42 @@ def agent_from_payload(
             f"({type(error).__name__}: {first})"
         ) from None
     return agent
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A trained policy over primitive actions, ready to act: ``predict`` takes what a
+    goal env's ``reset`` and ``step`` return (``workbench.load_policy``)."""
+
+    agent: DDPGAgent
+    env_id: str
+    epoch: int
+
+    def predict(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The deterministic action for one goal-env observation (``observation`` and
+        ``desired_goal``), or for a batch of them stacked on a leading axis."""
+        obs = np.asarray(observation["observation"], np.float32)
+        goal = np.asarray(observation["desired_goal"], np.float32)
+        if obs.ndim == 1:
+            return self.agent.act(obs[None], goal[None])[0]
+        return self.agent.act(obs, goal)
+
+
+def load_policy(path: str | Path) -> Policy:
+    """The policy in ``path`` (a ``policy.pt`` a task run or a skill left), checked as
+    ``workbench evaluate`` checks it::
+
+        import gymnasium as gym, workbench
+        policy = workbench.load_policy("workbench-home/stages/IDENTITY/policy.pt")
+        env = gym.make(policy.env_id)
+        observation, _ = env.reset(seed=0)
+        observation, reward, terminated, truncated, info = env.step(policy.predict(observation))
+    """
+    from workbench.envs.registry import register_envs  # so that gym.make knows its env
+
+    register_envs()
+    agent, payload = load_agent(Path(path))
+    return Policy(agent, payload["env"], int(payload.get("epoch", 0)))
 
 
 def load_agent(path: Path) -> tuple[DDPGAgent, dict[str, Any]]:
