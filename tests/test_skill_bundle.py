@@ -237,6 +237,9 @@ def test_export_refuses_an_unfinished_library_and_a_bad_precision(tmp_path, caps
 def test_shipped_paper_library_leaves_no_skill_stage_to_run(tmp_path, capsys):
     assert "paper" in shipped_bundles(), "pipelines/skills/paper.tar.gz ships with the workbench"
     home = str(tmp_path / "home")
+    code, out, _ = run_cli(["--home", home, "run-pipeline", "quick", "--dry-run"], capsys)
+    assert code == 0 and "9 skill stage(s) not cached" in out
+    assert "'workbench skills import paper' puts the shipped library in place" in out
     code, _, err = run_cli(["--home", home, "skills", "import", "paper"], capsys)
     assert code == 0, err
     code, out, err = run_cli(["--home", home, "run-pipeline", "quick", "--dry-run"], capsys)
@@ -245,3 +248,4 @@ def test_shipped_paper_library_leaves_no_skill_stage_to_run(tmp_path, capsys):
     skill_rows = [cell for name, cell in plan.items() if name.startswith("skills/")]
     assert len(skill_rows) == 9 and set(skill_rows) <= {"yes", "not needed"}
     assert [cell for name, cell in plan.items() if name.startswith("train/")] == ["no"] * 8
+    assert "skill stage(s) not cached" not in out

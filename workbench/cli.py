@@ -569,6 +569,21 @@ def cell_text(value: Any) -> str:
     return f"{value:.3f}" if isinstance(value, float) else ("" if value is None else str(value))
 
 
+def library_hint(skills: dict[str, str]) -> str:
+    """What the uncached skill stages (name -> identity) cost, and the shipped library's
+    import when it holds them."""
+    from workbench.pipeline.bundle import read_index
+    from workbench.pipeline.skill_bundle import shipped_bundles
+
+    line = f"{len(skills)} skill stage(s) not cached: about 45-60 minutes on 2 cores at the paper's"
+    for name, bundle in shipped_bundles().items():
+        shipped = {entry["identity"] for entry in read_index(bundle)["stages"].values()}
+        needed = {identity for stage, identity in skills.items() if not stage.endswith("/collect")}
+        if needed <= shipped:
+            return f"{line}; 'workbench skills import {name}' puts the shipped library in place"
+    return f"{line} budget (no shipped library holds them)"
+
+
 def budget_lines(stages: list[Stage]) -> list[str]:
     """What the task runs among ``stages`` cost, one line per distinct budget."""
     from collections import Counter
@@ -625,6 +640,10 @@ def _run_stages(
         plan_console.print(plan)
         for line in budget_lines(stages):
             plan_console.print(line, markup=False)
+        to_run = [s.name for s in stages if s.name not in finished | unneeded]
+        skills = {name: identities[name] for name in to_run if name.startswith("skills/")}
+        if skills:
+            plan_console.print(library_hint(skills), markup=False)
         return
     result = run_pipeline(
         stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console
