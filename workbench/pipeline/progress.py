@@ -60,6 +60,10 @@ class PipelineProgress:
             line.append(f"  {note}", style="dim")
         self.console.print(line)
 
+    def note(self, text: str) -> None:
+        """A line about the whole pipeline."""
+        self.console.print(Text(text, style="dim"))
+
     def update(self, name: str, fields: dict[str, Any]) -> None:
         """New progress fields; a new epoch also gets a line of its own."""
         self.fields[name].update(fields)

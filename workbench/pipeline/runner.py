@@ -268,6 +268,8 @@ class _Scheduler:
                 self._drain(events, progress)
         finally:
             pools.shutdown()
+        if self.stop.is_set():
+            progress.note(self.stop_line())
         if self.stop.is_set() and not self.stopped:
             raise KeyboardInterrupt  # every stage has stopped and kept its checkpoint
         return self.outcomes
@@ -305,13 +307,21 @@ class _Scheduler:
         return still_waiting
 
     def _skip_all(self, waiting: list[Stage], progress: PipelineProgress) -> list[Stage]:
+        """The stages not started when the pipeline was stopped (``stop_line`` counts them)."""
         for stage in waiting:
             identity = self.identities[stage.name]
             self.outcomes[stage.name] = StageOutcome(
                 stage.name, "skipped", identity, error="the pipeline was stopped"
             )
-            progress.set_status(stage.name, "skipped", "the pipeline was stopped")
         return []
+
+    def stop_line(self) -> str:
+        """One line for a stopped pipeline: what stopped where, what never started."""
+        stopped = [n for n, o in self.outcomes.items() if o.status in ("stopped", "killed")]
+        unstarted = sum(o.error == "the pipeline was stopped" for o in self.outcomes.values())
+        parts = [f"{', '.join(stopped)} resumes from its last checkpoint"] if stopped else []
+        parts += [f"{unstarted} stage(s) not started"] if unstarted else []
+        return f"stopped: {'; '.join(parts) or 'nothing was running'}; the same command continues"
 
     def _did_not_complete(self, name: str) -> bool:
         outcome = self.outcomes.get(name)
@@ -348,5 +358,7 @@ class _Scheduler:
             note = f"{outcome.seconds:.1f}s" + (" (resumed)" if outcome.resumed else "")
         else:
             note = outcome.error or ""
+        if self.stop.is_set() and outcome.status in ("stopped", "killed"):
+            return  # told in the one line the stopped pipeline ends with
         shown = {"killed": "failed", "stopped": "skipped"}.get(outcome.status, outcome.status)
         progress.set_status(name, shown, note)

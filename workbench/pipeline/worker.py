@@ -14,7 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 from workbench.files import remove_unfinished_writes
 from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.identity import identity_values
 from workbench.pipeline.stage import Stage, StageContext, StageStopped
+from workbench.pipeline.worker_pools import accept_interrupts
 from workbench.tracking import HASH_TAG, STAGE_TAG, Tracker
 
 if TYPE_CHECKING:
@@ -40,6 +42,7 @@ def init_worker(
     import torch
 
     torch.set_num_threads(torch_threads)
+    accept_interrupts()
 
 
 def die_with(pipeline_pid: int) -> None:
@@ -181,7 +184,10 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
             "identity": job.identity,
             "kind": job.stage.kind,
             "schema": job.stage.schema,
-            "config": job.stage.config_dict(),
+            # what the identity hashes (the values set away from their defaults): a key that
+            # leaves the code at its default leaves every manifest readable; the run's whole
+            # config is its MLflow params and config.yaml
+            "config": identity_values(job.stage.config),
             "inputs": {need: str(path) for need, path in job.inputs.items()},
             "run_id": run_id,
             "metrics": metrics,

@@ -10,8 +10,11 @@ by a fresh one for the tasks still to come.
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
@@ -27,6 +30,29 @@ WORKER_DIED = (
 def worker_died(future: Future[Any]) -> bool:
     """Whether ``future``'s task ended because its worker process died."""
     return isinstance(future.exception(), BrokenProcessPool)
+
+
+@contextlib.contextmanager
+def sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while worker processes are started (in the main thread): a Ctrl-C in
+    the seconds a new worker spends importing torch and MLflow would end it inside an import,
+    a traceback and a dead pool. It keeps ignoring SIGINT (inherited, and then Python leaves
+    it so) until its initializer has run (``accept_interrupts``); the pipeline, told by
+    its own handler, stops it through the stop event meanwhile."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def accept_interrupts() -> None:
+    """In a worker, once set up: Ctrl-C raises KeyboardInterrupt again (its stage stops at
+    once, keeping its checkpoint)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 class WorkerPools:
@@ -45,9 +71,10 @@ class WorkerPools:
 
     def submit(self, task: Callable[..., Result], *args: Any) -> Future[Result]:
         pool = self._idle.pop(0)
-        if pool not in self._pids:  # the first thing its worker does: say who it is
-            self._pids[pool] = pool.submit(os.getpid)
-        future = pool.submit(task, *args)
+        with sigint_ignored():  # the worker it may start inherits that, until it is set up
+            if pool not in self._pids:  # the first thing its worker does: say who it is
+                self._pids[pool] = pool.submit(os.getpid)
+            future = pool.submit(task, *args)
         self._busy[future] = pool
         return future
 
