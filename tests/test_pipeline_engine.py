@@ -471,3 +471,25 @@ def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, cap
     (aside,) = home.stages.glob(f"{identity}.damaged-*")
     assert (aside / "weights.json").is_file(), "the damaged result is kept, not deleted"
     assert f"kept as {aside.name}, and the stage runs again" in capfd.readouterr().err
+
+
+def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(tmp_path):
+    """Ctrl-C reaches the whole foreground group: the pipeline and the worker that is still
+    importing torch and MLflow. No traceback, no dead pool: one line saying what stopped."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "workbench", "--home", str(tmp_path / "h"), "run-pipeline", "smoke"],
+        cwd=REPO,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    assert process.stderr is not None
+    for line in process.stderr:  # the first stage's worker has just been started
+        if line.strip().startswith("running"):
+            break
+    os.killpg(process.pid, signal.SIGINT)
+    rest = process.stderr.read()
+    assert process.wait(timeout=120) == 130, rest
+    assert "Traceback" not in rest and "died" not in rest, rest
+    said = [line for line in rest.splitlines() if line.strip()]
+    assert len(said) == 1 and said[0].startswith("stopped: "), rest

@@ -617,7 +617,7 @@ def _run_stages(
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
     from workbench.tracking import redacted
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, soft_wrap=True)  # a line piped to a file stays one line
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
     if dry_run:
