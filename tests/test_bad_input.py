@@ -355,13 +355,8 @@ def test_fuzzed_profile_shapes_are_accepted_or_refused_in_one_line(text, tmp_pat
     assert not home.exists(), "a dry run or a refused profile writes nothing"
 
 
-def crafted_policies(folder):
-    """name -> (a crafted policy file, what its one-line refusal says)."""
-    import copy
-    import zipfile
-
-    import torch
-
+def good_policy(folder):
+    """A policy file of FetchReach-v4 (obs 10, goal 3, action 4), untrained."""
     from workbench.rl.config import TrainConfig
     from workbench.rl.ddpg import DDPGAgent
     from workbench.rl.policy_file import save_policy
@@ -371,7 +366,17 @@ def crafted_policies(folder):
     checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 8}
     good = folder / "good.pt"
     save_policy(good, "FetchReach-v4", (10, 3, 4), config, checkpoint)
-    payload = torch.load(good, weights_only=True)
+    return good
+
+
+def crafted_policies(folder):
+    """name -> (a crafted policy file, what its one-line refusal says)."""
+    import copy
+    import zipfile
+
+    import torch
+
+    payload = torch.load(good_policy(folder), weights_only=True)
 
     def variant(name, **changes):
         path = folder / f"{name}.pt"
@@ -403,3 +408,48 @@ def test_crafted_policy_files_are_refused_in_one_line(tmp_path, capsys):
         code, _, err = run_cli(args, capsys)
         assert code == 2 and len(err.strip().splitlines()) == 1, (name, err)
         assert message in err, (name, err)
+
+
+LEAVES = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-3, 10**6),
+    st.floats(allow_nan=True),
+    st.text(max_size=8),
+    st.builds(lambda n: __import__("torch").zeros(n), st.integers(0, 4)),
+)
+VALUES = st.recursive(
+    LEAVES,
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+PAYLOAD_KEYS = ("env", "dims", "network", "ddpg", "agent", "history", "epoch")
+
+
+@given(
+    changes=st.dictionaries(st.sampled_from(PAYLOAD_KEYS), VALUES, max_size=4),
+    dropped=st.sets(st.sampled_from(PAYLOAD_KEYS), max_size=2),
+)
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_fuzzed_policy_files_are_evaluated_or_refused_in_one_line(
+    changes, dropped, tmp_path_factory, capsys
+):
+    """A real policy file with random keys replaced by random values (tensors, lists, maps,
+    strings, numbers) or dropped: `evaluate` runs it or refuses it in one line, exit 2."""
+    import torch
+
+    folder = tmp_path_factory.mktemp("policy")
+    payload = {**torch.load(good_policy(folder), weights_only=True), **changes}
+    for key in dropped:
+        payload.pop(key, None)
+    torch.save(payload, folder / "fuzzed.pt")
+    args = ["--home", str(folder / "h"), "evaluate", str(folder / "fuzzed.pt"), "--episodes", "1"]
+    code, out, err = run_cli(args, capsys)
+    assert code in (0, 2), (changes, dropped, err)
+    assert "Traceback" not in out + err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: "), err
