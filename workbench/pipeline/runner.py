@@ -4,6 +4,7 @@ stages in parallel worker processes, and tracks it all under one MLflow parent r
 from __future__ import annotations
 
 import contextlib
+import heapq
 import multiprocessing
 import os
 import queue
@@ -74,13 +75,25 @@ def stage_order(stages: Sequence[Stage]) -> list[Stage]:
                 raise WorkbenchInputError(
                     f"stage '{stage.name}' needs '{need}', which is not in the pipeline"
                 )
+    index = {stage.name: i for i, stage in enumerate(stages)}
+    sorter = TopologicalSorter({s.name: s.needs for s in stages})
     try:
-        order = TopologicalSorter({s.name: s.needs for s in stages}).static_order()
-        return [by_name[name] for name in order]
+        sorter.prepare()
     except CycleError as error:
         raise WorkbenchInputError(
             f"stage graph has a cycle: {' -> '.join(error.args[1])}"
         ) from None
+    # among the stages whose needs are met, the one listed first: the profile's order (its
+    # grids' tasks and methods as written), not the sorter's
+    order: list[Stage] = []
+    ready: list[tuple[int, str]] = []
+    while sorter.is_active():
+        for name in sorter.get_ready():
+            heapq.heappush(ready, (index[name], name))
+        _, name = heapq.heappop(ready)
+        order.append(by_name[name])
+        sorter.done(name)
+    return order
 
 
 def stage_identities(ordered: Sequence[Stage]) -> dict[str, str]:
