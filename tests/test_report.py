@@ -272,11 +272,11 @@ def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, c
     assert code == 0, err
     curves = pd.read_csv(home.root / "reports" / "moved" / "curves.csv")
     assert sorted(curves["seed"].unique()) == [0, 1] and set(curves["epoch"]) == {1, 2, 3}
-    for seed, folder in enumerate(
-        sorted(
-            finished, key=lambda p: json.loads((p / "manifest.json").read_text())["config"]["seed"]
-        )
-    ):
+
+    def seed_of(folder):  # the manifest holds the values away from defaults: seed 0 is absent
+        return json.loads((folder / "manifest.json").read_text())["config"].get("seed", 0)
+
+    for seed, folder in enumerate(sorted(finished, key=seed_of)):
         logged = json.loads((folder / RUN_RECORD).read_text())["metrics"]["test/success_rate"]
         mine = curves[curves["seed"] == seed].sort_values("epoch")["success"].tolist()
         assert mine == [value for _, value in logged]

@@ -12,6 +12,7 @@ from tests.conftest import TINY_LIBRARY, run_cli, synthetic_records, task_env, u
 from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.models.fit import fit_skill_model, roc_auc
 from workbench.models.skill_model import SkillModelConfig
+from workbench.pipeline.identity import identity_values
 from workbench.skills.collect import RECORD_FIELDS, CollectConfig, collect_outcomes
 from workbench.skills.library import SKILLS
 
@@ -154,7 +155,9 @@ def test_successor_fitted_on_successes_predicts_them_and_not_the_mean():
     key = "rmse_cm/object/model_on_successes"
     assert on_successes[key] < 0.4 * on_all[key]  # measured: 9.9 against 38.4 cm
     assert on_successes["success/auc"] == on_all["success/auc"], "u is fitted on all records"
-    assert "successor_data" not in SkillModelConfig().model_dump(), "old identities hold"
+    assert "successor_data" not in identity_values(SkillModelConfig()), (
+        "its default: no identity moves"
+    )
 
 
 def test_roc_auc():

@@ -575,13 +575,16 @@ def library_hint(skills: dict[str, str]) -> str:
     from workbench.pipeline.bundle import read_index
     from workbench.pipeline.skill_bundle import shipped_bundles
 
-    line = f"{len(skills)} skill stage(s) not cached: about 45-60 minutes on 2 cores at the paper's"
+    line = (
+        f"{len(skills)} skill stage(s) not cached: about 45-60 minutes on 2 cores at the "
+        "paper's budget"
+    )
     for name, bundle in shipped_bundles().items():
         shipped = {entry["identity"] for entry in read_index(bundle)["stages"].values()}
         needed = {identity for stage, identity in skills.items() if not stage.endswith("/collect")}
         if needed <= shipped:
             return f"{line}; 'workbench skills import {name}' puts the shipped library in place"
-    return f"{line} budget (no shipped library holds them)"
+    return f"{line} (no shipped library holds them)"
 
 
 def budget_lines(stages: list[Stage]) -> list[str]:
@@ -639,11 +642,11 @@ def _run_stages(
             plan.add_row(stage.name, identities[stage.name], cached)
         plan_console.print(plan)
         for line in budget_lines(stages):
-            plan_console.print(line, markup=False)
+            plan_console.print(line, markup=False, soft_wrap=True)
         to_run = [s.name for s in stages if s.name not in finished | unneeded]
         skills = {name: identities[name] for name in to_run if name.startswith("skills/")}
         if skills:
-            plan_console.print(library_hint(skills), markup=False)
+            plan_console.print(library_hint(skills), markup=False, soft_wrap=True)
         return
     result = run_pipeline(
         stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console
