@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 from mlflow import MlflowClient
 
 from tests.conftest import read_trace
@@ -448,29 +447,29 @@ def test_a_stage_waiting_on_its_lock_hears_who_holds_it(tmp_path, monkeypatch):
     assert heard[0][1] < heard[-1][1] < 5
 
 
-@pytest.mark.parametrize(
-    "damage",
-    [
-        lambda manifest: manifest.write_text(manifest.read_text()[:40]),  # a disk that filled
-        lambda manifest: manifest.unlink(),  # the output stays, its manifest gone
-        lambda manifest: manifest.write_bytes(b"\xff\xfe"),  # not text
-    ],
-    ids=["truncated", "missing", "not text"],
-)
-def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, capfd, damage):
+DAMAGES = {
+    "truncated": lambda manifest: manifest.write_text(manifest.read_text()[:40]),  # a full disk
+    "missing": lambda manifest: manifest.unlink(),  # the output stays, its manifest gone
+    "not text": lambda manifest: manifest.write_bytes(b"\xff\xfe"),
+}
+
+
+def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, capfd):
+    """Each damage of a finished stage's manifest in turn: the next run sets the folder aside
+    (kept, with one line saying so) and runs the stage again; what it needs is reused."""
     trace = tmp_path / "trace"
-    first = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
-    identity = first.outcomes["fit"].identity
-    damage(home.stages / identity / "manifest.json")
-    again = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
-    assert [o.status for o in again.outcomes.values()] == ["reused", "finished"]
-    assert read_trace(trace).count("fit epoch 0") == 2
-    assert (
-        json.loads((home.stages / identity / "manifest.json").read_text())["identity"] == identity
-    )
-    (aside,) = home.stages.glob(f"{identity}.damaged-*")
-    assert (aside / "weights.json").is_file(), "the damaged result is kept, not deleted"
-    assert f"kept as {aside.name}, and the stage runs again" in capfd.readouterr().err
+    stages = two_stage_pipeline(str(trace), epochs=1)
+    identity = run_pipeline(stages, home=home, experiment="e", config={}).outcomes["fit"].identity
+    for runs, (name, damage) in enumerate(DAMAGES.items(), start=2):
+        damage(home.stages / identity / "manifest.json")
+        again = run_pipeline(stages, home=home, experiment="e", config={})
+        assert [o.status for o in again.outcomes.values()] == ["reused", "finished"], name
+        assert read_trace(trace).count("fit epoch 0") == runs, name
+        manifest = json.loads((home.stages / identity / "manifest.json").read_text())
+        assert manifest["identity"] == identity, name
+        assert "and the stage runs again" in capfd.readouterr().err, name
+    aside = sorted(home.stages.glob(f"{identity}.damaged-*"))
+    assert len(aside) == 3 and all((folder / "weights.json").is_file() for folder in aside)
 
 
 def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(tmp_path):

@@ -15,6 +15,7 @@ import os
 import shutil
 import socket
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,7 +81,8 @@ class StageFolder:
         where it went, or None when there was none."""
         if not self.final.exists() or self.is_finished():
             return None
-        aside = self.stages_root / f"{self.identity}.damaged-{time.strftime('%Y%m%d-%H%M%S')}"
+        stamp = f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        aside = self.stages_root / f"{self.identity}.damaged-{stamp}"
         os.replace(self.final, aside)
         return aside
 
