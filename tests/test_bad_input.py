@@ -138,9 +138,12 @@ def test_mlflow_prints_no_run_link_with_the_password():
 
     import workbench.tracking  # noqa: F401  (it switches the link off)
 
+    from mlflow.environment_variables import MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT
+
+    assert MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT.get(), "MLflow's documented switch is on"
     client = MlflowClient("http://alice:S3cret-ML@127.0.0.1:9")
     printed = io.StringIO()
-    with redirect_stdout(printed):
+    with redirect_stdout(printed):  # where this MLflow prints the link (3.x's tracking client)
         client._tracking_client._log_url("0" * 32)
     assert printed.getvalue() == ""
 
