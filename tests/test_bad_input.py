@@ -135,10 +135,9 @@ def test_mlflow_prints_no_run_link_with_the_password():
     from contextlib import redirect_stdout
 
     from mlflow import MlflowClient
+    from mlflow.environment_variables import MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT
 
     import workbench.tracking  # noqa: F401  (it switches the link off)
-
-    from mlflow.environment_variables import MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT
 
     assert MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT.get(), "MLflow's documented switch is on"
     client = MlflowClient("http://alice:S3cret-ML@127.0.0.1:9")
