@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from workbench.bench.commands import bench_app, env_kwarg_option
-from workbench.errors import MAX_JOBS, WorkbenchInputError
+from workbench.errors import MAX_JOBS, WorkbenchInputError, first_line
 from workbench.home import HOME_ENV, Home
 from workbench.study.cli import study_app, worker_command
 
@@ -714,8 +714,10 @@ def main(argv: list[str] | None = None) -> None:
         if not type(error).__module__.startswith("mlflow."):
             raise
         # the tracking store refused a request (a server of another version, say): one line
-        first = str(error).strip().splitlines()[0][:300] if str(error).strip() else ""
-        _fail(f"the MLflow tracking store refused a request: {type(error).__name__}: {first}")
+        _fail(
+            "the MLflow tracking store refused a request: "
+            f"{type(error).__name__}: {first_line(error)}"
+        )
     sys.exit(code if isinstance(code, int) else 0)
 
 

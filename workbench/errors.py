@@ -8,5 +8,12 @@ class WorkbenchInputError(ValueError):
     """
 
 
+def first_line(error: BaseException, limit: int = 300) -> str:
+    """An exception's message cut to its first line (at most ``limit`` characters), for a
+    one-line report of an error raised by a library."""
+    text = str(error).strip()
+    return text.splitlines()[0][:limit] if text else ""
+
+
 MAX_JOBS = 64
 """The most worker processes one command starts (each a training run with its envs)."""

@@ -163,14 +163,9 @@ def recreate_run(tracker: Tracker, experiment: str, folder: StageFolder) -> str:
             by_step.setdefault(int(step), {})[key] = value
     for step in sorted(by_step):
         tracker.log_metrics(run_id, by_step[step], step)
-    output = [p for p in folder.final.iterdir() if p.name not in (RUN_RECORD, IMPORT_RECORD)]
-    with tempfile.TemporaryDirectory() as scratch:
-        for item in output:  # the output as the worker logged it, without the bundle's files
-            target = Path(scratch) / item.name
-            if item.is_dir():
-                stage_folder_copy(item, target)
-            else:
-                target.write_bytes(item.read_bytes())
+    bundled = {folder.final / RUN_RECORD, folder.final / IMPORT_RECORD}
+    with tempfile.TemporaryDirectory() as scratch:  # the output as the worker logged it
+        stage_folder_copy(folder.final, Path(scratch), lambda file, _: file in bundled)
         tracker.log_artifacts(run_id, Path(scratch), "output")
     tracker.finish(run_id)
     import_record = folder.final / IMPORT_RECORD

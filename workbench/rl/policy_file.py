@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from workbench.config import validate
-from workbench.errors import WorkbenchInputError
+from workbench.errors import WorkbenchInputError, first_line
 from workbench.files import atomic_path
 from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.ddpg import DDPGAgent
@@ -119,10 +119,9 @@ def agent_from_payload(
     try:
         agent.load_policy_state(payload["agent"])
     except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as error:
-        first = str(error).strip().splitlines()[0][:200] if str(error).strip() else ""
         raise WorkbenchInputError(
             f"the policy's agent state does not fit its dims {payload['dims']} and network "
-            f"({type(error).__name__}: {first})"
+            f"({type(error).__name__}: {first_line(error, 200)})"
         ) from None
     return agent
 
