@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import get_args
 
 import pytest
+import torch
 
 from tests.conftest import tiny_library
 from workbench.methods import METHODS, SECTIONS, Method, load_entry_point
@@ -15,7 +16,14 @@ from workbench.rl.config import TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.run_config import TaskRunConfig
 
-TINY = TrainConfig(epochs=1, episodes_per_epoch=2, cycles=2, updates_per_cycle=2, eval_episodes=2)
+TINY = TrainConfig(
+    epochs=1,
+    episodes_per_epoch=2,
+    cycles=2,
+    updates_per_cycle=2,
+    eval_episodes=2,
+    save_buffer=False,
+)
 
 
 def test_the_method_names_are_the_tables():
@@ -37,10 +45,18 @@ def test_every_method_trains_one_tiny_epoch(method):
     assert run.train.network.layer_norm == spec.layer_norm
     library = tiny_library()
     ctx = InMemoryContext()
-    summary = load_entry_point(spec.trainer)(run, ctx, library if spec.uses_skills else None)
-    assert 0.0 <= summary["final/test_success_rate"] <= 1.0
+    trained = load_entry_point(spec.trainer)(run, ctx, library if spec.uses_skills else None)
+    assert 0.0 <= trained.summary["final/test_success_rate"] <= 1.0
     assert list(ctx.metrics) == [0] and "test/success_rate" in ctx.metrics[0]
-    assert ctx.load_checkpoint()["epoch"] == 1
+    checkpoint = ctx.load_checkpoint()
+    assert checkpoint["epoch"] == 1 and "buffer" not in checkpoint  # train.save_buffer=false
+    # the frame's promises to every method: the replay records, the agent returned
+    assert sorted(ctx.arrays) == ["rollouts/epoch0000_test.npz", "rollouts/epoch0000_train.npz"]
+    train_record = ctx.arrays["rollouts/epoch0000_train.npz"]
+    assert len(train_record["actions"]) == len(train_record["labels"]) == 50
+    returned = trained.agent.state_dict()["actor"]
+    for key, value in checkpoint["agent"]["actor"].items():
+        assert torch.equal(returned[key], value)
     assert method_name(run.label).startswith(spec.label)
 
 

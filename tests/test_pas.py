@@ -182,7 +182,7 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
     envs = LockstepGoalEnvs(
         run.env, 2, seed=100_000, horizon=10, variant="test", env_kwargs=run.env_kwargs
     )
-    untrained = evaluate_pas(agent, skills.select("K1")[0], envs, 20)
+    untrained, _ = evaluate_pas(agent, skills.select("K1")[0], envs, 20)
     envs.close()
     ctx = InMemoryContext()
     train_pas(run, ctx, skills)

@@ -298,8 +298,8 @@ def test_a_run_resumed_from_its_last_checkpoint_returns_the_same_summary():
     )
     run = TaskRunConfig(env="workbench/PickAndMove-v0", train=budget)
     ctx = InMemoryContext()
-    summary = train(run, ctx)
-    resumed = train(run, ctx)  # from the checkpoint of the last epoch
+    summary = train(run, ctx).summary
+    resumed = train(run, ctx).summary  # from the checkpoint of the last epoch
     assert {k: v for k, v in resumed.items() if not clock(k)} == {
         k: v for k, v in summary.items() if not clock(k)
     }

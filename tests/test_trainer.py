@@ -22,8 +22,8 @@ def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:
 
 
 def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
-    with_her = train(reach_run("final", epochs=4), InMemoryContext())
-    without = train(reach_run("none", epochs=4), InMemoryContext())
+    with_her = train(reach_run("final", epochs=4), InMemoryContext()).summary
+    without = train(reach_run("none", epochs=4), InMemoryContext()).summary
     assert with_her["final/test_success_rate"] >= 0.9
     assert without["final/test_success_auc"] < with_her["final/test_success_auc"] - 0.3
     assert with_her["final/env_steps"] == 4 * 16 * 50

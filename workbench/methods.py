@@ -33,7 +33,7 @@ class MethodSpec:
     explorer: str | None
     """Entry point ``(run, envs, agent, rng, skills) -> Explorer`` for the step trainer."""
     trainer: str = STEP_TRAINER
-    """Entry point ``(run, ctx, skills) -> summary`` that trains a run of the method."""
+    """Entry point ``(run, ctx, skills) -> TrainedRun`` that trains a run of the method."""
     sections: Mapping[str, type[StrictModel]] = field(default_factory=dict)
     """Config sections of a task run the method owns (dropped from other methods' runs), each
     with the model whose defaults fill it."""

@@ -62,7 +62,7 @@ def grasp_gap(
             on_epoch(epoch, metrics)
 
         ctx = InMemoryContext(record)
-        summary = train(run, ctx, skills)
+        summary = train(run, ctx, skills).summary
         state = ctx.checkpoint
         assert state is not None and "buffer" in state, "grasp_gap needs train.save_buffer"
         envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + 300_000, env_kwargs=run.env_kwargs)

@@ -18,7 +18,7 @@ def bench_learn(
 ) -> dict[str, float]:
     """Train without caching or tracking; ``on_epoch(epoch, metrics)`` after every epoch."""
     with one_torch_thread():
-        return train(run, InMemoryContext(on_epoch))
+        return train(run, InMemoryContext(on_epoch)).summary
 
 
 def bench_pas(
@@ -26,4 +26,4 @@ def bench_pas(
 ) -> dict[str, float]:
     """PAS or HER-PAS (``run.method``) over the oracle skills, as ``bench_learn``."""
     with one_torch_thread():
-        return train_pas(run, InMemoryContext(on_epoch), scripted_library())
+        return train_pas(run, InMemoryContext(on_epoch), scripted_library()).summary

@@ -238,4 +238,4 @@ def _evaluate_meta_controller(
     }
     skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
     agent = agent_from_payload(payload, MacroAgent, macro=run.macro)
-    return evaluate_pas(agent, skills, envs, episodes, run.macro.commit)
+    return evaluate_pas(agent, skills, envs, episodes, run.macro.commit)[0]

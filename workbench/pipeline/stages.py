@@ -43,10 +43,9 @@ def train_task(ctx: StageContext) -> dict[str, float]:
 def _train(
     ctx: StageContext, run: TaskRunConfig, skills: SkillLibrary | None = None
 ) -> dict[str, float]:
-    summary = load_entry_point(METHODS[run.method].trainer)(run, ctx, skills)
-    final = ctx.load_checkpoint()
-    save_policy(ctx.output / POLICY_FILE, run.env, tuple(final["dims"]), run.train, final)
-    return summary
+    trained = load_entry_point(METHODS[run.method].trainer)(run, ctx, skills)
+    save_policy(ctx.output / POLICY_FILE, run.env, trained.dims, run.train, trained.policy_state())
+    return trained.summary
 
 
 def train_skill(ctx: StageContext) -> dict[str, float]:
@@ -55,7 +54,7 @@ def train_skill(ctx: StageContext) -> dict[str, float]:
     config = ctx.config
     run = TaskRunConfig(env=SKILLS[config.skill].env_id, seed=config.seed, train=config.train)
     summary = _train(ctx, run)
-    agent, _ = load_agent(ctx.output / POLICY_FILE)
+    agent, _ = load_agent(ctx.output / POLICY_FILE)  # as the library will load it
     envs = LockstepGoalEnvs(
         run.env, run.train.n_envs, config.seed * 1000 + SKILL_FINAL_EVAL_SEED, variant="test"
     )

@@ -30,7 +30,6 @@ steps, as many per macro transition as the other methods make per low-level step
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -39,17 +38,8 @@ import torch
 
 from workbench.rl.config import MacroConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.trainer import (
-    RunContext,
-    close_epoch,
-    cycle_schedule,
-    epoch_metrics,
-    progress_state,
-    restore_progress,
-    rng_states,
-    run_envs,
-    summarize,
-)
+from workbench.rl.epoch_loop import EpochLoop, RunContext, TrainedRun
+from workbench.rl.rollouts import RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
@@ -224,15 +214,24 @@ def choose(action: np.ndarray, n_skills: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_macro_episode(
-    envs: LockstepGoalEnvs, skills: list[Skill], act, on_step=None, commit: int | None = None
+    envs: LockstepGoalEnvs,
+    skills: list[Skill],
+    act,
+    on_step=None,
+    commit: int | None = None,
+    record: bool = False,
 ) -> dict[str, object]:
     """One episode in every env, macro-action by macro-action. ``act(obs, goal)`` gives the
     parameterized actions; ``on_step()`` is called after every low-level step; a skill runs
     until it terminates, or ``commit`` steps if given. Returns the
     macro transitions with, per transition, the achieved goals and reward infos of its
-    low-level steps (for hindsight), and the envs' success at the end."""
+    low-level steps (for hindsight), the envs' success at the end, and with ``record`` env 0's
+    record (``record``: each step labelled with the skill that took it)."""
     n, horizon = len(envs), envs.horizon
     obs = envs.reset()
+    recorder = (
+        RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0]) if record else None
+    )
     transitions: list[dict[str, object]] = []
     running = [None] * n  # per env: (transition index, skill, sub-goal, steps)
     t = 0
@@ -269,6 +268,8 @@ def run_macro_episode(
         )
         obs, success, info = envs.step(actions)
         t += 1
+        if recorder is not None:
+            recorder.step(actions[0], success[0], skills[running[0][1]].name)
         if on_step is not None:
             on_step()
         rewards = envs.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
@@ -289,7 +290,12 @@ def run_macro_episode(
                 transition["next_obs"] = obs["observation"][env].copy()
                 running[env] = None
     final_achieved = obs["achieved_goal"].copy()
-    return {"transitions": transitions, "success": success, "final_achieved": final_achieved}
+    return {
+        "transitions": transitions,
+        "success": success,
+        "final_achieved": final_achieved,
+        "record": recorder,
+    }
 
 
 def macro_columns(
@@ -341,98 +347,86 @@ def hindsight_goals(
     return transitions, goals
 
 
-def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> dict[str, float]:
-    """Train PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``) on one task."""
-    cfg = run.train
-    torch.manual_seed(run.seed)
-    rng = np.random.default_rng(run.seed)
-    skills, _ = library.select(run.skill_set)
-    envs, eval_envs = run_envs(run, ctx)
-    action_dim = len(skills) * (1 + PARAMS_PER_SKILL)
-    agent = MacroAgent(
-        envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=run.macro
-    )
-    buffer = MacroBuffer.empty(cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim)
-    gamma = cfg.ddpg.gamma
+class MacroTrainer(EpochLoop):
+    """PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``): rounds of macro episodes, the
+    meta-controller's updates at the cycles' ends as the replay ratio owes them."""
 
-    start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
-    state = ctx.load_checkpoint()
-    if state is not None:
-        agent.load_state_dict(state["agent"])
-        buffer.load_state_dict(state["buffer"])
-        start_epoch, env_steps, wall_s, history = restore_progress(state, rng, envs, eval_envs)
-
-    rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, envs.horizon)
-    # the replay ratio of the other methods (updates per transition collected), applied to
-    # macro transitions: a macro decision earns updates_per_cycle / (steps per cycle) updates
-    updates_per_decision = cfg.updates_per_cycle * cfg.cycles / (steps_per_env * len(envs))
-    owed_updates = 0.0 if state is None else float(state["owed_updates"])
-
-    def explore(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        nonlocal owed_updates
-        owed_updates += updates_per_decision
-        return agent.explore(obs, goal, cfg.noise.noise_std, cfg.noise.random_eps, rng)
-
-    # a run resumed after its last epoch trains none: its summary reads these
-    metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
-    for epoch in range(start_epoch, cfg.epochs):
-        started = time.perf_counter()
-        losses: list[dict[str, float]] = []
-        train_success, macro_steps, step_in_epoch = [], 0, 0
-
-        def on_step(losses: list[dict[str, float]] = losses) -> None:
-            nonlocal step_in_epoch, owed_updates
-            step_in_epoch += 1
-            if step_in_epoch not in cycle_ends or not buffer.size or owed_updates < 1:
-                return
-            updates = int(owed_updates)
-            owed_updates -= updates
-            losses.extend(
-                agent.update(buffer.sample(cfg.ddpg.batch_size, rng)) for _ in range(updates)
-            )
-            agent.end_cycle()
-
-        for _ in range(rounds):
-            episode = run_macro_episode(envs, skills, explore, on_step, run.macro.commit)
-            transitions = episode["transitions"]
-            macro_steps += len(transitions)
-            train_success.append(episode["success"])
-            columns = macro_columns(transitions, gamma)
-            buffer.add(**columns)
-            agent.obs_norm.update(columns["obs"])
-            agent.goal_norm.update(columns["goal"])
-            if run.method == "her_pas":
-                chosen, goals = hindsight_goals(episode, run.macro.hindsight, rng)
-                if chosen:
-                    goals = np.stack(goals)
-                    relabelled = macro_columns(chosen, gamma, goals, envs.compute_reward)
-                    buffer.add(**relabelled)
-                    agent.goal_norm.update(goals)
-        env_steps += steps_per_env * len(envs)
-        train_s = time.perf_counter() - started
-        test_success = evaluate_pas(agent, skills, eval_envs, cfg.eval_episodes, run.macro.commit)
-        history.append(test_success)
-        epoch_s = time.perf_counter() - started
-        wall_s += epoch_s
-        metrics = epoch_metrics(
-            test_success,
-            float(np.mean(np.concatenate(train_success))),
-            {"explore/macro_steps_per_episode": macro_steps / (rounds * len(envs))},
-            losses,
-            env_steps,
-            steps_per_env * len(envs),
-            (train_s, epoch_s, wall_s),
+    def __init__(self, run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> None:
+        super().__init__(run, ctx)
+        cfg, envs = self.cfg, self.envs
+        self.skills, _ = library.select(run.skill_set)
+        action_dim = len(self.skills) * (1 + PARAMS_PER_SKILL)
+        self.agent = MacroAgent(
+            envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=run.macro
         )
-        checkpoint = {
-            **progress_state(epoch, env_steps, wall_s, history, agent, envs),
-            "buffer": buffer.state_dict(),
-            "owed_updates": owed_updates,
-            "rng": rng_states(rng, envs, eval_envs),
-        }
-        close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
-    envs.close()
-    eval_envs.close()
-    return summarize(history, metrics)
+        self.buffer = MacroBuffer.empty(
+            cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim
+        )
+        # the replay ratio of the other methods (updates per transition collected), applied to
+        # macro transitions: a macro decision earns updates_per_cycle / (steps per cycle) updates
+        self.updates_per_decision = (
+            cfg.updates_per_cycle * cfg.cycles / (self.steps_per_env * len(envs))
+        )
+        self.owed_updates = 0.0
+        self.macro_steps = 0
+
+    def explore(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        self.owed_updates += self.updates_per_decision
+        noise = self.cfg.noise
+        return self.agent.explore(obs, goal, noise.noise_std, noise.random_eps, self.rng)
+
+    def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
+        run, gamma, agent, envs = self.run, self.cfg.ddpg.gamma, self.agent, self.envs
+        episode = run_macro_episode(
+            envs, self.skills, self.explore, self.step_done, run.macro.commit, record
+        )
+        transitions = episode["transitions"]
+        self.macro_steps += len(transitions)
+        columns = macro_columns(transitions, gamma)
+        self.buffer.add(**columns)
+        agent.obs_norm.update(columns["obs"])
+        agent.goal_norm.update(columns["goal"])
+        if run.method == "her_pas":
+            chosen, goals = hindsight_goals(episode, run.macro.hindsight, self.rng)
+            if chosen:
+                goals = np.stack(goals)
+                relabelled = macro_columns(chosen, gamma, goals, envs.compute_reward)
+                self.buffer.add(**relabelled)
+                agent.goal_norm.update(goals)
+        return episode["success"], episode["record"]
+
+    def update_cycle(self) -> list[dict[str, float]]:
+        if not self.buffer.size or self.owed_updates < 1:
+            return []
+        updates = int(self.owed_updates)
+        self.owed_updates -= updates
+        batch_size = self.cfg.ddpg.batch_size
+        losses = [
+            self.agent.update(self.buffer.sample(batch_size, self.rng)) for _ in range(updates)
+        ]
+        self.agent.end_cycle()
+        return losses
+
+    def evaluate(self) -> tuple[float, RolloutRecorder]:
+        return evaluate_pas(
+            self.agent, self.skills, self.eval_envs, self.cfg.eval_episodes, self.run.macro.commit
+        )
+
+    def explored(self) -> dict[str, float]:
+        per_episode = self.macro_steps / (self.rounds * len(self.envs))
+        self.macro_steps = 0
+        return {"explore/macro_steps_per_episode": per_episode}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"owed_updates": self.owed_updates}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.owed_updates = float(state["owed_updates"])
+
+
+def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> TrainedRun:
+    """Train PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``) on one task."""
+    return MacroTrainer(run, ctx, library).learn()
 
 
 def evaluate_pas(
@@ -441,10 +435,12 @@ def evaluate_pas(
     envs: LockstepGoalEnvs,
     episodes: int,
     commit: int | None = None,
-) -> float:
-    """Success of the deterministic meta-controller at the last step of fresh episodes."""
-    successes = [
-        run_macro_episode(envs, skills, agent.act, commit=commit)["success"]
-        for _ in range(math.ceil(episodes / len(envs)))
+) -> tuple[float, RolloutRecorder]:
+    """Success of the deterministic meta-controller at the last step of fresh episodes, and the
+    record of the first."""
+    played = [
+        run_macro_episode(envs, skills, agent.act, commit=commit, record=index == 0)
+        for index in range(math.ceil(episodes / len(envs)))
     ]
-    return float(np.concatenate(successes)[:episodes].mean())
+    success = np.concatenate([episode["success"] for episode in played])[:episodes]
+    return float(success.mean()), played[0]["record"]

@@ -28,6 +28,8 @@ class RolloutRecorder:
     actions: list[np.ndarray] = field(default_factory=list)
     success: list[float] = field(default_factory=list)
     labels: list[str] = field(default_factory=list)
+    trees: list[tuple[int, Any]] = field(default_factory=list)
+    """(step, SearchTree) pairs of the searches planned in the episode"""
 
     @classmethod
     def start(
@@ -48,8 +50,8 @@ class RolloutRecorder:
         self.labels.append(label)
         self._pose()
 
-    def arrays(self, trees: list[tuple[int, Any]] = ()) -> dict[str, np.ndarray]:
-        """The record; ``trees`` are (step, SearchTree) pairs, stored as ``tree<i>_<field>``."""
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The record; its trees stored as ``tree<i>_<field>``."""
         out = {
             "goal": self.goal,
             "actions": np.stack(self.actions),
@@ -58,7 +60,7 @@ class RolloutRecorder:
         }
         if self.poses:
             out["poses"] = np.stack(self.poses)
-        for index, (step, tree) in enumerate(trees):
+        for index, (step, tree) in enumerate(self.trees):
             out[f"tree{index}_step"] = np.asarray(step)
             for key, value in tree.to_arrays().items():
                 out[f"tree{index}_{key}"] = np.asarray(value)

@@ -1,26 +1,25 @@
-"""The paper's DDPG + HER training loop, read top to bottom.
+"""DDPG + HER on primitive actions, explored as the run's method says (action noise, parameter
+noise, HERLASE's look-ahead): the paper's training loop on ``workbench.rl.epoch_loop``'s frame.
 
-An epoch is ``episodes_per_epoch`` episodes of interaction (paper: 16), spread over ``cycles``
-cycles (20); each cycle ends with ``updates_per_cycle`` gradient updates (40) and one polyak
-update of the targets. With the defaults that is one update per environment step. After each
-epoch the deterministic policy is tested on ``eval_episodes`` fresh episodes (20) and a
-checkpoint is saved, from which an interrupted run continues exactly.
+A round is one lockstep episode per env: at each step the explorer acts (the policy, its noise,
+or a skill the search chose), the envs step, and the cycle's updates run at its end (a HER batch
+per gradient update, then the targets); the finished episodes go to the HER buffer and update
+the normalisers. The round the loop records keeps env 0's steps with what chose each action
+and the search trees planned in it.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
-from workbench.envs.registry import env_arguments_in_effect
 from workbench.explore.base import Explorer
 from workbench.explore.make import make_explorer
 from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.epoch_loop import EpochLoop, RunContext, TrainedRun
 from workbench.rl.her_buffer import Batch, HerReplayBuffer
 from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY, RolloutRecorder
@@ -30,182 +29,87 @@ if TYPE_CHECKING:
     from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
 
-EVAL_SEED_OFFSET = 100_000
 
+class StepTrainer(EpochLoop):
+    """DDPG + HER whose rounds the run's explorer acts in, step by step."""
 
-class RunContext(Protocol):
-    """Where a training run reports and keeps its state (a pipeline ``StageContext`` is one)."""
-
-    def log_metrics(self, metrics: dict[str, float], step: int) -> None: ...
-
-    def log_params(self, params: dict[str, Any]) -> None: ...
-
-    def progress(self, **fields: Any) -> None: ...
-
-    def save_checkpoint(self, state: dict[str, Any]) -> None: ...
-
-    def load_checkpoint(self) -> dict[str, Any] | None: ...
-
-    def save_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None: ...
-
-
-def run_envs(
-    run: TaskRunConfig, ctx: RunContext | None = None
-) -> tuple[LockstepGoalEnvs, LockstepGoalEnvs]:
-    """A run's training envs and its evaluation envs (the test variant, seeded apart); the
-    env arguments in effect in each, read back from the envs, are logged to ``ctx`` as the
-    params ``env_kwargs_in_effect.train`` and ``.test``."""
-    cfg = run.train
-
-    def envs(seed: int, variant: str) -> LockstepGoalEnvs:
-        return LockstepGoalEnvs(
-            run.env,
-            cfg.n_envs,
-            seed,
-            cfg.episode_length,
-            variant,
-            run.env_kwargs,
-            cfg.env_stepping,
+    def __init__(self, run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None) -> None:
+        super().__init__(run, ctx)
+        cfg, envs = self.cfg, self.envs
+        self.agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
+        self.buffer = HerReplayBuffer.for_envs(
+            max(1, cfg.ddpg.buffer_size // envs.horizon), envs, cfg.her
         )
+        self.explorer = make_explorer(run, envs, self.agent, self.rng, skills)
+        self.explorer.clock = self.clock
+        self.policy = self.clock.timed("act/policy", self.agent.act)
+        self.imitation = run.lookahead.imitation if run.lookahead is not None else None
 
-    made = envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")
-    if ctx is not None:
-        ctx.log_params(
-            {
-                f"env_kwargs_in_effect.{variant}": env_arguments_in_effect(
-                    vector.reference, run.env_kwargs
-                )
-                for variant, vector in zip(("train", "test"), made, strict=True)
-            }
+    def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
+        envs, explorer, clock = self.envs, self.explorer, self.clock
+        episode = _new_episode_arrays(len(envs), envs.horizon, envs)
+        with clock.part("env/reset"):
+            obs = envs.reset()
+        explorer.start_episodes(np.arange(len(envs)))
+        _record(episode, 0, obs)
+        recorder = (
+            RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0]) if record else None
         )
-    return made
-
-
-def train(
-    run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None
-) -> dict[str, float]:
-    """Train one method on one env with one seed; returns the summary metrics. The
-    skill-based methods explore with ``skills``."""
-    cfg = run.train
-    torch.manual_seed(run.seed)
-    rng = np.random.default_rng(run.seed)
-    envs, eval_envs = run_envs(run, ctx)
-    horizon = envs.horizon
-    agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
-    buffer = HerReplayBuffer.for_envs(max(1, cfg.ddpg.buffer_size // horizon), envs, cfg.her)
-    explorer = make_explorer(run, envs, agent, rng, skills)
-
-    start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
-    state = ctx.load_checkpoint()
-    if state is not None:
-        agent.load_state_dict(state["agent"])
-        explorer.load_state_dict(state["explorer"])
-        if "buffer" in state:
-            buffer.load_state_dict(state["buffer"])
-        start_epoch, env_steps, wall_s, history = restore_progress(state, rng, envs, eval_envs)
-
-    imitation = run.lookahead.imitation if run.lookahead is not None else None
-    rounds, steps_per_env, cycle_ends = cycle_schedule(cfg, horizon)
-    clock = PartClock(inside=PARTS_INSIDE)
-    explorer.clock = clock
-    policy = clock.timed("act/policy", agent.act)
-    # a run resumed after its last epoch trains none: its summary reads these
-    metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
-    started = time.perf_counter()
-    for epoch in range(start_epoch, cfg.epochs):
-        physics_before = envs.physics_seconds()
-        losses: list[dict[str, float]] = []
-        train_success = []
-        step_in_epoch = 0
-        for round_index in range(rounds):
-            episode = _new_episode_arrays(len(envs), horizon, envs)
-            with clock.part("env/reset"):
-                obs = envs.reset()
-            explorer.start_episodes(np.arange(len(envs)))
-            _record(episode, 0, obs)
-            # the epoch's first episode of env 0 is recorded for replay, no other
-            recorder = (
-                RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
-                if round_index == 0
-                else None
-            )
-            trees: list[tuple[int, object]] = []
-            for t in range(horizon):
-                progress = (epoch + step_in_epoch / steps_per_env) / cfg.epochs
-                with clock.part("act/explore"):
-                    actions = explorer.act(obs, policy, progress)
-                planned = explorer.take_trees()
-                episode["action"][:, t] = actions
-                with clock.part("env/step"):
-                    obs, success, info = envs.step(actions)
-                labels = explorer.labels()
-                if recorder is not None:
-                    trees += [(t, tree) for env, tree in planned if env == 0]
-                    recorder.step(actions[0], success[0], labels[0])
-                _record(episode, t + 1, obs)
-                episode["marked"][:, t] = [label != POLICY for label in labels]
-                for key, values in info.items():
-                    episode["info"][key][:, t] = values
-                step_in_epoch += 1
-                if step_in_epoch in cycle_ends and buffer.size:
-                    losses += [
-                        update(agent, buffer, cfg.ddpg.batch_size, imitation, rng, clock)
-                        for _ in range(cfg.updates_per_cycle)
-                    ]
-                    with clock.part("update/target"):
-                        agent.end_cycle()
-            train_success.append(success)
-            with clock.part("store"):
-                _store(buffer, agent, episode, rng)
+        for t in range(envs.horizon):
+            with clock.part("act/explore"):
+                actions = explorer.act(obs, self.policy, self.progress())
+            planned = explorer.take_trees()
+            episode["action"][:, t] = actions
+            with clock.part("env/step"):
+                obs, success, info = envs.step(actions)
+            labels = explorer.labels()
             if recorder is not None:
-                with clock.part("checkpoint_logging"):
-                    ctx.save_arrays(f"rollouts/epoch{epoch:04d}_train.npz", recorder.arrays(trees))
-        env_steps += steps_per_env * len(envs)
-        clock.add("env/physics", envs.physics_seconds() - physics_before)
-        train_s = time.perf_counter() - started
+                recorder.trees += [(t, tree) for env, tree in planned if env == 0]
+                recorder.step(actions[0], success[0], labels[0])
+            _record(episode, t + 1, obs)
+            episode["marked"][:, t] = [label != POLICY for label in labels]
+            for key, values in info.items():
+                episode["info"][key][:, t] = values
+            self.step_done()
+        with clock.part("store"):
+            _store(self.buffer, self.agent, episode, self.rng)
+        return success, recorder
 
-        with clock.part("evaluation"):
-            test_success, test_rollout = evaluate(agent, eval_envs, cfg.eval_episodes)
-        with clock.part("checkpoint_logging"):
-            ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
-        history.append(test_success)
-        epoch_s = time.perf_counter() - started
-        wall_s += epoch_s
-        metrics = epoch_metrics(
-            test_success,
-            float(np.mean(train_success)),
-            explorer.metrics(),
-            losses,
-            env_steps,
-            steps_per_env * len(envs),
-            (train_s, epoch_s, wall_s),
-        )
-        metrics.update(clock.take(steps_per_env * len(envs), epoch_s))
-        if epoch == start_epoch:  # before the epochs this process trains, outside their time
-            metrics["time/update_compile_s"] = agent.compile_seconds
-        # the next epoch's time starts here: its breakdown holds this epoch's checkpoint
-        started = time.perf_counter()
-        with clock.part("checkpoint_logging"):
-            checkpoint = {
-                **progress_state(epoch, env_steps, wall_s, history, agent, envs),
-                "explorer": explorer.state_dict(),
-                "rng": rng_states(rng, envs, eval_envs),
-            }
-            if cfg.save_buffer:
-                checkpoint["buffer"] = buffer.state_dict()
-            close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
-    envs.close()
-    eval_envs.close()
-    return summarize(history, metrics)
+    def update_cycle(self) -> list[dict[str, float]]:
+        if not self.buffer.size:
+            return []
+        losses = [
+            update(
+                self.agent,
+                self.buffer,
+                self.cfg.ddpg.batch_size,
+                self.imitation,
+                self.rng,
+                self.clock,
+            )
+            for _ in range(self.cfg.updates_per_cycle)
+        ]
+        with self.clock.part("update/target"):
+            self.agent.end_cycle()
+        return losses
+
+    def evaluate(self) -> tuple[float, RolloutRecorder]:
+        return evaluate(self.agent, self.eval_envs, self.cfg.eval_episodes)
+
+    def explored(self) -> dict[str, float]:
+        return self.explorer.metrics()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"explorer": self.explorer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.explorer.load_state_dict(state["explorer"])
 
 
-# parts of the breakdown timed inside others (``PartClock``): the explorer's own time is what
-# its ``act`` spends outside the policy, the search and the skills; an env step's Python is
-# what it spends outside the physics
-PARTS_INSIDE = {
-    "act/explore": ("act/policy", "act/search", "act/skills"),
-    "env/step": ("env/physics",),
-}
+def train(run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None) -> TrainedRun:
+    """Train one method on one env with one seed; the skill-based methods explore with
+    ``skills``."""
+    return StepTrainer(run, ctx, skills).learn()
 
 
 def update(
@@ -236,106 +140,6 @@ def marked_batch(
         return buffer.sample_marked(imitation.batch_size, rng, 0.0, solved=True)
     relabel_p = 1.0 if imitation.goals == "achieved" else None
     return buffer.sample_marked(imitation.batch_size, rng, relabel_p)
-
-
-def epoch_metrics(
-    test_success: float,
-    train_success: float,
-    explored: dict[str, float],
-    losses: list[dict[str, float]],
-    env_steps: int,
-    epoch_steps: int,
-    seconds: tuple[float, float, float],
-) -> dict[str, float]:
-    """An epoch's log: successes, what the explorer did (``explore/*``), budget, speed, and the
-    mean of each loss over the epoch's updates; ``seconds`` are the epoch's training time, its
-    whole time and the run's wall time so far."""
-    train_s, epoch_s, wall_s = seconds
-    return {
-        "test/success_rate": test_success,
-        "train/success_rate": train_success,
-        **explored,
-        "env_steps": float(env_steps),
-        "time/epoch_s": epoch_s,
-        "time/wall_s": wall_s,
-        "time/env_steps_per_s": epoch_steps / epoch_s,
-        "time/train_env_steps_per_s": epoch_steps / train_s,
-        **{
-            f"train/{k}": float(np.mean([m[k] for m in losses if k in m]))
-            for k in dict.fromkeys(k for m in losses for k in m)
-        },
-    }
-
-
-def progress_state(
-    epoch: int,
-    env_steps: int,
-    wall_s: float,
-    history: list[float],
-    agent: DDPGAgent,
-    envs: LockstepGoalEnvs,
-) -> dict[str, Any]:
-    """The part of a checkpoint every trainer saves after ``epoch`` (``restore_progress``
-    reads it back)."""
-    return {
-        "dims": [envs.obs_dim, envs.goal_dim, agent.actor.head.out_features],
-        "epoch": epoch + 1,
-        "env_steps": env_steps,
-        "wall_s": wall_s,
-        "history": history,
-        "agent": agent.state_dict(),
-    }
-
-
-def close_epoch(
-    ctx: RunContext, epoch: int, epochs: int, metrics: dict[str, float], checkpoint: dict
-) -> None:
-    """Logs the epoch's metrics, shows its progress, then saves its checkpoint (a kill between
-    the two repeats the epoch, whose metrics the context logs once per step)."""
-    ctx.log_metrics(metrics, step=epoch)
-    ctx.progress(epoch=epoch + 1, epochs=epochs, success=metrics["test/success_rate"])
-    ctx.save_checkpoint(checkpoint)
-
-
-def cycle_schedule(cfg: Any, horizon: int) -> tuple[int, int, set[int]]:
-    """Rounds of lockstep episodes per epoch, steps per env per epoch, and the steps (counted
-    in the epoch) after which a cycle's updates run."""
-    rounds = cfg.episodes_per_epoch // cfg.n_envs
-    steps_per_env = rounds * horizon
-    cycle_ends = set(np.linspace(0, steps_per_env, cfg.cycles + 1).round().astype(int)[1:])
-    return rounds, steps_per_env, cycle_ends
-
-
-def rng_states(
-    rng: np.random.Generator, envs: LockstepGoalEnvs, eval_envs: LockstepGoalEnvs
-) -> dict[str, Any]:
-    """Every generator a run draws from, for its checkpoint."""
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": rng.bit_generator.state,
-        "envs": envs.rng_states(),
-        "eval_envs": eval_envs.rng_states(),
-    }
-
-
-def restore_progress(
-    state: dict[str, Any],
-    rng: np.random.Generator,
-    envs: LockstepGoalEnvs,
-    eval_envs: LockstepGoalEnvs,
-) -> tuple[int, int, float, list[float]]:
-    """Restores the generators of a checkpoint; returns its epoch, env steps, wall time and
-    test-success history."""
-    torch.set_rng_state(state["rng"]["torch"])
-    rng.bit_generator.state = state["rng"]["numpy"]
-    envs.set_rng_states(state["rng"]["envs"])
-    eval_envs.set_rng_states(state["rng"]["eval_envs"])
-    return (
-        int(state["epoch"]),
-        int(state["env_steps"]),
-        float(state["wall_s"]),
-        list(state["history"]),
-    )
 
 
 def evaluate(
@@ -402,16 +206,6 @@ def _episodes_seen(
     return [{key: values[env] for key, values in batch.items()} for env in range(len(solved[0]))]
 
 
-def summarize(history: list[float], last: dict[str, float]) -> dict[str, float]:
-    return {
-        "final/test_success_rate": history[-1],
-        "final/test_success_best": max(history),
-        "final/test_success_auc": float(np.mean(history)),
-        "final/env_steps": last.get("env_steps", 0.0),
-        "final/wall_s": last.get("time/wall_s", 0.0),
-    }
-
-
 def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[str, np.ndarray]:
     return {
         "observation": np.zeros((n, horizon + 1, envs.obs_dim), np.float32),
@@ -445,4 +239,4 @@ def _store(
     agent.goal_norm.update(samples.goal)
 
 
-__all__ = ["RunContext", "evaluate", "summarize", "train"]
+__all__ = ["StepTrainer", "evaluate", "start_seeds", "train"]
