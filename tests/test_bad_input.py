@@ -23,6 +23,11 @@ from workbench.config import find_definition
         ("train.ddpg.batch_size=true", "'batch_size' takes a number, not true"),
         ("train.epochs=1000000000000", "(input should be less than or equal to 100000)"),
         ("train.ddpg.buffer_size=1000000000000000", "less than or equal to 20000000"),
+        (
+            "env_kwargs={workbench/PickAndMove-v0: {min_separation: 10}}",
+            "min_separation must be in [0, 0.305] m",
+        ),
+        ("train.episode_length=100000000", "less than or equal to 10000"),
     ],
 )
 def test_numbers_a_machine_cannot_meet_are_refused(override, message, tmp_path, capsys):
@@ -46,6 +51,7 @@ def test_an_empty_home_or_a_file_as_home_is_refused(tmp_path, capsys):
     assert code == 2 and "is a file, not a folder" in err
 
 
+@pytest.mark.slow
 def test_the_homes_database_stays_inside_a_home_whose_name_looks_like_a_uri(tmp_path):
     from mlflow import MlflowClient
 
@@ -181,6 +187,7 @@ def test_a_folder_named_as_a_profile_is_said_to_be_one(tmp_path, capsys):
     assert code == 2 and "is a folder, not a YAML file" in err
 
 
+@pytest.mark.slow
 def test_two_processes_opening_a_new_home_at_once_both_succeed(tmp_path):
     """MLflow's schema creation races on a new sqlite store; the home creates it under a lock."""
     import subprocess
@@ -404,6 +411,7 @@ def crafted_policies(folder):
     return files
 
 
+@pytest.mark.slow
 def test_crafted_policy_files_are_refused_in_one_line(tmp_path, capsys):
     for name, (path, message) in crafted_policies(tmp_path).items():
         args = ["--home", str(tmp_path / "h"), "evaluate", str(path), "--episodes", "1"]
@@ -455,3 +463,31 @@ def test_fuzzed_policy_files_are_evaluated_or_refused_in_one_line(
     assert "Traceback" not in out + err
     if code == 2:
         assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: "), err
+
+
+HOME_DATABASE_DAMAGES = {
+    "random bytes": (
+        lambda home: (home / "mlflow.db").write_bytes(b"\x8f" * 5000),
+        "is not an SQLite database",
+    ),
+    "a folder": (lambda home: (home / "mlflow.db").mkdir(), "mlflow.db' is not a file"),
+    "a folder as its lock": (
+        lambda home: (home / "mlflow.db.lock").mkdir(),
+        "mlflow.db.lock' is not a file",
+    ),
+}
+
+
+@pytest.mark.parametrize("damage", list(HOME_DATABASE_DAMAGES))
+def test_a_damaged_home_database_is_one_line_naming_it_and_the_fix(damage, tmp_path, capsys):
+    home = tmp_path / "home"
+    home.mkdir()
+    make, message = HOME_DATABASE_DAMAGES[damage]
+    make(home)
+    tiny = ["--epochs", "1", "episodes_per_epoch=2", "cycles=1", "updates_per_cycle=1"]
+    args = ["--home", str(home), "train", "--env", "FetchReach-v4", *tiny]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert message in err and "move it aside" in err
+    stages = home / "stages"
+    assert not stages.exists() or not any(stages.iterdir()), "refused before any work"

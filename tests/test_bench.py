@@ -29,6 +29,7 @@ def test_bench_learn_prints_the_curve(capsys):
     assert "epoch   2/2" in err
 
 
+@pytest.mark.slow
 def test_bench_pas_learns_over_oracle_skills_and_prints_the_curve(capsys):
     args = ["bench", "pas", "--method", "pas", "--epochs", "2", "--json"]
     args += ["--env-kwarg", "in_hand_probability=1", "--env-kwarg", "distance_threshold=10"]
@@ -139,6 +140,7 @@ def test_grasp_gap_clones_the_solved_episodes_by_who_acted():
     assert {found[steps]["episodes"] for steps in ("all", "skills", "policy")} == {2}
 
 
+@pytest.mark.slow
 def test_a_profiles_budget_is_broken_down_part_by_part_and_projected(monkeypatch):
     """Two tiny epochs of HER and of HERLASE run side by side, of a profile of three: each
     part of the loop in ms per env step, the parts adding up to the measured wall time, the

@@ -95,6 +95,7 @@ def _planned_tree(rollout: Rollout) -> int:
     return max(chosen, key=lambda i: len(rollout.trees[i][1]))
 
 
+@pytest.mark.slow
 def test_scene_has_one_node_per_body_and_the_goal_at_the_recorded_poses(server, train_rollout):
     model = task_model(TASK)
     replay = SceneReplay(server.scene, model)
@@ -125,6 +126,7 @@ def test_scene_has_one_node_per_body_and_the_goal_at_the_recorded_poses(server, 
         replay.show(poses[0, :3], train_rollout.goal)
 
 
+@pytest.mark.slow
 def test_tree_view_has_a_point_per_node_a_segment_per_edge_and_marks_the_path(
     server, train_rollout
 ):
@@ -167,6 +169,7 @@ def test_tree_view_has_a_point_per_node_a_segment_per_edge_and_marks_the_path(
     assert f"{tree.success_prob[leaf]:.3f}" in text and f"{tree.q[leaf]:.3f}" in text
 
 
+@pytest.mark.slow
 def test_outcome_compares_the_prediction_with_where_the_skill_stopped(train_rollout):
     model = task_model(TASK)
     index = _planned_tree(train_rollout)
@@ -182,6 +185,7 @@ def test_outcome_compares_the_prediction_with_where_the_skill_stopped(train_roll
     assert outcome.object_error == pytest.approx(expected)
 
 
+@pytest.mark.slow
 def test_paths_and_runs_the_browser_names_are_checked(recorded, tmp_path):
     home, run_id = recorded
     for outside in ("../elsewhere", "/etc/passwd", "stages/../../x"):
@@ -205,6 +209,7 @@ def test_paths_and_runs_the_browser_names_are_checked(recorded, tmp_path):
     assert path.is_file() and path.is_relative_to(home.root)
 
 
+@pytest.mark.slow
 def test_artifacts_kept_outside_the_home_are_downloaded_into_it(recorded, tmp_path):
     """As with a tracking server's artifact store: the file is fetched through MLflow into
     HOME/dashboard/<run id>/, never read where the store keeps it."""
@@ -222,6 +227,7 @@ def test_artifacts_kept_outside_the_home_are_downloaded_into_it(recorded, tmp_pa
     assert catalog.load(run_id, name).steps > 0
 
 
+@pytest.mark.slow
 def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
     home, run_id = recorded
     dashboard = Dashboard(home, port=0)
@@ -294,6 +300,8 @@ def _wait_for(condition: Callable[[], object], what: str, timeout: float = 90) -
         time.sleep(0.2)
 
 
+@pytest.mark.slow
+@pytest.mark.services
 def test_dashboard_in_headless_chromium(recorded, tmp_path):
     if not CHROMIUM.is_file():
         if os.environ.get("CI"):
@@ -329,6 +337,7 @@ def test_dashboard_in_headless_chromium(recorded, tmp_path):
         dashboard.stop()
 
 
+@pytest.mark.slow
 def test_the_command_listens_on_localhost_unless_told(recorded, monkeypatch, capsys):
     home, _ = recorded
     calls = []
@@ -343,6 +352,7 @@ def test_the_command_listens_on_localhost_unless_told(recorded, monkeypatch, cap
         dashboard.stop()
 
 
+@pytest.mark.slow
 def test_only_pages_of_its_own_address_reach_the_server(recorded, capsys):
     """A websocket from another site's page (its Origin) is refused, as is any request under
     a name that is not this server's (DNS rebinding); the dashboard's own page connects."""

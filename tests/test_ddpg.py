@@ -69,6 +69,7 @@ def test_a_checkpoint_carries_the_networks_and_their_targets():
     assert restored.update(data) == trained.update(data)
 
 
+@pytest.mark.slow
 def test_the_compiled_update_is_the_eager_update_up_to_rounding():
     """The same agent updated eagerly and through torch.compile, the authors' networks (layer
     norm, the action after the first layer): the same losses and the same weights after a few

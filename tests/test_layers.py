@@ -1,33 +1,99 @@
-"""The dependency direction: the learner and what it stands on (rl, explore, search, models,
-skills, envs) import nothing from the layers above (pipeline, study, bench, report, cli), not
-even for type checking."""
+"""The dependency direction.
+
+The learner and what it stands on (rl, methods, search, models, skills, envs, the run schema)
+import nothing from the layers above (pipeline, study, bench, report, cli), not even for type
+checking. Among themselves they import one way, in ``LOWER_ORDER``: a package imports only the
+packages before it, so they form no cycle. The one exception is a type-only import
+(``if TYPE_CHECKING:``, which never runs) of what a learner's function takes as an argument: the
+run schema, the skill library, a search tree. No lower module names code above it by a
+``"module:attribute"`` string that an import check could not see.
+"""
 
 from __future__ import annotations
 
 import ast
+import re
 import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "workbench"
-LOWER = ("rl", "explore", "search", "models", "skills", "envs")
+LOWER = ("rl", "methods", "search", "models", "skills", "envs")
 UPPER = ("workbench.pipeline", "workbench.study", "workbench.bench", "workbench.report")
 UPPER_MODULES = ("workbench.cli",)
+LOWER_ORDER = ("envs", "models", "rl", "skills", "search", "methods", "run_config")
+"""The lower packages (and the run schema's module), each importing only those before it."""
+TYPE_ONLY_ALLOWED = ("workbench.run_config", "workbench.skills.loaded", "workbench.search.tree")
+ENTRY_POINT = re.compile(r"^workbench(\.\w+)+:\w+$")
+
+
+def _imports(path: Path) -> list[tuple[str, bool]]:
+    """(module, type-only) of each import of the project's own modules in ``path``."""
+    tree = ast.parse(path.read_text())
+    type_only = {
+        id(inner)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for inner in ast.walk(node)
+    }
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            modules = [node.module]
+        elif isinstance(node, ast.Import):
+            modules = [alias.name for alias in node.names]
+        else:
+            continue
+        found += [(module, id(node) in type_only) for module in modules]
+    return found
+
+
+def _files(unit: str) -> list[Path]:
+    folder = PACKAGE / unit
+    return sorted(folder.rglob("*.py")) if folder.is_dir() else [PACKAGE / f"{unit}.py"]
 
 
 def upward_imports() -> set[tuple[str, str]]:
     found = set()
     for package in LOWER:
-        for path in sorted((PACKAGE / package).rglob("*.py")):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.ImportFrom) and node.module:
-                    modules = [node.module]
-                elif isinstance(node, ast.Import):
-                    modules = [alias.name for alias in node.names]
-                else:
+        for path in _files(package):
+            for module, _ in _imports(path):
+                if module.startswith(UPPER) or module in UPPER_MODULES:
+                    found.add((path.relative_to(PACKAGE).as_posix(), module))
+    return found
+
+
+def imports_against_the_order() -> set[tuple[str, str]]:
+    """(file, module) of each import by a lower package of itself's peers at or after it in
+    ``LOWER_ORDER`` (type-only imports of ``TYPE_ONLY_ALLOWED`` aside)."""
+    found = set()
+    for rank, unit in enumerate(LOWER_ORDER):
+        later = LOWER_ORDER[rank + 1 :]
+        for path in _files(unit):
+            for module, type_only in _imports(path):
+                parts = module.split(".")
+                if parts[0] != "workbench" or len(parts) < 2 or parts[1] not in later:
                     continue
-                for module in modules:
-                    if module.startswith(UPPER) or module in UPPER_MODULES:
-                        found.add((path.relative_to(PACKAGE).as_posix(), module))
+                if type_only and module in TYPE_ONLY_ALLOWED:
+                    continue
+                found.add((path.relative_to(PACKAGE).as_posix(), module))
+    return found
+
+
+def upward_entry_points() -> set[tuple[str, str]]:
+    """(file, string) of each ``"module:attribute"`` string in a lower package that names code
+    at or after it in ``LOWER_ORDER``, or above (gymnasium's registration of the package's own
+    env class is fine)."""
+    found = set()
+    for rank, unit in enumerate(LOWER_ORDER):
+        later = LOWER_ORDER[rank + 1 :]
+        for path in _files(unit):
+            for node in ast.walk(ast.parse(path.read_text())):
+                text = node.value if isinstance(node, ast.Constant) else None
+                if not isinstance(text, str) or not ENTRY_POINT.match(text):
+                    continue
+                target = text.split(":")[0].split(".")[1]
+                if target in later or text.startswith(UPPER) or target == "cli":
+                    found.add((path.relative_to(PACKAGE).as_posix(), text))
     return found
 
 
@@ -35,11 +101,33 @@ def test_lower_layers_reach_up_nowhere():
     assert upward_imports() == set()
 
 
-def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
-    """The walk finds an upward import where one is written (the check itself can fail)."""
+def test_the_lower_packages_import_one_way_so_form_no_cycle():
+    assert imports_against_the_order() == set()
+
+
+def test_no_lower_module_names_code_above_it_by_an_entry_point_string():
+    assert upward_entry_points() == set()
+
+
+def test_the_checks_see_what_they_look_for(tmp_path, monkeypatch):
+    """Each walk finds what it forbids where it is written (the checks themselves can fail)."""
     package = tmp_path / "workbench"
-    for layer in LOWER:
+    for layer in set(LOWER) | set(LOWER_ORDER) - {"run_config"}:
         (package / layer).mkdir(parents=True)
+    (package / "run_config.py").write_text("")
     (package / "rl" / "reaching.py").write_text("from workbench.pipeline.profile import X\n")
+    (package / "skills" / "cycle.py").write_text(
+        "from typing import TYPE_CHECKING\n"
+        "from workbench.methods.her import SPECS\n"
+        "if TYPE_CHECKING:\n"
+        "    from workbench.run_config import TaskRunConfig\n"
+        "    from workbench.methods.spec import MethodSpec\n"
+    )
+    (package / "search" / "named.py").write_text('TRAINER = "workbench.methods.pas:train_pas"\n')
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
     assert upward_imports() == {("rl/reaching.py", "workbench.pipeline.profile")}
+    assert imports_against_the_order() == {
+        ("skills/cycle.py", "workbench.methods.her"),
+        ("skills/cycle.py", "workbench.methods.spec"),
+    }
+    assert upward_entry_points() == {("search/named.py", "workbench.methods.pas:train_pas")}

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from tests.conftest import tiny_library
-from workbench.methods import METHODS, SECTIONS, Method, load_entry_point
+from workbench.methods import METHODS, SECTIONS, Method
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.report.figures import method_name
 from workbench.rl.config import TrainConfig
@@ -30,10 +30,20 @@ def test_the_method_names_are_the_tables():
     assert get_args(Method) == tuple(METHODS)
 
 
-def test_every_owned_section_is_a_task_run_field_and_a_profile_section():
-    for section in SECTIONS:
-        assert section in TaskRunConfig.model_fields
-        assert section in PipelineConfig.model_fields
+def test_every_owned_section_is_a_task_run_field_and_a_profile_section_of_its_model():
+    for spec in METHODS.values():
+        for section, model in spec.sections.items():
+            assert TaskRunConfig.model_fields[section].annotation == model | None
+            assert PipelineConfig.model_fields[section].annotation is model
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_a_profiles_section_reaches_its_methods_runs(method):
+    config = PipelineConfig(experiment="e", tasks=["workbench/PickAndMove-v0"], methods=[method])
+    for section, model in METHODS[method].sections.items():
+        profiles = model()
+        object.__setattr__(config, section, profiles)
+        assert getattr(config.task_run("workbench/PickAndMove-v0", method), section) is profiles
 
 
 @pytest.mark.parametrize("method", list(METHODS))
@@ -45,7 +55,7 @@ def test_every_method_trains_one_tiny_epoch(method):
     assert run.train.network.layer_norm == spec.layer_norm
     library = tiny_library()
     ctx = InMemoryContext()
-    trained = load_entry_point(spec.trainer)(run, ctx, library if spec.uses_skills else None)
+    trained = spec.train(run, ctx, library if spec.uses_skills else None)
     assert 0.0 <= trained.summary["final/test_success_rate"] <= 1.0
     assert list(ctx.metrics) == [0] and "test/success_rate" in ctx.metrics[0]
     checkpoint = ctx.load_checkpoint()

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from workbench.explore.config import ParamNoiseConfig
-from workbench.explore.param_noise import ParamNoiseExplorer
+from workbench.methods import train
+from workbench.methods.her_paramnoise.config import ParamNoiseConfig
+from workbench.methods.her_paramnoise.explorer import ParamNoiseExplorer
 from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
-from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
 
 
@@ -62,6 +62,7 @@ def reach(epochs: int) -> TaskRunConfig:
     )
 
 
+@pytest.mark.slow
 def test_her_with_parameter_noise_learns_fetch_reach():
     ctx = InMemoryContext()
     summary = train(reach(6), ctx).summary
@@ -69,6 +70,7 @@ def test_her_with_parameter_noise_learns_fetch_reach():
     assert summary["final/test_success_best"] >= 0.5
 
 
+@pytest.mark.slow
 def test_resumed_parameter_noise_run_continues_exactly():
     whole = InMemoryContext()
     train(reach(2), whole)

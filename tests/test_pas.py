@@ -7,10 +7,8 @@ import pytest
 import torch
 
 from tests.conftest import untrained_skill
-from workbench.models.skill_model import SkillModel, SkillModelConfig
-from workbench.rl.config import DDPGConfig, MacroConfig, NetworkConfig, TrainConfig
-from workbench.rl.memory_context import InMemoryContext
-from workbench.rl.pas import (
+from workbench.methods.pas.config import MacroConfig
+from workbench.methods.pas.trainer import (
     MacroAgent,
     choose,
     evaluate_pas,
@@ -20,6 +18,9 @@ from workbench.rl.pas import (
     run_macro_episode,
     train_pas,
 )
+from workbench.models.skill_model import SkillModel, SkillModelConfig
+from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
+from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
@@ -96,40 +97,40 @@ def random_episode(seed: int, commit: int | None = None) -> tuple[LockstepGoalEn
 def test_a_committed_skill_runs_its_steps_whatever_happens():
     envs, episode = random_episode(seed=3, commit=7)
     for env in range(2):
-        lengths = [len(t["rewards"]) for t in episode["transitions"] if t["env"] == env]
+        lengths = [len(t.rewards) for t in episode.transitions if t.env == env]
         assert lengths == [7] * (envs.horizon // 7) + [envs.horizon % 7]
     envs.close()
 
 
 def test_future_hindsight_takes_a_goal_reached_at_the_end_of_a_later_call():
     envs, episode = random_episode(seed=4)
-    transitions = episode["transitions"]
+    transitions = episode.transitions
     chosen, goals = hindsight_goals(episode, "future", np.random.default_rng(1))
     assert len(chosen) == len(transitions)
     for index, (transition, goal) in enumerate(zip(transitions, goals, strict=True)):
-        ends = [t["achieved"][-1] for t in transitions[index:] if t["env"] == transition["env"]]
+        ends = [t.achieved[-1] for t in transitions[index:] if t.env == transition.env]
         assert any(np.array_equal(goal, end) for end in ends)
-    own_ends = [t["achieved"][-1] for t in transitions]
+    own_ends = [t.achieved[-1] for t in transitions]
     assert any(not np.array_equal(g, end) for g, end in zip(goals, own_ends, strict=True))
     envs.close()
 
 
 def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
     envs, episode = random_episode(seed=3)
-    transitions = episode["transitions"]
-    assert sum(len(t["rewards"]) for t in transitions) == 2 * envs.horizon
+    transitions = episode.transitions
+    assert sum(len(t.rewards) for t in transitions) == 2 * envs.horizon
     columns = macro_columns(transitions, 0.98)
     first = transitions[0]
-    k = len(first["rewards"])
+    k = len(first.rewards)
     assert columns["discount"][0] == pytest.approx(0.98**k)
-    assert columns["reward"][0] == pytest.approx(sum(first["rewards"]))
-    goals = np.stack([episode["final_achieved"][t["env"]] for t in transitions])
+    assert columns["reward"][0] == pytest.approx(sum(first.rewards))
+    goals = np.stack([episode.final_achieved[t.env] for t in transitions])
     relabelled = macro_columns(transitions, 0.98, goals, envs.compute_reward)
     np.testing.assert_array_equal(relabelled["goal"], goals)
-    last = [i for i, t in enumerate(transitions) if t["env"] == 0][-1]
+    last = [i for i, t in enumerate(transitions) if t.env == 0][-1]
     assert relabelled["reward"][last] > columns["reward"][last] - 1e-6
-    assert transitions[last]["achieved"][-1] == pytest.approx(goals[last])
-    steps = np.stack(transitions[last]["achieved"])
+    assert transitions[last].achieved[-1] == pytest.approx(goals[last])
+    steps = np.stack(transitions[last].achieved)
     expected = envs.compute_reward(steps, np.repeat(goals[last][None], len(steps), 0), {})
     assert relabelled["reward"][last] == pytest.approx(float(expected.sum()))
     assert expected[-1] == 0.0, "the episode's final step achieves the relabelled goal"
@@ -143,6 +144,7 @@ def pas_run(method: str, epochs: int) -> TaskRunConfig:
     return TaskRunConfig(env="workbench/PickAndMove-v0", method=method, train=train)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["pas", "her_pas"])
 def test_pas_runs_resume_exactly(method):
     skills = library()
@@ -173,6 +175,7 @@ def held_object_run(method: str, epochs: int) -> TaskRunConfig:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["pas", "her_pas"])
 def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
     run = held_object_run(method, epochs=12)

@@ -13,6 +13,9 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
 from mlflow import MlflowClient
 
 from tests.conftest import read_trace
@@ -41,6 +44,7 @@ def stage_runs(home, experiment: str, parent_run_id: str) -> dict[str, object]:
     return {run.data.tags[STAGE_TAG]: run for run in runs}
 
 
+@pytest.mark.slow
 def test_a_stage_only_finished_stages_read_is_not_run(home, tmp_path):
     """The data stage's folder is gone (a library imported without its records): the fit it
     fed is cached, so data is not needed and does not run; a fit that is not cached needs it."""
@@ -59,6 +63,7 @@ def test_a_stage_only_finished_stages_read_is_not_run(home, tmp_path):
     assert read_trace(trace).count("make_dataset") == 2
 
 
+@pytest.mark.slow
 def test_second_invocation_reuses_both_stages(home, tmp_path):
     trace = tmp_path / "trace"
     first = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
@@ -86,6 +91,7 @@ def test_second_invocation_reuses_both_stages(home, tmp_path):
     assert abs(weights[1] - (-2.0)) < 0.1, "the regressor stage really fits its data"
 
 
+@pytest.mark.slow
 def test_a_kill_between_publishing_and_clean_up_leaves_nothing_behind(home, tmp_path):
     """A kill after ``publish`` renamed the output and before it removed the rest of the
     ``.partial`` folder (checkpoints, run id): the next run reuses the stage and removes it."""
@@ -100,6 +106,7 @@ def test_a_kill_between_publishing_and_clean_up_leaves_nothing_behind(home, tmp_
     assert not list(home.stages.glob("*.partial"))
 
 
+@pytest.mark.slow
 def test_a_write_killed_before_its_rename_leaves_nothing_in_the_finished_stage(home, tmp_path):
     """A SIGKILL inside an atomic write leaves its temporary file in the stage's output; the
     resumed stage finishes without it, in its folder and in its MLflow artifacts."""
@@ -124,6 +131,7 @@ def test_a_write_killed_before_its_rename_leaves_nothing_in_the_finished_stage(h
     assert not [a.path for a in artifacts if TEMPORARY_PREFIX in a.path]
 
 
+@pytest.mark.slow
 def test_changed_config_recomputes_only_downstream(home, tmp_path):
     trace = tmp_path / "trace"
     run_pipeline(two_stage_pipeline(str(trace), epochs=2), home=home, experiment="e", config={})
@@ -149,6 +157,7 @@ def start_two_stage_pipeline(
     )
 
 
+@pytest.mark.slow
 def test_sigkill_mid_stage_resumes_from_checkpoint(home, tmp_path):
     trace = tmp_path / "trace"
     process = start_two_stage_pipeline(home, trace, epochs=8, pause=0.4)
@@ -200,6 +209,7 @@ def wait_for_trace(process: subprocess.Popen, trace: Path, line: str) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_workers_die_with_a_killed_pipeline(home, tmp_path):
     """SIGKILL of the pipeline process alone: its stage worker stops too (no orphan that goes
     on training and holds the stage's lock)."""
@@ -218,6 +228,7 @@ def test_workers_die_with_a_killed_pipeline(home, tmp_path):
             os.killpg(process.pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_a_killed_stage_worker_fails_its_own_stage_alone(home, tmp_path):
     """SIGKILL of one stage's worker process (the out-of-memory killer's way): that stage
     fails with a message saying so and its MLflow run is closed, the stage running beside it
@@ -270,6 +281,7 @@ def test_a_killed_stage_worker_fails_its_own_stage_alone(home, tmp_path):
     assert resumed_at in (killed_at + 1, killed_at + 2), "resumed, not restarted"
 
 
+@pytest.mark.slow
 def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(home, tmp_path):
     """SIGINT to the pipeline process only (not its group, as Ctrl-C would): the running stage
     stops at its next logged epoch, keeps its checkpoint, the stages queued behind it never
@@ -299,6 +311,7 @@ def test_an_interrupt_of_the_pipeline_alone_stops_its_stages_at_their_next_step(
     assert statuses == {"data": "FINISHED", "fit": "KILLED", "pipeline": "KILLED"}
 
 
+@pytest.mark.slow
 def test_failing_stage_is_marked_failed_and_siblings_finish(home, tmp_path):
     trace = str(tmp_path / "trace")
     stages = [
@@ -331,6 +344,7 @@ def test_failing_stage_is_marked_failed_and_siblings_finish(home, tmp_path):
     }
 
 
+@pytest.mark.slow
 def test_independent_stages_run_in_parallel(home, tmp_path):
     folder = tmp_path / "meet"
     folder.mkdir()
@@ -347,6 +361,7 @@ def test_independent_stages_run_in_parallel(home, tmp_path):
     assert result.ok, {n: o.error for n, o in result.outcomes.items()}
 
 
+@pytest.mark.slow
 def test_mlflow_tracking_uri_overrides_the_home_database(home, tmp_path, monkeypatch):
     elsewhere = f"sqlite:///{tmp_path / 'server.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", elsewhere)
@@ -386,6 +401,7 @@ def test_a_resumed_stage_logs_no_step_twice(home, tmp_path):
     assert [step for step, _ in tracker.metric_history(run_id, "new")] == [1, 2]
 
 
+@pytest.mark.slow
 def test_a_copied_home_writes_only_into_itself(home, tmp_path):
     """cp -r HOME COPY, then a pipeline in the copy: the original stays byte-identical, and
     the copy's runs, old and new, keep their artifacts in the copy."""
@@ -454,6 +470,7 @@ DAMAGES = {
 }
 
 
+@pytest.mark.slow
 def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, capfd):
     """Each damage of a finished stage's manifest in turn: the next run sets the folder aside
     (kept, with one line saying so) and runs the stage again; what it needs is reused."""
@@ -472,6 +489,7 @@ def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, cap
     assert len(aside) == 3 and all((folder / "weights.json").is_file() for folder in aside)
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(tmp_path):
     """Ctrl-C reaches the whole foreground group: the pipeline and the worker that is still
     importing torch and MLflow. No traceback, no dead pool: one line saying what stopped."""
@@ -492,3 +510,85 @@ def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(tmp_path):
     assert "Traceback" not in rest and "died" not in rest, rest
     said = [line for line in rest.splitlines() if line.strip()]
     assert len(said) == 1 and said[0].startswith("stopped: "), rest
+
+
+HOME_DAMAGES = ("delete", "truncate", "garbage", "folder")
+DAMAGEABLE = ("data/manifest.json", "fit/manifest.json", "fit.partial/run_id", "fit.partial/state")
+
+
+def _damage(path: Path, how: str, garbage: bytes, keep: int) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif how != "truncate" or not path.exists():
+        path.unlink(missing_ok=True)
+    if how == "truncate" and path.exists():
+        path.write_bytes(path.read_bytes()[:keep])
+    elif how == "garbage":
+        path.write_bytes(garbage)
+    elif how == "folder":
+        path.mkdir()
+
+
+@pytest.mark.slow
+@given(
+    damages=st.lists(
+        st.tuples(
+            st.sampled_from(DAMAGEABLE),
+            st.sampled_from(HOME_DAMAGES),
+            st.binary(max_size=48),
+            st.integers(0, 48),
+        ),
+        min_size=1,
+        max_size=3,
+    )
+)
+@settings(
+    max_examples=8,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],  # no shrinking: minutes per example
+)
+def test_fuzzed_damage_to_a_home_is_recovered_or_named_in_one_line(damages, tmp_path_factory):
+    """A finished pipeline whose last stage was then caught mid-run (its final folder gone, its
+    ``.partial`` holding its run id), damaged at random: manifests, the run id and the
+    checkpoint deleted, truncated, overwritten or replaced by a folder. The next run recovers
+    (every stage reused or run again, under one MLflow run of its own identity), or fails the
+    stage whose checkpoint is unreadable with one line naming the file and the fix."""
+    import torch
+
+    from workbench.home import Home
+    from workbench.tracking import HASH_TAG
+
+    root = tmp_path_factory.mktemp("damaged")
+    home, trace = Home.resolve(root / "home"), root / "trace"
+    stages = two_stage_pipeline(str(trace), epochs=2)
+    first = run_pipeline(stages, home=home, experiment="e", config={}).outcomes
+    fit = first["fit"].identity
+    partial = home.stages / f"{fit}.partial"
+    (partial / "checkpoint").mkdir(parents=True)
+    (partial / "run_id").write_text(first["fit"].run_id)
+    model = torch.nn.Linear(3, 1)  # the checkpoint of its first epoch, as fit_regressor's
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.1)
+    checkpoint = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": 1}
+    torch.save(checkpoint, partial / "checkpoint" / "state.pt")
+    shutil.rmtree(home.stages / fit)
+    names = {"data": first["data"].identity, "fit": fit}
+    for target, how, garbage, keep in damages:
+        stage, _, rest = target.partition("/")
+        stage, dot, suffix = stage.partition(".")
+        folder = home.stages / (names[stage] + dot + suffix)
+        path = folder / ("checkpoint/state.pt" if rest == "state" else rest)
+        if path.parent.is_dir():
+            _damage(path, how, garbage, keep)
+
+    again = run_pipeline(stages, home=home, experiment="e", config={}).outcomes
+    for outcome in again.values():
+        if outcome.status == "failed":  # only an unreadable checkpoint may stop a stage
+            assert outcome.name == "fit" and "state.pt' cannot be read" in outcome.error
+            assert "delete it to restart" in outcome.error and "\n" not in outcome.error
+            continue
+        assert outcome.status in ("reused", "finished"), (damages, outcome)
+        manifest = json.loads((home.stages / outcome.identity / "manifest.json").read_text())
+        assert manifest["identity"] == outcome.identity
+        run = Tracker(home.tracking_uri, home.artifact_root).client.get_run(manifest["run_id"])
+        assert run.data.tags[HASH_TAG] == outcome.identity, "the stage's own MLflow run"

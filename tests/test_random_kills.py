@@ -29,6 +29,8 @@ from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.stages import train_task
 from workbench.tracking import STAGE_TAG, initialise_store
 
+pytestmark = pytest.mark.slow  # trains and kills whole pipelines (minutes)
+
 REPO = Path(__file__).resolve().parent.parent
 
 # The smoke profile at a budget of seconds per stage: short episodes, four epochs per task run
@@ -283,9 +285,9 @@ def test_a_run_resumed_from_its_last_checkpoint_returns_the_same_summary():
     """A kill after a run's last checkpoint and before its stage is published (a skill's
     final evaluation, the policy file, the artifacts): the resumed run trains no epoch and
     must return what the uninterrupted one returned."""
+    from workbench.methods import train
     from workbench.rl.config import TrainConfig
     from workbench.rl.memory_context import InMemoryContext
-    from workbench.rl.trainer import train
     from workbench.run_config import TaskRunConfig
 
     budget = TrainConfig(

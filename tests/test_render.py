@@ -48,6 +48,7 @@ def test_every_env_renders_a_frame_with_content(gl_backend, env_id):
     assert frame["std"] > 10 and frame["colours"] > 100, "a blank or flat image"
 
 
+@pytest.mark.slow
 def test_evaluate_writes_a_video_per_episode(gl_backend, tmp_path):
     import torch  # noqa: F401  (the policy file is written with torch)
 

@@ -186,6 +186,7 @@ def test_the_legend_counts_seeds_per_task():
     assert seed_counts(pd.DataFrame(rows)) == {"her": "2-4", "herlase-K1": "2"}
 
 
+@pytest.mark.slow
 def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     home, tmp_path, capsys
 ):
@@ -230,6 +231,7 @@ def test_report_by_start_on_tasks_without_in_hand_starts_is_an_input_error(home,
     assert "those that do: workbench/PickAndMove-v0, workbench/PutAInsideB-v0" in err
 
 
+@pytest.mark.slow
 def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, capsys):
     """Two seeds run in two homes, each exported, both imported into a third: its report
     holds both seeds' curves as the homes logged them, by-start evaluates both policies, a

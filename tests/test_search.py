@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from tests.conftest import NAMES, ScriptedModel, synthetic_records, task_env, untrained_skill
-from workbench.explore.action_noise import ActionNoiseExplorer
-from workbench.explore.config import LookaheadConfig
-from workbench.explore.lookahead import LookaheadExplorer, task_success_test
+from workbench.methods.her.explorer import ActionNoiseExplorer
+from workbench.methods.herlase.config import LookaheadConfig
+from workbench.methods.herlase.explorer import LookaheadExplorer, task_success_test
 from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.rl.config import NoiseConfig
 from workbench.rl.rollouts import POLICY
@@ -492,9 +492,9 @@ def test_bench_search_reports_each_branching_factor():
 def tiny_herlase_run(epochs: int, lookahead: dict | None = None):
     """A HERLASE run of 2 episodes per epoch over untrained skills and accepting models; its
     in-memory context."""
+    from workbench.methods import train
     from workbench.rl.config import TrainConfig
     from workbench.rl.memory_context import InMemoryContext
-    from workbench.rl.trainer import train
     from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
 
@@ -592,7 +592,7 @@ def test_cuda_is_refused_where_torch_sees_no_cuda_device():
 
 
 def test_the_search_device_is_not_part_of_a_runs_identity(monkeypatch):
-    from workbench.explore.config import LookaheadConfig
+    from workbench.methods.herlase.config import LookaheadConfig
     from workbench.pipeline.profile import task_run_stage
     from workbench.run_config import TaskRunConfig
 
@@ -622,6 +622,7 @@ def fitted_like_search(device: str) -> LookaheadSearch:
     return LookaheadSearch(skills, models, config, torch.Generator().manual_seed(0))
 
 
+@pytest.mark.services
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_the_search_on_cuda_draws_the_same_tree_as_on_the_cpu_and_follows_refits():
     state, goal = start_state()

@@ -10,6 +10,8 @@ import tarfile
 
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from tests.conftest import TINY_LIBRARY, run_cli
 from workbench.cli import main
@@ -53,6 +55,7 @@ def _plan(out: str) -> dict[str, str]:
     return rows
 
 
+@pytest.mark.slow
 def test_imported_library_is_reused_and_its_collection_not_needed(tiny_library, tmp_path, capsys):
     import os
 
@@ -189,6 +192,7 @@ def _a_manifest_of_bytes():
         (_a_manifest_of_bytes(), "is malformed (UnicodeDecodeError)"),
     ],
 )
+@pytest.mark.slow
 def test_a_bundle_that_does_not_match_is_refused_whole(
     tiny_library, tmp_path, capsys, change, message
 ):
@@ -202,6 +206,7 @@ def test_a_bundle_that_does_not_match_is_refused_whole(
     assert not (tmp_path / "escaped").exists()
 
 
+@pytest.mark.slow
 def test_a_manifest_whose_identity_was_forged_is_refused(tiny_library, tmp_path, capsys):
     """Checksums recomputed after the edit: the identity, recomputed from the manifest, is
     what catches a stage passed off under another stage's identity."""
@@ -249,3 +254,70 @@ def test_shipped_paper_library_leaves_no_skill_stage_to_run(tmp_path, capsys):
     assert len(skill_rows) == 9 and set(skill_rows) <= {"yes", "not needed"}
     assert [cell for name, cell in plan.items() if name.startswith("train/")] == ["no"] * 8
     assert "skill stage(s) not cached" not in out
+
+
+JSON_LEAVES = st.none() | st.booleans() | st.integers(-2, 2**40) | st.text(max_size=12)
+JSON_VALUES = st.recursive(
+    JSON_LEAVES,
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3)
+    ),
+    max_leaves=8,
+)
+MEMBER_EDITS = st.sampled_from(["truncate", "flip", "drop", "rename", "empty"])
+
+
+def _fuzzed(edits, index_edit):
+    """A change: ``edits`` (member number -> edit) on the bundle's members, and
+    ``index_edit`` = (key, value) set in ``bundle.json``'s first listed stage (or None)."""
+    seen = []
+
+    def change(name, data):
+        seen.append(name)
+        edit = edits.get(len(seen) - 1)
+        if name == INDEX and index_edit is not None:
+            index = json.loads(data)
+            key, value = index_edit
+            next(iter(index["stages"].values()))[key] = value
+            data = json.dumps(index).encode()
+        if edit == "truncate":
+            data = data[: len(data) // 2]
+        elif edit == "flip" and data:
+            data = bytes([data[0] ^ 0xFF]) + data[1:]
+        elif edit == "empty":
+            data = b""
+        elif edit == "rename":
+            name = name + ".moved"
+        return name, data
+
+    return change
+
+
+@pytest.mark.slow
+@given(
+    edits=st.dictionaries(st.integers(0, 30), MEMBER_EDITS, max_size=3),
+    index_edit=st.none()
+    | st.tuples(st.sampled_from(["identity", "files", "stage", "kind", "nonsense"]), JSON_VALUES),
+)
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_fuzzed_bundles_are_imported_or_refused_whole_in_one_line(
+    edits, index_edit, tiny_library, tmp_path_factory, capsys
+):
+    """The tiny library's bundle with random members truncated, flipped, emptied or renamed,
+    and a random value in its index: imported whole, or refused in one line (exit 2) with no
+    stage written and nothing outside the home."""
+    _, bundle = tiny_library
+    folder = tmp_path_factory.mktemp("fuzzed-bundle")
+    bad = _rewritten(bundle, folder / "bad.tar.gz", _fuzzed(edits, index_edit))
+    home = folder / "home"
+    code, out, err = run_cli(["--home", str(home), "skills", "import", str(bad)], capsys)
+    assert code in (0, 2), (edits, index_edit, err)
+    assert "Traceback" not in out + err
+    stages = home / "stages"
+    written = [p for p in stages.iterdir() if not p.name.startswith(".")] if stages.is_dir() else []
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1 and err.startswith("workbench: error: "), err
+        assert written == [], "a refused bundle writes no stage"
+    assert {p.name for p in folder.iterdir()} <= {"bad.tar.gz", "home"}, "nothing outside"

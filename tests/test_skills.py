@@ -166,6 +166,7 @@ def test_roc_auc():
     assert np.isnan(roc_auc(np.ones(3), np.ones(3)))
 
 
+@pytest.mark.slow
 def test_skills_commands_run_the_library_stages_and_report(tmp_path, capsys):
     home = str(tmp_path / "home")
     code, _, err = run_cli(["--home", home, "skills", "fit", "smoke", *TINY_LIBRARY], capsys)

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pandas as pd
+import pytest
 import torch
 from mlflow import MlflowClient
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
@@ -21,6 +22,8 @@ from tests.conftest import run_cli
 from workbench.config import load_config
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.tracking import KIND_TAG, STAGE_TAG, Tracker, initialise_store
+
+pytestmark = pytest.mark.slow  # trains and kills whole pipelines (minutes)
 
 
 def _task_run_checkpointed(home, client: MlflowClient) -> bool:

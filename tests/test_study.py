@@ -64,6 +64,7 @@ def tiny_study(folder: Path, name: str = "tiny", epochs: int = 2, **fields) -> P
     return path
 
 
+@pytest.mark.slow
 def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, capsys):
     path = tiny_study(tmp_path)
     code, out, err = run_cli(["--home", str(home.root), "study", "run", str(path)], capsys)
@@ -168,7 +169,20 @@ def test_a_worker_runs_the_stored_runs_with_its_own_speed_settings(tmp_path):
         ),
         (
             {"lookahead.search.max_height": {"type": "int", "low": 4, "high": 1}},
-            "space 'lookahead.search.max_height': low 4 > high 1",
+            "space 'lookahead.search.max_height': `low <= high` must hold, but got (low=4, high=1)",
+        ),
+        (
+            {
+                "lookahead.search.max_height": {
+                    "type": "int",
+                    "low": 1,
+                    "high": 4,
+                    "log": True,
+                    "step": 2,
+                }
+            },
+            "space 'lookahead.search.max_height': Samplers and other components in Optuna only "
+            "accept step is 1 when `log` argument is True",
         ),
         (
             {"skill_set": {"type": "categorical", "choices": ["K1", "K4"]}},
@@ -193,6 +207,19 @@ def test_a_bad_search_space_is_rejected_with_its_key_and_reason(
     assert not home.root.exists(), "nothing is written before the definition is valid"
 
 
+def test_a_grid_too_large_to_list_is_refused_before_any_work(home, tmp_path, capsys):
+    space = {
+        "train.epochs": {"type": "int", "low": 1, "high": 100_000},
+        "train.her.replay_k": {"type": "int", "low": 1, "high": 4},
+    }
+    path = tiny_study(tmp_path, space=space, sampler={"name": "grid", "seed": 0})
+    code, _, err = run_cli(["--home", str(home.root), "study", "run", str(path)], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "the grid has 400,000 points; at most 100,000" in err
+    assert not home.root.exists()
+
+
+@pytest.mark.slow
 def test_a_pruned_trial_stops_its_task_runs_at_the_next_epoch(home, tmp_path, capsys):
     """A threshold pruner no untrained policy can pass: after the warm-up epoch the trial is
     pruned, and its task run stops instead of training its remaining epochs."""
@@ -263,7 +290,11 @@ def _wait_for(predicate, timeout: float, what: str) -> None:
         time.sleep(0.5)
 
 
-@pytest.mark.parametrize("backend", ["journal", pytest.param("postgres", marks=needs_postgres)])
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "backend",
+    ["journal", pytest.param("postgres", marks=[pytest.mark.services, needs_postgres])],
+)
 def test_a_worker_killed_with_sigkill_leaves_its_trial_to_be_retried(tmp_path, backend):
     """Kill a worker mid-trial; the next worker fails that trial (after the heartbeat grace
     period on PostgreSQL, at once on a local journal whose worker process is gone), retries it
@@ -297,6 +328,7 @@ def test_a_worker_killed_with_sigkill_leaves_its_trial_to_be_retried(tmp_path, b
     assert "resuming from checkpoint" in err
 
 
+@pytest.mark.slow
 def test_a_killed_trial_process_ends_its_own_trial_alone(tmp_path):
     """`study run --jobs 2`, one of its two trial processes SIGKILLed mid-trial: the other's
     trial runs to its end, the killed trial is failed and retried with its parameters by a
@@ -338,6 +370,7 @@ def test_a_killed_trial_process_ends_its_own_trial_alone(tmp_path):
     assert retried.params == killed.params
 
 
+@pytest.mark.services
 @needs_postgres
 def test_a_pipelines_task_runs_spread_over_workers(tmp_path):
     """`run-pipeline --storage` enqueues the task runs; a worker on another machine (home)

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from workbench.explore.action_noise import ActionNoiseExplorer
+from workbench.methods import train
+from workbench.methods.her.explorer import ActionNoiseExplorer
 from workbench.rl.config import NoiseConfig, TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
-from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
 
 
@@ -21,6 +21,7 @@ def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:
     return TaskRunConfig(env="FetchReach-v4", seed=seed, train=train_config)
 
 
+@pytest.mark.slow
 def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
     with_her = train(reach_run("final", epochs=4), InMemoryContext()).summary
     without = train(reach_run("none", epochs=4), InMemoryContext()).summary
@@ -29,6 +30,7 @@ def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
     assert with_her["final/env_steps"] == 4 * 16 * 50
 
 
+@pytest.mark.slow
 def test_logged_metrics_cover_every_epoch():
     ctx = InMemoryContext()
     train(reach_run("final", epochs=2), ctx)
@@ -86,6 +88,7 @@ def test_agent_checkpoint_round_trip(tmp_path):
     assert np.array_equal(agent.q_value(obs, goal, actions), restored.q_value(obs, goal, actions))
 
 
+@pytest.mark.slow
 def test_envs_on_threads_or_in_processes_give_the_same_run_bit_for_bit():
     """``env_stepping`` changes where the physics runs, nothing else: metrics, checkpointed
     networks and recorded rollouts equal those of the run that steps its envs serially."""

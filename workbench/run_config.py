@@ -1,6 +1,6 @@
 """The run schema: one training run of one method on one task with one seed.
 
-The learner (``workbench.rl``, ``workbench.explore``) takes a ``TaskRunConfig``; the pipeline
+The learner (``workbench.rl``, ``workbench.methods``) takes a ``TaskRunConfig``; the pipeline
 builds them from a profile (``workbench.pipeline.profile``), ``workbench train`` from its
 options. The sections a method owns come from ``workbench.methods.METHODS``.
 """
@@ -13,9 +13,11 @@ from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from workbench.config import Seed, StrictModel, with_settings
 from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
-from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
 from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
-from workbench.rl.config import MacroConfig, TrainConfig
+from workbench.methods.her_paramnoise.config import ParamNoiseConfig
+from workbench.methods.herlase.config import LookaheadConfig
+from workbench.methods.pas.config import MacroConfig
+from workbench.rl.config import TrainConfig
 from workbench.skills.library import check_skill_set
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]

@@ -29,7 +29,7 @@ from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
 
-from workbench.errors import WorkbenchInputError
+from workbench.errors import WorkbenchInputError, first_line
 from workbench.files import pid_alive
 
 STAGE_TAG = "workbench.stage"
@@ -142,11 +142,45 @@ def initialise_store(tracking_uri: str) -> None:
     database = sqlite_database(tracking_uri)
     if database is None:
         return
-    database.parent.mkdir(parents=True, exist_ok=True)
-    with open(database.with_name(database.name + ".lock"), "w") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        MlflowClient(tracking_uri).search_experiments(max_results=1)
-        follow_moved_home(database)
+    lock = database.with_name(database.name + ".lock")
+    check_database_files(database, lock)
+    try:
+        database.parent.mkdir(parents=True, exist_ok=True)
+        with open(lock, "w") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            MlflowClient(tracking_uri).search_experiments(max_results=1)
+            follow_moved_home(database)
+    except Exception as error:  # sqlite's, SQLAlchemy's, MLflow's or the file system's
+        reason = f"{type(error).__name__}: {first_line(error)}"
+        if "locked" in reason:
+            fix = "another process holds it: wait for it to finish, or stop it"
+        else:
+            fix = f"check that {database.parent} can be written, or move the database aside"
+        raise WorkbenchInputError(
+            f"the home's MLflow database '{database}' cannot be opened ({reason}); {fix}"
+        ) from None
+
+
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def check_database_files(database: Path, lock: Path) -> None:
+    """The home's database and its lock are files (or not there yet), the database an SQLite
+    one: else one line naming the path and the fix, before MLflow opens it. The finished stages
+    under the home's ``stages/`` do not depend on it."""
+    for path in (database, lock):
+        if path.exists() and not path.is_file():
+            raise WorkbenchInputError(
+                f"'{path}' is not a file (a folder?): move it aside, and a new one is made"
+            )
+    if database.is_file() and database.stat().st_size:
+        with open(database, "rb") as handle:
+            header = handle.read(len(SQLITE_HEADER))
+        if header != SQLITE_HEADER:
+            raise WorkbenchInputError(
+                f"the home's MLflow database '{database}' is not an SQLite database (damaged?): "
+                "move it aside, and a new, empty one is made; the finished stages are kept"
+            )
 
 
 ROOT_RECORD = "mlflow.root"
@@ -239,6 +273,14 @@ class Tracker:
         except Exception:  # the store says "not found" with backend-specific exceptions
             return False
         return True
+
+    def run_tag(self, run_id: str, key: str) -> str | None:
+        """A tag of a run; None when the run or its tag does not exist."""
+        try:
+            run = self.client.get_run(run_id)
+        except Exception:  # the store says "not found" with backend-specific exceptions
+            return None
+        return run.data.tags.get(key)
 
     def set_tags(self, run_id: str, tags: Mapping[str, Any]) -> None:
         items = [RunTag(k, str(v)) for k, v in tags.items()]

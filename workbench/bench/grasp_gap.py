@@ -32,10 +32,11 @@ from workbench.bench.machine import one_torch_thread
 from workbench.bench.script_cloning import clone_actor, table_start_success
 from workbench.envs import phases
 from workbench.envs.robot import ObservationLayout
+from workbench.methods import train
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer
 from workbench.rl.memory_context import InMemoryContext
-from workbench.rl.trainer import evaluate, train
+from workbench.rl.trainer import evaluate
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary

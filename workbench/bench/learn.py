@@ -6,9 +6,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from workbench.bench.machine import one_torch_thread
+from workbench.methods import train
+from workbench.methods.pas.trainer import train_pas
 from workbench.rl.memory_context import InMemoryContext
-from workbench.rl.pas import train_pas
-from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
 from workbench.skills.scripted import scripted_library
 

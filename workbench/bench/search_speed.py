@@ -17,11 +17,11 @@ import numpy as np
 import torch
 
 from workbench.bench.machine import one_torch_thread
-from workbench.explore.base import Explorer
-from workbench.explore.config import LookaheadConfig
-from workbench.explore.make import make_explorer
+from workbench.methods import METHODS
+from workbench.methods.herlase.config import LookaheadConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.explorer import Explorer
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.search.config import SearchConfig
@@ -74,7 +74,7 @@ def _branching_row(
     rng = np.random.default_rng(seed)
     lookahead = LookaheadConfig(eps_start=1.0, eps_end=1.0, search=search)
     noise, planner = (
-        make_explorer(
+        METHODS[method].explorer(
             TaskRunConfig(env=env_id, method=method, seed=seed, train=train, lookahead=lookahead),
             envs,
             agent,

@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 
 from workbench.bench.machine import one_torch_thread
+from workbench.methods import train
 from workbench.pipeline.profile import PipelineConfig
 from workbench.rl.config import EnvStepping, TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.rl.part_clock import MS_PER_STEP
-from workbench.rl.trainer import train
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
 

@@ -12,6 +12,7 @@ for the other are listed in docs/fidelity.md.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -36,10 +37,31 @@ HALF = 0.025  # object half-size
 CONTAINER = Container()
 
 
-def _check_positive(**values: float) -> None:
-    for name, value in values.items():
-        if value <= 0:
-            raise WorkbenchInputError(f"{name} must be > 0, got {value}")
+MAX_SEPARATION = float(np.linalg.norm(TABLE_XY_HIGH - TABLE_XY_LOW)) / 2
+"""The most a task may ask starts and goals to lie apart: half the diagonal of the table area
+objects start on (0.305 m). Further, a start may be unreachable from where the gripper or the
+object is, and sampling it would fail mid-run."""
+SEPARATIONS = ("min_separation", "min_distance")
+THRESHOLDS = ("distance_threshold", "xy_threshold", "height_threshold")
+MAX_EPISODE_STEPS = 10_000
+
+
+def _check_distances(task: object) -> None:
+    """Every threshold of ``task`` a finite distance > 0 m, every separation in [0,
+    MAX_SEPARATION] m."""
+    for name in (*THRESHOLDS, *SEPARATIONS):
+        value = getattr(task, name, None)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise WorkbenchInputError(f"{name} must be a distance in metres, got {value!r}")
+        if name in THRESHOLDS and not 0 < value < math.inf:
+            raise WorkbenchInputError(f"{name} must be a finite distance > 0 m, got {value}")
+        if name in SEPARATIONS and not 0 <= value <= MAX_SEPARATION:
+            raise WorkbenchInputError(
+                f"{name} must be in [0, {MAX_SEPARATION:.3f}] m (half the diagonal of the table "
+                f"area objects start on), got {value}"
+            )
 
 
 def _check_probability(name: str, value: float) -> None:
@@ -108,9 +130,11 @@ class Task:
     reward_info_keys: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        _check_positive(
-            distance_threshold=self.distance_threshold, episode_steps=self.episode_steps
-        )
+        if not 0 < self.episode_steps <= MAX_EPISODE_STEPS:
+            raise WorkbenchInputError(
+                f"episode_steps must be in [1, {MAX_EPISODE_STEPS}], got {self.episode_steps}"
+            )
+        _check_distances(self)
 
     def observe(self, arm: FetchArm) -> np.ndarray:
         return arm.observation()
@@ -272,7 +296,6 @@ class PutAInsideB(Task):
     def __post_init__(self) -> None:
         self.scene = SceneSpec(container=self.container)
         super().__post_init__()
-        _check_positive(xy_threshold=self.xy_threshold, height_threshold=self.height_threshold)
         _check_probability("in_hand_probability", self.in_hand_probability)
 
     def _goal(self) -> np.ndarray:

@@ -24,13 +24,14 @@ from workbench.envs.registry import (
     variant_env_kwargs,
 )
 from workbench.errors import WorkbenchInputError
-from workbench.explore.action_noise import ActionNoiseExplorer
 from workbench.home import Home
+from workbench.methods import METHODS
+from workbench.methods.her.explorer import ActionNoiseExplorer
+from workbench.methods.pas.trainer import MacroAgent, evaluate_pas
 from workbench.pipeline.artifacts import MANIFEST, read_json
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.config import NoiseConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.pas import MacroAgent, evaluate_pas
 from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
 from workbench.rl.trainer import evaluate, start_seeds
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -112,8 +113,22 @@ def evaluate_policy(
     seen: list[dict[str, np.ndarray]] | None = [] if env_id in TASK_ENVS else None
     phases = None
     try:
-        if envs.action_dim == payload["dims"][2]:
+        if run is not None and METHODS[run.method].chooses_skills:
+            if noise is not None:
+                raise WorkbenchInputError(
+                    f"policy '{path}' chooses skills (a PAS policy): exploration noise acts on "
+                    "policies over primitive actions"
+                )
+            success = _evaluate_meta_controller(path, payload, envs, episodes, run)
+        else:
             expected = [envs.obs_dim, envs.goal_dim, envs.action_dim]
+            if run is None and payload["dims"][2] != envs.action_dim:
+                raise WorkbenchInputError(
+                    f"policy '{path}' acts in {payload['dims'][2]} dimensions, {env_id} in "
+                    f"{envs.action_dim}: a PAS policy chooses skills and is evaluated from its "
+                    "finished stage folder (its manifest names the skill library); give its "
+                    "stage identity or MLflow run id"
+                )
             if payload["dims"] != expected:
                 raise WorkbenchInputError(
                     f"policy '{path}' takes dims {payload['dims']} (obs, goal, action), but its "
@@ -129,13 +144,6 @@ def evaluate_policy(
             success, _ = evaluate(agent, envs, episodes, seen, explorer, starts)
             if seen is not None:
                 phases = _phases(seen, agent)
-        elif noise is not None:
-            raise WorkbenchInputError(
-                f"policy '{path}' chooses skills (a PAS policy): exploration noise acts on "
-                "policies over primitive actions"
-            )
-        else:
-            success = _evaluate_meta_controller(path, payload, envs, episodes, run)
     finally:
         envs.close()
     return {
@@ -220,18 +228,11 @@ def _evaluate_meta_controller(
     payload: dict[str, Any],
     envs: LockstepGoalEnvs,
     episodes: int,
-    run: TaskRunConfig | None,
+    run: TaskRunConfig,
 ) -> float:
     """A PAS policy's success: its ``run`` (``stage_run``) and skill library come from the
     manifest of the stage folder it lies in (the library's stages looked up beside it, by
     identity)."""
-    if run is None:
-        raise WorkbenchInputError(
-            f"policy '{path}' acts in {payload['dims'][2]} dimensions, {payload['env']} in "
-            f"{envs.action_dim}: a PAS policy chooses skills and is evaluated from its "
-            "finished stage folder (its manifest names the skill library); give its stage "
-            "identity or MLflow run id"
-        )
     stage = read_json(path.parent / MANIFEST)
     inputs = {
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()

@@ -11,13 +11,15 @@ from pydantic import AfterValidator, Field, model_validator
 from workbench.config import ExperimentName, Seed, StrictModel, parse_override, with_settings
 from workbench.envs.registry import check_env_kwargs, episode_steps
 from workbench.errors import WorkbenchInputError
-from workbench.explore.config import LookaheadConfig, ParamNoiseConfig
-from workbench.methods import METHODS, SKILL_METHODS, Method
+from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
+from workbench.methods.her_paramnoise.config import ParamNoiseConfig
+from workbench.methods.herlase.config import LookaheadConfig
+from workbench.methods.pas.config import MacroConfig
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, train_task
 from workbench.report.build import MAIN_FIGURE
-from workbench.rl.config import MacroConfig, TrainConfig
+from workbench.rl.config import TrainConfig
 from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit
 from workbench.search.config import SearchConfig
 from workbench.skills.config import SkillLibraryConfig
@@ -180,9 +182,8 @@ class PipelineConfig(StrictModel):
             seed=seed,
             skill_set=skill_set,
             train=train or self.train,
-            lookahead=self.lookahead,
-            param_noise=self.param_noise,
-            macro=self.macro,
+            # every method's section (the run keeps its own method's)
+            **{section: getattr(self, section) for section in SECTIONS},
         )
         if variant is None:
             return run

@@ -8,7 +8,7 @@ import numpy as np
 from workbench.bench.machine import machine_info
 from workbench.bench.search_speed import bench_search
 from workbench.config import stable_hash
-from workbench.methods import METHODS, load_entry_point
+from workbench.methods import train
 from workbench.models.fit import fit_skill_model
 from workbench.models.skill_model import MODEL_FILE, save_skill_model
 from workbench.pipeline.artifacts import MANIFEST, read_json, write_json
@@ -43,7 +43,7 @@ def train_task(ctx: StageContext) -> dict[str, float]:
 def _train(
     ctx: StageContext, run: TaskRunConfig, skills: SkillLibrary | None = None
 ) -> dict[str, float]:
-    trained = load_entry_point(METHODS[run.method].trainer)(run, ctx, skills)
+    trained = train(run, ctx, skills)
     save_policy(ctx.output / POLICY_FILE, run.env, trained.dims, run.train, trained.policy_state())
     return trained.summary
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import signal
 import socket
 import sys
@@ -123,19 +125,37 @@ def record_reuse(job: StageJob, folder: StageFolder) -> StageOutcome:
     return StageOutcome(job.stage.name, "reused", job.identity, manifest.get("run_id"), metrics)
 
 
+RUN_ID = re.compile(r"[0-9a-f]{32}")
+"""An MLflow run id."""
+
+
+def _recorded_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> str | None:
+    """The MLflow run an interrupted attempt of this stage recorded (``.partial/run_id``),
+    if it is this stage's: anything else there (garbage, a truncated id, another stage's
+    run, the id of a store since replaced) gets the stage a new run."""
+    try:
+        text = folder.run_id_file.read_bytes()[:64].decode("ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    if not RUN_ID.fullmatch(text) or tracker.run_tag(text, HASH_TAG) != job.identity:
+        return None
+    return text
+
+
 def _open_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> tuple[str, bool]:
     """The stage's MLflow run: the interrupted one when resuming, else a new one."""
-    if folder.run_id_file.is_file():
-        run_id = folder.run_id_file.read_text().strip()
-        if tracker.run_exists(run_id):
-            tracker.resume_run(run_id, job.parent_run_id)
-            return run_id, True
+    recorded = _recorded_run(tracker, job, folder)
+    if recorded is not None:
+        tracker.resume_run(recorded, job.parent_run_id)
+        return recorded, True
     run_id = tracker.start_run(
         job.experiment_id,
         job.stage.name,
         tags={STAGE_TAG: job.stage.name, HASH_TAG: job.identity, **job.stage.tags},
         parent_run_id=job.parent_run_id,
     )
+    if folder.run_id_file.is_dir():  # a damaged .partial: the folder in the id's place goes
+        shutil.rmtree(folder.run_id_file)
     folder.run_id_file.write_text(run_id)
     tracker.log_params(run_id, job.stage.config_dict())
     tracker.log_dict(run_id, job.stage.config_dict(), "config.yaml")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import time
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -15,6 +16,16 @@ from workbench.rl.flat_parameters import flatten, zero_gradients
 from workbench.rl.her_buffer import Batch
 from workbench.rl.networks import Actor, Critic
 from workbench.rl.normalizer import RunningNormalizer
+
+
+class Transitions(Protocol):
+    """What an update learns from: a HER ``Batch``, or PAS's batch of macro transitions."""
+
+    obs: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
 
 
 class DDPGAgent:
@@ -84,7 +95,7 @@ class DDPGAgent:
 
     def update(
         self,
-        batch: Batch,
+        batch: Transitions,
         demos: Batch | None = None,
         imitation: ImitationConfig | None = None,
     ) -> dict[str, float]:
@@ -179,7 +190,7 @@ class DDPGAgent:
         pre_activation = self.actor.pre_activation(inputs)
         return torch.tanh(pre_activation), pre_activation
 
-    def discounts(self, batch: Batch) -> float | torch.Tensor:
+    def discounts(self, batch: Transitions) -> float | torch.Tensor:
         """The TD target's discount of each transition: gamma for one-step transitions."""
         return self.config.gamma
 

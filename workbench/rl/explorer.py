@@ -1,22 +1,26 @@
-"""The exploration interface: what the trainer asks of every exploration strategy.
+"""The exploration interface: what the step trainer (``workbench.rl.trainer``) asks of every
+exploration strategy.
 
 The trainer steps several envs together; at each step it hands the explorer the batch of goal
 observations and the current deterministic policy, and executes the actions it returns. The
 trainer never knows which strategy it runs: action noise (HER), parameter noise or look-ahead
-search over skills (HERLASE) plug in here, each a subclass of ``Explorer`` built from a task
-run by the builder ``workbench.methods.METHODS`` names.
+search over skills (HERLASE) plug in here, each a subclass of ``Explorer`` in its method's
+folder (``workbench/methods/<name>/explorer.py``), built by the builder its ``MethodSpec``
+registers.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY
-from workbench.search.tree import SearchTree
+
+if TYPE_CHECKING:
+    from workbench.search.tree import SearchTree
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Deterministic policy: (observations [n, obs_dim], goals [n, goal_dim]) -> actions in [-1, 1]."""

@@ -11,15 +11,15 @@ and the search trees planned in it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from workbench.explore.base import Explorer
-from workbench.explore.make import make_explorer
 from workbench.rl.config import ImitationConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.epoch_loop import EpochLoop, RunContext, TrainedRun
+from workbench.rl.epoch_loop import EpochLoop, RunContext
+from workbench.rl.explorer import Explorer
 from workbench.rl.her_buffer import Batch, HerReplayBuffer
 from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY, RolloutRecorder
@@ -30,17 +30,30 @@ if TYPE_CHECKING:
     from workbench.skills.loaded import SkillLibrary
 
 
-class StepTrainer(EpochLoop):
-    """DDPG + HER whose rounds the run's explorer acts in, step by step."""
+ExplorerBuilder = Callable[
+    ["TaskRunConfig", LockstepGoalEnvs, DDPGAgent, np.random.Generator, "SkillLibrary | None"],
+    Explorer,
+]
+"""``(run, envs, agent, rng, skills) -> Explorer``: a method's explorer of a run."""
 
-    def __init__(self, run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None) -> None:
+
+class StepTrainer(EpochLoop):
+    """DDPG + HER whose rounds ``explorer``'s explorer acts in, step by step."""
+
+    def __init__(
+        self,
+        run: TaskRunConfig,
+        ctx: RunContext,
+        explorer: ExplorerBuilder,
+        skills: SkillLibrary | None = None,
+    ) -> None:
         super().__init__(run, ctx)
         cfg, envs = self.cfg, self.envs
         self.agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
         self.buffer = HerReplayBuffer.for_envs(
             max(1, cfg.ddpg.buffer_size // envs.horizon), envs, cfg.her
         )
-        self.explorer = make_explorer(run, envs, self.agent, self.rng, skills)
+        self.explorer = explorer(run, envs, self.agent, self.rng, skills)
         self.explorer.clock = self.clock
         self.policy = self.clock.timed("act/policy", self.agent.act)
         self.imitation = run.lookahead.imitation if run.lookahead is not None else None
@@ -104,12 +117,6 @@ class StepTrainer(EpochLoop):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.explorer.load_state_dict(state["explorer"])
-
-
-def train(run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None) -> TrainedRun:
-    """Train one method on one env with one seed; the skill-based methods explore with
-    ``skills``."""
-    return StepTrainer(run, ctx, skills).learn()
 
 
 def update(
@@ -239,4 +246,4 @@ def _store(
     agent.goal_norm.update(samples.goal)
 
 
-__all__ = ["StepTrainer", "evaluate", "start_seeds", "train"]
+__all__ = ["ExplorerBuilder", "StepTrainer", "evaluate", "start_seeds"]

@@ -33,6 +33,8 @@ if TYPE_CHECKING:
     from workbench.study.trial import TrialRunner
 
 Value = bool | int | float | str
+MAX_GRID_POINTS = 100_000
+"""The most points a grid study may have (every one is a trial's runs)."""
 
 
 class IntParam(StrictModel):
@@ -44,6 +46,15 @@ class IntParam(StrictModel):
 
     def bounds(self) -> list[Value]:
         return [self.low, self.high]
+
+    def distribution(self) -> optuna.distributions.BaseDistribution:
+        """Optuna's distribution of the range (its ValueError names what Optuna refuses)."""
+        return optuna.distributions.IntDistribution(
+            self.low, self.high, log=self.log, step=self.step
+        )
+
+    def points(self) -> int:
+        return (self.high - self.low) // self.step + 1
 
     def suggest(self, trial: optuna.Trial, name: str) -> Value:
         return trial.suggest_int(name, self.low, self.high, step=self.step, log=self.log)
@@ -58,6 +69,10 @@ class FloatParam(StrictModel):
     def bounds(self) -> list[Value]:
         return [self.low, self.high]
 
+    def distribution(self) -> optuna.distributions.BaseDistribution:
+        """Optuna's distribution of the range (its ValueError names what Optuna refuses)."""
+        return optuna.distributions.FloatDistribution(self.low, self.high, log=self.log)
+
     def suggest(self, trial: optuna.Trial, name: str) -> Value:
         return trial.suggest_float(name, self.low, self.high, log=self.log)
 
@@ -68,6 +83,12 @@ class CategoricalParam(StrictModel):
 
     def bounds(self) -> list[Value]:
         return list(self.choices)
+
+    def distribution(self) -> optuna.distributions.BaseDistribution:
+        return optuna.distributions.CategoricalDistribution(self.choices)
+
+    def points(self) -> int:
+        return len(self.choices)
 
     def suggest(self, trial: optuna.Trial, name: str) -> Value:
         return trial.suggest_categorical(name, self.choices)
@@ -150,16 +171,30 @@ class StudyDefinition(StrictModel):
         if "seed" in self.run:
             raise ValueError("'run' sets no 'seed': the study's 'seeds' list them")
         for key, param in self.space.items():
-            if isinstance(param, IntParam | FloatParam) and param.low > param.high:
-                raise ValueError(f"space '{key}': low {param.low} > high {param.high}")
-            if isinstance(param, FloatParam) and param.log and param.low <= 0:
-                raise ValueError(f"space '{key}': a log range needs low > 0, got {param.low}")
+            try:
+                param.distribution()  # what Optuna accepts: low <= high, log > 0, log step 1
+            except ValueError as error:
+                raise ValueError(f"space '{key}': {error}") from None
             for value in param.bounds():
                 try:
                     self.trial_run({key: value}, self.seeds[0])
                 except WorkbenchInputError as error:
                     raise ValueError(f"space '{key}' = {value!r}: {error}") from None
+        if self.sampler.name == "grid":
+            self._check_grid()
         return self
+
+    def _check_grid(self) -> None:
+        """A grid study varies no float range and has at most MAX_GRID_POINTS points."""
+        for key, param in self.space.items():
+            if isinstance(param, FloatParam):
+                raise ValueError(f"the grid sampler needs no float range; '{key}' is one")
+        points = grid_points(self.space)
+        if points > MAX_GRID_POINTS:
+            raise ValueError(
+                f"the grid has {points:,} points; at most {MAX_GRID_POINTS:,} (narrow a range "
+                "or raise its step)"
+            )
 
     @field_serializer("run")
     def _run_without_speed_settings(self, run: dict[str, Any]) -> dict[str, Any]:
@@ -186,7 +221,7 @@ class StudyDefinition(StrictModel):
         """``n_trials``, or the grid's size when that is smaller."""
         if self.sampler.name != "grid":
             return self.n_trials
-        return min(self.n_trials, math.prod(len(v) for v in grid_of(self.space).values()))
+        return min(self.n_trials, grid_points(self.space))
 
     def with_speed(self, values: list[tuple[list[str], Any]]) -> StudyDefinition:
         """This study with this machine's speed settings in its runs."""
@@ -205,17 +240,23 @@ class StudyDefinition(StrictModel):
         return validate(TaskRunConfig, with_values({**self.run, "seed": seed}, values))
 
 
+def grid_points(space: dict[str, Param]) -> int:
+    """The points of a grid over ``space`` (a space without float ranges), without listing them."""
+    return math.prod(
+        param.points() for param in space.values() if not isinstance(param, FloatParam)
+    )
+
+
 def grid_of(space: dict[str, Param]) -> dict[str, list[Value]]:
-    """Every value of every parameter, for the grid sampler (float ranges have no grid)."""
-    grid = {}
-    for key, param in space.items():
-        if isinstance(param, FloatParam):
-            raise WorkbenchInputError(f"the grid sampler needs no float range; '{key}' is one")
-        if isinstance(param, IntParam):
-            grid[key] = list(range(param.low, param.high + 1, param.step))
-        else:
-            grid[key] = list(param.choices)
-    return grid
+    """Every value of every parameter, for the grid sampler (a validated grid study has no
+    float range and at most MAX_GRID_POINTS points)."""
+    return {
+        key: list(range(param.low, param.high + 1, param.step))
+        if isinstance(param, IntParam)
+        else list(param.choices)
+        for key, param in space.items()
+        if not isinstance(param, FloatParam)
+    }
 
 
 def load_study_definition(name: str, overrides: list[str] = ()) -> StudyDefinition:

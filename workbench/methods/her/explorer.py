@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from workbench.envs.robot import GRIP_ACTION
-from workbench.explore.base import Explorer, Policy
 from workbench.rl.config import NoiseConfig
+from workbench.rl.explorer import Explorer, Policy
 
 if TYPE_CHECKING:
     from workbench.rl.ddpg import DDPGAgent

@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from workbench.explore.base import Explorer, Policy
-from workbench.explore.config import ParamNoiseConfig
+from workbench.methods.her_paramnoise.config import ParamNoiseConfig
 from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.explorer import Explorer, Policy
 
 if TYPE_CHECKING:
     from workbench.rl.vec_env import LockstepGoalEnvs

@@ -1,8 +1,4 @@
-"""The explorers' configs: what a profile's ``lookahead`` and ``param_noise`` sections hold.
-
-Kept apart from the explorers themselves so that the run schema (``workbench.run_config``) can
-take them without importing the search, the models or torch.
-"""
+"""HERLASE's section of a task run: what a profile's ``lookahead`` section holds."""
 
 from __future__ import annotations
 
@@ -59,24 +55,4 @@ class LookaheadConfig(StrictModel):
         "step, whoever acted (its step count: the steps its skill acted); 'per_call': eps is "
         "drawn only while no skill runs, and a skill "
         "once chosen acts on every step until its call ends",
-    )
-
-
-class ParamNoiseConfig(StrictModel):
-    initial_std: float = Field(
-        0.02,
-        gt=0,
-        description="initial sigma of the weight noise (0.1 already moves the LayerNorm actor's "
-        "actions by ~0.4 on FetchReach)",
-    )
-    target_delta: float = Field(
-        0.2, gt=0, description="target distance between perturbed and unperturbed actions"
-    )
-    adaptation: float = Field(1.01, gt=1, description="sigma's multiplicative adaptation step")
-    random_eps: float = Field(
-        0.3,
-        ge=0,
-        le=1,
-        description="probability of a uniform random action on top, as HER's (without it the "
-        "perturbed actor alone did not learn FetchReach in 4 epochs)",
     )

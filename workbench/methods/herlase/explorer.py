@@ -24,10 +24,10 @@ import numpy as np
 import torch
 
 from workbench.envs.robot import ObservationLayout
-from workbench.explore.action_noise import ActionNoiseExplorer
-from workbench.explore.base import Explorer, Policy
-from workbench.explore.config import LookaheadConfig
+from workbench.methods.her.explorer import ActionNoiseExplorer
+from workbench.methods.herlase.config import LookaheadConfig
 from workbench.models.fit import refine_skill_model
+from workbench.rl.explorer import Explorer, Policy
 from workbench.rl.rollouts import POLICY
 from workbench.search.lookahead import LookaheadSearch
 from workbench.search.tree import SearchTree

@@ -30,14 +30,15 @@ steps, as many per macro transition as the other methods make per low-level step
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
-from workbench.rl.config import MacroConfig
-from workbench.rl.ddpg import DDPGAgent
+from workbench.methods.pas.config import MacroConfig
+from workbench.rl.ddpg import DDPGAgent, Transitions
 from workbench.rl.epoch_loop import EpochLoop, RunContext, TrainedRun
 from workbench.rl.rollouts import RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -114,8 +115,9 @@ class MacroAgent(DDPGAgent):
     def target_actions(self, next_inputs: torch.Tensor) -> torch.Tensor:
         return self.greedy(self.actor_target.pre_activation(next_inputs))
 
-    def discounts(self, batch: MacroBuffer) -> torch.Tensor:
+    def discounts(self, batch: Transitions) -> torch.Tensor:
         """gamma^k of each macro transition of k low-level steps."""
+        assert isinstance(batch, MacroBuffer), "a macro agent learns from macro transitions"
         return torch.as_tensor(batch.discount)
 
     def penalised_policy_actions(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -145,7 +147,7 @@ class MacroAgent(DDPGAgent):
         noisy = np.clip(raw + noise_std * rng.standard_normal(raw.shape), -1, 1)
         if self.macro.choice == "gumbel_softmax":
             noisy[:, :k] = np.eye(k)[(raw[:, :k] + rng.gumbel(size=(n, k))).argmax(1)]
-        random = rng.random(n) < random_eps
+        random = np.asarray(rng.random(n) < random_eps)
         if random.any():
             uniform = rng.uniform(-1, 1, (int(random.sum()), raw.shape[1]))
             if self.macro.choice == "gumbel_softmax":
@@ -186,16 +188,16 @@ class MacroBuffer:
         self.next_slot = int(slots[-1] + 1) % len(self.obs) if n else self.next_slot
         self.size = min(self.size + n, len(self.obs))
 
-    def sample(self, n: int, rng: np.random.Generator):
+    def sample(self, n: int, rng: np.random.Generator) -> MacroBuffer:
         rows = rng.integers(0, self.size, n)
-        return MacroBuffer(*(getattr(self, key)[rows] for key in MACRO_FIELDS), size=n)
+        return MacroBuffer(**{key: getattr(self, key)[rows] for key in MACRO_FIELDS}, size=n)
 
     def state_dict(self) -> dict[str, object]:
         n = self.size
         arrays = {k: torch.from_numpy(getattr(self, k)[:n].copy()) for k in MACRO_FIELDS}
         return {**arrays, "next_slot": self.next_slot}
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         n = len(state["obs"])
         for key in MACRO_FIELDS:
             getattr(self, key)[:n] = state[key].numpy()
@@ -213,107 +215,131 @@ def choose(action: np.ndarray, n_skills: int) -> tuple[np.ndarray, np.ndarray]:
     return skill, unit
 
 
+@dataclass
+class MacroTransition:
+    """One macro-action in one env: where it began, the action, and per low-level step its
+    reward, achieved goal and reward info (for hindsight); ``next_obs`` where it ended."""
+
+    env: int
+    obs: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    rewards: list[float] = field(default_factory=list)
+    achieved: list[np.ndarray] = field(default_factory=list)
+    info: list[dict[str, Any]] = field(default_factory=list)
+    next_obs: np.ndarray | None = None
+
+
+@dataclass
+class MacroEpisode:
+    """A lockstep episode of macro-actions: its transitions in order, each env's success and
+    achieved goal at the end, and env 0's record if one was asked for."""
+
+    transitions: list[MacroTransition]
+    success: np.ndarray
+    final_achieved: np.ndarray
+    record: RolloutRecorder | None
+
+
+@dataclass
+class _Call:
+    """A skill running in an env: its transition, skill index, sub-goal, steps so far."""
+
+    transition: MacroTransition
+    skill: int
+    subgoal: np.ndarray
+    steps: int = 0
+
+
 def run_macro_episode(
     envs: LockstepGoalEnvs,
     skills: list[Skill],
-    act,
-    on_step=None,
+    act: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    on_step: Callable[[], None] | None = None,
     commit: int | None = None,
     record: bool = False,
-) -> dict[str, object]:
+) -> MacroEpisode:
     """One episode in every env, macro-action by macro-action. ``act(obs, goal)`` gives the
     parameterized actions; ``on_step()`` is called after every low-level step; a skill runs
-    until it terminates, or ``commit`` steps if given. Returns the
-    macro transitions with, per transition, the achieved goals and reward infos of its
-    low-level steps (for hindsight), the envs' success at the end, and with ``record`` env 0's
-    record (``record``: each step labelled with the skill that took it)."""
+    until it terminates, or ``commit`` steps if given. With ``record``, env 0's steps are
+    recorded, each labelled with the skill that took it."""
     n, horizon = len(envs), envs.horizon
     obs = envs.reset()
     recorder = (
         RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0]) if record else None
     )
-    transitions: list[dict[str, object]] = []
-    running = [None] * n  # per env: (transition index, skill, sub-goal, steps)
-    t = 0
+    transitions: list[MacroTransition] = []
+    running: list[_Call | None] = [None] * n
     success = np.zeros(n)
-    while t < horizon:
+    for t in range(1, horizon + 1):
         for env in range(n):
             if running[env] is None:
-                action = act(obs["observation"][env : env + 1], obs["desired_goal"][env : env + 1])[
-                    0
-                ]
+                state = obs["observation"][env : env + 1]
+                action = act(state, obs["desired_goal"][env : env + 1])[0]
                 skill, unit = choose(action[None], len(skills))
-                spec = skills[skill[0]].spec
-                state = torch.as_tensor(obs["observation"][env : env + 1], dtype=torch.float32)
-                subgoal = spec.goals_from_unit(state, torch.as_tensor(unit, dtype=torch.float32))[
-                    0
-                ].numpy()
-                transitions.append(
-                    {
-                        "env": env,
-                        "obs": obs["observation"][env].copy(),
-                        "goal": obs["desired_goal"][env].copy(),
-                        "action": action,
-                        "rewards": [],
-                        "achieved": [],
-                        "info": [],
-                    }
+                subgoal = skills[skill[0]].spec.goals_from_unit(
+                    torch.as_tensor(state, dtype=torch.float32),
+                    torch.as_tensor(unit, dtype=torch.float32),
+                )[0]
+                transition = MacroTransition(
+                    env, state[0].copy(), obs["desired_goal"][env].copy(), action
                 )
-                running[env] = [len(transitions) - 1, skill[0], subgoal, 0]
+                transitions.append(transition)
+                running[env] = _Call(transition, int(skill[0]), subgoal.numpy())
+        calls = [call for call in running if call is not None]
+        assert len(calls) == n, "every env runs a skill at every step"
         actions = np.stack(
             [
-                skills[r[1]].act(obs["observation"][e : e + 1], r[2][None])[0]
-                for e, r in enumerate(running)
+                skills[call.skill].act(obs["observation"][e : e + 1], call.subgoal[None])[0]
+                for e, call in enumerate(calls)
             ]
         )
         obs, success, info = envs.step(actions)
-        t += 1
         if recorder is not None:
-            recorder.step(actions[0], success[0], skills[running[0][1]].name)
+            recorder.step(actions[0], success[0], skills[calls[0].skill].name)
         if on_step is not None:
             on_step()
         rewards = envs.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
-        for env, record in enumerate(running):
-            index, skill, subgoal, steps = record
-            transition = transitions[index]
-            transition["rewards"].append(float(rewards[env]))
-            transition["achieved"].append(obs["achieved_goal"][env].copy())
-            transition["info"].append({k: v[env] for k, v in info.items()})
-            record[3] = steps + 1
+        for env, call in enumerate(calls):
+            transition = call.transition
+            transition.rewards.append(float(rewards[env]))
+            transition.achieved.append(obs["achieved_goal"][env].copy())
+            transition.info.append({k: v[env] for k, v in info.items()})
+            call.steps += 1
             if commit is None:
-                done = skills[skill].terminated(
-                    obs["observation"][env], subgoal, record[3], success[env]
+                done = bool(
+                    skills[call.skill].terminated(
+                        obs["observation"][env], call.subgoal, np.asarray(call.steps), success[env]
+                    )
                 )
             else:
-                done = record[3] >= commit
+                done = call.steps >= commit
             if done or t == horizon:
-                transition["next_obs"] = obs["observation"][env].copy()
+                transition.next_obs = obs["observation"][env].copy()
                 running[env] = None
-    final_achieved = obs["achieved_goal"].copy()
-    return {
-        "transitions": transitions,
-        "success": success,
-        "final_achieved": final_achieved,
-        "record": recorder,
-    }
+    return MacroEpisode(transitions, success, obs["achieved_goal"].copy(), recorder)
+
+
+RewardFunction = Callable[[np.ndarray, np.ndarray, dict[str, np.ndarray]], np.ndarray]
 
 
 def macro_columns(
-    transitions: list[dict[str, object]],
+    transitions: list[MacroTransition],
     gamma: float,
     goals: np.ndarray | None = None,
-    reward_fn=None,
+    reward_fn: RewardFunction | None = None,
 ) -> dict[str, np.ndarray]:
     """Buffer columns of transitions; with ``goals`` (one per transition), relabelled: each
     low-level step re-rewarded by ``reward_fn`` under the transition's new goal."""
     rewards, discounts = [], []
     for index, transition in enumerate(transitions):
-        step_rewards = np.asarray(transition["rewards"])
+        step_rewards = np.asarray(transition.rewards)
         if goals is not None:
-            achieved = np.stack(transition["achieved"])
+            assert reward_fn is not None, "relabelled goals are rescored by the env's reward"
+            achieved = np.stack(transition.achieved)
             info = {
-                k: np.array([i[k] for i in transition["info"]])
-                for k in (transition["info"][0] or {})
+                k: np.array([step[k] for step in transition.info])
+                for k in (transition.info[0] or {})
             }
             step_rewards = reward_fn(
                 achieved, np.repeat(goals[index][None], len(achieved), 0), info
@@ -321,29 +347,29 @@ def macro_columns(
         rewards.append(float(np.sum(step_rewards)))
         discounts.append(gamma ** len(step_rewards))
     return {
-        "obs": np.stack([t["obs"] for t in transitions]),
-        "goal": np.stack([t["goal"] for t in transitions]) if goals is None else goals,
-        "action": np.stack([t["action"] for t in transitions]),
+        "obs": np.stack([t.obs for t in transitions]),
+        "goal": np.stack([t.goal for t in transitions]) if goals is None else goals,
+        "action": np.stack([t.action for t in transitions]),
         "reward": np.asarray(rewards, np.float32),
         "discount": np.asarray(discounts, np.float32),
-        "next_obs": np.stack([t["next_obs"] for t in transitions]),
+        "next_obs": np.stack([t.next_obs for t in transitions if t.next_obs is not None]),
     }
 
 
 def hindsight_goals(
-    episode: dict[str, object], strategy: str, rng: np.random.Generator
-) -> tuple[list[dict[str, object]], list[np.ndarray]]:
+    episode: MacroEpisode, strategy: str, rng: np.random.Generator
+) -> tuple[list[MacroTransition], list[np.ndarray]]:
     """The macro transitions HER-PAS stores again and their new goals: with ``final``, those
     of failed episodes, with the goal their episode reached; with ``future``, all, each with the
     goal achieved at the end of itself or of a later transition of its episode."""
-    transitions = episode["transitions"]
+    transitions = episode.transitions
     if strategy == "final":
-        failed = [t for t in transitions if episode["success"][t["env"]] < 0.5]
-        return failed, [episode["final_achieved"][t["env"]] for t in failed]
+        failed = [t for t in transitions if episode.success[t.env] < 0.5]
+        return failed, [episode.final_achieved[t.env] for t in failed]
     goals = []
     for index, transition in enumerate(transitions):
-        later = [t for t in transitions[index:] if t["env"] == transition["env"]]
-        goals.append(later[rng.integers(len(later))]["achieved"][-1])
+        later = [t for t in transitions[index:] if t.env == transition.env]
+        goals.append(later[rng.integers(len(later))].achieved[-1])
     return transitions, goals
 
 
@@ -351,13 +377,20 @@ class MacroTrainer(EpochLoop):
     """PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``): rounds of macro episodes, the
     meta-controller's updates at the cycles' ends as the replay ratio owes them."""
 
-    def __init__(self, run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> None:
+    agent: MacroAgent
+    buffer: MacroBuffer
+
+    def __init__(self, run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None) -> None:
         super().__init__(run, ctx)
         cfg, envs = self.cfg, self.envs
+        if library is None:
+            raise ValueError(f"method '{run.method}' needs a fitted skill library")
+        assert run.macro is not None and run.skill_set is not None, "a PAS run carries both"
+        self.macro = run.macro
         self.skills, _ = library.select(run.skill_set)
         action_dim = len(self.skills) * (1 + PARAMS_PER_SKILL)
         self.agent = MacroAgent(
-            envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=run.macro
+            envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=self.macro
         )
         self.buffer = MacroBuffer.empty(
             cfg.ddpg.buffer_size // 10, envs.obs_dim, envs.goal_dim, action_dim
@@ -378,22 +411,22 @@ class MacroTrainer(EpochLoop):
     def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
         run, gamma, agent, envs = self.run, self.cfg.ddpg.gamma, self.agent, self.envs
         episode = run_macro_episode(
-            envs, self.skills, self.explore, self.step_done, run.macro.commit, record
+            envs, self.skills, self.explore, self.step_done, self.macro.commit, record
         )
-        transitions = episode["transitions"]
+        transitions = episode.transitions
         self.macro_steps += len(transitions)
         columns = macro_columns(transitions, gamma)
         self.buffer.add(**columns)
         agent.obs_norm.update(columns["obs"])
         agent.goal_norm.update(columns["goal"])
         if run.method == "her_pas":
-            chosen, goals = hindsight_goals(episode, run.macro.hindsight, self.rng)
+            chosen, goals = hindsight_goals(episode, self.macro.hindsight, self.rng)
             if chosen:
-                goals = np.stack(goals)
-                relabelled = macro_columns(chosen, gamma, goals, envs.compute_reward)
+                new_goals = np.stack(goals)
+                relabelled = macro_columns(chosen, gamma, new_goals, envs.compute_reward)
                 self.buffer.add(**relabelled)
-                agent.goal_norm.update(goals)
-        return episode["success"], episode["record"]
+                agent.goal_norm.update(new_goals)
+        return episode.success, episode.record
 
     def update_cycle(self) -> list[dict[str, float]]:
         if not self.buffer.size or self.owed_updates < 1:
@@ -409,7 +442,7 @@ class MacroTrainer(EpochLoop):
 
     def evaluate(self) -> tuple[float, RolloutRecorder]:
         return evaluate_pas(
-            self.agent, self.skills, self.eval_envs, self.cfg.eval_episodes, self.run.macro.commit
+            self.agent, self.skills, self.eval_envs, self.cfg.eval_episodes, self.macro.commit
         )
 
     def explored(self) -> dict[str, float]:
@@ -424,7 +457,9 @@ class MacroTrainer(EpochLoop):
         self.owed_updates = float(state["owed_updates"])
 
 
-def train_pas(run: TaskRunConfig, ctx: RunContext, library: SkillLibrary) -> TrainedRun:
+def train_pas(
+    run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None = None
+) -> TrainedRun:
     """Train PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``) on one task."""
     return MacroTrainer(run, ctx, library).learn()
 
@@ -442,5 +477,7 @@ def evaluate_pas(
         run_macro_episode(envs, skills, agent.act, commit=commit, record=index == 0)
         for index in range(math.ceil(episodes / len(envs)))
     ]
-    success = np.concatenate([episode["success"] for episode in played])[:episodes]
-    return float(success.mean()), played[0]["record"]
+    success = np.concatenate([episode.success for episode in played])[:episodes]
+    record = played[0].record
+    assert record is not None, "the first episode is recorded"
+    return float(success.mean()), record

@@ -1,0 +1,18 @@
+"""HER + ParamNoise (Plappert et al.): DDPG + HER explored by adaptive noise on the actor's
+weights."""
+
+from __future__ import annotations
+
+from workbench.methods.her_paramnoise.config import ParamNoiseConfig
+from workbench.methods.her_paramnoise.explorer import explorer_for_run
+from workbench.methods.spec import step_method
+
+SPECS = {
+    "her_paramnoise": step_method(
+        "HER + ParamNoise",
+        explorer_for_run,
+        sections={"param_noise": ParamNoiseConfig},
+        # Plappert et al.: the perturbation of a normalised layer stays meaningful
+        layer_norm=True,
+    )
+}

@@ -1,0 +1,14 @@
+"""HERLASE (the paper's method): DDPG + HER explored by look-ahead search over the skills'
+learned models, the env handed to the skill the search chose (Algorithm 1)."""
+
+from __future__ import annotations
+
+from workbench.methods.herlase.config import LookaheadConfig
+from workbench.methods.herlase.explorer import explorer_for_run
+from workbench.methods.spec import step_method
+
+SPECS = {
+    "herlase": step_method(
+        "HERLASE", explorer_for_run, uses_skills=True, sections={"lookahead": LookaheadConfig}
+    )
+}
