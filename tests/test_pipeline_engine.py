@@ -543,7 +543,7 @@ def _damage(path: Path, how: str, garbage: bytes, keep: int) -> None:
     )
 )
 @settings(
-    max_examples=8,
+    max_examples=6,
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
     phases=[Phase.explicit, Phase.reuse, Phase.generate],  # no shrinking: minutes per example

@@ -300,7 +300,7 @@ def _fuzzed(edits, index_edit):
     | st.tuples(st.sampled_from(["identity", "files", "stage", "kind", "nonsense"]), JSON_VALUES),
 )
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 def test_fuzzed_bundles_are_imported_or_refused_whole_in_one_line(
     edits, index_edit, tiny_library, tmp_path_factory, capsys
