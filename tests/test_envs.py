@@ -130,7 +130,7 @@ def test_stacking_needs_contact_with_b():
         (lambda: Container(wall_height=-0.02), "wall_height must be > 0 (above the table)"),
         (lambda: make_task("pick_and_move", distance_threshold=-0.01), "distance_threshold"),
         (lambda: make_task("put_a_inside_b", xy_threshold=0.0), "xy_threshold must be a finite"),
-        (lambda: make_task("pick_and_move", min_separation=10), "min_separation must be in [0"),
+        (lambda: make_task("pick_and_move", min_separation=10), "min_separation must be in"),
         (lambda: make_task("pick_and_move", in_hand_probability=1.5), "in_hand_probability"),
         (lambda: make_task("grasp", lift_range=(0.1, 0.02)), "lift_range"),
         (lambda: SceneSpec(object_half_size=0.2), "object_half_size must be in"),
