@@ -222,9 +222,13 @@ class EpochLoop(ABC):
                 close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
         envs.close()
         self.eval_envs.close()
-        dims = (envs.obs_dim, envs.goal_dim, self.agent.actor.head.out_features)
         return TrainedRun(
-            summarize(history, metrics), self.agent, dims, history, cfg.epochs, env_steps
+            summarize(history, metrics),
+            self.agent,
+            network_dims(self.agent, envs),
+            history,
+            cfg.epochs,
+            env_steps,
         )
 
 
@@ -309,13 +313,19 @@ def progress_state(
     """The part of a checkpoint every run saves after ``epoch`` (``restore_progress`` reads it
     back)."""
     return {
-        "dims": [envs.obs_dim, envs.goal_dim, agent.actor.head.out_features],
+        "dims": list(network_dims(agent, envs)),
         "epoch": epoch + 1,
         "env_steps": env_steps,
         "wall_s": wall_s,
         "history": history,
         "agent": agent.state_dict(),
     }
+
+
+def network_dims(agent: DDPGAgent, envs: LockstepGoalEnvs) -> tuple[int, int, int]:
+    """The obs, goal and action sizes of ``agent``'s networks (a checkpoint's and a policy
+    file's ``dims``)."""
+    return envs.obs_dim, envs.goal_dim, agent.actor.head.out_features
 
 
 def close_epoch(
