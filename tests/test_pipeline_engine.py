@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 from mlflow import MlflowClient
 
@@ -542,6 +542,7 @@ def _damage(path: Path, how: str, garbage: bytes, keep: int) -> None:
         max_size=3,
     )
 )
+@example(damages=[("fit.partial/state", "folder", b"", 0)])  # once found by the fuzzer
 @settings(
     max_examples=6,
     deadline=None,

@@ -134,9 +134,11 @@ class StageContext:
         import torch
 
         path = self.checkpoint_dir / CHECKPOINT_FILE
-        if not path.is_file():
+        if not path.exists():
             return None
         try:
+            if not path.is_file():
+                raise IsADirectoryError(path)
             return torch.load(path, map_location="cpu", weights_only=True)
         except Exception as error:
             raise WorkbenchInputError(
