@@ -463,30 +463,51 @@ def test_a_stage_waiting_on_its_lock_hears_who_holds_it(tmp_path, monkeypatch):
     assert heard[0][1] < heard[-1][1] < 5
 
 
-DAMAGES = {
-    "truncated": lambda manifest: manifest.write_text(manifest.read_text()[:40]),  # a full disk
-    "missing": lambda manifest: manifest.unlink(),  # the output stays, its manifest gone
-    "not text": lambda manifest: manifest.write_bytes(b"\xff\xfe"),
+def _flip_first_byte(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(bytes([data[0] ^ 0xFF]) + data[1:])
+
+
+DAMAGES = {  # of a finished stage's folder, and what the line that sets it aside says
+    "truncated": (
+        lambda folder: (folder / "manifest.json").write_text('{"identity": '),  # a full disk
+        "no readable manifest",
+    ),
+    "missing": (lambda folder: (folder / "manifest.json").unlink(), "no readable manifest"),
+    "not text": (
+        lambda folder: (folder / "manifest.json").write_bytes(b"\xff\xfe"),
+        "no readable manifest",
+    ),
+    "an output changed": (
+        lambda folder: _flip_first_byte(folder / "weights.json"),
+        "'weights.json' does not match its checksum",
+    ),
+    "an output deleted": (
+        lambda folder: (folder / "weights.json").unlink(),
+        "'weights.json' is missing",
+    ),
 }
 
 
 @pytest.mark.slow
 def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, capfd):
-    """Each damage of a finished stage's manifest in turn: the next run sets the folder aside
-    (kept, with one line saying so) and runs the stage again; what it needs is reused."""
+    """Each damage of a finished stage in turn (its manifest, or an output file it lists):
+    the next run sets the folder aside (kept, with one line saying why) and runs the stage
+    again; what it needs is reused."""
     trace = tmp_path / "trace"
     stages = two_stage_pipeline(str(trace), epochs=1)
     identity = run_pipeline(stages, home=home, experiment="e", config={}).outcomes["fit"].identity
-    for runs, (name, damage) in enumerate(DAMAGES.items(), start=2):
-        damage(home.stages / identity / "manifest.json")
+    for runs, (name, (damage, reason)) in enumerate(DAMAGES.items(), start=2):
+        damage(home.stages / identity)
         again = run_pipeline(stages, home=home, experiment="e", config={})
         assert [o.status for o in again.outcomes.values()] == ["reused", "finished"], name
         assert read_trace(trace).count("fit epoch 0") == runs, name
         manifest = json.loads((home.stages / identity / "manifest.json").read_text())
         assert manifest["identity"] == identity, name
-        assert "and the stage runs again" in capfd.readouterr().err, name
+        said = capfd.readouterr().err
+        assert f"damaged ({reason})" in said and "and the stage runs again" in said, name
     aside = sorted(home.stages.glob(f"{identity}.damaged-*"))
-    assert len(aside) == 3 and all((folder / "weights.json").is_file() for folder in aside)
+    assert len(aside) == len(DAMAGES)
 
 
 @pytest.mark.slow

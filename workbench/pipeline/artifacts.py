@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from workbench.files import atomic_path
+from workbench.files import atomic_path, file_listing, listing_mismatch
 
 LockWait = Callable[[str, float], None]
 LOCK_WAIT_REPORT_S = 10.0
@@ -38,6 +38,17 @@ def read_json(path: Path) -> Any:
 
 
 MANIFEST = "manifest.json"
+OUTPUT_FILES = "files"
+"""The manifest's listing of the stage's output files (relative path -> bytes, SHA-256)."""
+
+
+def relist_outputs(folder: Path) -> None:
+    """The manifest of a copied stage folder whose files were re-encoded or left out (a
+    bundle's smaller export) made to list the copy's files; one without a listing is left."""
+    manifest = read_json(folder / MANIFEST)
+    if OUTPUT_FILES in manifest:
+        manifest[OUTPUT_FILES] = file_listing(folder, leave_out={MANIFEST})
+        write_json(folder / MANIFEST, manifest)
 
 
 @dataclass(frozen=True)
@@ -68,23 +79,34 @@ class StageFolder:
         return self.partial / "run_id"
 
     def is_finished(self) -> bool:
-        """The final folder holds a manifest that reads back as this stage's."""
+        """The final folder holds a manifest that reads back as this stage's, and every file
+        it lists is there as it was written."""
+        return self.damage() is None
+
+    def damage(self) -> str | None:
+        """Why the final folder is not this stage's finished result, or None when it is."""
         try:
             manifest = read_json(self.final / MANIFEST)
         except (OSError, ValueError):  # missing, a folder, truncated, not UTF-8, not JSON
-            return False
-        return isinstance(manifest, dict) and manifest.get("identity") == self.identity
+            return "it has no readable manifest"
+        if not isinstance(manifest, dict) or manifest.get("identity") != self.identity:
+            return "its manifest is not this stage's"
+        if OUTPUT_FILES not in manifest:  # finished before outputs were listed: not checked
+            return None
+        return listing_mismatch(self.final, manifest[OUTPUT_FILES])
 
-    def set_aside_damaged(self) -> Path | None:
-        """A final folder that is not a finished stage's (its manifest missing or unreadable:
-        a disk that filled, a hand that edited) renamed aside, so that the stage runs again;
-        where it went, or None when there was none."""
-        if not self.final.exists() or self.is_finished():
+    def set_aside_damaged(self) -> tuple[Path, str] | None:
+        """A final folder that is not a finished stage's (its manifest missing or unreadable, a
+        file it lists missing or changed: a disk that filled, a hand that edited) renamed
+        aside, so that the stage runs again; where it went and why, or None when there was
+        none."""
+        reason = self.damage() if self.final.exists() else None
+        if reason is None:
             return None
         stamp = f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
         aside = self.stages_root / f"{self.identity}.damaged-{stamp}"
         os.replace(self.final, aside)
-        return aside
+        return aside, reason
 
     def manifest(self) -> dict[str, Any]:
         return read_json(self.final / MANIFEST)
@@ -99,8 +121,10 @@ class StageFolder:
         shutil.rmtree(self.partial, ignore_errors=True)
 
     def publish(self, manifest: dict[str, Any]) -> None:
-        """Make the output the finished result: manifest last, then one rename."""
-        write_json(self.output / MANIFEST, manifest)
+        """Make the output the finished result: manifest last (listing every output file with
+        its checksum), then one rename."""
+        listing = file_listing(self.output, leave_out={MANIFEST})
+        write_json(self.output / MANIFEST, {**manifest, OUTPUT_FILES: listing})
         os.replace(self.output, self.final)
         shutil.rmtree(self.partial, ignore_errors=True)
 

@@ -11,7 +11,6 @@ that fails any check is refused whole; a stage already finished in the home is k
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -29,8 +28,8 @@ from pydantic import BaseModel
 
 from workbench.config import validate
 from workbench.errors import WorkbenchInputError
-from workbench.files import atomic_path, pid_alive
-from workbench.pipeline.artifacts import MANIFEST, StageFolder
+from workbench.files import atomic_path, file_listing, listing_mismatch, pid_alive
+from workbench.pipeline.artifacts import MANIFEST, StageFolder, relist_outputs
 from workbench.pipeline.identity import identity_values, stage_identity
 
 BUNDLE_FORMAT = 1
@@ -52,16 +51,9 @@ class ImportedStage:
     status: str  # imported | already present
 
 
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def stage_folder_copy(source: Path, target: Path, transform: FileTransform | None = None) -> None:
-    """Copy one finished stage folder, passing each file through ``transform``."""
+    """Copy one finished stage folder, passing each file through ``transform`` (the copy's
+    manifest then lists the files as written)."""
     for path in sorted(source.rglob("*")):
         if not path.is_file():
             continue
@@ -69,6 +61,8 @@ def stage_folder_copy(source: Path, target: Path, transform: FileTransform | Non
         destination.parent.mkdir(parents=True, exist_ok=True)
         if transform is None or not transform(path, destination):
             shutil.copy2(path, destination)
+    if transform is not None:
+        relist_outputs(target)
 
 
 def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Mapping[str, Any]):
@@ -84,14 +78,7 @@ def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Map
         folder = staged / identity
         index["stages"][name] = {
             "identity": identity,
-            "files": {
-                path.relative_to(folder).as_posix(): {
-                    "sha256": sha256(path),
-                    "bytes": path.stat().st_size,
-                }
-                for path in sorted(folder.rglob("*"))
-                if path.is_file()
-            },
+            "files": file_listing(folder),
         }
     payload = json.dumps(index, indent=2, sort_keys=True).encode()
     with atomic_path(path) as temporary, tarfile.open(temporary, "w:gz") as tar:
@@ -261,12 +248,9 @@ def _check_stage(
     folder: Path,
     configs: Mapping[str, type[BaseModel]],
 ) -> None:
-    for relative, listed in entry["files"].items():
-        file = folder / relative
-        if file.stat().st_size != listed.get("bytes") or sha256(file) != listed.get("sha256"):
-            raise WorkbenchInputError(
-                f"bundle '{path}': '{name}/{relative}' does not match its checksum"
-            )
+    mismatch = listing_mismatch(folder, entry["files"])
+    if mismatch is not None:
+        raise WorkbenchInputError(f"bundle '{path}': of '{name}', {mismatch}")
     try:
         manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
         if "kind" not in manifest and "function" in manifest:

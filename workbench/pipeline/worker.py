@@ -106,10 +106,11 @@ def execute_stage(job: StageJob) -> StageOutcome:
     with folder.lock(waiting):
         if folder.is_finished():  # another pipeline on the same home finished it meanwhile
             return record_reuse(job, folder)
-        aside = folder.set_aside_damaged()
-        if aside is not None:
+        damaged = folder.set_aside_damaged()
+        if damaged is not None:
+            aside, reason = damaged
             print(
-                f"workbench: {job.stage.name}: its cached result had no readable manifest; "
+                f"workbench: {job.stage.name}: its cached result is damaged ({reason}); "
                 f"kept as {aside.name}, and the stage runs again",
                 file=sys.stderr,
                 flush=True,
@@ -150,7 +151,7 @@ def _open_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> tuple[str
         return recorded, True
     run_id = tracker.start_run(
         job.experiment_id,
-        job.stage.name,
+        job.stage.label,
         tags={STAGE_TAG: job.stage.name, HASH_TAG: job.identity, **job.stage.tags},
         parent_run_id=job.parent_run_id,
     )
