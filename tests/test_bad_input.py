@@ -4,6 +4,11 @@ home or reveals a password."""
 from __future__ import annotations
 
 import datetime
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -491,3 +496,98 @@ def test_a_damaged_home_database_is_one_line_naming_it_and_the_fix(damage, tmp_p
     assert message in err and "move it aside" in err
     stages = home / "stages"
     assert not stages.exists() or not any(stages.iterdir()), "refused before any work"
+
+
+TINY_TRAIN = ["--epochs", "1", "episodes_per_epoch=2", "cycles=1", "updates_per_cycle=1"]
+
+
+@pytest.mark.slow
+def test_a_home_database_locked_by_another_process_is_one_line_naming_it(tmp_path):
+    """Another process inside a long write transaction on the home's database: one line that
+    names the database and says another process holds it, no traceback, no stage started."""
+    from workbench.home import Home
+    from workbench.tracking import initialise_store
+
+    home = tmp_path / "home"
+    initialise_store(Home.resolve(home).tracking_uri)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", LOCK_HOLDER, str(home / "mlflow.db")],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+        done = subprocess.run(
+            [sys.executable, "-m", "workbench", "--home", str(home), "train"]
+            + ["--env", "FetchReach-v4", *TINY_TRAIN],
+            capture_output=True,
+            text=True,
+        )
+    finally:
+        holder.kill()
+    code, err = done.returncode, done.stderr
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "mlflow.db' cannot be opened" in err and "another process holds it" in err, err
+    assert not any((home / "stages").glob("*")), "refused before any work"
+
+
+LOCK_HOLDER = """
+import sqlite3, sys, time
+connection = sqlite3.connect(sys.argv[1], isolation_level=None)
+connection.execute("BEGIN EXCLUSIVE")
+print("locked", flush=True)
+time.sleep(600)
+"""
+
+
+def _without_file_permission_override() -> list[str]:
+    """The command prefix under which permissions stop this process: none for a user,
+    ``setpriv`` without the capabilities that let root write anywhere for root."""
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("running as root without setpriv: permissions cannot stop the workbench")
+    caps = "-dac_override,-dac_read_search,-fowner"
+    return ["setpriv", f"--inh-caps={caps}", f"--bounding-set={caps}"]
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["train", "--env", "FetchReach-v4", *TINY_TRAIN],
+        ["skills", "import", "paper"],
+        ["run-pipeline", "smoke"],
+    ],
+    ids=["train", "skills import", "run-pipeline"],
+)
+def test_a_read_only_home_is_one_line_naming_the_path_and_left_as_it_was(command, tmp_path):
+    home = tmp_path / "home"
+    subprocess.run(
+        [sys.executable, "-m", "workbench", "--home", str(home), "skills", "import", "paper"],
+        check=True,
+        capture_output=True,
+    )
+    before = _tree(home)
+    for path in [home, *home.rglob("*")]:
+        path.chmod(path.stat().st_mode & ~0o222)
+    try:
+        done = subprocess.run(
+            [*_without_file_permission_override(), sys.executable, "-m", "workbench"]
+            + ["--home", str(home), *command],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+        )
+    finally:
+        for path in [home, *home.rglob("*")]:
+            path.chmod(path.stat().st_mode | 0o200)
+    said = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(said) == 1, done.stderr
+    assert f"'{home}" in said[0] and ("cannot write" in said[0] or "cannot be opened" in said[0])
+    assert "can be written" in said[0], said[0]
+    assert _tree(home) == before, "nothing in the home changed"

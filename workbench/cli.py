@@ -6,6 +6,7 @@ line on stderr with exit status 2, and nothing is written to MLflow.
 
 from __future__ import annotations
 
+import errno
 import json
 import sys
 from pathlib import Path
@@ -618,6 +619,7 @@ def _run_stages(
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
     from workbench.pipeline.profile import REPORT_STAGE
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
+    from workbench.pipeline.stage import stage_label
     from workbench.tracking import redacted
 
     console = Console(stderr=True, soft_wrap=True)  # a line piped to a file stays one line
@@ -658,7 +660,7 @@ def _run_stages(
     for name, outcome in result.outcomes.items():
         success = outcome.metrics.get("final/test_success_rate")
         summary.add_row(
-            short_stage_label(name),
+            stage_label(name),
             outcome.status,
             "" if success is None else f"{success:.2f}",
             f"{outcome.seconds:.0f}s" if outcome.status == "finished" else "",
@@ -672,16 +674,6 @@ def _run_stages(
     console.print(f"MLflow: {redacted(home.tracking_uri)}  parent run {result.run_id}")
     if not result.ok:
         raise typer.Exit(1)
-
-
-def short_stage_label(name: str) -> str:
-    """``train/workbench/PickAndMove-v0/herlase-K1/seed0`` -> ``PickAndMove herlase-K1 s0``;
-    other stage names as they are."""
-    parts = name.split("/")
-    if parts[0] != "train" or len(parts) < 4 or not parts[-1].startswith("seed"):
-        return name
-    env = parts[-3].removesuffix("-v0").removesuffix("-v4")
-    return f"{env} {parts[-2]} s{parts[-1].removeprefix('seed')}"
 
 
 def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> Path:
@@ -710,6 +702,10 @@ def main(argv: list[str] | None = None) -> None:
         _fail(error.format_message(), getattr(error, "exit_code", 1))
     except WorkbenchInputError as error:
         _fail(str(error))
+    except OSError as error:
+        if error.errno not in UNWRITABLE:
+            raise
+        _fail(unwritable(error))
     except Exception as error:
         if not type(error).__module__.startswith("mlflow."):
             raise
@@ -719,6 +715,21 @@ def main(argv: list[str] | None = None) -> None:
             f"{type(error).__name__}: {first_line(error)}"
         )
     sys.exit(code if isinstance(code, int) else 0)
+
+
+UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
+"""File-system errors that are the machine's state, not a defect: one line, not a traceback."""
+
+
+def unwritable(error: OSError) -> str:
+    """One line naming the path that could not be written, and the fix; finished stages and
+    runs are never touched by the failed write."""
+    path = f" '{error.filename}'" if error.filename else ""
+    if error.errno in (errno.ENOSPC, errno.EDQUOT):
+        fix = "free space on its disk and rerun: finished stages are kept, interrupted ones resume"
+    else:
+        fix = "check its permissions, or pass a --home that can be written"
+    return f"cannot write{path} ({error.strerror}); {fix}"
 
 
 def home_first(args: list[str]) -> list[str]:
