@@ -16,12 +16,20 @@ import pandas as pd
 import pytest
 import torch
 from mlflow import MlflowClient
-from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID
+from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_SOURCE_NAME, MLFLOW_USER
 
 from tests.conftest import run_cli
 from workbench.config import load_config
 from workbench.pipeline.profile import PipelineConfig, build_stages
-from workbench.tracking import KIND_TAG, STAGE_TAG, Tracker, initialise_store
+from workbench.pipeline.stage import stage_label
+from workbench.tracking import (
+    EXPERIMENT_KIND,
+    EXPERIMENT_KIND_TAG,
+    KIND_TAG,
+    STAGE_TAG,
+    Tracker,
+    initialise_store,
+)
 
 pytestmark = pytest.mark.slow  # trains and kills whole pipelines (minutes)
 
@@ -92,6 +100,13 @@ def test_smoke_pipeline_survives_sigkill_resumes_reports_and_is_reused(home, cap
     assert reused == set(finished_before), "exactly the stages finished before the kill"
     assert {r.data.tags[STAGE_TAG] for r in second} == stages - reused, "reuse adds no run"
     assert {r.info.status for r in second} == {"FINISHED"}
+    # MLflow's runs table reads as the terminal: short names, where each run came from
+    assert client.get_experiment(experiment).tags[EXPERIMENT_KIND_TAG] == EXPERIMENT_KIND
+    for run in second:
+        assert run.info.run_name == stage_label(run.data.tags[STAGE_TAG])
+        assert run.data.tags[MLFLOW_SOURCE_NAME] == "workbench" and run.data.tags[MLFLOW_USER]
+    names = {r.info.run_name for r in second if r.data.tags[STAGE_TAG].startswith("train/")}
+    assert names and not any(name.startswith("train/") for name in names), names
     assert _finished_folders(home).keys() == stages
     assert not list(home.stages.glob("*.partial")), "no partial result is left behind"
     for path in home.stages.rglob("*"):  # every artifact reads back, without pickle

@@ -13,10 +13,12 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import functools
+import getpass
 import logging
 import os
 import re
 import socket
+import subprocess
 import time
 import urllib.error
 import urllib.parse
@@ -27,7 +29,14 @@ from typing import Any
 
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, RunTag
-from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+from mlflow.utils.mlflow_tags import (
+    MLFLOW_GIT_COMMIT,
+    MLFLOW_PARENT_RUN_ID,
+    MLFLOW_RUN_NAME,
+    MLFLOW_SOURCE_NAME,
+    MLFLOW_SOURCE_TYPE,
+    MLFLOW_USER,
+)
 
 from workbench.errors import WorkbenchInputError, first_line
 from workbench.files import pid_alive
@@ -41,6 +50,8 @@ REUSED_COUNT_TAG = "workbench.reused"  # on a pipeline's run: how many stages it
 HOST_TAG = "workbench.host"
 PID_TAG = "workbench.pid"
 PIPELINE_KIND = "pipeline"
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"  # the UI opens on runs, not on GenAI traces
 
 # MLflow's documented per-request limits for log_batch.
 _MAX_PARAMS_PER_BATCH = 100
@@ -53,6 +64,30 @@ os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 
 for _noisy in ("mlflow", "alembic"):
     logging.getLogger(_noisy).setLevel(logging.WARNING)
+# logs a database error's whole traceback before raising it: the CLI says it in one line
+logging.getLogger("mlflow.store.db.utils").setLevel(logging.CRITICAL)
+
+
+@functools.cache
+def source_tags() -> dict[str, str]:
+    """MLflow's standard tags of where a run came from: the user, the workbench as its source
+    and, in a git checkout, the commit of the workbench's code."""
+    tags = {MLFLOW_SOURCE_NAME: "workbench", MLFLOW_SOURCE_TYPE: "LOCAL"}
+    with contextlib.suppress(Exception):  # no user name in the password database
+        tags[MLFLOW_USER] = getpass.getuser()
+    package = Path(__file__).resolve().parent
+    with contextlib.suppress(OSError, subprocess.SubprocessError):  # no git, no checkout
+        done = subprocess.run(
+            ["git", "-C", str(package), "rev-parse", "--show-toplevel", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        top, _, commit = done.stdout.strip().partition("\n")
+        # the workbench's own checkout, not a repository it was installed inside
+        if done.returncode == 0 and Path(top).resolve() / "workbench" == package:
+            tags[MLFLOW_GIT_COMMIT] = commit
+    return tags
 
 
 def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -234,7 +269,9 @@ class Tracker:
                 raise WorkbenchInputError(f"experiment name {name!r} is not allowed")
             location = (self.artifact_root / folder).as_uri()
         try:
-            return self.client.create_experiment(name, artifact_location=location)
+            return self.client.create_experiment(
+                name, artifact_location=location, tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND}
+            )
         except Exception:  # another process created it meanwhile (backend-specific errors)
             found = self.client.get_experiment_by_name(name)
             if found is None:
@@ -249,6 +286,7 @@ class Tracker:
         parent_run_id: str | None = None,
     ) -> str:
         all_tags = {
+            **source_tags(),
             MLFLOW_RUN_NAME: name,
             HOST_TAG: socket.gethostname(),
             PID_TAG: str(os.getpid()),

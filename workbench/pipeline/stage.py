@@ -35,6 +35,16 @@ class StageStopped(KeyboardInterrupt):
     KeyboardInterrupt, so that no ``except Exception`` in a stage swallows it."""
 
 
+def stage_label(name: str) -> str:
+    """``train/workbench/PickAndMove-v0/herlase-K1/seed0`` -> ``PickAndMove herlase-K1 s0``;
+    other stage names as they are."""
+    parts = name.split("/")
+    if parts[0] != "train" or len(parts) < 4 or not parts[-1].startswith("seed"):
+        return name
+    env = parts[-3].removesuffix("-v0").removesuffix("-v4")
+    return f"{env} {parts[-2]} s{parts[-1].removeprefix('seed')}"
+
+
 @dataclass(frozen=True)
 class Stage:
     """One node of the pipeline graph.
@@ -51,6 +61,11 @@ class Stage:
     tags: Mapping[str, str] = field(default_factory=dict)
     kind: str = field(kw_only=True)
     schema: int = field(default=1, kw_only=True)
+
+    @property
+    def label(self) -> str:
+        """The short name the terminal and MLflow's runs table show."""
+        return stage_label(self.name)
 
     def config_dict(self) -> dict[str, Any]:
         return self.config.model_dump(mode="json")
