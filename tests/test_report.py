@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
@@ -10,7 +11,7 @@ from tests.conftest import run_cli
 from workbench.pipeline.evaluate import wilson_interval
 from workbench.report.comparison import comparison_table
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
-from workbench.report.figures import seed_counts
+from workbench.report.figures import draw_curves, method_name
 from workbench.report.statistics import aggregates_with_intervals, compare
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
@@ -137,6 +138,8 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     folder = home.root / "reports" / "exp"
     for name in ("success.png", "success.svg", "lookahead_only.png", "summary.csv", "report.md"):
         assert (folder / name).stat().st_size > 0
+    assert (folder / "success.pdf").read_bytes().startswith(b"%PDF")
+    assert "HERLASE (K1), n = 1</text>" in (folder / "success.svg").read_text(), "text as text"
     # HERLASE's model error, a figure per grid holding a HERLASE run
     for name in ("success_model_error.png", "lookahead_only_model_error.svg"):
         assert (folder / name).stat().st_size > 0
@@ -171,19 +174,38 @@ def test_report_on_an_empty_experiment_is_an_input_error(home, tmp_path, capsys)
     assert code == 2 and "experiment 'nothing' holds no finished task runs" in err
 
 
-def test_the_legend_counts_seeds_per_task():
-    """A method run with 4 seeds on one task and 2 on another is 'n = 2-4', not 'n = 4'."""
+@pytest.mark.parametrize(
+    "grid",
+    [
+        {"PutAInsideB-v0": {"her": 4, "herlase-K1": 2}, "PickAndMove-v0": {"her": 2}},
+        {"PickAndMove-v0": {m: 1 for m in ("her", "her_paramnoise", "pas-K1", "her_pas-K1")}},
+    ],
+    ids=["two panels, seeds differing", "one panel, smoke's five labels"],
+)
+def test_each_panel_gives_its_own_seeds_and_every_legend_lies_inside_the_figure(grid):
+    """A method with 4 seeds on one task and 2 on another reads n = 4 and n = 2 in their
+    panels (not 'n = 2-4'); a one-panel figure's legend is not clipped (smoke's read 'ER')."""
     rows = [
-        {"task": task, "method": method, "seed": seed, "epoch": 1}
-        for task, method, seeds in (
-            ("workbench/PutAInsideB-v0", "her", 4),
-            ("workbench/PickAndMove-v0", "her", 2),
-            ("workbench/PutAInsideB-v0", "herlase-K1", 2),
-            ("workbench/PickAndMove-v0", "herlase-K1", 2),
-        )
+        {"task": f"workbench/{task}", "method": method, "seed": seed, "epoch": epoch}
+        | {"run_id": f"{task}{method}{seed}", "success": 0.1 * epoch}
+        for task, methods in grid.items()
+        for method, seeds in methods.items()
         for seed in range(seeds)
+        for epoch in (1, 2, 3)
     ]
-    assert seed_counts(pd.DataFrame(rows)) == {"her": "2-4", "herlase-K1": "2"}
+    figure = draw_curves(pd.DataFrame(rows))
+    figure.canvas.draw()
+    legends = {a.get_title(): a.get_legend() for a in figure.axes if a.get_legend() is not None}
+    for legend in legends.values():
+        box = legend.get_window_extent()
+        assert figure.bbox.x0 <= box.x0 and box.x1 <= figure.bbox.x1, box
+        assert figure.bbox.y0 <= box.y0 and box.y1 <= figure.bbox.y1, box
+    said = {title: [t.get_text() for t in legend.get_texts()] for title, legend in legends.items()}
+    assert said == {
+        task: [f"{method_name(m)}, n = {n}" for m, n in sorted(methods.items())]
+        for task, methods in grid.items()
+    }
+    plt.close(figure)
 
 
 @pytest.mark.slow

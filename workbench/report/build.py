@@ -52,7 +52,7 @@ def write_report(
         if figure_curves.empty:
             continue
         stem = MAIN_FIGURE_FILE if name == MAIN_FIGURE else name
-        png, _ = curve_figure(figure_curves, folder / stem)
+        png, *_ = curve_figure(figure_curves, folder / stem)
         written[f"figure/{name}"] = png
         summary = summary_table(figure_curves)
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
@@ -74,7 +74,7 @@ def write_report(
             comparisons.append(compared.assign(figure=name))
         planned = figure_curves[figure_curves["model_error_m"].notna()]
         if not planned.empty:
-            png, _ = curve_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
+            png, *_ = curve_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
             written[f"figure/{name}/model_error"] = png
             sections.append(
                 f"![{name}: model error]({png.name})\n\nThe look-ahead's model error: how far "

@@ -1,7 +1,7 @@
 """The paper's "success plot": test success (%) against epochs, one panel per task, one line
 per method, the mean over seeds over each seed's own thin line, with a 95 % stratified
-bootstrap band from three seeds on; drawn the same way for any other
-per-epoch column of the curves (the look-ahead's model error)."""
+bootstrap band from three seeds on, each panel's legend giving its seeds per method; drawn
+the same way for any other per-epoch column of the curves (the look-ahead's model error)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt
 import pandas as pd
 from matplotlib.colors import to_hex
+from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from workbench.methods import METHODS
@@ -55,27 +56,51 @@ MODEL_ERROR_AXIS = Axis("model_error_m", "executed calls' object error\nagainst 
 
 
 def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> list[Path]:
-    """Writes ``stem``.png and ``stem``.svg; returns their paths. Where the curves hold env
-    steps, each panel has an env-steps axis on top (the median steps per epoch of its runs)."""
+    """Writes ``stem``.png, ``stem``.svg (its text as text) and ``stem``.pdf; returns their
+    paths, the PNG first."""
+    figure = draw_curves(curves, y)
+    paths = [stem.with_suffix(suffix) for suffix in (".png", ".svg", ".pdf")]
+    with plt.rc_context({"svg.fonttype": "none", "pdf.fonttype": 42}):
+        for path in paths:
+            figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return paths
+
+
+def draw_curves(curves: pd.DataFrame, y: Axis = SUCCESS_AXIS) -> Figure:
+    """The figure: a panel per task, its legend under it giving each method's seeds on that
+    task. Where the curves hold env steps, each panel has an env-steps axis on top (the
+    median steps per epoch of its runs). Constrained layout keeps every legend inside."""
     steps_per_epoch = (
         (curves["env_steps"] / curves["epoch"]).groupby(curves["task"]).median().dropna()
         if "env_steps" in curves
         else pd.Series(dtype=float)
     )
     tasks = sorted(curves["task"].unique())
-    methods = sorted(curves["method"].unique())
-    colours = method_colours(methods)
-    fig, axes = plt.subplots(
-        1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False, sharey=True
+    colours = method_colours(sorted(curves["method"].unique()))
+    figure, axes = plt.subplots(
+        1,
+        len(tasks),
+        figsize=(4.2 * len(tasks), 4.2),
+        squeeze=False,
+        sharey=True,
+        layout="constrained",
     )
     for axis, task in zip(axes[0], tasks, strict=True):
-        for method, group in curves[curves["task"] == task].groupby("method"):
+        panel = curves[curves["task"] == task]
+        for method, group in panel.groupby("method"):
             for _, run in group.groupby("run_id"):  # each seed thinly under the mean
                 axis.plot(
                     run["epoch"], y.scale * run[y.column], color=colours[method], lw=0.7, alpha=0.35
                 )
             band = mean_band(group, y.column)
-            axis.plot(band["epoch"], y.scale * band["mean"], color=colours[method])
+            seeds = group["seed"].nunique()
+            axis.plot(
+                band["epoch"],
+                y.scale * band["mean"],
+                color=colours[method],
+                label=f"{method_name(str(method))}, n = {seeds}",
+            )
             axis.fill_between(
                 band["epoch"],
                 y.scale * band["low"],
@@ -89,6 +114,9 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
         if y.limits is not None:
             axis.set_ylim(*y.limits)
         axis.grid(alpha=0.3)
+        axis.legend(
+            loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize="small", frameon=False
+        )
         steps = steps_per_epoch.get(task)
         if steps:
             scale = steps / 1000
@@ -97,31 +125,9 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
             )
             top.set_xlabel("env steps (thousands)", fontsize="small")
     axes[0][0].set_ylabel(y.label)
-    handles = [
-        plt.Line2D([], [], color=colours[m], label=f"{method_name(m)}, n = {seeds}")
-        for m, seeds in seed_counts(curves).items()
-    ]
-    columns = min(len(methods), 3 * len(tasks))  # about three labels fit under a panel
-    rows = -(-len(methods) // columns) + 1  # and the legend's title
-    fig.legend(
-        handles=handles,
-        loc="lower center",
-        ncol=columns,
+    figure.suptitle(
+        "mean over seeds (thin: each seed); band: 95 % stratified bootstrap over the seeds, "
+        f"drawn where n >= {MIN_SEEDS}",
         fontsize="small",
-        title=f"mean over seeds (thin: each seed); band: 95 % stratified bootstrap, "
-        f"{MIN_SEEDS}+ seeds",
-        title_fontsize="small",
     )
-    fig.tight_layout(rect=(0, 0.02 + 0.06 * rows, 1, 1))
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
-    for path in paths:
-        fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return paths
-
-
-def seed_counts(curves: pd.DataFrame) -> dict[str, str]:
-    """Per method, its seeds per task: one number, or the range where tasks differ."""
-    per_task = curves.groupby(["method", "task"])["seed"].nunique().groupby("method")
-    low, high = per_task.min(), per_task.max()
-    return {m: f"{low[m]}" if low[m] == high[m] else f"{low[m]}-{high[m]}" for m in low.index}
+    return figure
