@@ -114,7 +114,7 @@ def test_a_bad_tracking_uri_is_one_line_within_seconds(
 
 
 def test_redacted_hides_only_the_password():
-    from workbench.tracking import redacted
+    from workbench.redaction import redacted
 
     assert redacted("postgresql://bob:pw@db:5432/x") == "postgresql://bob:***@db:5432/x"
     assert redacted("sqlite:////tmp/h/mlflow.db") == "sqlite:////tmp/h/mlflow.db"
@@ -132,7 +132,7 @@ def test_redacted_hides_only_the_password():
     ],
 )
 def test_no_password_survives_redaction_in_a_message(text, shown):
-    from workbench.tracking import redacted
+    from workbench.redaction import redacted
 
     assert shown in redacted(text)
     for secret in ("Pw", "p@ss", ":p@", "abc"):

@@ -620,7 +620,7 @@ def _run_stages(
     from workbench.pipeline.profile import REPORT_STAGE
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
     from workbench.pipeline.stage import stage_label
-    from workbench.tracking import redacted
+    from workbench.redaction import redacted
 
     console = Console(stderr=True, soft_wrap=True)  # a line piped to a file stays one line
     ordered = stage_order(stages)
@@ -745,7 +745,7 @@ def home_first(args: list[str]) -> list[str]:
 
 
 def _fail(message: str, code: int = 2) -> None:
-    from workbench.tracking import redacted  # no message shows a password, whatever raised it
+    from workbench.redaction import redacted  # no message shows a password, whatever raised it
 
     print(f"workbench: error: {redacted(' '.join(message.split()))}", file=sys.stderr)
     sys.exit(code)

@@ -16,7 +16,6 @@ import functools
 import getpass
 import logging
 import os
-import re
 import socket
 import subprocess
 import time
@@ -40,6 +39,7 @@ from mlflow.utils.mlflow_tags import (
 
 from workbench.errors import WorkbenchInputError, first_line
 from workbench.files import pid_alive
+from workbench.redaction import redacted
 
 STAGE_TAG = "workbench.stage"
 HASH_TAG = "workbench.hash"
@@ -105,22 +105,6 @@ def flatten(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def _chunks(items: list[Any], size: int) -> Iterator[list[Any]]:
     for start in range(0, len(items), size):
         yield items[start : start + size]
-
-
-# user:password@ in a URL, however malformed the rest ("postgresql:/u:pw@host"); the password
-# runs to the last "@" before the path, so one holding "@" is hidden whole
-_USERINFO = re.compile(r"(^|[/:])([^/:@\s]*):([^/\s]*)@")
-# query parameters that carry a secret (?password=..., &token=...)
-_SECRET_PARAMETER = re.compile(
-    r"(?i)([?&;](?:password|passwd|pwd|pass|secret|token|api_key|apikey)=)[^&;#\s'\"]*"
-)
-
-
-def redacted(text: str) -> str:
-    """``text`` (a URL, or a message holding URLs) with every password in a URL's user info
-    or in a secret-naming query parameter replaced by ``***``, for printing and logging."""
-    text = _USERINFO.sub(lambda m: f"{m.group(1)}{m.group(2)}:***@", text)
-    return _SECRET_PARAMETER.sub(lambda m: f"{m.group(1)}***", text)
 
 
 def _now_ms() -> int:

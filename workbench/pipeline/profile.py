@@ -18,7 +18,7 @@ from workbench.methods.pas.config import MacroConfig
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, train_task
-from workbench.report.build import MAIN_FIGURE
+from workbench.report import MAIN_FIGURE
 from workbench.rl.config import TrainConfig
 from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit
 from workbench.search.config import SearchConfig

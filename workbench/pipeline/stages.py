@@ -5,17 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.bench.machine import machine_info
-from workbench.bench.search_speed import bench_search
 from workbench.config import stable_hash
 from workbench.methods import train
 from workbench.models.fit import fit_skill_model
 from workbench.models.skill_model import MODEL_FILE, save_skill_model
 from workbench.pipeline.artifacts import MANIFEST, read_json, write_json
 from workbench.pipeline.stage import StageContext
-from workbench.report.build import write_report
-from workbench.report.curves import run_curves
-from workbench.report.tables import timing_metrics
 from workbench.rl.policy_file import POLICY_FILE, load_agent, save_policy
 from workbench.rl.trainer import evaluate
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -123,6 +118,10 @@ def fit_skill(ctx: StageContext) -> dict[str, float]:
 def time_search(ctx: StageContext) -> dict[str, float]:
     """The branching-factor timing table (``TimingRun``) on the fitted skill library; outputs
     ``timing.json`` (with the machine) and returns ``timing/B<b>/<field>`` metrics."""
+    from workbench.bench.machine import machine_info
+    from workbench.bench.search_speed import bench_search
+    from workbench.report.tables import timing_metrics
+
     config = ctx.config
     library = SkillLibrary.from_stage_outputs(ctx.inputs)
     timing = config.timing
@@ -136,6 +135,10 @@ def time_search(ctx: StageContext) -> dict[str, float]:
 def report_runs(ctx: StageContext) -> dict[str, float]:
     """The report (``ReportRun``) of exactly the task runs this stage needs, written into
     its output: figures, tables, curves (``workbench.report.build``)."""
+    # imported here: matplotlib, pandas and scipy would cost every command's start-up
+    from workbench.report.build import write_report
+    from workbench.report.curves import run_curves
+
     config = ctx.config
     manifests = {name: read_json(folder / MANIFEST) for name, folder in ctx.inputs.items()}
 

@@ -13,6 +13,7 @@ import pandas as pd
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.report import MAIN_FIGURE
 from workbench.report.comparison import comparison_table, markdown_comparison
 from workbench.report.curves import per_seed_summary, summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
@@ -23,9 +24,8 @@ from workbench.report.tables import (
     timing_table,
 )
 
-MAIN_FIGURE = "main"
-"""The name of a profile's main grid and its figure."""
 MAIN_FIGURE_FILE = "success"
+"""The main grid's figure (``success.png``, ``.svg``, ``.pdf``)."""
 
 
 def report_folder(home: Home, experiment: str) -> Path:

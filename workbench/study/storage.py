@@ -24,7 +24,7 @@ from optuna.storages.journal import JournalFileBackend
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
-from workbench.tracking import redacted
+from workbench.redaction import redacted
 
 JOURNAL_FILE = "studies.journal"
 RDB_SCHEMES = ("postgresql", "postgresql+psycopg", "sqlite", "mysql+pymysql")
