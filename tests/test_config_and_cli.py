@@ -367,3 +367,24 @@ def test_version_and_a_home_given_after_the_subcommand(tmp_path, capsys):
     for args in (["report", "smoke", "--home", str(home)], ["report", f"--home={home}", "smoke"]):
         code, _, err = run_cli(args, capsys)
         assert code == 2 and str(home) in err, err
+
+
+def test_table_cells_keep_their_digits_and_a_piped_table_keeps_each_row_on_one_line(capsys):
+    from rich.table import Table
+
+    from workbench.terminal import cell_text, table_console
+
+    assert [cell_text(v) for v in (4.43e-4, 2000.0, 0.925, 7, None)] == [
+        "0.000443",
+        "2000",
+        "0.925",
+        "7",
+        "",
+    ]
+    headers = [f"train.ddpg.parameter_with_a_long_name_{i}" for i in range(8)]
+    table = Table(*headers)
+    table.add_row(*(cell_text(1e-4 * (i + 1)) for i in range(8)))
+    table_console().print(table)  # captured: not a terminal
+    lines = capsys.readouterr().out.splitlines()
+    assert any(all(h in line for h in headers) for line in lines), "no header cut or wrapped"
+    assert any("0.0001" in line and "0.0008" in line for line in lines), "the row on one line"

@@ -151,6 +151,7 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert "## Experiment `lookahead_only`" in report
     assert "![main: model error](success_model_error.png)" in report
     assert "| PickAndMove-v0 | herlase-K1 | her | 1 / 2 | +0.30 | 1.00 |" in report  # 1 seed
+    assert report.strip() in out, "piped, the report is its Markdown, no row wrapped"
     compared = pd.read_csv(folder / "comparison.csv")
     assert compared["figure"].tolist() == ["main"]  # lookahead_only ran no HER
 

@@ -20,6 +20,7 @@ from workbench.bench.commands import bench_app, env_kwarg_option
 from workbench.errors import MAX_JOBS, WorkbenchInputError, first_line
 from workbench.home import HOME_ENV, Home
 from workbench.study.cli import study_app, worker_command
+from workbench.terminal import cell_text, table_console
 
 if TYPE_CHECKING:
     from workbench.pipeline.stage import Stage
@@ -335,6 +336,8 @@ def report_command(
     timing table of a profile's runs, from MLflow alone (every finished run of its experiment
     that fits its grids); with --by-start, test success split by start."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from rich.markdown import Markdown
+
     from workbench.config import load_config
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.report import build_report
@@ -344,9 +347,12 @@ def report_command(
     written = build_report(
         ctx.obj, config, by_start, starts_seed=starts_seed, progress=progress.print
     )
-    console = Console()
-    console.print(written["report"].read_text())
-    console.print(f"written to {written['report'].parent}")
+    console, text = Console(), written["report"].read_text()
+    if console.is_terminal:  # rendered: headings, tables, the figures by name
+        console.print(Markdown(text))
+    else:  # piped: the Markdown itself, each table row one line
+        print(text)
+    console.print(f"written to {written['report'].parent}", soft_wrap=True)
 
 
 @app.command("dashboard")
@@ -490,7 +496,7 @@ def skills_import_command(
     table = Table("stage", "identity", "status", title="skill library")
     for stage in import_library(ctx.obj, bundle):
         table.add_row(stage.name, stage.identity, stage.status)
-    Console().print(table)
+    table_console().print(table)
 
 
 @runs_app.command("export")
@@ -528,7 +534,7 @@ def runs_import_command(
     table = Table("stage", "identity", "status", title="task runs")
     for stage in import_runs(ctx.obj, bundle):
         table.add_row(stage.name, stage.identity, stage.status)
-    Console().print(table)
+    table_console().print(table)
 
 
 @skills_app.command("report")
@@ -551,7 +557,7 @@ def skills_report_command(
     if as_json:
         print(json.dumps(report))
         return
-    console = Console()
+    console = table_console()
     for table in _report_tables(report):
         console.print(table)
 
@@ -563,11 +569,6 @@ def _report_tables(report: dict[str, Any]) -> list[Table]:
     for key in keys:
         table.add_row(key, *(cell_text(row.get(key)) for row in skills.values()))
     return [table]
-
-
-def cell_text(value: Any) -> str:
-    """A table cell: floats to three decimals, None empty."""
-    return f"{value:.3f}" if isinstance(value, float) else ("" if value is None else str(value))
 
 
 def library_hint(skills: dict[str, str]) -> str:

@@ -88,9 +88,9 @@ class StageFolder:
         try:
             manifest = read_json(self.final / MANIFEST)
         except (OSError, ValueError):  # missing, a folder, truncated, not UTF-8, not JSON
-            return "it has no readable manifest"
+            return "no readable manifest"
         if not isinstance(manifest, dict) or manifest.get("identity") != self.identity:
-            return "its manifest is not this stage's"
+            return "a manifest of another stage"
         if OUTPUT_FILES not in manifest:  # finished before outputs were listed: not checked
             return None
         return listing_mismatch(self.final, manifest[OUTPUT_FILES])

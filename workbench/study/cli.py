@@ -12,6 +12,7 @@ from rich.table import Table
 from workbench.config import parse_override
 from workbench.errors import MAX_JOBS
 from workbench.study.storage import HEARTBEAT_INTERVAL_S
+from workbench.terminal import cell_text, table_console
 
 study_app = typer.Typer(
     help="Optuna studies over task runs (studies/NAME.yaml): branching factor, skill sets, "
@@ -117,7 +118,6 @@ def worker_command(
 
 def _print_study(study, as_json: bool) -> None:
     # lazy imports: the CLI starts without torch, mujoco and mlflow
-    from workbench.cli import cell_text
     from workbench.study.runner import importances, study_table
 
     rows = study_table(study)
@@ -127,7 +127,7 @@ def _print_study(study, as_json: bool) -> None:
     if as_json:
         print(json.dumps({"trials": rows, "best": best, "importances": found}))
         return
-    console = Console()
+    console = table_console()
     columns = list(dict.fromkeys(key for row in rows for key in row))
     short = [key.rsplit(".", 1)[-1] for key in columns]
     headers = short if len(set(short)) == len(short) else columns
