@@ -388,3 +388,15 @@ def test_table_cells_keep_their_digits_and_a_piped_table_keeps_each_row_on_one_l
     lines = capsys.readouterr().out.splitlines()
     assert any(all(h in line for h in headers) for line in lines), "no header cut or wrapped"
     assert any("0.0001" in line and "0.0008" in line for line in lines), "the row on one line"
+
+
+def test_method_choices_are_in_the_help_and_a_wrong_one_is_refused_naming_them(capsys):
+    from typing import get_args
+
+    from workbench.method_names import Method
+
+    code, out, _ = run_cli(["train", "--help"], capsys)
+    assert code == 0 and "<her|her_paramnoise|pas" in " ".join(out.split())
+    code, _, err = run_cli(["train", "--env", "FetchReach-v4", "--method", "hre"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "'hre' is not one of" in err and all(f"'{name}'" in err for name in get_args(Method))

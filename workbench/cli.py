@@ -19,6 +19,7 @@ from rich.table import Table
 from workbench.bench.commands import bench_app, env_kwarg_option
 from workbench.errors import MAX_JOBS, WorkbenchInputError, first_line
 from workbench.home import HOME_ENV, Home
+from workbench.method_names import Method
 from workbench.study.cli import study_app, worker_command
 from workbench.terminal import cell_text, table_console
 
@@ -151,7 +152,7 @@ def config_command(
 def train_command(
     ctx: typer.Context,
     env: str = typer.Option(..., "--env", help="goal-env id, e.g. FetchReach-v4"),
-    method: str = typer.Option("her", "--method", help="exploration / learning method"),
+    method: Method = typer.Option("her", "--method", help="exploration / learning method"),
     epochs: int | None = typer.Option(
         None, "--epochs", min=1, help="training epochs (train.epochs)", show_default="50"
     ),

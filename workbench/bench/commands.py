@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import json
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import typer
 from rich.console import Console
@@ -261,7 +261,7 @@ def bench_learn_command(
 
 @bench_app.command("pas")
 def bench_pas_command(
-    method: str = typer.Option("her_pas", "--method", help="pas or her_pas"),
+    method: Literal["pas", "her_pas"] = typer.Option("her_pas", "--method", help="the method"),
     env: str = typer.Option("workbench/PickAndMove-v0", "--env", help="one of the paper's tasks"),
     epochs: int = typer.Option(25, "--epochs", min=1, help="training epochs"),
     seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
@@ -280,10 +280,6 @@ def bench_pas_command(
     from workbench.config import apply_overrides, validate
     from workbench.run_config import TaskRunConfig
 
-    if method not in ("pas", "her_pas"):
-        raise WorkbenchInputError(
-            f"invalid value for '--method': {method!r} (allowed: pas, her_pas)"
-        )
     config = apply_overrides(
         {"env": env, "method": method, "seed": seed, "train": {"epochs": epochs}}, overrides or []
     )
@@ -401,7 +397,7 @@ def bench_grasp_gap_command(
     ctx: typer.Context,
     profile: str = typer.Option("quick", "--profile", help="profile whose task run to train"),
     env: str = typer.Option("workbench/PutAInsideB-v0", "--env", help="one of the paper's tasks"),
-    method: str = typer.Option("herlase", "--method", help="her or herlase"),
+    method: Literal["her", "herlase"] = typer.Option("herlase", "--method", help="the method"),
     seed: int = typer.Option(0, "--seed", min=0, help="random seed"),
     offline_factor: float = typer.Option(
         10.0, "--offline-factor", min=0.0, help="offline updates, in multiples of the run's"
@@ -424,10 +420,6 @@ def bench_grasp_gap_command(
     if env not in TASK_ENVS:
         raise WorkbenchInputError(
             f"invalid value for '--env': {env!r} (allowed: {', '.join(TASK_ENVS)})"
-        )
-    if method not in ("her", "herlase"):
-        raise WorkbenchInputError(
-            f"invalid value for '--method': {method!r} (allowed: her, herlase)"
         )
     config = load_config(PipelineConfig, profile, overrides or [])
     run = config.task_run(env, method, seed)

@@ -9,8 +9,9 @@ below and its test (docs/architecture.md, "How to add a method").
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
+from workbench.method_names import Method
 from workbench.methods import her, her_paramnoise, herlase, pas
 from workbench.methods.spec import MethodSpec
 
@@ -25,9 +26,6 @@ METHODS: dict[str, MethodSpec] = {
     **pas.SPECS,
     **herlase.SPECS,
 }
-
-Method = Literal["her", "her_paramnoise", "pas", "her_pas", "herlase"]
-"""A method's name (``METHODS``' keys; a test keeps the two equal)."""
 
 SKILL_METHODS = tuple(name for name, spec in METHODS.items() if spec.uses_skills)
 SECTIONS = tuple(dict.fromkeys(s for spec in METHODS.values() for s in spec.sections))
