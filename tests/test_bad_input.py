@@ -591,3 +591,19 @@ def test_a_read_only_home_is_one_line_naming_the_path_and_left_as_it_was(command
     assert f"'{home}" in said[0] and ("cannot write" in said[0] or "cannot be opened" in said[0])
     assert "can be written" in said[0], said[0]
     assert _tree(home) == before, "nothing in the home changed"
+
+
+def test_a_video_without_an_opengl_context_is_one_line_naming_the_backend(
+    tmp_path, capsys, monkeypatch
+):
+    """GLFW without a display (what a bare MUJOCO_GL=glfw on a server gives): one line that
+    names the backend, MuJoCo's cause and the fix, before any episode; no video folder."""
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    video = tmp_path / "videos"
+    args = ["--home", str(tmp_path / "h"), "evaluate", str(good_policy(tmp_path))]
+    code, _, err = run_cli([*args, "--episodes", "1", "--video", str(video)], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "no OpenGL context under MUJOCO_GL glfw (" in err and "use MUJOCO_GL=egl" in err
+    assert not video.exists()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -259,6 +260,12 @@ def evaluate_command(
 
     if video is not None and video.exists() and not video.is_dir():
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
+    if video is not None and not {"MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY"} & set(os.environ):
+        os.environ["MUJOCO_GL"] = "egl"  # headless: read when MuJoCo is first imported, below
+    if video is not None:
+        from workbench.envs.video import check_rendering
+
+        check_rendering()
     if noise and not explore:
         raise WorkbenchInputError(f"--noise {noise[0]} needs --explore (it changes that noise)")
     path = find_policy(ctx.obj, policy)

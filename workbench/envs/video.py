@@ -2,16 +2,52 @@
 and writes one file per episode (imageio with its bundled ffmpeg).
 
 Rendering needs an OpenGL backend; on a machine without a display set ``MUJOCO_GL=egl``
-(or ``osmesa``) before starting Python, as for gymnasium's own MuJoCo envs.
+(or ``osmesa``) before starting Python, as for gymnasium's own MuJoCo envs (``workbench
+evaluate --video`` sets ``egl`` itself where neither a display nor a backend is set).
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from workbench.errors import WorkbenchInputError
+
+GL_PROBE = """
+import os, sys
+try:
+    import mujoco
+    context = mujoco.GLContext(16, 16)
+    context.make_current()
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+except Exception as error:
+    print(f"{type(error).__name__}: {error}".splitlines()[0][:300], file=sys.stderr, flush=True)
+    os._exit(1)  # no finalizers: a half-made context raises in them
+"""
+
+
+def check_rendering() -> None:
+    """An OpenGL context can be made under this process's ``MUJOCO_GL``, or one line naming
+    the backend, the cause and the fix. Probed in a child process, which the failure cannot
+    leave in a half-made state."""
+    done = subprocess.run(
+        [sys.executable, "-c", GL_PROBE], capture_output=True, text=True, timeout=120
+    )
+    if done.returncode != 0:
+        said = [line.strip() for line in done.stderr.splitlines() if line.strip()]
+        backend = os.environ.get("MUJOCO_GL", "not set")
+        raise WorkbenchInputError(
+            f"cannot render a video: no OpenGL context under MUJOCO_GL {backend} "
+            f"({said[-1] if said else 'no message'}); without a display use MUJOCO_GL=egl "
+            "(or osmesa where libOSMesa is installed)"
+        )
 
 
 class EpisodeVideos(gym.Wrapper):
