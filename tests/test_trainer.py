@@ -371,3 +371,34 @@ def test_a_policy_file_acts_from_python_as_the_docs_show(tmp_path):
     batch = {key: np.stack([observation[key]] * 3) for key in ("observation", "desired_goal")}
     assert policy.predict(batch).shape == (3, 4)
     env.close()
+
+
+def test_a_task_run_keeps_its_best_epochs_policy_and_evaluate_best_reads_it(tmp_path, capsys):
+    """``best_policy.pt`` holds the agent of the first epoch with the highest test success
+    (the zoo's best_model); ``evaluate --best`` tests it; a run without one is one line."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.rl.policy_file import BEST_POLICY_FILE, POLICY_FILE, read_policy
+
+    home = tmp_path / "home"
+    tiny = ["episodes_per_epoch=2", "cycles=2", "updates_per_cycle=5", "eval_episodes=4"]
+    args = ["--home", str(home), "train", "--env", "FetchReach-v4", "--epochs", "4", *tiny]
+    code, _, err = run_cli(args, capsys)
+    assert code == 0, err
+    (folder,) = [f for f in (home / "stages").iterdir() if (f / POLICY_FILE).is_file()]
+    last, best = read_policy(folder / POLICY_FILE), read_policy(folder / BEST_POLICY_FILE)
+    history = last["history"]
+    first_best = int(np.argmax(history)) + 1  # argmax: the first of ties
+    assert best["epoch"] == first_best and best["history"] == history[:first_best]
+    same = all(
+        torch.equal(value, last["agent"]["actor"][key])
+        for key, value in best["agent"]["actor"].items()
+    )
+    assert same == (first_best == len(history)), "the best epoch's weights, not the last's"
+    evaluate = ["--home", str(home), "evaluate", folder.name, "--episodes", "2", "--json"]
+    code, out, err = run_cli([*evaluate, "--best"], capsys)
+    assert code == 0 and 0.0 <= json.loads(out)["success_rate"] <= 1.0, err
+    (folder / BEST_POLICY_FILE).unlink()
+    code, _, err = run_cli([*evaluate, "--best"], capsys)
+    assert code == 2 and "no best policy for" in err and "drop --best" in err

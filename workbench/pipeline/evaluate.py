@@ -32,7 +32,12 @@ from workbench.pipeline.artifacts import MANIFEST, read_json
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.config import NoiseConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.policy_file import POLICY_FILE, agent_from_payload, read_policy
+from workbench.rl.policy_file import (
+    BEST_POLICY_FILE,
+    POLICY_FILE,
+    agent_from_payload,
+    read_policy,
+)
 from workbench.rl.trainer import evaluate, start_seeds
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
@@ -43,9 +48,10 @@ STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
 
 
-def find_policy(home: Home, reference: str) -> Path:
+def find_policy(home: Home, reference: str, best: bool = False) -> Path:
     """The policy file of ``reference``: a path to it, a stage identity (``HOME/stages/ID``),
-    or the MLflow run id of a task run's stage."""
+    or the MLflow run id of a task run's stage; with ``best``, the run's ``best_policy.pt``
+    (beside a given path's file) rather than its last epoch's."""
     if MLFLOW_RUN_ID.fullmatch(reference):
         from mlflow import MlflowClient
 
@@ -61,6 +67,13 @@ def find_policy(home: Home, reference: str) -> Path:
         path = home.stages / reference / POLICY_FILE
     else:
         path = Path(reference)
+    if best:
+        path = path.with_name(BEST_POLICY_FILE)
+        if not path.is_file():
+            raise WorkbenchInputError(
+                f"no best policy for '{reference}' (looked for {path}): a run finished before "
+                "the workbench kept one has only its last policy; drop --best"
+            )
     if not path.is_file():
         raise WorkbenchInputError(
             f"no policy file for '{reference}' (looked for {path}); give a task run's stage "

@@ -11,7 +11,7 @@ from workbench.models.fit import fit_skill_model
 from workbench.models.skill_model import MODEL_FILE, save_skill_model
 from workbench.pipeline.artifacts import MANIFEST, read_json, write_json
 from workbench.pipeline.stage import StageContext
-from workbench.rl.policy_file import POLICY_FILE, load_agent, save_policy
+from workbench.rl.policy_file import BEST_POLICY_FILE, POLICY_FILE, load_agent, save_policy
 from workbench.rl.trainer import evaluate
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
@@ -30,7 +30,8 @@ TASK_RUN_KIND = "task.train"
 
 def train_task(ctx: StageContext) -> dict[str, float]:
     """Train a policy (``TaskRunConfig``) on a task or a skill's scene; outputs ``policy.pt``
-    (see ``workbench.rl.policy_file``): the last epoch's agent and the test-success history."""
+    (see ``workbench.rl.policy_file``): the last epoch's agent and the test-success history; and
+    ``best_policy.pt``, the agent of its best epoch."""
     skills = SkillLibrary.from_stage_outputs(ctx.inputs) if ctx.inputs else None
     return _train(ctx, ctx.config, skills)
 
@@ -40,6 +41,8 @@ def _train(
 ) -> dict[str, float]:
     trained = train(run, ctx, skills)
     save_policy(ctx.output / POLICY_FILE, run.env, trained.dims, run.train, trained.policy_state())
+    if trained.best is not None:
+        save_policy(ctx.output / BEST_POLICY_FILE, run.env, trained.dims, run.train, trained.best)
     return trained.summary
 
 

@@ -19,6 +19,7 @@ and what its checkpoint adds.
 
 from __future__ import annotations
 
+import copy
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -86,6 +87,10 @@ class TrainedRun:
     """test success after each epoch"""
     epochs: int
     env_steps: int
+    best: dict[str, Any] | None
+    """``policy_state`` of the epoch whose test success was the highest (the first of ties):
+    the zoo's ``best_model``, written as ``best_policy.pt`` (None only when resumed from a
+    checkpoint made before it was kept)"""
 
     def policy_state(self) -> dict[str, Any]:
         """The fields ``save_policy`` writes beside the env id, dims and configs."""
@@ -164,7 +169,9 @@ class EpochLoop(ABC):
         cfg, ctx, clock, envs = self.cfg, self.ctx, self.clock, self.envs
         start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
         state = ctx.load_checkpoint()
+        best: dict[str, Any] | None = None
         if state is not None:
+            best = state.get("best")  # absent from checkpoints made before it was kept
             self.agent.load_state_dict(state["agent"])
             if "buffer" in state:
                 self.buffer.load_state_dict(state["buffer"])
@@ -194,6 +201,13 @@ class EpochLoop(ABC):
                 test_success, test_rollout = self.evaluate()
             with clock.part("checkpoint_logging"):
                 ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
+            if best is None or test_success > max(best["history"]):
+                best = {
+                    "agent": copy.deepcopy(self.agent.state_dict()),
+                    "history": [*history, test_success],
+                    "epoch": epoch + 1,
+                    "env_steps": env_steps,
+                }
             history.append(test_success)
             epoch_s = time.perf_counter() - started
             wall_s += epoch_s
@@ -216,6 +230,7 @@ class EpochLoop(ABC):
                     **progress_state(epoch, env_steps, wall_s, history, self.agent, envs),
                     **self.state_dict(),
                     "rng": rng_states(self.rng, envs, self.eval_envs),
+                    "best": best,
                 }
                 if cfg.save_buffer:
                     checkpoint["buffer"] = self.buffer.state_dict()
@@ -229,6 +244,7 @@ class EpochLoop(ABC):
             history,
             cfg.epochs,
             env_steps,
+            best,
         )
 
 

@@ -23,6 +23,8 @@ from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.ddpg import DDPGAgent
 
 POLICY_FILE = "policy.pt"
+BEST_POLICY_FILE = "best_policy.pt"
+"""Beside it in a task run's output: the agent of the epoch with the highest test success."""
 
 
 def save_policy(
