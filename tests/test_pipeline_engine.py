@@ -511,9 +511,11 @@ def test_a_damaged_finished_stage_is_set_aside_and_run_again(home, tmp_path, cap
 
 
 @pytest.mark.slow
-def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(tmp_path):
+@pytest.mark.parametrize("delay", [0.0, 2.0], ids=["as it starts", "while it imports"])
+def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(delay, tmp_path):
     """Ctrl-C reaches the whole foreground group: the pipeline and the worker that is still
-    importing torch and MLflow. No traceback, no dead pool: one line saying what stopped."""
+    importing torch and MLflow, or unpickling its first task (which imports the stage's
+    code). No traceback, no dead pool: one line saying what stopped."""
     process = subprocess.Popen(
         [sys.executable, "-m", "workbench", "--home", str(tmp_path / "h"), "run-pipeline", "smoke"],
         cwd=REPO,
@@ -525,12 +527,15 @@ def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(tmp_path):
     for line in process.stderr:  # the first stage's worker has just been started
         if line.strip().startswith("running"):
             break
+    time.sleep(delay)
     os.killpg(process.pid, signal.SIGINT)
     rest = process.stderr.read()
     assert process.wait(timeout=120) == 130, rest
-    assert "Traceback" not in rest and "died" not in rest, rest
-    said = [line for line in rest.splitlines() if line.strip()]
-    assert len(said) == 1 and said[0].startswith("stopped: "), rest
+    assert "Traceback" not in rest and "died" not in rest and "ignored" not in rest, rest
+    said = [line.strip() for line in rest.splitlines() if line.strip()]
+    assert said and said[-1].startswith("stopped: "), rest
+    progress = ("running", "epoch", "finished")
+    assert all(line.split()[0] in progress for line in said[:-1]), "the stop's one line"
 
 
 HOME_DAMAGES = ("delete", "truncate", "garbage", "folder")

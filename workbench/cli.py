@@ -247,6 +247,9 @@ def evaluate_command(
         help="with --explore: a field of that noise changed, KEY=VALUE (repeatable), e.g. "
         "random_eps=0, noise_std=0, grip=policy",
     ),
+    best: bool = typer.Option(
+        False, "--best", help="the policy of the run's best epoch (best_policy.pt), not its last"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice
@@ -262,13 +265,13 @@ def evaluate_command(
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
     if video is not None and not {"MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY"} & set(os.environ):
         os.environ["MUJOCO_GL"] = "egl"  # headless: read when MuJoCo is first imported, below
+    if noise and not explore:
+        raise WorkbenchInputError(f"--noise {noise[0]} needs --explore (it changes that noise)")
+    path = find_policy(ctx.obj, policy, best)
     if video is not None:
         from workbench.envs.video import check_rendering
 
         check_rendering()
-    if noise and not explore:
-        raise WorkbenchInputError(f"--noise {noise[0]} needs --explore (it changes that noise)")
-    path = find_policy(ctx.obj, policy)
     kwargs = apply_overrides({}, env_kwargs or [])
     acting = exploration_noise(path, noise or []) if explore else None
     result = evaluate_policy(

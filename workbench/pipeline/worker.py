@@ -18,7 +18,7 @@ from workbench.files import remove_unfinished_writes
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.identity import identity_values
 from workbench.pipeline.stage import Stage, StageContext, StageStopped
-from workbench.pipeline.worker_pools import accept_interrupts
+from workbench.pipeline.worker_pools import ignore_interrupts, interruptible
 from workbench.tracking import HASH_TAG, STAGE_TAG, Tracker
 
 if TYPE_CHECKING:
@@ -38,13 +38,13 @@ def init_worker(
     """Pool initializer. One intra-op thread per worker: small networks run several times
     faster that way, and parallel stages do not oversubscribe the cores. The worker dies with
     the pipeline process; ``stop``, once set, stops its stage at the next logged step."""
+    ignore_interrupts()  # until a stage's own code runs (``interruptible``)
     global _events, _stop
     _events, _stop = events, stop
     die_with(pipeline_pid)
     import torch
 
     torch.set_num_threads(torch_threads)
-    accept_interrupts()
 
 
 def die_with(pipeline_pid: int) -> None:
@@ -182,7 +182,8 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
     _emit(name, "started", resumed=resumed and has_checkpoint, run_id=run_id)
     start = time.monotonic()
     try:
-        metrics = dict(job.stage.run(context) or {})
+        with interruptible():
+            metrics = dict(job.stage.run(context) or {})
     except StageStopped:
         tracker.finish(run_id, status="KILLED", error="stopped by its pipeline")
         return StageOutcome(name, "stopped", job.identity, run_id, error="stopped")

@@ -36,9 +36,10 @@ def worker_died(future: Future[Any]) -> bool:
 def sigint_ignored() -> Iterator[None]:
     """SIGINT ignored while worker processes are started (in the main thread): a Ctrl-C in
     the seconds a new worker spends importing torch and MLflow would end it inside an import,
-    a traceback and a dead pool. It keeps ignoring SIGINT (inherited, and then Python leaves
-    it so) until its initializer has run (``accept_interrupts``); the pipeline, told by
-    its own handler, stops it through the stop event meanwhile."""
+    a traceback and a dead pool. The worker inherits that and keeps it (``ignore_interrupts``
+    in its initializer, for a worker started from another thread) outside its stages' own
+    code (``interruptible``); the pipeline, told by its own handler, stops it through the
+    stop event meanwhile."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -49,10 +50,22 @@ def sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def accept_interrupts() -> None:
-    """In a worker, once set up: Ctrl-C raises KeyboardInterrupt again (its stage stops at
-    once, keeping its checkpoint)."""
+def ignore_interrupts() -> None:
+    """In a worker: Ctrl-C ignored (the pipeline stops it through the stop event)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """In a worker, around a stage's own code: Ctrl-C raises KeyboardInterrupt there (the
+    stage stops at once, keeping its checkpoint) and is ignored again after it. Outside (the
+    next task's unpickling, which imports its code; publishing a result) it would kill the
+    worker mid-import."""
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        ignore_interrupts()
 
 
 class WorkerPools:
