@@ -249,7 +249,10 @@ BAD_INPUTS = [
         "env_kwargs: workbench/StackAOnB-v0 takes no argument 'in_hand'",
     ),
     (["bench", "learn", "--env", "FetchPush-v4", "her.k=3"], "unknown key 'train.her.k'"),
-    (["bench", "pas", "--method", "her"], "invalid value for '--method': 'her' (allowed: pas,"),
+    (
+        ["bench", "pas", "--method", "her"],
+        "Invalid value for '--method': Value error, 'her' is not one of 'pas'",
+    ),
     (["bench", "clone", "--env", "FetchReach-v4"], "invalid value for '--env': 'FetchReach-v4'"),
     (["bench", "clone", "train.network.hidden=[]"], "'train.network.hidden'"),
     (["bench", "pas", "macro.commit=0"], "'macro.commit': 0 (input should be greater"),
