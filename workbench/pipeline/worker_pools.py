@@ -22,8 +22,8 @@ from typing import Any, TypeVar
 Result = TypeVar("Result")
 
 WORKER_DIED = (
-    "its worker process died (killed by a signal: SIGKILL, the out-of-memory killer); "
-    "a rerun resumes it from its last checkpoint"
+    "its worker process died (killed by a signal, such as the out-of-memory killer's SIGKILL, "
+    "or crashed); a rerun resumes it from its last checkpoint"
 )
 
 
