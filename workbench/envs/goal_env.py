@@ -54,12 +54,15 @@ class TaskEnv(GoalEnv):
         self.reward_info_keys = self.task.reward_info_keys
         self.goal = np.zeros(3)
         obs_dim = len(self.task.observe(self.arm))
-        unbounded = {"low": -np.inf, "high": np.inf, "dtype": np.float64}
+
+        def unbounded(size: int) -> spaces.Box:
+            return spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
+
         self.observation_space = spaces.Dict(
             {
-                "observation": spaces.Box(shape=(obs_dim,), **unbounded),
-                "achieved_goal": spaces.Box(shape=(3,), **unbounded),
-                "desired_goal": spaces.Box(shape=(3,), **unbounded),
+                "observation": unbounded(obs_dim),
+                "achieved_goal": unbounded(3),
+                "desired_goal": unbounded(3),
             }
         )
         self.action_space = spaces.Box(-1.0, 1.0, (self.task.action_dim,), np.float32)

@@ -40,7 +40,7 @@ def episode_phases(observations: np.ndarray, solved: np.ndarray) -> dict[str, np
     whether it reached, held and lifted the object at some step, and whether it ended solved."""
     return {
         "reached": closest_approach(observations) < REACHED_DISTANCE,
-        "held": held(observations).any(-1),
+        "held": np.asarray(held(observations).any(-1)),
         "lifted": lifted(observations),
         "solved": np.asarray(solved, bool),
     }

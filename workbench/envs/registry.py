@@ -8,6 +8,7 @@ paper evaluates on) is the same id made with ``TEST_VARIANTS[id]`` as keyword ar
 from __future__ import annotations
 
 from functools import cache
+from typing import Any
 
 import gymnasium as gym
 
@@ -72,7 +73,7 @@ def check_env_id(env_id: str) -> str:
 FIXED_FIELDS = ("episode_steps", "scene", "action_dim", "reward_info_keys", "container")
 
 
-def check_env_kwargs(env_id: str, env_kwargs: dict[str, object]) -> dict[str, object]:
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """Pydantic-style check of keyword arguments for ``gym.make(env_id, ...)``: a workbench
     task takes the fields of its start and goal distributions (checked without building the
     scene), a stock env whatever its constructor takes (checked by making it once)."""
@@ -105,8 +106,8 @@ VARIANTS = ("train", "test")
 
 
 def variant_env_kwargs(
-    env_id: str, variant: str, kwargs: dict[str, object], force: bool = False
-) -> dict[str, object]:
+    env_id: str, variant: str, kwargs: dict[str, Any], force: bool = False
+) -> dict[str, Any]:
     """The arguments in effect for ``variant``: the test variant's own arguments apply over
     ``kwargs``, so a user argument it would override is an input error naming the key, the
     value asked for and the variant's, unless ``force`` (then the user's value applies)."""
@@ -125,7 +126,7 @@ def variant_env_kwargs(
     return {**kwargs, **fixed}
 
 
-def env_arguments_in_effect(env: gym.Env, asked: dict[str, object]) -> dict[str, object]:
+def env_arguments_in_effect(env: gym.Env, asked: dict[str, Any]) -> dict[str, Any]:
     """The arguments ``asked`` for and those of the env's test variant, with the values the
     made env holds (a workbench task's fields; a stock env's attributes where it has them),
     read back rather than taken from the request."""
@@ -135,7 +136,7 @@ def env_arguments_in_effect(env: gym.Env, asked: dict[str, object]) -> dict[str,
     return {**asked, **{key: getattr(holder, key) for key in keys if hasattr(holder, key)}}
 
 
-def make_env(env_id: str, variant: str = "train", **kwargs: object) -> gym.Env:
+def make_env(env_id: str, variant: str = "train", **kwargs: Any) -> gym.Env:
     """An env by id with ``kwargs`` for ``gym.make``; ``variant='test'`` applies the id's
     test-variant arguments over them, so evaluation keeps the paper's start distribution."""
     try:

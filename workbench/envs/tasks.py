@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -415,7 +415,7 @@ TASKS: dict[str, type[Task]] = {
 }
 
 
-def make_task(name: str, **kwargs: object) -> Task:
+def make_task(name: str, **kwargs: Any) -> Task:
     if name not in TASKS:
         raise WorkbenchInputError(f"unknown task '{name}'; allowed: {', '.join(TASKS)}")
     try:

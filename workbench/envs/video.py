@@ -65,12 +65,15 @@ class EpisodeVideos(gym.Wrapper):
     def reset(self, **kwargs: Any):
         self._write()
         result = self.env.reset(**kwargs)
-        self.frames = [self.env.render()]
+        self.frames = [self._frame()]
         return result
+
+    def _frame(self) -> np.ndarray:
+        return np.asarray(self.env.render())
 
     def step(self, action):
         result = self.env.step(action)
-        self.frames.append(self.env.render())
+        self.frames.append(self._frame())
         return result
 
     def close(self) -> None:
@@ -86,7 +89,8 @@ class EpisodeVideos(gym.Wrapper):
         self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / f"{self.prefix}episode-{self.episodes:03d}.mp4"
         fps = self.env.metadata.get("render_fps", 10)
-        with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=16) as writer:
+        writer: Any = imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=16)
+        with writer:
             for frame in self.frames:
                 writer.append_data(frame)
         self.written.append(path)
