@@ -343,7 +343,7 @@ def report_command(
         help="with --by-start: the seed of the list of starts every policy of a task meets",
     ),
 ) -> None:
-    """Success curves (PNG, SVG, CSV), summary tables, each method against HER and the
+    """Success curves (PNG, SVG, PDF, CSV), summary tables, each method against HER and the
     timing table of a profile's runs, from MLflow alone (every finished run of its experiment
     that fits its grids); with --by-start, test success split by start."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
