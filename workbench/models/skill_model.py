@@ -63,6 +63,11 @@ def mlp(sizes: list[int], layer_norm: bool) -> nn.Sequential:
 class SkillModel(nn.Module):
     """T and u of one skill, with their input and output normalisation as buffers."""
 
+    input_mean: torch.Tensor
+    input_std: torch.Tensor
+    delta_mean: torch.Tensor
+    delta_std: torch.Tensor
+
     def __init__(self, state_dim: int, goal_dim: int, config: SkillModelConfig) -> None:
         super().__init__()
         self.state_dim, self.goal_dim = state_dim, goal_dim
