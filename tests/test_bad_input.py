@@ -551,6 +551,13 @@ def _without_file_permission_override() -> list[str]:
     return ["setpriv", f"--inh-caps={caps}", f"--bounding-set={caps}"]
 
 
+def _writable(folder: Path, writable: bool) -> None:
+    """The owner's write permission on ``folder`` and everything under it, given or taken."""
+    for path in [folder, *folder.rglob("*")]:
+        mode = path.stat().st_mode
+        path.chmod(mode | 0o200 if writable else mode & ~0o222)
+
+
 def _tree(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
@@ -573,8 +580,7 @@ def test_a_read_only_home_is_one_line_naming_the_path_and_left_as_it_was(command
         capture_output=True,
     )
     before = _tree(home)
-    for path in [home, *home.rglob("*")]:
-        path.chmod(path.stat().st_mode & ~0o222)
+    _writable(home, False)
     try:
         done = subprocess.run(
             [*_without_file_permission_override(), sys.executable, "-m", "workbench"]
@@ -584,8 +590,7 @@ def test_a_read_only_home_is_one_line_naming_the_path_and_left_as_it_was(command
             cwd=tmp_path,
         )
     finally:
-        for path in [home, *home.rglob("*")]:
-            path.chmod(path.stat().st_mode | 0o200)
+        _writable(home, True)
     said = done.stderr.strip().splitlines()
     assert done.returncode == 2 and len(said) == 1, done.stderr
     assert f"'{home}" in said[0] and ("cannot write" in said[0] or "cannot be opened" in said[0])

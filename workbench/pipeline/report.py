@@ -22,10 +22,11 @@ from workbench.pipeline.profile import (
 )
 from workbench.pipeline.run_bundle import tracked_run_id
 from workbench.pipeline.runner import stage_identities, stage_order
+from workbench.redaction import redacted
 from workbench.report.build import report_folder, write_report
 from workbench.report.curves import success_curves
 from workbench.run_config import method_label
-from workbench.tracking import STAGE_TAG, Tracker, redacted
+from workbench.tracking import STAGE_TAG, Tracker
 
 
 def grid_curves(
