@@ -28,7 +28,8 @@ from tests.engine_stages import (
     rendezvous,
     two_stage_pipeline,
 )
-from workbench.pipeline import Stage, run_pipeline
+from workbench.home import Home
+from workbench.pipeline import Stage, run_pipeline, runner
 from workbench.tracking import ERROR_TAG, STAGE_TAG, Tracker
 
 REPO = Path(__file__).resolve().parent.parent
@@ -89,6 +90,25 @@ def test_second_invocation_reuses_both_stages(home, tmp_path):
         (home.stages / first.outcomes["fit"].identity / "weights.json").read_text()
     )
     assert abs(weights[1] - (-2.0)) < 0.1, "the regressor stage really fits its data"
+
+    third = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={})
+    assert third.run_id == second.run_id, "a cached no-op records its reuse on the last no-op"
+    other = run_pipeline(two_stage_pipeline(str(trace)), home=home, experiment="e", config={"k": 1})
+    assert other.run_id not in (first.run_id, second.run_id), "another config: its own run"
+    experiment = client.get_experiment_by_name("e").experiment_id
+    assert len(client.search_runs([experiment])) == 5, "3 pipeline runs and the 2 stages' runs"
+
+
+def test_an_interrupt_before_any_stage_leaves_no_empty_pipeline_run(home, tmp_path, monkeypatch):
+    def interrupted(self, progress):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner._Scheduler, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(two_stage_pipeline(str(tmp_path / "t")), home=home, experiment="e", config={})
+    client = MlflowClient(home.tracking_uri)
+    experiment = client.get_experiment_by_name("e").experiment_id
+    assert client.search_runs([experiment]) == []
 
 
 @pytest.mark.slow
@@ -536,6 +556,11 @@ def test_ctrl_c_while_a_worker_starts_up_is_one_line_and_exit_130(delay, tmp_pat
     assert said and said[-1].startswith("stopped: "), rest
     progress = ("running", "epoch", "finished")
     assert all(line.split()[0] in progress for line in said[:-1]), "the stop's one line"
+    client = MlflowClient(Home(tmp_path / "h").tracking_uri)
+    runs = client.search_runs([e.experiment_id for e in client.search_experiments()])
+    parents = {run.data.tags.get("mlflow.parentRunId") for run in runs}
+    kept = [run for run in runs if run.data.tags.get("workbench.kind") == "pipeline"]
+    assert all(run.info.run_id in parents for run in kept), "no pipeline run without a stage's"
 
 
 HOME_DAMAGES = ("delete", "truncate", "garbage", "folder")

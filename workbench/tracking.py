@@ -47,6 +47,7 @@ KIND_TAG = "workbench.kind"
 ERROR_TAG = "workbench.error"
 REUSED_FROM_TAG = "workbench.reused_from"  # reuse records of earlier versions (read only)
 REUSED_COUNT_TAG = "workbench.reused"  # on a pipeline's run: how many stages it reused
+NO_OP_TAG = "workbench.no_op"  # on a pipeline's run that ran nothing: its invocation's digest
 HOST_TAG = "workbench.host"
 PID_TAG = "workbench.pid"
 PIPELINE_KIND = "pipeline"
@@ -370,6 +371,27 @@ class Tracker:
             max_results=50_000,
         )
         return [run for run in runs if tag in run.data.tags]
+
+    def finished_run_tagged(self, experiment_id: str, key: str, value: str) -> str | None:
+        """The latest finished run of the experiment whose tag ``key`` is ``value``."""
+        runs = self.client.search_runs(
+            [experiment_id],
+            filter_string=f"attributes.status = 'FINISHED' and tags.`{key}` = '{value}'",
+            order_by=["attributes.start_time DESC"],
+            max_results=1,
+        )
+        return runs[0].info.run_id if runs else None
+
+    def child_runs(self, experiment_id: str, run_id: str) -> list[str]:
+        """Ids of the runs nested under ``run_id``."""
+        runs = self.client.search_runs(
+            [experiment_id], filter_string=f"tags.`{MLFLOW_PARENT_RUN_ID}` = '{run_id}'"
+        )
+        return [run.info.run_id for run in runs]
+
+    def delete(self, run_id: str) -> None:
+        """Move a run to MLflow's deleted runs (``mlflow gc`` removes it for good)."""
+        self.client.delete_run(run_id)
 
     def metric_history(self, run_id: str, key: str) -> list[tuple[int, float]]:
         return [(m.step, m.value) for m in self.client.get_metric_history(run_id, key)]

@@ -4,7 +4,9 @@ stages in parallel worker processes, and tracks it all under one MLflow parent r
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import heapq
+import json
 import multiprocessing
 import os
 import queue
@@ -32,7 +34,13 @@ from workbench.pipeline.worker import (
     record_reuse,
 )
 from workbench.pipeline.worker_pools import WORKER_DIED, WorkerPools, worker_died
-from workbench.tracking import KIND_TAG, PIPELINE_KIND, REUSED_COUNT_TAG, Tracker
+from workbench.tracking import (
+    KIND_TAG,
+    NO_OP_TAG,
+    PIPELINE_KIND,
+    REUSED_COUNT_TAG,
+    Tracker,
+)
 
 if TYPE_CHECKING:
     from multiprocessing.synchronize import Event
@@ -154,21 +162,30 @@ def run_pipeline(
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     experiment_id = tracker.experiment(experiment)
     tracker.close_abandoned_runs(experiment_id)
-    parent = tracker.start_run(
-        experiment_id,
-        run_name or experiment,
-        tags={KIND_TAG: PIPELINE_KIND, **(tags or {})},
-        parent_run_id=parent_run_id,
-    )
-    tracker.log_params(parent, config)
-    tracker.log_dict(parent, dict(config), "config.yaml")
+    finished = finished_stages(ordered, identities, home)
+    name = run_name or experiment
+    # a cached no-op records its reuse on the last no-op of the same invocation, if any
+    no_op = len(finished | unneeded_stages(ordered, finished)) == len(ordered)
+    digest = config_digest(name, config, parent_run_id) if no_op else None
+    parent = tracker.finished_run_tagged(experiment_id, NO_OP_TAG, digest) if digest else None
+    fresh = parent is None
+    if parent is None:
+        tags = {KIND_TAG: PIPELINE_KIND, **({NO_OP_TAG: digest} if digest else {}), **(tags or {})}
+        parent = tracker.start_run(experiment_id, name, tags=tags, parent_run_id=parent_run_id)
+        tracker.log_params(parent, config)
+        tracker.log_dict(parent, dict(config), "config.yaml")
 
-    scheduler = _Scheduler(ordered, identities, home, tracker, experiment_id, parent, jobs, watch)
+    scheduler = _Scheduler(
+        ordered, identities, finished, home, tracker, experiment_id, parent, jobs, watch
+    )
     try:
         with PipelineProgress([s.name for s in ordered], console, jobs) as progress:
             outcomes = scheduler.run(progress)
     except KeyboardInterrupt:
-        tracker.finish(parent, status="KILLED", error="interrupted")
+        if fresh and not tracker.child_runs(experiment_id, parent):
+            tracker.delete(parent)  # interrupted before any stage began: nothing to keep
+        elif fresh:  # a reused no-op's run keeps its status
+            tracker.finish(parent, status="KILLED", error="interrupted")
         raise
     reused = {
         name: {"identity": o.identity, "run_id": o.run_id}
@@ -187,6 +204,12 @@ def run_pipeline(
     else:
         tracker.finish(parent)
     return result
+
+
+def config_digest(name: str, config: Mapping[str, Any], parent_run_id: str | None) -> str:
+    """What makes two invocations the same one: their run's name, config and parent."""
+    text = json.dumps([name, config, parent_run_id], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @contextlib.contextmanager
@@ -214,6 +237,7 @@ class _Scheduler:
         self,
         ordered: list[Stage],
         identities: dict[str, str],
+        finished: set[str],
         home: Home,
         tracker: Tracker,
         experiment_id: str,
@@ -223,6 +247,7 @@ class _Scheduler:
     ) -> None:
         self.ordered = ordered
         self.identities = identities
+        self.finished = finished  # before the run began
         self.home = home
         self.tracker = tracker
         self.experiment_id = experiment_id
@@ -250,9 +275,7 @@ class _Scheduler:
         events = context.Queue()
         self.stop = context.Event()
         pending: dict[Future[StageOutcome], str] = {}
-        unneeded = unneeded_stages(
-            self.ordered, finished_stages(self.ordered, self.identities, self.home)
-        )
+        unneeded = unneeded_stages(self.ordered, self.finished)
         for name in unneeded:
             self.outcomes[name] = StageOutcome(name, "not needed", self.identities[name])
             progress.set_status(name, "not needed", "every stage that reads it is cached")
