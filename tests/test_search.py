@@ -210,6 +210,7 @@ def test_herlase_hands_steps_to_skills_until_they_terminate():
     assert explorer.running.get(0) is not running, "the skill outlived its step limit"
     metrics = explorer.metrics()
     assert metrics["explore/skill_step_fraction"] == 1.0
+    assert metrics["explore/random_rate"] == 0.0, "the noise drew actions no env executed"
     assert metrics["explore/plans"] >= 2 and metrics["explore/tree_nodes"] == 4 + 16
     assert "explore/model_error_object_m" in metrics
     explorer.start_episodes(np.array([0]))

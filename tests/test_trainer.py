@@ -41,13 +41,13 @@ def test_logged_metrics_cover_every_epoch():
         "train/critic_loss",
         "train/actor_loss",
         "train/q_mean",
-        "explore/rate",
+        "explore/random_rate",
         "env_steps",
         "time/wall_s",
         "time/env_steps_per_s",
     }
     assert expected <= set(ctx.metrics[1])
-    assert 0.2 < ctx.metrics[1]["explore/rate"] < 0.4, "random_eps=0.3 of the actions"
+    assert 0.2 < ctx.metrics[1]["explore/random_rate"] < 0.4, "random_eps=0.3 of the actions"
 
 
 @pytest.mark.parametrize("grip", ["noisy", "policy"])

@@ -19,6 +19,8 @@ import numpy as np
 from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY
 
+RANDOM_RATE = "explore/random_rate"  # the fraction of executed actions drawn uniformly
+
 if TYPE_CHECKING:
     from workbench.search.tree import SearchTree
 
@@ -51,7 +53,8 @@ class Explorer:
 
     def metrics(self) -> dict[str, float]:
         """What the explorer did since the last call, for the epoch's log (``explore/*``):
-        at least ``explore/rate``, the fraction of actions that were exploratory."""
+        at least ``explore/random_rate`` (``RANDOM_RATE``), the fraction of the executed
+        actions drawn uniformly at random."""
         raise NotImplementedError
 
     def labels(self) -> list[str]:

@@ -9,7 +9,7 @@ import numpy as np
 
 from workbench.envs.robot import GRIP_ACTION
 from workbench.rl.config import NoiseConfig
-from workbench.rl.explorer import Explorer, Policy
+from workbench.rl.explorer import RANDOM_RATE, Explorer, Policy
 
 if TYPE_CHECKING:
     from workbench.rl.ddpg import DDPGAgent
@@ -24,6 +24,7 @@ class ActionNoiseExplorer(Explorer):
         self.rng = rng
         self.random_actions = 0
         self.actions = 0
+        self.last_uniform = np.zeros(0, dtype=bool)
 
     def act(
         self, observations: dict[str, np.ndarray], policy: Policy, progress: float
@@ -34,6 +35,7 @@ class ActionNoiseExplorer(Explorer):
         actions = np.clip(actions, -1.0, 1.0)
         uniform = self.rng.random(n) < self.config.random_eps
         actions[uniform] = self.rng.uniform(-1.0, 1.0, (int(uniform.sum()), self.action_dim))
+        self.last_uniform = uniform
         if self.config.grip == "policy" and self.action_dim > GRIP_ACTION:
             actions[:, GRIP_ACTION] = chosen[:, GRIP_ACTION]
         self.random_actions += int(uniform.sum())
@@ -41,10 +43,16 @@ class ActionNoiseExplorer(Explorer):
         self.last_batch = n
         return actions.astype(np.float32)
 
+    def replaced(self, env_indices: list[int]) -> None:
+        """The last actions of these envs were not executed (a skill acted instead): they
+        leave the count of random actions."""
+        self.random_actions -= int(self.last_uniform[env_indices].sum())
+        self.actions -= len(env_indices)
+
     def metrics(self) -> dict[str, float]:
         rate = self.random_actions / max(self.actions, 1)
         self.random_actions = self.actions = 0
-        return {"explore/rate": rate}
+        return {RANDOM_RATE: rate}
 
 
 def explorer_for_run(

@@ -19,7 +19,7 @@ import torch
 
 from workbench.methods.her_paramnoise.config import ParamNoiseConfig
 from workbench.rl.ddpg import DDPGAgent
-from workbench.rl.explorer import Explorer, Policy
+from workbench.rl.explorer import RANDOM_RATE, Explorer, Policy
 
 if TYPE_CHECKING:
     from workbench.rl.vec_env import LockstepGoalEnvs
@@ -85,8 +85,7 @@ class ParamNoiseExplorer(Explorer):
         rate = self.random_actions / max(self.actions, 1)
         self.random_actions = self.actions = 0
         return {
-            "explore/rate": 1.0,  # every action comes from the perturbed actor
-            "explore/random_rate": rate,
+            RANDOM_RATE: rate,
             "explore/param_noise_std": self.std,
             "explore/param_noise_distance": self.distance,
         }

@@ -121,6 +121,7 @@ class LookaheadExplorer(Explorer):
                 skill = self.search.skills[running.skill]
                 actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
                 running.steps += 1  # a call's steps are those its skill acted (the code's)
+        self.noise.replaced(acting)
         self.counters.skill_steps += len(acting)
         self.counters.steps += len(obs)
         names = self.search.names
