@@ -74,3 +74,39 @@ def test_evaluate_writes_a_video_per_episode(gl_backend, tmp_path):
 
     frames = imageio.mimread(files[0])
     assert len(frames) == 51, "the reset's frame and one per step"
+
+
+VIDEO_RUN = """
+import hashlib, json, torch
+from workbench.methods import METHODS
+from workbench.rl.config import TrainConfig
+from workbench.rl.memory_context import InMemoryContext
+from workbench.run_config import TaskRunConfig
+
+def trained(video_every):
+    train = TrainConfig(epochs=2, episodes_per_epoch=2, cycles=2, updates_per_cycle=5,
+                        eval_episodes=2, video_every=video_every)
+    run = TaskRunConfig(env="workbench/PickAndMove-v0", method="her", train=train, seed=1)
+    ctx = InMemoryContext()
+    METHODS["her"].train(run, ctx, None)
+    actor = ctx.checkpoint["agent"]["actor"]
+    digest = hashlib.sha256(b"".join(v.numpy().tobytes() for v in actor.values())).hexdigest()
+    success = [ctx.metrics[e]["test/success_rate"] for e in sorted(ctx.metrics)]
+    return digest, success, {name: len(data) for name, data in ctx.artifacts.items()}
+
+print(json.dumps([trained(None), trained(2)]))
+"""
+
+
+@pytest.mark.slow
+def test_video_every_logs_a_video_and_changes_no_result(gl_backend):
+    """``train.video_every=2`` over 2 epochs: one MP4, of epoch 2; the run's weights and test
+    successes are those of the run without it."""
+    done = _egl([sys.executable, "-c", VIDEO_RUN])
+    assert done.returncode == 0, done.stderr
+    (plain, plain_success, none), (filmed, filmed_success, videos) = json.loads(
+        done.stdout.strip().splitlines()[-1]
+    )
+    assert none == {} and list(videos) == ["videos/epoch0001.mp4"]
+    assert videos["videos/epoch0001.mp4"] > 1000, "an MP4 with frames in it"
+    assert (filmed, filmed_success) == (plain, plain_success)

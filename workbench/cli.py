@@ -263,15 +263,13 @@ def evaluate_command(
 
     if video is not None and video.exists() and not video.is_dir():
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
-    if video is not None and not {"MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY"} & set(os.environ):
-        os.environ["MUJOCO_GL"] = "egl"  # headless: read when MuJoCo is first imported, below
     if noise and not explore:
         raise WorkbenchInputError(f"--noise {noise[0]} needs --explore (it changes that noise)")
-    path = find_policy(ctx.obj, policy, best)
-    if video is not None:
-        from workbench.envs.video import check_rendering
+    if video is not None:  # before any env is made: rendering reads MUJOCO_GL
+        from workbench.envs.video import prepare_rendering
 
-        check_rendering()
+        prepare_rendering()
+    path = find_policy(ctx.obj, policy, best)
     kwargs = apply_overrides({}, env_kwargs or [])
     acting = exploration_noise(path, noise or []) if explore else None
     result = evaluate_policy(
@@ -662,6 +660,10 @@ def _run_stages(
         if skills:
             plan_console.print(library_hint(skills), markup=False, soft_wrap=True)
         return
+    if any(getattr(getattr(s.config, "train", None), "video_every", None) for s in stages):
+        from workbench.envs.video import prepare_rendering
+
+        prepare_rendering()  # the workers it starts render with this process's MUJOCO_GL
     result = run_pipeline(
         stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console
     )

@@ -336,6 +336,9 @@ class Tracker:
             path = self.client.download_artifacts(run_id, artifact_file, folder)
             return json.loads(Path(path).read_text())
 
+    def log_artifact(self, run_id: str, local_path: Path, artifact_path: str | None = None) -> None:
+        self.client.log_artifact(run_id, str(local_path), artifact_path)
+
     def log_artifacts(self, run_id: str, local_dir: Path, artifact_path: str | None = None) -> None:
         self.client.log_artifacts(run_id, str(local_dir), artifact_path)
 

@@ -33,6 +33,15 @@ except Exception as error:
 """
 
 
+def prepare_rendering() -> None:
+    """Rendering set up for this process and the ones it starts: ``MUJOCO_GL=egl`` where
+    neither a display nor a backend is set (read when MuJoCo is first imported), then
+    ``check_rendering``."""
+    if not {"MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY"} & set(os.environ):
+        os.environ["MUJOCO_GL"] = "egl"
+    check_rendering()
+
+
 def check_rendering() -> None:
     """An OpenGL context can be made under this process's ``MUJOCO_GL``, or one line naming
     the backend, the cause and the fix. Probed in a child process, which the failure cannot

@@ -143,6 +143,14 @@ class TrainConfig(StrictModel):
         "the same episodes bit for bit, faster where cores are free",
     )
     eval_episodes: int = Field(20, ge=1, description="deterministic test episodes per epoch")
+    video_every: int | None = Field(
+        None,
+        ge=1,
+        exclude=True,  # not part of a run's identity: its episodes are on envs of their own
+        description="every N epochs, one more test episode (its own env, seeded apart) "
+        "rendered to an MP4 logged to the run's MLflow artifacts under videos/ (CleanRL's "
+        "--capture-video); needs an OpenGL backend (MUJOCO_GL=egl without a display)",
+    )
     episode_length: int | None = Field(
         None, ge=1, le=10_000, description="steps per episode; default: the env's own time limit"
     )

@@ -20,9 +20,11 @@ and what its checkpoint adds.
 from __future__ import annotations
 
 import copy
+import tempfile
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -38,6 +40,7 @@ if TYPE_CHECKING:
     from workbench.run_config import TaskRunConfig
 
 EVAL_SEED_OFFSET = 100_000
+VIDEO_SEED_OFFSET = 200_000
 
 # parts of the breakdown timed inside others (``PartClock``): the explorer's own time is what
 # its ``act`` spends outside the policy, the search and the skills; an env step's Python is
@@ -62,6 +65,8 @@ class RunContext(Protocol):
     def load_checkpoint(self) -> dict[str, Any] | None: ...
 
     def save_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None: ...
+
+    def log_artifact(self, path: Path, name: str) -> None: ...
 
 
 class Replay(Protocol):
@@ -135,9 +140,9 @@ class EpochLoop(ABC):
         """The updates at the end of a cycle's steps; their losses."""
 
     @abstractmethod
-    def evaluate(self) -> tuple[float, RolloutRecorder]:
-        """Test success of the deterministic policy on ``eval_episodes`` fresh episodes of the
-        test envs, and the record of the first."""
+    def evaluate(self, envs: LockstepGoalEnvs, episodes: int) -> tuple[float, RolloutRecorder]:
+        """Test success of the deterministic policy on ``episodes`` fresh episodes of
+        ``envs``, and the record of the first."""
 
     def explored(self) -> dict[str, float]:
         """What exploration did this epoch, for its log (``explore/*``)."""
@@ -151,6 +156,28 @@ class EpochLoop(ABC):
         """Restores what ``state_dict`` added."""
 
     # -- the frame ----------------------------------------------------------------------------
+
+    def record_video(self, epoch: int) -> None:
+        """One test episode on an env of its own (seeded by the epoch, apart from the test
+        envs: the run's results do not change), rendered to ``videos/epochNNNN.mp4``."""
+        run = self.run
+        seed = run.seed * 1000 + VIDEO_SEED_OFFSET + epoch
+        with tempfile.TemporaryDirectory() as folder:
+            envs = LockstepGoalEnvs(
+                run.env,
+                1,
+                seed,
+                self.cfg.episode_length,
+                variant="test",
+                env_kwargs=run.env_kwargs,
+                video=Path(folder),
+            )
+            try:
+                self.evaluate(envs, 1)
+            finally:
+                envs.close()  # writes the episode's file
+            (written,) = Path(folder).glob("*.mp4")
+            self.ctx.log_artifact(written, f"videos/epoch{epoch:04d}.mp4")
 
     def progress(self) -> float:
         """How far the run is through its epochs, in [0, 1] (explorers' schedules read it)."""
@@ -198,7 +225,10 @@ class EpochLoop(ABC):
             train_s = time.perf_counter() - started
 
             with clock.part("evaluation"):
-                test_success, test_rollout = self.evaluate()
+                test_success, test_rollout = self.evaluate(self.eval_envs, cfg.eval_episodes)
+            if cfg.video_every is not None and (epoch + 1) % cfg.video_every == 0:
+                with clock.part("evaluation"):
+                    self.record_video(epoch)
             with clock.part("checkpoint_logging"):
                 ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
             if best is None or test_success > max(best["history"]):

@@ -4,6 +4,7 @@ and tests, where a training run needs no pipeline stage around it."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 
@@ -13,6 +14,7 @@ class InMemoryContext:
         self.checkpoint: dict[str, Any] | None = None
         self.arrays: dict[str, dict[str, Any]] = {}
         self.params: dict[str, Any] = {}
+        self.artifacts: dict[str, bytes] = {}
         self.on_epoch = on_epoch
 
     def log_metrics(self, metrics: dict[str, float], step: int) -> None:
@@ -34,3 +36,6 @@ class InMemoryContext:
 
     def save_arrays(self, name: str, arrays: dict[str, Any]) -> None:
         self.arrays[name] = arrays
+
+    def log_artifact(self, path: Path, name: str) -> None:
+        self.artifacts[name] = path.read_bytes()

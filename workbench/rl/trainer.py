@@ -106,8 +106,8 @@ class StepTrainer(EpochLoop):
             self.agent.end_cycle()
         return losses
 
-    def evaluate(self) -> tuple[float, RolloutRecorder]:
-        return evaluate(self.agent, self.eval_envs, self.cfg.eval_episodes)
+    def evaluate(self, envs: LockstepGoalEnvs, episodes: int) -> tuple[float, RolloutRecorder]:
+        return evaluate(self.agent, envs, episodes)
 
     def explored(self) -> dict[str, float]:
         return self.explorer.metrics()

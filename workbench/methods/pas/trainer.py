@@ -440,10 +440,8 @@ class MacroTrainer(EpochLoop):
         self.agent.end_cycle()
         return losses
 
-    def evaluate(self) -> tuple[float, RolloutRecorder]:
-        return evaluate_pas(
-            self.agent, self.skills, self.eval_envs, self.cfg.eval_episodes, self.macro.commit
-        )
+    def evaluate(self, envs: LockstepGoalEnvs, episodes: int) -> tuple[float, RolloutRecorder]:
+        return evaluate_pas(self.agent, self.skills, envs, episodes, self.macro.commit)
 
     def explored(self) -> dict[str, float]:
         per_episode = self.macro_steps / (self.rounds * len(self.envs))
