@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 import time
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -235,7 +235,7 @@ class DDPGAgent:
         online = self._online_names()
         return (*online, *(f"{name}_target" for name in online))
 
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         return {
             **{name: getattr(self, name).state_dict() for name in self._network_names()},
             "optim": self.optim.state_dict(),
@@ -243,12 +243,12 @@ class DDPGAgent:
             "goal_norm": self.goal_norm.state_dict(),
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         """The whole state of a checkpoint, to train on from it."""
         self.load_policy_state(state)
         self.optim.load_state_dict(state["optim"])
 
-    def load_policy_state(self, state: dict[str, object]) -> None:
+    def load_policy_state(self, state: dict[str, Any]) -> None:
         """The networks and normalisers of ``state``, all that acting and evaluating use;
         the optimiser's state, which a policy file also holds, is left alone."""
         for name in self._network_names():

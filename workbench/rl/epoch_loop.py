@@ -194,7 +194,8 @@ class EpochLoop(ABC):
         """Trains the epochs the checkpoint (if any) has not; logs each epoch and saves its
         checkpoint."""
         cfg, ctx, clock, envs = self.cfg, self.ctx, self.clock, self.envs
-        start_epoch, env_steps, wall_s, history = 0, 0, 0.0, []
+        start_epoch, env_steps, wall_s = 0, 0, 0.0
+        history: list[float] = []
         state = ctx.load_checkpoint()
         best: dict[str, Any] | None = None
         if state is not None:

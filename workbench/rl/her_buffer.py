@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -217,7 +217,7 @@ class HerReplayBuffer:
             next_obs=obs[episodes, steps + 1],
         )
 
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         n = self.size
         return {
             "obs": torch.from_numpy(self.obs[:n].copy()),
@@ -229,7 +229,7 @@ class HerReplayBuffer:
             "next_slot": self.next_slot,
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         n = len(state["obs"])
         if n > self.capacity:
             raise ValueError(f"checkpointed buffer holds {n} episodes, capacity is {self.capacity}")

@@ -9,6 +9,7 @@ actor its policy gradient without computing critic weight gradients.
 from __future__ import annotations
 
 import itertools
+from typing import cast
 
 import torch
 from torch import nn
@@ -28,13 +29,15 @@ class MLPLayers(nn.Module):
         self.norms = nn.ModuleList(nn.LayerNorm(n) for n in sizes[1:]) if layer_norm else None
 
     def forward(self, x: torch.Tensor, frozen: bool = False) -> torch.Tensor:
-        for index, linear in enumerate(self.linears):
-            weight, bias = linear.weight, linear.bias
+        for index, module in enumerate(self.linears):
+            linear = cast(nn.Linear, module)
+            weight: torch.Tensor = linear.weight
+            bias: torch.Tensor = linear.bias
             if frozen:
                 weight, bias = weight.detach(), bias.detach()
             x = F.linear(x, weight, bias)
             if self.norms is not None:
-                norm = self.norms[index]
+                norm = cast(nn.LayerNorm, self.norms[index])
                 w, b = (
                     (norm.weight.detach(), norm.bias.detach())
                     if frozen
@@ -75,6 +78,7 @@ class Critic(nn.Module):
         super().__init__()
         hidden = config.hidden
         self.action_late = config.critic_action == "first_hidden"
+        self.first: MLPLayers | None
         if self.action_late:
             self.first = MLPLayers([input_dim, hidden[0]], config.layer_norm)
             self.rest = MLPLayers([hidden[0] + action_dim, *hidden[1:]], config.layer_norm)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
@@ -41,7 +43,7 @@ class RunningNormalizer:
         self.mean, self.std = self.mean.to(device), self.std.to(device)
         return self
 
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         return {
             "sum": torch.as_tensor(self.sum),
             "sumsq": torch.as_tensor(self.sumsq),
@@ -50,7 +52,7 @@ class RunningNormalizer:
             "std": self.std,
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         self.sum = state["sum"].numpy().copy()
         self.sumsq = state["sumsq"].numpy().copy()
         self.count = int(state["count"])

@@ -40,6 +40,8 @@ ExplorerBuilder = Callable[
 class StepTrainer(EpochLoop):
     """DDPG + HER whose rounds ``explorer``'s explorer acts in, step by step."""
 
+    buffer: HerReplayBuffer
+
     def __init__(
         self,
         run: TaskRunConfig,
@@ -164,14 +166,14 @@ def evaluate(
     schedules). With ``starts`` (``start_seeds``) episode k starts from the env seeded
     ``starts[k]``: a list of starts that is the same for every policy, whatever the envs."""
     successes: list[np.ndarray] = []
-    first = None
+    first: RolloutRecorder | None = None
     for index in range(math.ceil(episodes / len(envs))):
         chunk = None if starts is None else starts[index * len(envs) : (index + 1) * len(envs)]
         obs = envs.reset(None if chunk is None else [int(seed) for seed in chunk])
         observed, solved = [obs], []  # kept for ``seen`` alone
-        recording = first is None
-        if recording:
-            first = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
+        recording = None
+        if first is None:
+            first = recording = RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0])
         if explorer is not None:
             explorer.start_episodes(np.arange(len(envs)))
         for _ in range(envs.horizon):
@@ -183,13 +185,14 @@ def evaluate(
             if seen is not None:
                 observed.append(obs)
                 solved.append(success)
-            if recording:
-                first.step(actions[0], success[0])
+            if recording is not None:
+                recording.step(actions[0], success[0])
         successes.append(success)
         if seen is not None:
             seen += _episodes_seen(observed, solved)
     if seen is not None:
         del seen[episodes:]
+    assert first is not None, "at least one episode"
     return float(np.concatenate(successes)[:episodes].mean()), first
 
 
@@ -213,7 +216,7 @@ def _episodes_seen(
     return [{key: values[env] for key, values in batch.items()} for env in range(len(solved[0]))]
 
 
-def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[str, np.ndarray]:
+def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[str, Any]:
     return {
         "observation": np.zeros((n, horizon + 1, envs.obs_dim), np.float32),
         "achieved_goal": np.zeros((n, horizon + 1, envs.goal_dim), np.float32),
@@ -224,7 +227,7 @@ def _new_episode_arrays(n: int, horizon: int, envs: LockstepGoalEnvs) -> dict[st
     }
 
 
-def _record(episode: dict[str, np.ndarray], t: int, obs: dict[str, np.ndarray]) -> None:
+def _record(episode: dict[str, Any], t: int, obs: dict[str, np.ndarray]) -> None:
     for key in ("observation", "achieved_goal", "desired_goal"):
         episode[key][:, t] = obs[key]
 
@@ -232,7 +235,7 @@ def _record(episode: dict[str, np.ndarray], t: int, obs: dict[str, np.ndarray]) 
 def _store(
     buffer: HerReplayBuffer,
     agent: DDPGAgent,
-    episode: dict[str, np.ndarray],
+    episode: dict[str, Any],
     rng: np.random.Generator,
 ) -> None:
     """Add finished episodes to the buffer and update the normalisers with relabelled samples

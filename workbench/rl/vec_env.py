@@ -17,7 +17,7 @@ import multiprocessing
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -75,7 +75,7 @@ def _physics_seconds(env: gym.Env) -> float:
 
 
 def _rng_state(env: gym.Env) -> dict:
-    return env.unwrapped.np_random.bit_generator.state
+    return dict(env.unwrapped.np_random.bit_generator.state)
 
 
 def _set_rng_state(env: gym.Env, state: dict) -> None:
@@ -106,6 +106,16 @@ def _serve(connection: Any, recipe: EnvRecipe, seed: int) -> None:
         return
     finally:
         env.close()
+
+
+class _EnvHandle(Protocol):
+    """One env of the lockstep, wherever it steps."""
+
+    def send(self, command: str, argument: Any = None) -> None: ...
+
+    def receive(self) -> Any: ...
+
+    def close(self) -> None: ...
 
 
 class _LocalEnv:
@@ -190,21 +200,27 @@ class LockstepGoalEnvs:
     ) -> None:
         """``video``: a folder that receives an MP4 of every episode of every env."""
         kwargs = {**(env_kwargs or {}), **({"max_episode_steps": horizon} if horizon else {})}
-        handle = {"serial": _LocalEnv, "threads": _ThreadEnv, "processes": _RemoteEnv}[stepping]
         recipe = EnvRecipe(env_id, variant, kwargs, None if video is None else str(video))
-        self.handles = [handle(recipe, seed + i) for i in range(n_envs)]
         self.processes = stepping == "processes"
+        self.handles: list[_EnvHandle]
+        if self.processes:
+            self.handles = [_RemoteEnv(recipe, seed + i) for i in range(n_envs)]
+        else:
+            local: type[_LocalEnv | _ThreadEnv] = _ThreadEnv if stepping == "threads" else _LocalEnv
+            in_process = [local(recipe, seed + i) for i in range(n_envs)]
+            self.handles = list(in_process)
         # answers compute_reward and describes the spaces: the first env when it is in this
         # process, else a copy that never steps
         self.reference = (
-            make_env(env_id, variant=variant, **kwargs) if self.processes else self.handles[0].env
+            make_env(env_id, variant=variant, **kwargs) if self.processes else in_process[0].env
         )
         self.info_keys = _reward_info_keys(self.reference)
-        self.horizon = int(horizon or self.reference.spec.max_episode_steps)
-        space = self.reference.observation_space
-        self.obs_dim = space["observation"].shape[0]
-        self.goal_dim = space["desired_goal"].shape[0]
-        self.action_dim = self.reference.action_space.shape[0]
+        spec, space = self.reference.spec, self.reference.observation_space
+        assert spec is not None and isinstance(space, gym.spaces.Dict), "a registered goal env"
+        self.horizon = int(horizon or spec.max_episode_steps or 0)
+        self.obs_dim = _width(space["observation"])
+        self.goal_dim = _width(space["desired_goal"])
+        self.action_dim = _width(self.reference.action_space)
 
     def __len__(self) -> int:
         return len(self.handles)
@@ -243,7 +259,8 @@ class LockstepGoalEnvs:
     def compute_reward(
         self, achieved: np.ndarray, goal: np.ndarray, info: dict[str, np.ndarray]
     ) -> np.ndarray:
-        return self.reference.unwrapped.compute_reward(achieved, goal, info)
+        goal_env: Any = self.reference.unwrapped  # a goal env: compute_reward is its own
+        return goal_env.compute_reward(achieved, goal, info)
 
     def rng_states(self) -> list[dict]:
         return self._all("rng_state")
@@ -256,6 +273,11 @@ class LockstepGoalEnvs:
             handle.close()
         if self.processes:
             self.reference.close()
+
+
+def _width(space: gym.Space) -> int:
+    assert space.shape is not None, "a box space"
+    return space.shape[0]
 
 
 def _stack(observations: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
