@@ -178,14 +178,23 @@ def test_held_means_fingers_closed_on_a_near_object():
 
 
 def lookahead_explorer(
-    eps: float, refit: dict | None = None, commit: int | None = None, handover: str = "per_step"
+    eps: float,
+    refit: dict | None = None,
+    commit: int | None = None,
+    handover: str = "per_step",
+    call_steps: str = "skill_acted",
 ) -> tuple[LookaheadExplorer, object]:
     search, _ = make_search(accept_all=True, max_height=2)
     env = task_env(seed=4)
     rng = np.random.default_rng(0)
     noise = ActionNoiseExplorer(NoiseConfig(), 4, rng)
     config = LookaheadConfig(
-        eps_start=eps, eps_end=eps, refit=refit, commit=commit, handover=handover
+        eps_start=eps,
+        eps_end=eps,
+        refit=refit,
+        commit=commit,
+        handover=handover,
+        call_steps=call_steps,
     )
     success = task_success_test(env.compute_reward, ())
     return LookaheadExplorer(search, config, noise, success, rng, episodes_per_epoch=1), env
@@ -273,6 +282,28 @@ def test_a_committed_call_counts_the_steps_its_skill_acted():
         obs = env.step(action[0])[0]
     finished = acted[:-1]  # the last call may still run
     assert len(finished) >= 5 and set(finished) == {3}
+
+
+def test_a_call_counting_since_its_start_ends_that_many_env_steps_after_it_began():
+    """``call_steps=since_start``: at eps 0.5 a call of commit 3 lives 3 env steps, whoever
+    acted on them, its skill on at most 3 (so late in training a new search replans
+    from the present state, where the authors' count keeps a call alive for many steps)."""
+    explorer, env = lookahead_explorer(eps=0.5, commit=3, call_steps="since_start")
+    obs, calls, lived, acted = env._observation(), [], [], []
+    for _ in range(120):
+        batch = {k: v[None] for k, v in obs.items()}
+        action = explorer.act(batch, policy, 0.0)
+        running = explorer.running.get(0)
+        if running is not None:
+            if not calls or calls[-1] is not running:
+                calls.append(running)  # kept alive: no id is reused
+                lived.append(0)
+                acted.append(0)
+            lived[-1] += 1
+            acted[-1] += explorer.labels()[0] != POLICY
+        obs = env.step(action[0])[0]
+    assert len(lived) >= 6 and set(lived[:-1]) == {3}, lived
+    assert max(acted) <= 3 and min(acted) >= 1, "a call begins on a step its skill acts"
 
 
 def test_herlase_refits_a_skills_models_on_its_executed_calls_and_resumes_them():

@@ -46,6 +46,15 @@ class LookaheadConfig(StrictModel):
         "sub-goal, step limit and the task's goal (authors' code: 10, commit_for); default: "
         "the paper's termination",
     )
+    call_steps: Literal["skill_acted", "since_start"] = Field(
+        "skill_acted",
+        description="what a call's step count (for `commit` and the skill's step limit) "
+        "counts under the per-step hand-over: 'skill_acted', the steps its skill acted (the "
+        "authors' training loop, num_skill_steps); 'since_start', every env step since the "
+        "call began, whoever acted (the skill's episode length read as time), so that late in "
+        "training a call ends as soon as in the first epoch and a new search replans from where "
+        "the object now is. Under 'per_call' both count the same steps",
+    )
     handover: Literal["per_step", "per_call"] = Field(
         "per_step",
         description="when the skills act: 'per_step', the paper's Algorithm 1 and the authors' "

@@ -7,7 +7,8 @@ the env to the first skill of the chosen path. On a losing step the env gets the
 policy's action plus HER's action noise, while the skill's call goes on. A call ends when its
 skill terminates (sub-goal reached, its step limit, or the task's goal reached), checked after
 every step whoever acted, its steps counted where it acted (as the authors' training loop
-counts ``num_skill_steps``); the trainer's episode end drops it too. ``handover="per_call"``
+counts ``num_skill_steps``) or, with ``call_steps="since_start"``, every step since it began;
+the trainer's episode end drops it too. ``handover="per_call"``
 draws only while no skill runs and lets a chosen skill act on every step of its call. Either
 way the trainer stores the executed primitive actions in the HER buffer.
 """
@@ -120,7 +121,11 @@ class LookaheadExplorer(Explorer):
                 running = self.running[env]
                 skill = self.search.skills[running.skill]
                 actions[env] = skill.act(obs[env][None], running.subgoal[None])[0]
-                running.steps += 1  # a call's steps are those its skill acted (the code's)
+                if self.config.call_steps == "skill_acted":
+                    running.steps += 1  # the authors' count: the steps its skill acted
+        if self.config.call_steps == "since_start":
+            for running in self.running.values():  # every step since it began
+                running.steps += 1
         self.noise.replaced(acting)
         self.counters.skill_steps += len(acting)
         self.counters.steps += len(obs)
