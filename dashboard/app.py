@@ -6,6 +6,7 @@ viser's thread pool and the playback loop on its own thread; one lock orders the
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import dataclass
@@ -97,7 +98,7 @@ class Dashboard:
             self.experiment, self.task, self.method, self.seed, self.run_id, self.epoch, self.kind
         )  # fmt: skip
         for level, dropdown in zip(levels, self._dropdowns, strict=True):
-            dropdown.on_update(lambda _, level=level: self._sync(level))
+            dropdown.on_update(functools.partial(self._on_dropdown, level))
         refresh.on_click(lambda _: self._sync("refresh"))
 
         with gui.add_folder("Replay"):
@@ -131,6 +132,13 @@ class Dashboard:
         curves_panel = gui.add_panel()
         curves_panel.dock_below(tree_panel)
         self.curves_tab = curves_panel.add_tab("Success curves", icon=viser.Icon.CHART_LINE)
+
+    def _set_step(self, step: int) -> None:
+        """Move the step slider (its callback shows that step)."""
+        self.step.value = step  # type: ignore[misc]  # viser's setter is apart from its getter
+
+    def _on_dropdown(self, level: str, _event: object) -> None:
+        self._sync(level)
 
     # -- selection -------------------------------------------------------------------------
     def _sync(self, level: str) -> None:
@@ -229,7 +237,7 @@ class Dashboard:
         if self.step.value == 0:
             self._show_step(0)
         else:
-            self.step.value = 0  # its callback shows step 0
+            self._set_step(0)  # its callback shows step 0
 
     def _draw_tree(self, index: int, rollout: Rollout, outcome: Outcome | None) -> TreeDrawing:
         """Tree ``index`` with its outcome: lines from the predicted gripper and object
@@ -267,6 +275,7 @@ class Dashboard:
             loaded, rollout = self.loaded, self.loaded.rollout
             step = min(max(step, 0), rollout.steps)
             current = self._tree_on_screen(step)
+            assert rollout.poses is not None, "a loaded rollout has its poses"
             with self.server.atomic():
                 loaded.replay.show(rollout.poses[step], rollout.goal)
                 for index, drawing in enumerate(loaded.trees):
@@ -309,7 +318,7 @@ class Dashboard:
     def _move(self, delta: int) -> None:
         with self._lock:
             if self.loaded is not None:
-                self.step.value = min(max(int(self.step.value) + delta, 0), int(self.step.max))
+                self._set_step(min(max(int(self.step.value) + delta, 0), int(self.step.max)))
 
     def _jump_plan(self, direction: int) -> None:
         with self._lock:
@@ -320,13 +329,13 @@ class Dashboard:
             later = [s for s in steps if s > now] if direction > 0 else []
             earlier = [s for s in steps if s < now] if direction < 0 else []
             if later or earlier:
-                self.step.value = later[0] if later else earlier[-1]
+                self._set_step(later[0] if later else earlier[-1])
 
     def _toggle_play(self) -> None:
         with self._lock:
             self.playing = not self.playing
             if self.playing and int(self.step.value) >= int(self.step.max):
-                self.step.value = 0
+                self._set_step(0)
             self.play.label = "Pause" if self.playing else "Play"
             self.play.icon = viser.Icon.PLAYER_PAUSE if self.playing else viser.Icon.PLAYER_PLAY
 
@@ -336,7 +345,7 @@ class Dashboard:
                 if not self.playing or self.loaded is None:
                     continue
                 if int(self.step.value) < int(self.step.max):
-                    self.step.value = int(self.step.value) + 1
+                    self._set_step(int(self.step.value) + 1)
                 else:
                     self._toggle_play()
 

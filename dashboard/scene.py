@@ -113,8 +113,8 @@ def _add_geom(
         return scene.add_box(name, dimensions=2 * size, **style)
     if kind == mujoco.mjtGeom.mjGEOM_PLANE:
         # size 0 means infinite in MuJoCo; a finite floor of a few metres reads the same.
-        extent = [2 * s if s > 0 else 4.0 for s in size[:2]]
-        return scene.add_box(name, dimensions=(*extent, 1e-3), **style)
+        width, depth = (2 * float(s) if s > 0 else 4.0 for s in size[:2])
+        return scene.add_box(name, dimensions=(width, depth, 1e-3), **style)
     if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
         return scene.add_icosphere(name, radius=float(size[0]), **style)
     if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:

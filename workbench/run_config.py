@@ -7,6 +7,7 @@ options. The sections a method owns come from ``workbench.methods.METHODS``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, Field, model_validator
@@ -105,10 +106,11 @@ class TaskRunConfig(StrictModel):
         return tags
 
 
-def method_label(tags: dict[str, str]) -> str:
+def method_label(tags: Mapping[str, str | None]) -> str:
     """How runs are grouped into a line: the method, or the profile's variant of it, with
     the skill set of a skill-based one."""
     name = tags.get("variant") or tags["method"]
+    assert name is not None, "a run's method"
     skill_set = tags.get("skill_set")
     return f"{name}-{skill_set}" if skill_set else name
 

@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 
 from workbench.envs import make_env
-from workbench.envs.registry import WORKBENCH_ENVS
+from workbench.envs.goal_env import scripted_controller
+from workbench.envs.registry import WORKBENCH_ENVS, episode_steps
 
 REFERENCE_ENV = "FetchPickAndPlace-v4"
 # Fresh worker processes: forking a process that already runs torch's and MLflow's threads can
@@ -61,7 +62,7 @@ def rates(env_id: str, steps: int, seed: int = 0, physics: bool = True) -> tuple
     env.reset(seed=seed)
     env.action_space.seed(seed)
     model, data, substeps = _physics(env)
-    horizon = env.spec.max_episode_steps
+    horizon = episode_steps(env_id)
     env_time = physics_time = 0.0
     for start in range(0, steps, horizon):
         env.reset()
@@ -89,12 +90,12 @@ def stepping_rate(env_id: str, steps: int, seed: int = 0) -> float:
 
 def scripted_success(env_id: str, episodes: int, first_seed: int = 0) -> float:
     env = make_env(env_id, variant="test")
-    controller = env.unwrapped.task.scripted_controller()
+    controller = scripted_controller(env)
     wins = 0.0
     for seed in range(first_seed, first_seed + episodes):
         obs, _ = env.reset(seed=seed)
         info = {"is_success": 0.0}
-        for _ in range(env.spec.max_episode_steps):
+        for _ in range(episode_steps(env_id)):
             obs, _, _, _, info = env.step(controller(obs))
         wins += info["is_success"]
     return wins / episodes

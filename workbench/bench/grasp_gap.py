@@ -67,7 +67,8 @@ def grasp_gap(
         state = ctx.checkpoint
         assert state is not None and "buffer" in state, "grasp_gap needs train.save_buffer"
         envs = LockstepGoalEnvs(run.env, 2, run.seed * 1000 + 300_000, env_kwargs=run.env_kwargs)
-        agent = DDPGAgent(*state["dims"], run.train.network, run.train.ddpg)
+        obs_dim, goal_dim, action_dim = state["dims"]
+        agent = DDPGAgent(obs_dim, goal_dim, action_dim, run.train.network, run.train.ddpg)
         agent.load_state_dict(state["agent"])
         buffer = HerReplayBuffer.for_envs(len(state["buffer"]["obs"]), envs, run.train.her)
         buffer.load_state_dict(state["buffer"])

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from workbench.bench.machine import one_torch_thread
+from workbench.envs.goal_env import scripted_controller
 from workbench.envs.phases import REACHED_DISTANCE, closest_approach
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import evaluate
@@ -65,7 +66,7 @@ def script_cloning(
     with one_torch_thread():
         torch.manual_seed(run.seed)
         envs = table_start_envs(run, DEMO_SEED)
-        controller = envs.reference.unwrapped.task.scripted_controller()
+        controller = scripted_controller(envs.reference)
         observations, goals, actions, solved = [], [], [], []
         for _ in range(max(1, demo_episodes // len(envs))):
             obs = envs.reset()

@@ -11,6 +11,7 @@ paper's serial search took 17, 71 and 286 s per 50-step episode at B = 5, 10, 15
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +23,7 @@ from workbench.methods.herlase.config import LookaheadConfig
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.explorer import Explorer
+from workbench.rl.trainer import ExplorerBuilder
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.search.config import SearchConfig
@@ -37,7 +39,7 @@ def bench_search(
     search: SearchConfig,
     episodes: int,
     seed: int = 0,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Per branching factor: planning seconds per episode, tree sizes, nodes per second and
     the HERLASE episode's time against an epsilon-greedy one's (``_branching_row``)."""
     with one_torch_thread():
@@ -63,7 +65,7 @@ def bench_search(
 
 def _branching_row(
     library: SkillLibrary, env_id: str, search: SearchConfig, episodes: int, seed: int
-) -> dict[str, float]:
+) -> dict[str, float | None]:
     """One branching factor's figures: epsilon-greedy and HERLASE episodes alternating."""
     torch.manual_seed(seed)  # the task policy both act with
     noise_envs, search_envs = (LockstepGoalEnvs(env_id, 1, seed) for _ in range(2))
@@ -74,7 +76,7 @@ def _branching_row(
     rng = np.random.default_rng(seed)
     lookahead = LookaheadConfig(eps_start=1.0, eps_end=1.0, search=search)
     noise, planner = (
-        METHODS[method].explorer(
+        _explorer_of(method)(
             TaskRunConfig(env=env_id, method=method, seed=seed, train=train, lookahead=lookahead),
             envs,
             agent,
@@ -105,6 +107,12 @@ def _branching_row(
         "episode_ratio": search_s / noise_s,
         "paper_seconds_per_episode": PAPER_SECONDS_PER_EPISODE.get(search.branching_factor),
     }
+
+
+def _explorer_of(method: str) -> ExplorerBuilder:
+    builder = METHODS[method].explorer
+    assert builder is not None, f"{method} explores through no explorer"
+    return builder
 
 
 def _episode_seconds(explorer: Explorer, envs: LockstepGoalEnvs, agent: DDPGAgent) -> float:

@@ -79,6 +79,7 @@ def sb3_steps_per_s(env_id: str, steps: int, warmup_steps: int, n_envs: int = 1)
 
     from workbench.envs import make_env
 
+    env: Any
     if n_envs == 1:
         env = make_env(env_id)
     else:
@@ -122,7 +123,8 @@ def bench_train(
     with one_torch_thread():
         results = {}
         for env_id in env_ids:
-            ours, sb3 = [], []
+            ours: list[float] = []
+            sb3: list[float | None] = []
             for _ in range(repeats):
                 ours.append(ours_steps_per_s(env_id, steps, n_envs, stepping=stepping))
                 sb3.append(sb3_steps_per_s(env_id, steps, steps, n_envs))
@@ -132,10 +134,11 @@ def bench_train(
                 "env_steps_per_s": round(statistics.median(ours), 1),
                 "env_steps_per_s_all": [round(x, 1) for x in ours],
             }
-            if sb3[0] is not None:
-                row["sb3_env_steps_per_s"] = round(statistics.median(sb3), 1)
-                row["sb3_env_steps_per_s_all"] = [round(x, 1) for x in sb3]
-                row["ratio"] = round(statistics.median(ours) / statistics.median(sb3), 2)
+            measured = [x for x in sb3 if x is not None]  # none where SB3 is not installed
+            if measured:
+                row["sb3_env_steps_per_s"] = round(statistics.median(measured), 1)
+                row["sb3_env_steps_per_s_all"] = [round(x, 1) for x in measured]
+                row["ratio"] = round(statistics.median(ours) / statistics.median(measured), 2)
             results[env_id] = row
         return results
 

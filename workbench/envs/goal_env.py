@@ -16,6 +16,7 @@ from gymnasium import spaces
 from gymnasium_robotics.core import GoalEnv
 
 from workbench.envs.robot import FetchArm
+from workbench.envs.scripted import Controller
 from workbench.envs.tasks import Task, make_task
 
 # a view of the table from the front right, the robot on the left
@@ -157,3 +158,11 @@ def batched_info(info: Any) -> dict[str, np.ndarray]:
     raise TypeError(
         f"info must be a dict, a list or array of dicts, or None, not {type(info).__name__}"
     )
+
+
+def scripted_controller(env: Any) -> Controller:
+    """The scripted controller of a workbench task env's task (through its wrappers)."""
+    task_env = env.unwrapped
+    if not isinstance(task_env, TaskEnv):
+        raise TypeError(f"{env} is not a workbench task env")
+    return task_env.task.scripted_controller()

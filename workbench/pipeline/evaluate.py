@@ -250,6 +250,8 @@ def _evaluate_meta_controller(
     inputs = {
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
     }
+    assert run.skill_set is not None and run.macro is not None, "a PAS run's sections"
     skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
     agent = agent_from_payload(payload, MacroAgent, macro=run.macro)
+    assert isinstance(agent, MacroAgent)
     return evaluate_pas(agent, skills, envs, episodes, run.macro.commit)[0]

@@ -141,7 +141,10 @@ class PipelineConfig(StrictModel):
                     f"variant name '{name}' must be lower-case letters, digits, '-' and '_', "
                     f"and no method's ({', '.join(METHODS)})"
                 )
-        grids = {"": self, **{f"experiments.{k}.": g for k, g in self.experiments.items()}}
+        grids: dict[str, PipelineConfig | RunGrid] = {
+            "": self,
+            **{f"experiments.{k}.": g for k, g in self.experiments.items()},
+        }
         for where, grid in grids.items():
             for name in grid.methods:
                 if name not in METHODS and name not in self.variants:

@@ -46,7 +46,7 @@ class PipelineProgress:
         self._live.__enter__()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, *exc: Any) -> None:
         self._live.__exit__(*exc)
 
     def set_status(self, name: str, status: str, note: str = "") -> None:

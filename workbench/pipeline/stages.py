@@ -3,6 +3,8 @@ engine (config in, artifacts out, metrics and checkpoints through the stage cont
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from workbench.config import stable_hash
@@ -81,7 +83,8 @@ def collect_skill(ctx: StageContext) -> dict[str, float]:
         save=ctx.save_checkpoint,
         progress=lambda done: ctx.progress(records=done, total=config.collect.records),
     )
-    np.savez_compressed(ctx.output / RECORDS_FILE, **records)
+    arrays: dict[str, Any] = records  # numpy's stub takes ** for its allow_pickle flag
+    np.savez_compressed(ctx.output / RECORDS_FILE, **arrays)
     manifest = {
         "skill": config.skill,
         "config_hash": stable_hash(config.model_dump(mode="json")),

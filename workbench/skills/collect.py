@@ -24,6 +24,7 @@ from pydantic import AfterValidator, Field, field_validator
 from workbench.config import StrictModel
 from workbench.envs.registry import WORKBENCH_ENVS, check_env_id, make_env
 from workbench.envs.robot import ObservationLayout
+from workbench.skills.library import GoalSampling
 from workbench.skills.skill import Skill
 
 RECORD_FIELDS = ("start", "subgoal", "final", "success", "steps", "start_env")
@@ -111,10 +112,11 @@ def collect_outcomes(
                 obs[slots], _, _ = run_skill(warmup, [envs[s] for s in slots], obs[slots], goals)
         biased = rng.random(config.n_envs) < config.state_biased_fraction
         subgoals = np.zeros((config.n_envs, 3), np.float32)
-        for mode, slots in (
+        modes: tuple[tuple[GoalSampling, np.ndarray], ...] = (
             ("state_biased", np.flatnonzero(biased)),
             ("uniform", np.flatnonzero(~biased)),
-        ):
+        )
+        for mode, slots in modes:
             subgoals[slots] = _subgoals(skill, obs[slots], envs, slots, mode, generator)
         final, success, steps = run_skill(skill, envs, obs, subgoals)
         for key, values in zip(
@@ -144,7 +146,7 @@ def _subgoals(
     obs: np.ndarray,
     envs: list[Any],
     slots: np.ndarray,
-    mode: str,
+    mode: GoalSampling,
     generator: torch.Generator,
 ) -> np.ndarray:
     task_goals = torch.as_tensor(

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
+import numpy as np
 import torch
 
 from workbench.envs.robot import ObservationLayout, Workspace
@@ -24,6 +25,7 @@ from workbench.envs.tasks import Grasp, Transfer, Transit
 from workbench.errors import WorkbenchInputError
 
 GoalSampling = Literal["uniform", "state_biased"]
+ArrayOrTensor = TypeVar("ArrayOrTensor", np.ndarray, torch.Tensor)
 
 TRANSIT_BIAS = 0.03  # authors' code: transit sub-goal = object position +- U(0.03)
 TRANSFER_BIAS = 0.10  # authors' code: transfer sub-goal = task goal +- U(0.1)
@@ -90,7 +92,7 @@ class SkillSpec:
     biased_goals: BiasedGoals | None = None
     """the authors' state-biased sub-goals, where they differ from the box"""
 
-    def state(self, task_obs: torch.Tensor) -> torch.Tensor:
+    def state(self, task_obs: ArrayOrTensor) -> ArrayOrTensor:
         return task_obs[..., list(self.state_indices)]
 
     def goals_from_unit(self, states: torch.Tensor, unit: torch.Tensor) -> torch.Tensor:

@@ -17,8 +17,8 @@ from workbench.skills.skill import Skill, hold_gripper
 class ScriptedSkill(Skill):
     """A skill whose actions are its scene's scripted controller's towards the sub-goal."""
 
-    def __init__(self, name: str) -> None:
-        super().__init__(SKILLS[name], agent=None)
+    def __init__(self, name: str) -> None:  # no agent: acting is all an oracle does
+        self.spec = SKILLS[name]
 
     def act(self, task_obs: np.ndarray, subgoals: np.ndarray) -> np.ndarray:
         return np.stack(

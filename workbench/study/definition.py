@@ -10,6 +10,7 @@ config, at both ends of its range and for every choice, before the study starts.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 
 import optuna
@@ -91,7 +92,9 @@ class CategoricalParam(StrictModel):
         return len(self.choices)
 
     def suggest(self, trial: optuna.Trial, name: str) -> Value:
-        return trial.suggest_categorical(name, self.choices)
+        chosen = trial.suggest_categorical(name, self.choices)
+        assert chosen is not None, "the choices hold no None"
+        return chosen
 
 
 Param = Annotated[IntParam | FloatParam | CategoricalParam, Field(discriminator="type")]
@@ -259,6 +262,6 @@ def grid_of(space: dict[str, Param]) -> dict[str, list[Value]]:
     }
 
 
-def load_study_definition(name: str, overrides: list[str] = ()) -> StudyDefinition:
+def load_study_definition(name: str, overrides: Sequence[str] = ()) -> StudyDefinition:
     """``studies/NAME.yaml`` (or a YAML path) with dotted overrides, validated."""
     return load_config(StudyDefinition, name, overrides, folder="studies", kind="study")

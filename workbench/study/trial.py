@@ -83,6 +83,7 @@ def objective_value(definition: StudyDefinition, curve: list[float]) -> float:
     if definition.objective.metric == "auc":
         return float(np.mean(curve))
     epoch = definition.objective.epoch
+    assert epoch is not None, "an objective at an epoch names it (validated)"
     if epoch > len(curve):
         raise TrialFailed(f"objective needs epoch {epoch}, the runs have {len(curve)} epochs")
     return curve[epoch - 1]
