@@ -6,7 +6,8 @@ checking. Among themselves they import one way, in ``LOWER_ORDER``: a package im
 packages before it, so they form no cycle. The one exception is a type-only import
 (``if TYPE_CHECKING:``, which never runs) of what a learner's function takes as an argument: the
 run schema, the skill library, a search tree. No lower module names code above it by a
-``"module:attribute"`` string that an import check could not see.
+``"module:attribute"`` string that an import check could not see. The pipeline imports nothing
+of the benchmarks (which run profiles through it).
 """
 
 from __future__ import annotations
@@ -101,6 +102,21 @@ def test_lower_layers_reach_up_nowhere():
     assert upward_imports() == set()
 
 
+def pipeline_imports_of_bench() -> set[tuple[str, str]]:
+    """(file, module) of each import of the benchmarks by the pipeline: the benchmarks run
+    profiles, so the pipeline must not need them back."""
+    return {
+        (path.relative_to(PACKAGE).as_posix(), module)
+        for path in _files("pipeline")
+        for module, _ in _imports(path)
+        if module.startswith("workbench.bench")
+    }
+
+
+def test_the_pipeline_imports_nothing_of_the_benchmarks():
+    assert pipeline_imports_of_bench() == set()
+
+
 def test_the_lower_packages_import_one_way_so_form_no_cycle():
     assert imports_against_the_order() == set()
 
@@ -124,6 +140,8 @@ def test_the_checks_see_what_they_look_for(tmp_path, monkeypatch):
         "    from workbench.methods.spec import MethodSpec\n"
     )
     (package / "search" / "named.py").write_text('TRAINER = "workbench.methods.pas:train_pas"\n')
+    (package / "pipeline").mkdir()
+    (package / "pipeline" / "timing.py").write_text("from workbench.bench.machine import X\n")
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", package)
     assert upward_imports() == {("rl/reaching.py", "workbench.pipeline.profile")}
     assert imports_against_the_order() == {
@@ -131,3 +149,4 @@ def test_the_checks_see_what_they_look_for(tmp_path, monkeypatch):
         ("skills/cycle.py", "workbench.methods.spec"),
     }
     assert upward_entry_points() == {("search/named.py", "workbench.methods.pas:train_pas")}
+    assert pipeline_imports_of_bench() == {("pipeline/timing.py", "workbench.bench.machine")}

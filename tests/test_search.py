@@ -496,7 +496,7 @@ def test_batched_search_equals_the_node_by_node_reference(value_weight):
 
 def test_bench_search_reports_each_branching_factor():
     """Every figure of each branching factor, each consistent with the others."""
-    from workbench.bench.search_speed import bench_search
+    from workbench.search_timing import bench_search
     from workbench.skills.loaded import SkillLibrary
 
     small = SkillModelConfig(successor_hidden=[8], success_hidden=[8])

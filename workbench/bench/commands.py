@@ -11,8 +11,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from workbench.bench.machine import machine_info
 from workbench.errors import WorkbenchInputError
+from workbench.machine import machine_info
 
 if TYPE_CHECKING:
     from workbench.rl.config import EnvStepping
@@ -342,12 +342,12 @@ def bench_search_command(
 ) -> None:
     """Planning time per episode against the branching factor, on the fitted skill models."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
-    from workbench.bench.search_speed import bench_search
     from workbench.config import load_config
     from workbench.envs.registry import TASK_ENVS
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.skill_report import load_library
     from workbench.search.config import check_device
+    from workbench.search_timing import bench_search
 
     if env not in TASK_ENVS:
         raise WorkbenchInputError(

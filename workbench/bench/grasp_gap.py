@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from workbench.bench.machine import one_torch_thread
 from workbench.bench.script_cloning import clone_actor, table_start_success
 from workbench.envs import phases
 from workbench.envs.robot import ObservationLayout
+from workbench.machine import one_torch_thread
 from workbench.methods import train
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.her_buffer import HerReplayBuffer

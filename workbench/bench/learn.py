@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from workbench.bench.machine import one_torch_thread
+from workbench.machine import one_torch_thread
 from workbench.methods import train
 from workbench.methods.pas.trainer import train_pas
 from workbench.rl.memory_context import InMemoryContext

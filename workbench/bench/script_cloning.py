@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from workbench.bench.machine import one_torch_thread
 from workbench.envs.goal_env import scripted_controller
 from workbench.envs.phases import REACHED_DISTANCE, closest_approach
+from workbench.machine import one_torch_thread
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.trainer import evaluate
 from workbench.rl.vec_env import LockstepGoalEnvs

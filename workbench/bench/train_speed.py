@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from workbench.bench.machine import one_torch_thread
+from workbench.machine import one_torch_thread
 from workbench.methods import train
 from workbench.pipeline.profile import PipelineConfig
 from workbench.rl.config import EnvStepping, TrainConfig

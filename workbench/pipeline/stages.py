@@ -124,9 +124,9 @@ def fit_skill(ctx: StageContext) -> dict[str, float]:
 def time_search(ctx: StageContext) -> dict[str, float]:
     """The branching-factor timing table (``TimingRun``) on the fitted skill library; outputs
     ``timing.json`` (with the machine) and returns ``timing/B<b>/<field>`` metrics."""
-    from workbench.bench.machine import machine_info
-    from workbench.bench.search_speed import bench_search
+    from workbench.machine import machine_info
     from workbench.report.tables import timing_metrics
+    from workbench.search_timing import bench_search
 
     config = ctx.config
     library = SkillLibrary.from_stage_outputs(ctx.inputs)

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from workbench.bench.machine import one_torch_thread
+from workbench.machine import one_torch_thread
 from workbench.methods import METHODS
 from workbench.methods.herlase.config import LookaheadConfig
 from workbench.rl.config import TrainConfig
