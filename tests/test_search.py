@@ -222,6 +222,10 @@ def test_herlase_hands_steps_to_skills_until_they_terminate():
     assert metrics["explore/random_rate"] == 0.0, "the noise drew actions no env executed"
     assert metrics["explore/plans"] >= 2 and metrics["explore/tree_nodes"] == 4 + 16
     assert "explore/model_error_object_m" in metrics
+    finished = sum(v for k, v in metrics.items() if k.startswith("explore/calls/"))
+    assert finished >= 1 and all(
+        0.0 <= v <= 1.0 for k, v in metrics.items() if k.startswith("explore/call_reached/")
+    )
     explorer.start_episodes(np.array([0]))
     assert not explorer.running
 

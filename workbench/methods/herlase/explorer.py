@@ -16,7 +16,7 @@ way the trainer stores the executed primitive actions in the HER buffer.
 from __future__ import annotations
 
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -65,6 +65,8 @@ class _Counters:
     pruned: int = 0
     object_errors: list[float] = field(default_factory=list)
     gripper_errors: list[float] = field(default_factory=list)
+    calls: Counter[str] = field(default_factory=Counter)  # finished, per skill
+    calls_reached: Counter[str] = field(default_factory=Counter)  # of those, sub-goal reached
     refits: int = 0
 
 
@@ -181,6 +183,11 @@ class LookaheadExplorer(Explorer):
             (ObservationLayout.GRIP_POS, self.counters.gripper_errors),
         ):
             errors.append(float(np.linalg.norm(running.predicted[part] - reached_state[part])))
+        skill = self.search.skills[running.skill]
+        self.counters.calls[skill.name] += 1
+        self.counters.calls_reached[skill.name] += bool(
+            skill.reached(reached_state[None], running.subgoal[None])[0]
+        )
         if self.config.refit is not None:
             self._record_call(running, reached_state)
 
@@ -225,6 +232,9 @@ class LookaheadExplorer(Explorer):
         }
         if self.config.refit is not None:
             metrics["explore/refits"] = float(c.refits)
+        for name, calls in c.calls.items():
+            metrics[f"explore/calls/{name}"] = float(calls)
+            metrics[f"explore/call_reached/{name}"] = c.calls_reached[name] / calls
         if c.object_errors:
             metrics["explore/model_error_object_m"] = float(np.mean(c.object_errors))
             metrics["explore/model_error_gripper_m"] = float(np.mean(c.gripper_errors))
