@@ -48,3 +48,10 @@ env_kwargs:
 train:
   epochs: 10                # 160,000 env steps per run
   cycles: 400               # x 40 updates: one update per env step
+lookahead:
+  # the paper's "maximum skill episode length" counted in env steps since the call began,
+  # whoever acted (authors-code keeps the code's count of the skill's own steps). Measured at
+  # this budget on Pick and Move (docs/results/paper/README.md, round four): on the earlier
+  # skill library 0.275 / 0.065 from the table against 0.040 / 0.020 (seeds 0 / 1); on the
+  # shipped one no difference (0.025 / 0.010 against 0.005 / 0.045)
+  call_steps: since_start

@@ -123,7 +123,9 @@ def test_the_paper_profile_runs_the_code_s_learner_at_one_update_per_env_step():
     run = config.task_run("workbench/PutAInsideB-v0", "herlase")
     assert run_budget(run) == (160_000, 160_000)
     assert run.env_kwargs == {"xy_threshold": 0.05}, "the paper's task"
-    assert run.lookahead == authors.lookahead and run.lookahead.handover == "per_step"
+    # the authors' search, its calls' steps counted since they began (the paper's reading)
+    assert run.lookahead == authors.lookahead.model_copy(update={"call_steps": "since_start"})
+    assert run.lookahead.handover == "per_step" and authors.lookahead.call_steps == "skill_acted"
     assert config.train.model_copy(update={"cycles": 20}) == authors.train
     assert config.seeds == [0, 1, 2, 3, 4]
 
