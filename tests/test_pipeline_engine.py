@@ -30,6 +30,9 @@ from tests.engine_stages import (
 )
 from workbench.home import Home
 from workbench.pipeline import Stage, run_pipeline, runner
+from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.stage import CHECKPOINT_FILE
+from workbench.pipeline.worker import StageOutcome
 from workbench.tracking import ERROR_TAG, STAGE_TAG, Tracker
 
 REPO = Path(__file__).resolve().parent.parent
@@ -109,6 +112,23 @@ def test_an_interrupt_before_any_stage_leaves_no_empty_pipeline_run(home, tmp_pa
     client = MlflowClient(home.tracking_uri)
     experiment = client.get_experiment_by_name("e").experiment_id
     assert client.search_runs([experiment]) == []
+
+
+def test_the_stop_line_says_which_stopped_stage_resumes_and_which_starts_over(home, tmp_path):
+    """A stage stopped before its first checkpoint starts over; one line says so."""
+    stages = two_stage_pipeline(str(tmp_path / "t"))
+    ordered = runner.stage_order(stages)
+    identities = runner.stage_identities(ordered)
+    scheduler = runner._Scheduler(ordered, identities, set(), home, None, "0", "parent", 1)
+    for name in identities:
+        scheduler.outcomes[name] = StageOutcome(name, "stopped", identities[name])
+    checkpoints = StageFolder(home.stages, identities["data"]).checkpoints
+    checkpoints.mkdir(parents=True)
+    (checkpoints / CHECKPOINT_FILE).write_bytes(b"state")
+    assert scheduler.stop_line() == (
+        "stopped: data resumes from its last checkpoint; fit starts over (no checkpoint yet); "
+        "the same command continues"
+    )
 
 
 @pytest.mark.slow

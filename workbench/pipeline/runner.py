@@ -25,7 +25,7 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.progress import PipelineProgress
-from workbench.pipeline.stage import Stage
+from workbench.pipeline.stage import CHECKPOINT_FILE, Stage
 from workbench.pipeline.worker import (
     StageJob,
     StageOutcome,
@@ -354,10 +354,17 @@ class _Scheduler:
     def stop_line(self) -> str:
         """One line for a stopped pipeline: what stopped where, what never started."""
         stopped = [n for n, o in self.outcomes.items() if o.status in ("stopped", "killed")]
+        kept = [n for n in stopped if self._has_checkpoint(n)]
+        fresh = [n for n in stopped if n not in kept]
         unstarted = sum(o.error == "the pipeline was stopped" for o in self.outcomes.values())
-        parts = [f"{', '.join(stopped)} resumes from its last checkpoint"] if stopped else []
+        parts = [f"{', '.join(kept)} resumes from its last checkpoint"] if kept else []
+        parts += [f"{', '.join(fresh)} starts over (no checkpoint yet)"] if fresh else []
         parts += [f"{unstarted} stage(s) not started"] if unstarted else []
         return f"stopped: {'; '.join(parts) or 'nothing was running'}; the same command continues"
+
+    def _has_checkpoint(self, name: str) -> bool:
+        folder = StageFolder(self.home.stages, self.identities[name])
+        return (folder.checkpoints / CHECKPOINT_FILE).is_file()
 
     def _did_not_complete(self, name: str) -> bool:
         outcome = self.outcomes.get(name)
