@@ -4,9 +4,7 @@ stages in parallel worker processes, and tracks it all under one MLflow parent r
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import heapq
-import json
 import multiprocessing
 import os
 import queue
@@ -21,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 
+from workbench.config import stable_hash
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
@@ -166,7 +165,8 @@ def run_pipeline(
     name = run_name or experiment
     # a cached no-op records its reuse on the last no-op of the same invocation, if any
     no_op = len(finished | unneeded_stages(ordered, finished)) == len(ordered)
-    digest = config_digest(name, config, parent_run_id) if no_op else None
+    # what makes two invocations the same one: their run's name, config and parent
+    digest = stable_hash([name, config, parent_run_id]) if no_op else None
     parent = tracker.finished_run_tagged(experiment_id, NO_OP_TAG, digest) if digest else None
     fresh = parent is None
     if parent is None:
@@ -204,12 +204,6 @@ def run_pipeline(
     else:
         tracker.finish(parent)
     return result
-
-
-def config_digest(name: str, config: Mapping[str, Any], parent_run_id: str | None) -> str:
-    """What makes two invocations the same one: their run's name, config and parent."""
-    text = json.dumps([name, config, parent_run_id], sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @contextlib.contextmanager

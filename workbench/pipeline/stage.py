@@ -144,17 +144,10 @@ class StageContext:
         with atomic_path(path) as temporary, open(temporary, "wb") as handle:
             np.savez_compressed(handle, **arrays)
 
-    def log_artifact(self, path: Path, name: str) -> None:
-        """Log a file to the stage's MLflow run now, as ``name`` (a path under its artifacts),
-        outside the stage's output: a run's videos, say."""
-        import shutil
-        import tempfile
-
-        folder, _, file_name = name.rpartition("/")
-        with tempfile.TemporaryDirectory() as scratch:  # MLflow names it after the file
-            renamed = Path(scratch) / file_name
-            shutil.copyfile(path, renamed)
-            self.tracker.log_artifact(self.run_id, renamed, folder or None)
+    def log_artifact(self, path: Path, folder: str) -> None:
+        """Log a file to the stage's MLflow run now, under ``folder`` of its artifacts and by
+        its own name, outside the stage's output: a run's videos, say."""
+        self.tracker.log_artifact(self.run_id, path, folder)
 
     def load_checkpoint(self) -> dict[str, Any] | None:
         """The last saved checkpoint, or None on a fresh start. Loaded without pickle."""

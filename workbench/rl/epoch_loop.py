@@ -66,7 +66,7 @@ class RunContext(Protocol):
 
     def save_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None: ...
 
-    def log_artifact(self, path: Path, name: str) -> None: ...
+    def log_artifact(self, path: Path, folder: str) -> None: ...
 
 
 class Replay(Protocol):
@@ -177,7 +177,9 @@ class EpochLoop(ABC):
             finally:
                 envs.close()  # writes the episode's file
             (written,) = Path(folder).glob("*.mp4")
-            self.ctx.log_artifact(written, f"videos/epoch{epoch:04d}.mp4")
+            self.ctx.log_artifact(
+                written.rename(written.with_name(f"epoch{epoch:04d}.mp4")), "videos"
+            )
 
     def progress(self) -> float:
         """How far the run is through its epochs, in [0, 1] (explorers' schedules read it)."""

@@ -37,5 +37,5 @@ class InMemoryContext:
     def save_arrays(self, name: str, arrays: dict[str, Any]) -> None:
         self.arrays[name] = arrays
 
-    def log_artifact(self, path: Path, name: str) -> None:
-        self.artifacts[name] = path.read_bytes()
+    def log_artifact(self, path: Path, folder: str) -> None:
+        self.artifacts[f"{folder}/{path.name}"] = path.read_bytes()

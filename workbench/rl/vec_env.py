@@ -203,21 +203,21 @@ class LockstepGoalEnvs:
         recipe = EnvRecipe(env_id, variant, kwargs, None if video is None else str(video))
         self.processes = stepping == "processes"
         self.handles: list[_EnvHandle]
+        # answers compute_reward and describes the spaces: the first env when it is in this
+        # process, else a copy that never steps
         if self.processes:
             self.handles = [_RemoteEnv(recipe, seed + i) for i in range(n_envs)]
+            self.reference = make_env(env_id, variant=variant, **kwargs)
         else:
             local: type[_LocalEnv | _ThreadEnv] = _ThreadEnv if stepping == "threads" else _LocalEnv
             in_process = [local(recipe, seed + i) for i in range(n_envs)]
-            self.handles = list(in_process)
-        # answers compute_reward and describes the spaces: the first env when it is in this
-        # process, else a copy that never steps
-        self.reference = (
-            make_env(env_id, variant=variant, **kwargs) if self.processes else in_process[0].env
-        )
+            self.handles, self.reference = list(in_process), in_process[0].env
         self.info_keys = _reward_info_keys(self.reference)
         spec, space = self.reference.spec, self.reference.observation_space
-        assert spec is not None and isinstance(space, gym.spaces.Dict), "a registered goal env"
-        self.horizon = int(horizon or spec.max_episode_steps or 0)
+        assert isinstance(space, gym.spaces.Dict), "a goal env"
+        limit = spec.max_episode_steps if spec is not None else None
+        self.horizon = int(horizon or limit or 0)
+        assert self.horizon > 0, f"{env_id} has no time limit: give the episode length"
         self.obs_dim = _width(space["observation"])
         self.goal_dim = _width(space["desired_goal"])
         self.action_dim = _width(self.reference.action_space)

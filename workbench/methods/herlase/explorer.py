@@ -128,7 +128,8 @@ class LookaheadExplorer(Explorer):
         if self.config.call_steps == "since_start":
             for running in self.running.values():  # every step since it began
                 running.steps += 1
-        self.noise.replaced(acting)
+        if acting:
+            self.noise.replaced(acting)
         self.counters.skill_steps += len(acting)
         self.counters.steps += len(obs)
         names = self.search.names
@@ -184,18 +185,16 @@ class LookaheadExplorer(Explorer):
         ):
             errors.append(float(np.linalg.norm(running.predicted[part] - reached_state[part])))
         skill = self.search.skills[running.skill]
+        reached = bool(skill.reached(reached_state[None], running.subgoal[None])[0])
         self.counters.calls[skill.name] += 1
-        self.counters.calls_reached[skill.name] += bool(
-            skill.reached(reached_state[None], running.subgoal[None])[0]
-        )
+        self.counters.calls_reached[skill.name] += reached
         if self.config.refit is not None:
-            self._record_call(running, reached_state)
+            self._record_call(running, reached_state, reached)
 
-    def _record_call(self, running: _Running, final: np.ndarray) -> None:
+    def _record_call(self, running: _Running, final: np.ndarray, reached: bool) -> None:
         """Keep a finished call as a record like those T and u were fitted on (a call the
         task's goal cut short is not one); refit the skill's models every ``every_calls``."""
         skill = self.search.skills[running.skill]
-        reached = bool(skill.reached(final[None], running.subgoal[None])[0])
         if not reached and running.steps < skill.spec.step_limit:
             return
         refit, calls = self.config.refit, self.calls[running.skill]
