@@ -193,3 +193,34 @@ def test_bench_search_refuses_a_device_it_cannot_use(tmp_path, capsys):
     code, _, err = run_cli(args, capsys)
     assert code == 2 and "invalid value for '--device': 'tpu'" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_bench_explore_counts_each_skills_calls_where_the_schedule_plans():
+    """At the run's start (eps 1) the skills act on every step and each search's call is
+    counted under its skill; at its end (eps 0.001) no search runs and no call is counted."""
+    from tests.conftest import tiny_library
+    from workbench.bench.exploration import explore_from_starts
+    from workbench.run_config import TaskRunConfig
+
+    run = TaskRunConfig(
+        env="workbench/PickAndMove-v0",
+        method="herlase",
+        skill_set="K1",
+        env_kwargs={"in_hand_probability": 0.0},
+    )
+    start = explore_from_starts(run, tiny_library(), episodes=2, progress=0.0)
+    end = explore_from_starts(run, tiny_library(), episodes=2, progress=1.0)
+    assert start["skill_step_fraction"] == 1.0 and start["searches_per_episode"] >= 1
+    calls = sum(row["calls"] for row in start["skills"].values())
+    assert 1 <= calls <= 2 * start["searches_per_episode"]
+    assert set(start["skills"]) <= {"transit", "grasp", "transfer"}
+    assert all(0 <= row["reached_subgoal"] <= 1 for row in start["skills"].values())
+    assert end["skill_step_fraction"] == 0.0 and end["skills"] == {}
+    assert set(start["episodes_that"]) == {"reached", "held", "lifted", "solved"}
+
+
+def test_bench_explore_refuses_a_skill_set_it_does_not_know(tmp_path, capsys):
+    args = ["--home", str(tmp_path / "home"), "bench", "explore", "--skill-set", "K4"]
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and "invalid value for '--skill-set': 'K4' (allowed: K1, K2, K3)" in err
+    assert len(err.strip().splitlines()) == 1

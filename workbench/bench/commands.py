@@ -484,3 +484,77 @@ def bench_clone_command(
         print(json.dumps(report))
     else:
         Console().print_json(json.dumps(report))
+
+
+@bench_app.command("explore")
+def bench_explore_command(
+    ctx: typer.Context,
+    profile: str = typer.Option("paper", "--profile", help="profile whose HERLASE run and library"),
+    env: str = typer.Option("workbench/PickAndMove-v0", "--env", help="one of the paper's tasks"),
+    skill_set: str | None = typer.Option(
+        None,
+        "--skill-set",
+        help="skill set the search plans over",
+        show_default="the profile's first",
+    ),
+    episodes: int = typer.Option(200, "--episodes", min=1, help="episodes, from seeded starts"),
+    progress: float = typer.Option(
+        0.0,
+        "--progress",
+        min=0.0,
+        max=1.0,
+        help="where in the run's schedule to explore (0: the first epoch's eps, 1: the last's)",
+    ),
+    seed: int = typer.Option(0, "--seed", min=0, help="the run's seed (search, noise, policy)"),
+    env_kwargs: list[str] | None = env_kwarg_option("in_hand_probability=0"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    overrides: list[str] | None = typer.Argument(
+        None, help="dotted overrides of the profile, e.g. lookahead.call_steps=skill_acted"
+    ),
+) -> None:
+    """What HERLASE's exploration reaches from the task's starts with the profile's skill
+    library: per skill, calls and the fraction that reached their sub-goal; per episode,
+    the object reached, held, lifted, the task solved (the task policy untrained)."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.bench.exploration import explore_from_starts
+    from workbench.config import apply_overrides, load_config, validate
+    from workbench.envs.registry import TASK_ENVS
+    from workbench.pipeline.profile import PipelineConfig
+    from workbench.pipeline.skill_report import load_library
+    from workbench.run_config import TaskRunConfig
+    from workbench.skills.library import SKILL_SETS
+
+    if env not in TASK_ENVS:
+        raise WorkbenchInputError(
+            f"invalid value for '--env': {env!r} (allowed: {', '.join(TASK_ENVS)})"
+        )
+    config = load_config(PipelineConfig, profile, overrides or [])
+    chosen = skill_set or config.skill_sets[0]
+    if chosen not in SKILL_SETS:
+        allowed = ", ".join(SKILL_SETS)
+        raise WorkbenchInputError(
+            f"invalid value for '--skill-set': {chosen!r} (allowed: {allowed})"
+        )
+    run = config.task_run(env, "herlase", seed, chosen)
+    kwargs = {**run.env_kwargs, **apply_overrides({}, env_kwargs or [])}
+    run = validate(TaskRunConfig, {**run.model_dump(), "env_kwargs": kwargs})
+    library = load_library(ctx.obj, config.skills)
+    report = {
+        "machine": machine_info(),
+        "env": env,
+        "env_kwargs": kwargs,
+        "skill_set": chosen,
+        "seed": seed,
+        **explore_from_starts(run, library, episodes, progress),
+    }
+    if as_json:
+        print(json.dumps(report))
+        return
+    table = Table("skill", "calls", "reached its sub-goal", title=f"{env}, {chosen}, {kwargs}")
+    for name, row in report["skills"].items():
+        table.add_row(name, str(row["calls"]), f"{row['reached_subgoal']:.3f}")
+    console = Console()
+    console.print(table)
+    got = ", ".join(f"{name} {value:.3f}" for name, value in report["episodes_that"].items())
+    console.print(f"episodes ({episodes}) that got this far: {got}", markup=False)
+    console.print(report["machine"])
