@@ -182,12 +182,11 @@ class Dashboard:
             _set_options(self.run_id, self._column("run_id", **chosen))
         run = None if self.run_id.value == NONE else self.catalog.run(self.run_id.value)
         if "run" in below:
-            names = self.catalog.rollouts(run.run_id) if run else []
-            epochs = sorted({int(name[5:9]) + 1 for name in names})
+            epochs = self.catalog.epochs(run.run_id) if run else []
             _set_options(self.epoch, [str(e) for e in epochs])
         if run is None or self.epoch.value == NONE:
             return "no rollouts recorded here yet"
-        name = f"epoch{int(self.epoch.value) - 1:04d}_{KINDS[self.kind.value]}.npz"
+        name = self.catalog.epoch_rollout(run.run_id, int(self.epoch.value), KINDS[self.kind.value])
         self._load(run, name)
         return f"run `{run.run_id}`, {name}"
 

@@ -7,7 +7,6 @@ are not in the home (a tracking server's store) is downloaded into ``HOME/dashbo
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
@@ -19,12 +18,11 @@ import pandas as pd
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report.curves import success_curves
-from workbench.rl.rollouts import trees_of
+from workbench.rl.rollouts import ROLLOUT_NAME, rollout_epochs, rollout_name, trees_of
 from workbench.search.tree import SearchTree
 from workbench.tracking import STAGE_TAG, Tracker
 
 ROLLOUTS = "output/rollouts"
-ROLLOUT_NAME = re.compile(r"epoch(\d{4})_(train|test)\.npz")
 
 
 def resolve_in_home(home: Home, path: str | Path) -> Path:
@@ -128,6 +126,20 @@ class RunCatalog:
         self.run(run_id)
         names = (Path(p).name for p in self.tracker.list_artifacts(run_id, ROLLOUTS))
         return sorted(name for name in names if ROLLOUT_NAME.fullmatch(name))
+
+    def epochs(self, run_id: str) -> list[int]:
+        """The epochs (counted from 1) with rollouts recorded."""
+        return sorted(rollout_epochs(self.rollouts(run_id)))
+
+    def epoch_rollout(self, run_id: str, epoch: int, kind: str) -> str:
+        """The name of epoch ``epoch``'s ``kind`` (train, test) rollout file."""
+        numbers = rollout_epochs(self.rollouts(run_id))
+        if epoch not in numbers:
+            raise WorkbenchInputError(
+                f"run {run_id} has no rollout of epoch {epoch} (recorded: "
+                f"{', '.join(map(str, sorted(numbers))) or 'none'})"
+            )
+        return rollout_name(numbers[epoch], kind)
 
     def rollout_path(self, run_id: str, name: str) -> Path:
         """The local file of a listed rollout, inside the home."""

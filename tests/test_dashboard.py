@@ -238,7 +238,7 @@ def test_dashboard_selects_from_mlflow_replays_and_refuses_bad_input(recorded):
         assert dashboard.epoch.options == ("1", "2")
         dashboard.epoch.value = "2"
         loaded = dashboard.loaded
-        assert loaded.run.run_id == run_id and loaded.name == "epoch0001_train.npz"
+        assert loaded.run.run_id == run_id and loaded.name == "epoch0002_train.npz"
         assert len(loaded.trees) == len(loaded.rollout.trees) > 0
         assert dashboard.step.max == loaded.rollout.steps
 
@@ -383,3 +383,16 @@ def test_only_pages_of_its_own_address_reach_the_server(recorded, capsys):
         dashboard.stop()
     code, _, err = run_cli(["--home", str(home.root), "dashboard", "--host", ""], capsys)
     assert code == 2 and "every interface" in err
+
+
+def test_rollout_files_are_found_by_epoch_counted_from_1_in_runs_old_and_new():
+    """Runs name epoch N's files epochNNNN; those made before 2026-12-22 named epoch 1's
+    epoch0000: both are offered as epochs 1, 2, ..."""
+    from workbench.rl.rollouts import rollout_epochs, rollout_name
+
+    new = [rollout_name(epoch, kind) for epoch in (1, 3) for kind in ("train", "test")]
+    old = ["epoch0000_train.npz", "epoch0002_test.npz", "epoch0002_train.npz", "notes.txt"]
+    assert new[0] == "epoch0001_train.npz"
+    assert rollout_epochs(new) == {1: 1, 3: 3}
+    assert rollout_epochs(old) == {1: 0, 3: 2}
+    assert rollout_epochs([]) == {}

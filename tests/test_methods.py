@@ -57,12 +57,12 @@ def test_every_method_trains_one_tiny_epoch(method):
     ctx = InMemoryContext()
     trained = spec.train(run, ctx, library if spec.uses_skills else None)
     assert 0.0 <= trained.summary["final/test_success_rate"] <= 1.0
-    assert list(ctx.metrics) == [0] and "test/success_rate" in ctx.metrics[0]
+    assert list(ctx.metrics) == [1] and "test/success_rate" in ctx.metrics[1]
     checkpoint = ctx.load_checkpoint()
     assert checkpoint["epoch"] == 1 and "buffer" not in checkpoint  # train.save_buffer=false
     # the frame's promises to every method: the replay records, the agent returned
-    assert sorted(ctx.arrays) == ["rollouts/epoch0000_test.npz", "rollouts/epoch0000_train.npz"]
-    train_record = ctx.arrays["rollouts/epoch0000_train.npz"]
+    assert sorted(ctx.arrays) == ["rollouts/epoch0001_test.npz", "rollouts/epoch0001_train.npz"]
+    train_record = ctx.arrays["rollouts/epoch0001_train.npz"]
     assert len(train_record["actions"]) == len(train_record["labels"]) == 50
     returned = trained.agent.state_dict()["actor"]
     for key, value in checkpoint["agent"]["actor"].items():

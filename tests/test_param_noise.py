@@ -66,7 +66,7 @@ def reach(epochs: int) -> TaskRunConfig:
 def test_her_with_parameter_noise_learns_fetch_reach():
     ctx = InMemoryContext()
     summary = train(reach(6), ctx).summary
-    assert ctx.metrics[0]["test/success_rate"] <= 0.2
+    assert ctx.metrics[1]["test/success_rate"] <= 0.2
     assert summary["final/test_success_best"] >= 0.5
 
 

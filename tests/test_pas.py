@@ -155,8 +155,8 @@ def test_pas_runs_resume_exactly(method):
     buffer_after_one = len(parted.checkpoint["buffer"]["obs"])
     train_pas(pas_run(method, 2), parted, skills)
     for key in ("train/critic_loss", "test/success_rate", "explore/macro_steps_per_episode"):
-        assert parted.metrics[1][key] == whole.metrics[1][key], key
-    macro_steps = whole.metrics[0]["explore/macro_steps_per_episode"] * 4
+        assert parted.metrics[2][key] == whole.metrics[2][key], key
+    macro_steps = whole.metrics[1]["explore/macro_steps_per_episode"] * 4
     if method == "pas":
         assert buffer_after_one == pytest.approx(macro_steps)
     else:  # failed episodes are stored again, relabelled
@@ -189,7 +189,7 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
     envs.close()
     ctx = InMemoryContext()
     train_pas(run, ctx, skills)
-    learned = np.mean([ctx.metrics[epoch]["test/success_rate"] for epoch in range(8, 12)])
+    learned = np.mean([ctx.metrics[epoch]["test/success_rate"] for epoch in range(9, 13)])
     print(f"{method}: untrained {untrained:.2f}, epochs 9-12 {learned:.2f}")
     assert learned >= untrained + 0.3, (untrained, learned)
 

@@ -107,6 +107,6 @@ def test_video_every_logs_a_video_and_changes_no_result(gl_backend):
     (plain, plain_success, none), (filmed, filmed_success, videos) = json.loads(
         done.stdout.strip().splitlines()[-1]
     )
-    assert none == {} and list(videos) == ["videos/epoch0001.mp4"]
-    assert videos["videos/epoch0001.mp4"] > 1000, "an MP4 with frames in it"
+    assert none == {} and list(videos) == ["videos/epoch0002.mp4"]
+    assert videos["videos/epoch0002.mp4"] > 1000, "an MP4 with frames in it"
     assert (filmed, filmed_success) == (plain, plain_success)

@@ -36,11 +36,12 @@ def track_runs(home) -> Tracker:
             **({"skill_set": "K1"} if method == "herlase" else {}),
         }
         run_id = tracker.start_run(experiment, stage, tags)
-        for epoch, value in enumerate(curve):
+        for epoch, value in enumerate(curve, start=1):
             metrics = {"test/success_rate": value, "train/success_rate": value / 2}
             if method == "herlase":  # the executed calls' model error, as HERLASE logs it
-                metrics["explore/model_error_object_m"] = 0.1 - 0.02 * epoch
-            tracker.log_metrics(run_id, metrics, step=epoch)
+                metrics["explore/model_error_object_m"] = 0.1 - 0.02 * (epoch - 1)
+            # epoch N at step N; HER seed 1 as runs made before 2026-12-22 logged it, at N - 1
+            tracker.log_metrics(run_id, metrics, step=epoch - int((method, seed) == ("her", 1)))
         tracker.finish(run_id)
         if method == "herlase":  # a later invocation that reused this stage
             reuse = tracker.start_run(experiment, stage, {**tags, REUSED_FROM_TAG: run_id})
@@ -57,6 +58,8 @@ def test_curves_follow_reused_stages_and_count_each_identity_once(home):
     assert herlase["model_error_m"].tolist() == pytest.approx([0.1, 0.08, 0.06, 0.04])
     assert curves.loc[curves["method"] == "her", "model_error_m"].isna().all()
     assert len(curves) == sum(len(c) for c in CURVES.values())
+    for _, run in curves.groupby("run_id"):  # the run logged from step 0 too
+        assert run["epoch"].tolist() == [1, 2, 3, 4]
 
 
 def test_summary_figures(home):
@@ -290,7 +293,7 @@ def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, c
     assert len(finished) == 2
     for folder in finished:
         rollouts = sorted(p.name for p in (folder / "rollouts").iterdir())
-        assert rollouts == [f"epoch000{e}_{v}.npz" for e in (0, 2) for v in ("test", "train")]
+        assert rollouts == [f"epoch000{e}_{v}.npz" for e in (1, 3) for v in ("test", "train")]
     code, out, err = run_cli(
         ["--home", str(home.root), "report", str(profile), "--by-start", "2"], capsys
     )

@@ -555,7 +555,7 @@ def test_herlase_training_records_rollouts_with_labels_and_trees():
     from workbench.rl.rollouts import trees_of
 
     ctx = tiny_herlase_run(epochs=1)
-    record = ctx.arrays["rollouts/epoch0000_train.npz"]
+    record = ctx.arrays["rollouts/epoch0001_train.npz"]
     n_bodies = task_env().arm.model.nbody
     assert record["poses"].shape == (51, n_bodies, 7) and record["actions"].shape == (50, 4)
     assert set(record["labels"]) <= {"policy", *NAMES} and set(record["labels"]) & set(NAMES)
@@ -563,7 +563,7 @@ def test_herlase_training_records_rollouts_with_labels_and_trees():
     assert trees and all(0 <= step < 50 for step, _ in trees)
     first_step, first_tree = trees[0]
     assert record["labels"][first_step] == NAMES[first_tree["skill"][first_tree["path"][0]]]
-    test_record = ctx.arrays["rollouts/epoch0000_test.npz"]
+    test_record = ctx.arrays["rollouts/epoch0001_test.npz"]
     assert set(test_record["labels"]) == {"policy"} and test_record["poses"].shape[0] == 51
 
 
@@ -571,7 +571,7 @@ def test_imitation_clones_skill_steps_into_the_task_policy():
     """With lookahead.imitation, a HERLASE run's updates carry a cloning term on the steps its
     skills executed (logged as train/bc_loss); without the Q-filter every such step is kept."""
     ctx = tiny_herlase_run(epochs=2, lookahead={"imitation": {"q_filter": False, "batch_size": 16}})
-    metrics = ctx.metrics[1]  # the first epoch's updates ran before any episode was stored
+    metrics = ctx.metrics[2]  # the first epoch's updates ran before any episode was stored
     assert metrics["train/bc_loss"] > 0 and metrics["train/bc_kept_fraction"] == 1.0
     assert ctx.checkpoint["buffer"]["marked"].any()
 

@@ -173,7 +173,7 @@ def test_skills_commands_run_the_library_stages_and_report(tmp_path, capsys):
     assert code == 0, err
     stage_dirs = [p for p in (tmp_path / "home" / "stages").iterdir() if p.name != ".locks"]
     assert len([p for p in stage_dirs if (p / "manifest.json").is_file()]) == 9
-    rollouts = sorted((tmp_path / "home" / "stages").glob("*/rollouts/epoch0000_test.npz"))
+    rollouts = sorted((tmp_path / "home" / "stages").glob("*/rollouts/epoch0001_test.npz"))
     assert len(rollouts) == 3, "each skill's training records its test rollout"
     with np.load(rollouts[0], allow_pickle=False) as record:
         assert record["poses"].ndim == 3 and len(record["labels"]) == len(record["actions"])

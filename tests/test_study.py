@@ -75,7 +75,7 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
     trials = study.get_trials()
     assert [t.state for t in trials] == [TrialState.COMPLETE] * 2
     assert all(0.0 <= t.value <= 1.0 for t in trials)
-    assert all(sorted(t.intermediate_values) == [0, 1] for t in trials), "one report per epoch"
+    assert all(sorted(t.intermediate_values) == [1, 2] for t in trials), "one report per epoch"
     assert len({t.params["train.ddpg.actor_lr"] for t in trials}) == 2
 
     client = MlflowClient(home.tracking_uri)
@@ -92,7 +92,7 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
         )
         assert run.data.metrics["objective"] == pytest.approx(trial.value)
         curve = client.get_metric_history(run.info.run_id, "test/success_rate")
-        assert [m.step for m in curve] == [0, 1]
+        assert [m.step for m in curve] == [1, 2], "epochs count from 1"
         (stage,) = [r for r in runs if r.data.tags.get(MLFLOW_PARENT_RUN_ID) == run.info.run_id]
         assert stage.data.tags[STAGE_TAG].startswith("train/workbench/PickAndMove-v0/her/")
     artifacts = {a.path for a in client.list_artifacts(study_run.info.run_id, "study")}
@@ -230,13 +230,13 @@ def test_a_pruned_trial_stops_its_task_runs_at_the_next_epoch(home, tmp_path, ca
 
     (trial,) = optuna.load_study(study_name="tiny", storage=open_storage(home)).get_trials()
     assert trial.state == TrialState.PRUNED
-    assert sorted(trial.intermediate_values) == [0, 1]
+    assert sorted(trial.intermediate_values) == [1, 2]
     client = MlflowClient(home.tracking_uri)
     experiment = client.get_experiment_by_name("study-tiny").experiment_id
     (stage,) = [r for r in client.search_runs([experiment]) if STAGE_TAG in r.data.tags]
     assert stage.info.status == "KILLED"
     logged = client.get_metric_history(stage.info.run_id, "test/success_rate")
-    assert [m.step for m in logged] == [0, 1], "stopped before logging a third epoch"
+    assert [m.step for m in logged] == [1, 2], "stopped before logging a third epoch"
 
 
 needs_postgres = pytest.mark.skipif(
@@ -363,7 +363,7 @@ def test_a_killed_trial_process_ends_its_own_trial_alone(tmp_path):
     assert trials[killed.number].state == TrialState.FAIL
     (survivor,) = [t for n, t in trials.items() if n < 2 and n != killed.number]
     assert survivor.state == TrialState.COMPLETE
-    assert sorted(survivor.intermediate_values) == list(range(8)), "it ran on to its end"
+    assert sorted(survivor.intermediate_values) == list(range(1, 9)), "it ran on to its end"
     (retried,) = [t for t in trials.values() if t.number >= 2]
     assert retried.state == TrialState.COMPLETE, err
     assert RetryHeartbeatStaleTrialCallback.retried_trial_number(retried) == killed.number

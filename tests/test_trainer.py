@@ -34,7 +34,7 @@ def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
 def test_logged_metrics_cover_every_epoch():
     ctx = InMemoryContext()
     train(reach_run("final", epochs=2), ctx)
-    assert sorted(ctx.metrics) == [0, 1]
+    assert sorted(ctx.metrics) == [1, 2], "epochs count from 1"
     expected = {
         "test/success_rate",
         "train/success_rate",
@@ -46,8 +46,8 @@ def test_logged_metrics_cover_every_epoch():
         "time/wall_s",
         "time/env_steps_per_s",
     }
-    assert expected <= set(ctx.metrics[1])
-    assert 0.2 < ctx.metrics[1]["explore/random_rate"] < 0.4, "random_eps=0.3 of the actions"
+    assert expected <= set(ctx.metrics[2])
+    assert 0.2 < ctx.metrics[2]["explore/random_rate"] < 0.4, "random_eps=0.3 of the actions"
 
 
 @pytest.mark.parametrize("grip", ["noisy", "policy"])
@@ -106,9 +106,9 @@ def test_envs_on_threads_or_in_processes_give_the_same_run_bit_for_bit():
         train(TaskRunConfig(env="workbench/PickAndMove-v0", train=config), ctx)
         contexts.append(ctx)
     local = contexts[0]
-    assert "poses" in local.arrays["rollouts/epoch0000_train.npz"]
+    assert "poses" in local.arrays["rollouts/epoch0001_train.npz"]
     for parallel in contexts[1:]:
-        for epoch in (0, 1):
+        for epoch in (1, 2):
             results = {k: v for k, v in local.metrics[epoch].items() if not k.startswith("time/")}
             assert results == {k: parallel.metrics[epoch][k] for k in results}
         for key, value in local.checkpoint["agent"]["actor"].items():

@@ -299,7 +299,7 @@ def _report_learning(
     def on_epoch(epoch: int, metrics: dict[str, float]) -> None:
         curve.append(metrics["test/success_rate"])
         console.print(
-            f"epoch {epoch + 1:>3}/{run.train.epochs}  test success "
+            f"epoch {epoch:>3}/{run.train.epochs}  test success "
             f"{metrics['test/success_rate']:.2f}  train success "
             f"{metrics['train/success_rate']:.2f}  env steps {int(metrics['env_steps'])}  "
             f"wall {metrics['time/wall_s']:.0f}s"
@@ -428,7 +428,7 @@ def bench_grasp_gap_command(
 
     def on_epoch(epoch: int, metrics: dict[str, float]) -> None:
         console.print(
-            f"epoch {epoch + 1:>3}/{run.train.epochs}  test {metrics['test/success_rate']:.2f}"
+            f"epoch {epoch:>3}/{run.train.epochs}  test {metrics['test/success_rate']:.2f}"
             f"  train {metrics['train/success_rate']:.2f}  wall {metrics['time/wall_s']:.0f}s"
         )
 

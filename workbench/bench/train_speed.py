@@ -153,14 +153,14 @@ def _measured_run(
     """Each epoch's log of the first ``epochs`` epochs of ``run`` (in a process of its own),
     on the run's own schedules: the run stops there, as if killed."""
 
-    def stop_after(epoch: int, _: dict[str, float]) -> None:
-        if epoch + 1 >= epochs:
+    def stop_after(epoch: int, _: dict[str, float]) -> None:  # epochs count from 1
+        if epoch >= epochs:
             raise _Measured
 
     context = InMemoryContext(on_epoch=stop_after)
     with one_torch_thread(), contextlib.suppress(_Measured):
         train(run, context, None if library is None else library())
-    return [context.metrics[epoch] for epoch in range(epochs)]
+    return [context.metrics[epoch] for epoch in range(1, epochs + 1)]
 
 
 def bench_budget(

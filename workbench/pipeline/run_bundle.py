@@ -32,13 +32,14 @@ from workbench.pipeline.bundle import (
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.pipeline.stages import TASK_RUN_KIND
+from workbench.rl.rollouts import ROLLOUT_NAME
 from workbench.run_config import TaskRunConfig
 from workbench.tracking import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME, Tracker
 
 BUNDLE_SUFFIX = ".tar.gz"
 RUN_RECORD = "mlflow-run.json"
 BUNDLE_KIND = "task-runs"
-ROLLOUT_FILE = re.compile(r"rollouts/epoch(\d+)_(train|test)\.npz")
+ROLLOUT_FILE = re.compile(f"rollouts/{ROLLOUT_NAME.pattern}")
 IMPORTED_FROM_TAG = "workbench.imported_from"
 
 

@@ -11,6 +11,8 @@ identity are one curve.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 import pandas as pd
 
@@ -48,31 +50,38 @@ def success_curves(
     return run_curves(tracker, list(runs.values()))
 
 
+def epoch_histories(
+    tracker: Tracker, run_id: str, metrics: Iterable[str] = ()
+) -> dict[str, dict[int, float]]:
+    """A task run's test success and each of ``metrics``, by epoch counted from 1. Runs made
+    before epochs were counted from 1 everywhere (CHANGELOG, 2026-12-22) logged their first
+    epoch at step 0: their steps shift by one. A step logged twice (a run killed between
+    logging an epoch and checkpointing it logs that epoch again when it resumes, the same
+    value: resumption is exact) keeps its last value."""
+    histories = {key: tracker.metric_history(run_id, key) for key in (SUCCESS, *metrics)}
+    shift = 1 if any(step == 0 for step, _ in histories[SUCCESS]) else 0
+    return {key: {step + shift: v for step, v in history} for key, history in histories.items()}
+
+
 def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.DataFrame:
     """The curves of the given (run id, tags with task, method, seed, skill_set) pairs."""
     rows = []
     for run_id, tags in runs:
-        per_epoch = {
-            column: dict(tracker.metric_history(run_id, metric))
-            for column, metric in PER_EPOCH.items()
-        }
+        by_epoch = epoch_histories(tracker, run_id, PER_EPOCH.values())
         rows += [
             {
                 "task": tags["task"],
                 "method": method_label(tags),
                 "seed": int(tags["seed"]),
-                "epoch": step + 1,
+                "epoch": epoch,
                 "success": value,
-                **{column: values.get(step, float("nan")) for column, values in per_epoch.items()},
+                **{c: by_epoch[m].get(epoch, float("nan")) for c, m in PER_EPOCH.items()},
                 "run_id": run_id,
             }
-            for step, value in tracker.metric_history(run_id, SUCCESS)
+            for epoch, value in by_epoch[SUCCESS].items()
         ]
     columns = ["task", "method", "seed", "epoch", "success", *PER_EPOCH, "run_id"]
-    # a run killed between logging an epoch and checkpointing it logs that epoch again when it
-    # resumes (the same value: resumption is exact); one point per epoch remains
-    curves = pd.DataFrame(rows, columns=columns).drop_duplicates(["run_id", "epoch"], keep="last")
-    return curves.sort_values(["task", "method", "seed", "epoch"])
+    return pd.DataFrame(rows, columns=columns).sort_values(["task", "method", "seed", "epoch"])
 
 
 def mean_band(curves: pd.DataFrame, column: str = "success") -> pd.DataFrame:

@@ -32,6 +32,7 @@ import torch
 
 from workbench.envs.registry import env_arguments_in_effect
 from workbench.rl.part_clock import PartClock
+from workbench.rl.rollouts import rollout_name
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
@@ -178,7 +179,7 @@ class EpochLoop(ABC):
                 envs.close()  # writes the episode's file
             (written,) = Path(folder).glob("*.mp4")
             self.ctx.log_artifact(
-                written.rename(written.with_name(f"epoch{epoch:04d}.mp4")), "videos"
+                written.rename(written.with_name(f"epoch{epoch + 1:04d}.mp4")), "videos"
             )
 
     def progress(self) -> float:
@@ -222,7 +223,9 @@ class EpochLoop(ABC):
                 train_success.append(success)
                 if recorder is not None:
                     with clock.part("checkpoint_logging"):
-                        ctx.save_arrays(f"rollouts/epoch{epoch:04d}_train.npz", recorder.arrays())
+                        ctx.save_arrays(
+                            f"rollouts/{rollout_name(epoch + 1, 'train')}", recorder.arrays()
+                        )
             env_steps += epoch_steps
             clock.add("env/physics", envs.physics_seconds() - physics_before)
             train_s = time.perf_counter() - started
@@ -233,7 +236,9 @@ class EpochLoop(ABC):
                 with clock.part("evaluation"):
                     self.record_video(epoch)
             with clock.part("checkpoint_logging"):
-                ctx.save_arrays(f"rollouts/epoch{epoch:04d}_test.npz", test_rollout.arrays())
+                ctx.save_arrays(
+                    f"rollouts/{rollout_name(epoch + 1, 'test')}", test_rollout.arrays()
+                )
             if best is None or test_success > max(best["history"]):
                 best = {
                     "agent": copy.deepcopy(self.agent.state_dict()),
@@ -382,7 +387,7 @@ def close_epoch(
 ) -> None:
     """Logs the epoch's metrics, shows its progress, then saves its checkpoint (a kill between
     the two repeats the epoch, whose metrics the context logs once per step)."""
-    ctx.log_metrics(metrics, step=epoch)
+    ctx.log_metrics(metrics, step=epoch + 1)  # epochs count from 1 everywhere
     ctx.progress(epoch=epoch + 1, epochs=epochs, success=metrics["test/success_rate"])
     ctx.save_checkpoint(checkpoint)
 

@@ -8,13 +8,29 @@ without pickle). Envs without body poses (the stock Fetch envs) record no poses.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 POLICY = "policy"
+ROLLOUT_NAME = re.compile(r"epoch(\d{4})_(train|test)\.npz")
+
+
+def rollout_name(epoch: int, kind: str) -> str:
+    """The file of epoch ``epoch``'s (counted from 1) ``kind`` (train, test) record."""
+    return f"epoch{epoch:04d}_{kind}.npz"
+
+
+def rollout_epochs(names: Iterable[str]) -> dict[int, int]:
+    """Epoch (counted from 1) -> the number its files of ``names`` (a run's rollouts) carry:
+    the same number, but for runs made before epochs were counted from 1 everywhere
+    (CHANGELOG, 2026-12-22), which named their first epoch's files ``epoch0000``."""
+    numbers = sorted({int(m.group(1)) for name in names if (m := ROLLOUT_NAME.fullmatch(name))})
+    shift = 1 if numbers and numbers[0] == 0 else 0
+    return {number + shift: number for number in numbers}
 
 
 @dataclass

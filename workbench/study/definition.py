@@ -141,14 +141,14 @@ class PrunerConfig(StrictModel):
 
     def build(self) -> optuna.pruners.BasePruner:
         if self.name == "median":
-            return optuna.pruners.MedianPruner(
-                n_startup_trials=self.startup_trials, n_warmup_steps=self.warmup_epochs
+            return optuna.pruners.MedianPruner(  # steps are epochs, from 1: step < warmup + 1
+                n_startup_trials=self.startup_trials, n_warmup_steps=self.warmup_epochs + 1
             )
         if self.name == "wilcoxon":
             return optuna.pruners.WilcoxonPruner(n_startup_steps=self.warmup_epochs)
         if self.name == "threshold":
             return optuna.pruners.ThresholdPruner(
-                lower=self.lower, n_warmup_steps=self.warmup_epochs
+                lower=self.lower, n_warmup_steps=self.warmup_epochs + 1
             )
         return optuna.pruners.NopPruner()
 

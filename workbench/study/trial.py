@@ -24,10 +24,10 @@ from workbench.pipeline import run_pipeline, stage_identities, stage_order
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.profile import PipelineConfig, task_run_stage, with_library
 from workbench.pipeline.stage import Stage
+from workbench.report.curves import SUCCESS, epoch_histories
 from workbench.study.definition import StudyDefinition, Value
 from workbench.tracking import KIND_TAG, Tracker
 
-SUCCESS = "test/success_rate"
 TRIAL_KIND = "trial"
 HOST_ATTR = "workbench.host"
 PID_ATTR = "workbench.pid"
@@ -69,12 +69,12 @@ class EpochReporter:
         return self.report()
 
     def report(self) -> bool:
-        step = len(self.means)
-        while not self.pruned and all(step in c for c in self.curves.values()):
-            self.means.append(float(np.mean([c[step] for c in self.curves.values()])))
-            self.trial.report(self.means[-1], step)
+        epoch = len(self.means) + 1  # epochs count from 1, Optuna's steps too
+        while not self.pruned and all(epoch in c for c in self.curves.values()):
+            self.means.append(float(np.mean([c[epoch] for c in self.curves.values()])))
+            self.trial.report(self.means[-1], epoch)
             self.pruned = self.trial.should_prune()
-            step += 1
+            epoch += 1
         return not self.pruned
 
 
@@ -133,8 +133,8 @@ class TrialRunner:
                 reporter.curves[name].update(self._cached_curve(tracker, identities[name]))
             reporter.report()
         curve = reporter.means
-        for step, value in enumerate(curve):
-            tracker.log_metrics(result.run_id, {SUCCESS: value}, step)
+        for epoch, value in enumerate(curve, start=1):
+            tracker.log_metrics(result.run_id, {SUCCESS: value}, epoch)
         if reporter.pruned:
             raise optuna.TrialPruned(f"pruned after epoch {len(curve)}")
         value = objective_value(self.definition, curve)
@@ -145,4 +145,4 @@ class TrialRunner:
         folder = StageFolder(self.home.stages, identity)
         if not folder.is_finished():
             return {}
-        return dict(tracker.metric_history(folder.manifest()["run_id"], SUCCESS))
+        return epoch_histories(tracker, folder.manifest()["run_id"])[SUCCESS]
