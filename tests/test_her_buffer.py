@@ -101,7 +101,7 @@ def test_marked_samples_come_from_the_marked_steps_only_and_survive_a_checkpoint
     assert drawn == {(10, 3), (10, 4), (11, 7)}
 
 
-def test_marked_samples_relabelled_always_take_a_goal_their_episode_achieved_later():
+def test_marked_samples_are_relabelled_as_the_replay_batch_is():
     buffer = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward, "future", 4)
     marked = np.zeros((1, HORIZON), bool)
     marked[0, 2] = True
@@ -110,45 +110,7 @@ def test_marked_samples_relabelled_always_take_a_goal_their_episode_achieved_lat
     goal = np.full((1, HORIZON, 3), -1.0, np.float32)  # the task's goal, never achieved
     obs = np.zeros((1, HORIZON + 1, 2), np.float32)
     buffer.add_episodes(obs, achieved, goal, np.zeros((1, HORIZON, 1), np.float32), None, marked)
-    rng = np.random.default_rng(0)
-    always = buffer.sample_marked(400, rng, relabel_p=1.0).goal[:, 0]
-    assert always.min() >= 3 and always.max() <= HORIZON, "achieved after the marked step"
-    replayed = buffer.sample_marked(400, rng).goal[:, 0]
+    replayed = buffer.sample_marked(400, np.random.default_rng(0)).goal[:, 0]
     assert 0.1 < (replayed == -1).mean() < 0.3, "the task's goal kept with p = 1 / (1 + k)"
-
-
-def test_marked_samples_that_moved_the_object_go_towards_where_it_ended():
-    """Episode 0's object never moves; episode 1's moves 10 cm after step 4. Of the marked
-    steps (2 and 6 of both), only episode 1's step 2 led the object 3 cm or more away."""
-    buffer = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward, "future", 4)
-    marked = np.zeros((2, HORIZON), bool)
-    marked[:, [2, 6]] = True
-    achieved = np.zeros((2, HORIZON + 1, 3), np.float32)
-    achieved[1, 5:, 0] = 0.1
-    obs = np.zeros((2, HORIZON + 1, 2), np.float32)
-    obs[..., 0], obs[..., 1] = np.array([0, 1])[:, None], np.arange(HORIZON + 1)
-    goal = np.zeros((2, HORIZON, 3), np.float32)
-    buffer.add_episodes(obs, achieved, goal, np.zeros((2, HORIZON, 1), np.float32), None, marked)
-    batch = buffer.sample_marked(50, np.random.default_rng(0), 1.0, "final", moved=0.03)
-    assert {tuple(pair) for pair in batch.obs.astype(int).tolist()} == {(1, 2)}
-    assert np.allclose(batch.goal, [0.1, 0.0, 0.0])
-    assert buffer.sample_marked(50, np.random.default_rng(0), moved=0.2) is None
-
-
-def test_solved_episodes_give_every_step_towards_their_own_goal():
-    """Episode 0 ends away from its goal, episode 1 at it: drawing from the solved episodes
-    gives every step of episode 1, marked or not, with its desired goal kept."""
-    buffer = HerReplayBuffer(4, HORIZON, 2, 3, 1, fetch_reward, "future", 4)
-    marked = np.zeros((2, HORIZON), bool)
-    marked[:, 2] = True
-    achieved = np.zeros((2, HORIZON + 1, 3), np.float32)
-    achieved[:, 5:, 0] = 0.1
-    obs = np.zeros((2, HORIZON + 1, 2), np.float32)
-    obs[..., 0], obs[..., 1] = np.array([0, 1])[:, None], np.arange(HORIZON + 1)
-    goal = np.zeros((2, HORIZON, 3), np.float32)
-    goal[1, :, 0] = 0.1  # reached from step 5 on
-    buffer.add_episodes(obs, achieved, goal, np.zeros((2, HORIZON, 1), np.float32), None, marked)
-    batch = buffer.sample_marked(400, np.random.default_rng(0), 0.0, solved=True)
-    assert set(batch.obs[:, 0].astype(int)) == {1}
-    assert set(batch.obs[:, 1].astype(int)) == set(range(HORIZON)), "every step, marked or not"
-    assert np.allclose(batch.goal, [0.1, 0.0, 0.0])
+    relabelled = replayed[replayed != -1]
+    assert relabelled.min() >= 3 and relabelled.max() <= HORIZON, "achieved after the step"

@@ -96,7 +96,10 @@ class NoiseConfig(StrictModel):
 class ImitationConfig(StrictModel):
     """A behaviour-cloning term on the actor for the steps the look-ahead's skills executed,
     Q-filtered as Nair et al. (2018) do with demonstrations: the actor is pulled towards a
-    skill's action only where the critic rates that action above the actor's own."""
+    skill's action only where the critic rates that action above the actor's own. The cloned
+    steps' goals are relabelled as HER relabels the replay batch's. (Variants that cloned
+    towards other goals, or only the steps that moved the object, or the solved episodes,
+    reached no table start; docs/benchmarks.md, "Cloning the skills' steps, four ways".)"""
 
     weight: float = Field(
         1.0, gt=0, description="weight of the squared action error in the actor's loss"
@@ -104,21 +107,6 @@ class ImitationConfig(StrictModel):
     batch_size: int = Field(128, ge=1, description="skill-executed transitions per update")
     q_filter: bool = Field(
         True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
-    )
-    goals: Literal["replayed", "achieved", "moved", "solved"] = Field(
-        "replayed",
-        description="which skill steps are cloned towards which goal: 'replayed', every one, "
-        "relabelled as the replay buffer relabels (the task's goal kept with probability "
-        "1 / (1 + replay_k)); 'achieved', every one, always towards a goal its episode "
-        "achieved later (hindsight behaviour cloning: a skill's actions lead to where the "
-        "object went, not to the task's goal); 'moved', only those after which the object "
-        "ended at least moved_m from where it was, towards that end (the others, such as a "
-        "transit to a random sub-goal, demonstrate nothing about the object); 'solved', "
-        "every step (the skills' and the policy's) of the training episodes that ended "
-        "solved, towards their own goal (self-imitation of the exploration's successes)",
-    )
-    moved_m: float = Field(
-        0.03, gt=0, description="the least travel of the object after a step, for 'moved'"
     )
 
 

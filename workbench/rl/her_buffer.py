@@ -74,9 +74,8 @@ class HerReplayBuffer:
         self.action = np.zeros((capacity_episodes, horizon, action_dim), np.float32)
         self.info = {key: np.zeros((capacity_episodes, horizon), np.float32) for key in info_keys}
         self.marked = np.zeros((capacity_episodes, horizon), bool)
-        # flat indices of the marked steps (by minimal move, solved episodes alone), kept
-        # until the marks change
-        self._marked_steps: dict[tuple[float, bool], np.ndarray] = {}
+        # flat indices of the marked steps, kept until the marks change
+        self._marked_steps: np.ndarray | None = None
         self.size = 0
         self.next_slot = 0
 
@@ -115,7 +114,7 @@ class HerReplayBuffer:
         for key, values in self.info.items():
             values[slots] = (info or {})[key]
         self.marked[slots] = False if marked is None else marked
-        self._marked_steps = {}
+        self._marked_steps = None
         self.next_slot = int(slots[-1] + 1) % self.capacity
         self.size = min(self.size + len(obs), self.capacity)
 
@@ -125,53 +124,18 @@ class HerReplayBuffer:
             self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng
         )
 
-    def sample_marked(
-        self,
-        batch_size: int,
-        rng: np.random.Generator,
-        relabel_p: float | None = None,
-        strategy: str | None = None,
-        moved: float | None = None,
-        solved: bool = False,
-    ) -> Batch | None:
-        """Relabelled transitions drawn uniformly from the marked steps, relabelled as
-        ``relabel`` does (its ``relabel_p`` and ``strategy``); None while none is. With
-        ``moved``, only the marked steps after which the achieved goal ends at least that far
-        from where it was; with ``solved``, every step, marked or not, of the episodes whose
-        last step reached their desired goal."""
-        key = (0.0 if moved is None else moved, solved)
-        if key not in self._marked_steps:  # once per change of the marks, not per update
-            self._marked_steps[key] = self._marked_indices(moved, solved)
-        flat = self._marked_steps[key]
+    def sample_marked(self, batch_size: int, rng: np.random.Generator) -> Batch | None:
+        """Transitions drawn uniformly from the marked steps, relabelled as ``sample``'s are;
+        None while none is marked."""
+        if self._marked_steps is None:  # once per change of the marks, not per update
+            self._marked_steps = np.flatnonzero(self.marked[: self.size])
+        flat = self._marked_steps
         if not len(flat):
             return None
         episodes, steps = np.divmod(flat[rng.integers(0, len(flat), batch_size)], self.horizon)
         return self.relabel(
-            self.obs,
-            self.achieved,
-            self.goal,
-            self.action,
-            self.info,
-            episodes,
-            rng,
-            steps,
-            relabel_p,
-            strategy,
+            self.obs, self.achieved, self.goal, self.action, self.info, episodes, rng, steps
         )
-
-    def _marked_indices(self, moved: float | None, solved: bool) -> np.ndarray:
-        """Flat indices of the marked steps (every step of the solved episodes, with
-        ``solved``), kept where the object then travelled ``moved``."""
-        n = self.size
-        steps = (
-            np.repeat(self.solved_episodes()[:, None], self.horizon, 1)
-            if solved
-            else self.marked[:n]
-        )
-        if moved is not None:
-            achieved = self.achieved[:n]
-            steps = steps & (np.linalg.norm(achieved[:, -1:] - achieved[:, :-1], axis=-1) >= moved)
-        return np.flatnonzero(steps)
 
     def solved_episodes(self) -> np.ndarray:
         """Whether each stored episode's last step reached its desired goal [size]."""
@@ -189,18 +153,15 @@ class HerReplayBuffer:
         episodes: np.ndarray,
         rng: np.random.Generator,
         steps: np.ndarray | None = None,
-        relabel_p: float | None = None,
-        strategy: str | None = None,
     ) -> Batch:
         """One transition of each listed episode of the given episode arrays, at a uniform step
-        (or at ``steps``), with HER relabelling (with probability ``relabel_p`` and by
-        ``strategy``, by default the buffer's). Only the sampled elements are read."""
+        (or at ``steps``), with HER relabelling. Only the sampled elements are read."""
         n = len(episodes)
         if steps is None:
             steps = rng.integers(0, self.horizon, n)
         goals = goal[episodes, steps]
-        relabel = rng.random(n) < (self.relabel_p if relabel_p is None else relabel_p)
-        if (strategy or self.strategy) == "future":
+        relabel = rng.random(n) < self.relabel_p
+        if self.strategy == "future":
             later = steps + 1 + (rng.random(n) * (self.horizon - steps)).astype(int)
         else:
             later = np.full(n, self.horizon)
@@ -240,6 +201,6 @@ class HerReplayBuffer:
         for key, values in self.info.items():
             values[:n] = state["info"][key].numpy()
         self.marked[:n] = state["marked"].numpy()
-        self._marked_steps = {}
+        self._marked_steps = None
         self.size = n
         self.next_slot = int(state["next_slot"])

@@ -140,15 +140,10 @@ def update(
 def marked_batch(
     buffer: HerReplayBuffer, imitation: ImitationConfig | None, rng: np.random.Generator
 ) -> Batch | None:
-    """The skill-executed transitions the imitation term clones, with its goals (or None)."""
+    """The skill-executed transitions the imitation term clones, relabelled as HER's (or None)."""
     if imitation is None:
         return None
-    if imitation.goals == "moved":  # towards where the object ended: HER's 'final', always
-        return buffer.sample_marked(imitation.batch_size, rng, 1.0, "final", imitation.moved_m)
-    if imitation.goals == "solved":  # towards the goal each solved episode was given
-        return buffer.sample_marked(imitation.batch_size, rng, 0.0, solved=True)
-    relabel_p = 1.0 if imitation.goals == "achieved" else None
-    return buffer.sample_marked(imitation.batch_size, rng, relabel_p)
+    return buffer.sample_marked(imitation.batch_size, rng)
 
 
 def evaluate(
