@@ -577,7 +577,8 @@ def test_imitation_clones_skill_steps_into_the_task_policy():
 
 
 def test_cloning_pulls_the_actor_to_demonstrated_actions_where_the_critic_prefers_them():
-    from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
+    from workbench.methods.herlase.cloning import cloning_loss
+    from workbench.rl.config import DDPGConfig, NetworkConfig
     from workbench.rl.ddpg import DDPGAgent
     from workbench.rl.her_buffer import Batch
 
@@ -595,12 +596,12 @@ def test_cloning_pulls_the_actor_to_demonstrated_actions_where_the_critic_prefer
     # a critic that rates every action by -|a + 0.7|: the demonstrated 0.7 always loses to
     # the untrained actor's actions near 0, so the filter keeps none of them
     filtered.critic.forward = lambda inputs, actions, frozen=False: -(actions + 0.7).abs().sum(-1)
-    assert filtered._cloning_loss(demo, q_filter=True)[1] == 0.0
-    assert filtered._cloning_loss(demo, q_filter=False)[1] == 1.0
+    assert cloning_loss(filtered, demo, q_filter=True)[1] == 0.0
+    assert cloning_loss(filtered, demo, q_filter=False)[1] == 1.0
 
     before = np.abs(agent.act(demo.obs, demo.goal) - 0.7).mean()
-    for _ in range(50):
-        agent.update(demo, demo, ImitationConfig(weight=10.0, q_filter=False))
+    for _ in range(50):  # HERLASE's term as the step trainer hands it to the update
+        agent.update(demo, lambda a: (10.0 * cloning_loss(a, demo, q_filter=False)[0], {}))
     after = np.abs(agent.act(demo.obs, demo.goal) - 0.7).mean()
     assert after < 0.3 * before
 

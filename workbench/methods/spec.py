@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from workbench.config import StrictModel
-from workbench.rl.trainer import ExplorerBuilder, StepTrainer
+from workbench.rl.trainer import ActorTermsBuilder, ExplorerBuilder, StepTrainer
 
 if TYPE_CHECKING:
     from workbench.rl.epoch_loop import RunContext, TrainedRun
@@ -46,12 +46,14 @@ def step_method(
     uses_skills: bool = False,
     sections: Mapping[str, type[StrictModel]] | None = None,
     layer_norm: bool = False,
+    actor_terms: ActorTermsBuilder | None = None,
 ) -> MethodSpec:
-    """The spec of a method that is DDPG + HER (``StepTrainer``) explored by ``explorer``."""
+    """The spec of a method that is DDPG + HER (``StepTrainer``) explored by ``explorer``,
+    its actor's loss holding ``actor_terms``' term where the method adds one."""
 
     def train(
         run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None
     ) -> TrainedRun:
-        return StepTrainer(run, ctx, explorer, skills).learn()
+        return StepTrainer(run, ctx, explorer, skills, actor_terms).learn()
 
     return MethodSpec(label, uses_skills, train, explorer, dict(sections or {}), layer_norm)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -11,9 +12,8 @@ import torch
 from torch import nn
 
 from workbench.errors import WorkbenchInputError
-from workbench.rl.config import DDPGConfig, ImitationConfig, NetworkConfig
+from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.flat_parameters import flatten, zero_gradients
-from workbench.rl.her_buffer import Batch
 from workbench.rl.networks import Actor, Critic
 from workbench.rl.normalizer import RunningNormalizer
 
@@ -26,6 +26,11 @@ class Transitions(Protocol):
     action: np.ndarray
     reward: np.ndarray
     next_obs: np.ndarray
+
+
+ActorTerm = Callable[["DDPGAgent"], tuple[torch.Tensor, dict[str, float]]]
+"""A further term of the actor's loss, computed on the agent being updated, and what to log of
+it (``DDPGAgent.update``)."""
 
 
 class DDPGAgent:
@@ -93,14 +98,10 @@ class DDPGAgent:
         inputs = self.inputs(obs, goal)
         return self.critic(inputs, torch.as_tensor(action, dtype=torch.float32)).numpy()
 
-    def update(
-        self,
-        batch: Transitions,
-        demos: Batch | None = None,
-        imitation: ImitationConfig | None = None,
-    ) -> dict[str, float]:
-        """One gradient step of critic and actor on a relabelled batch; with ``demos`` (and
-        ``imitation``) the actor's loss also clones their actions (see ``ImitationConfig``).
+    def update(self, batch: Transitions, actor_term: ActorTerm | None = None) -> dict[str, float]:
+        """One gradient step of critic and actor on a relabelled batch; with ``actor_term`` the
+        actor's loss also holds that term (a method's, such as HERLASE's cloning of its
+        skills' steps), and the update's log what the term reports.
 
         The actor's loss goes through the critic with detached weights, so one
         backward pass yields the critic's TD gradient and the actor's policy gradient and no
@@ -113,10 +114,9 @@ class DDPGAgent:
             inputs, next_inputs, torch.as_tensor(batch.action), reward, self.discounts(batch)
         )
         extra: dict[str, float] = {}
-        if demos is not None and imitation is not None:
-            cloning, kept = self._cloning_loss(demos, imitation.q_filter)
-            actor_loss = actor_loss + imitation.weight * cloning
-            extra = {"bc_loss": cloning.item(), "bc_kept_fraction": kept}
+        if actor_term is not None:
+            term, extra = actor_term(self)
+            actor_loss = actor_loss + term
 
         zero_gradients(self.flat_parameters)
         (critic_loss + actor_loss).backward()
@@ -197,20 +197,6 @@ class DDPGAgent:
     def action_penalty(self, actions: torch.Tensor) -> torch.Tensor | float:
         """The actor loss's L2 penalty on its (pre-noise) actions, or their pre-activation."""
         return self.config.action_l2 * actions.square().mean()
-
-    def _cloning_loss(self, demos: Batch, q_filter: bool) -> tuple[torch.Tensor, float]:
-        """Squared error of the actor's action against each demonstrated one, kept where the
-        critic rates the demonstrated action higher (all of them without the filter)."""
-        inputs = self.inputs(demos.obs, demos.goal)
-        demo_actions = torch.as_tensor(demos.action)
-        actions = self.actor(inputs)
-        if q_filter:
-            with torch.no_grad():
-                keep = (self.critic(inputs, demo_actions) > self.critic(inputs, actions)).float()
-        else:
-            keep = torch.ones(len(demo_actions))
-        error = (actions - demo_actions).square().sum(-1)
-        return (keep * error).mean(), keep.mean().item()
 
     def _online_names(self) -> tuple[str, ...]:
         """The trained networks, each with a polyak-averaged copy named ``NAME_target``."""

@@ -12,15 +12,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from workbench.rl.config import ImitationConfig
-from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.ddpg import ActorTerm, DDPGAgent
 from workbench.rl.epoch_loop import EpochLoop, RunContext
 from workbench.rl.explorer import Explorer
-from workbench.rl.her_buffer import Batch, HerReplayBuffer
+from workbench.rl.her_buffer import HerReplayBuffer
 from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import POLICY, RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -37,6 +36,17 @@ ExplorerBuilder = Callable[
 """``(run, envs, agent, rng, skills) -> Explorer``: a method's explorer of a run."""
 
 
+class ActorTerms(Protocol):
+    """A method's further term of the actor's loss, drawn anew for every update (its own
+    batch from the replay buffer, say): None where it has nothing to add yet."""
+
+    def draw(self, rng: np.random.Generator) -> ActorTerm | None: ...
+
+
+ActorTermsBuilder = Callable[["TaskRunConfig", HerReplayBuffer], "ActorTerms | None"]
+"""``(run, buffer) -> ActorTerms | None``: a method's actor terms for a run, if it adds any."""
+
+
 class StepTrainer(EpochLoop):
     """DDPG + HER whose rounds ``explorer``'s explorer acts in, step by step."""
 
@@ -48,6 +58,7 @@ class StepTrainer(EpochLoop):
         ctx: RunContext,
         explorer: ExplorerBuilder,
         skills: SkillLibrary | None = None,
+        actor_terms: ActorTermsBuilder | None = None,
     ) -> None:
         super().__init__(run, ctx)
         cfg, envs = self.cfg, self.envs
@@ -58,7 +69,7 @@ class StepTrainer(EpochLoop):
         self.explorer = explorer(run, envs, self.agent, self.rng, skills)
         self.explorer.clock = self.clock
         self.policy = self.clock.timed("act/policy", self.agent.act)
-        self.imitation = run.lookahead.imitation if run.lookahead is not None else None
+        self.actor_terms = None if actor_terms is None else actor_terms(run, self.buffer)
 
     def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
         envs, explorer, clock = self.envs, self.explorer, self.clock
@@ -98,7 +109,7 @@ class StepTrainer(EpochLoop):
                 self.agent,
                 self.buffer,
                 self.cfg.ddpg.batch_size,
-                self.imitation,
+                self.actor_terms,
                 self.rng,
                 self.clock,
             )
@@ -125,25 +136,16 @@ def update(
     agent: DDPGAgent,
     buffer: HerReplayBuffer,
     batch_size: int,
-    imitation: ImitationConfig | None,
+    actor_terms: ActorTerms | None,
     rng: np.random.Generator,
     clock: PartClock,
 ) -> dict[str, float]:
-    """One gradient update on a HER batch (and the imitation term's batch, if any)."""
+    """One gradient update on a HER batch (and the method's actor term, if any)."""
     with clock.part("her_sampling"):
         batch = buffer.sample(batch_size, rng)
-        demos = marked_batch(buffer, imitation, rng)
+        term = None if actor_terms is None else actor_terms.draw(rng)
     with clock.part("update/gradient"):
-        return agent.update(batch, demos, imitation)
-
-
-def marked_batch(
-    buffer: HerReplayBuffer, imitation: ImitationConfig | None, rng: np.random.Generator
-) -> Batch | None:
-    """The skill-executed transitions the imitation term clones, relabelled as HER's (or None)."""
-    if imitation is None:
-        return None
-    return buffer.sample_marked(imitation.batch_size, rng)
+        return agent.update(batch, term)
 
 
 def evaluate(

@@ -7,8 +7,24 @@ from typing import Literal
 from pydantic import Field
 
 from workbench.config import StrictModel
-from workbench.rl.config import ImitationConfig
 from workbench.search.config import SearchConfig
+
+
+class ImitationConfig(StrictModel):
+    """A behaviour-cloning term on the actor for the steps the look-ahead's skills executed,
+    Q-filtered as Nair et al. (2018) do with demonstrations: the actor is pulled towards a
+    skill's action only where the critic rates that action above the actor's own. The cloned
+    steps' goals are relabelled as HER relabels the replay batch's. (Variants that cloned
+    towards other goals, or only the steps that moved the object, or the solved episodes,
+    reached no table start; docs/benchmarks.md, "Cloning the skills' steps, four ways".)"""
+
+    weight: float = Field(
+        1.0, gt=0, description="weight of the squared action error in the actor's loss"
+    )
+    batch_size: int = Field(128, ge=1, description="skill-executed transitions per update")
+    q_filter: bool = Field(
+        True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
+    )
 
 
 class RefitConfig(StrictModel):
