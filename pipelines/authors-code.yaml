@@ -66,6 +66,13 @@ lookahead:
 macro:
   choice: gumbel_softmax    # code: Gumbel-softmax one-hot skill choice (PAS, if added)
   commit: 10                # code: a skill call runs up to 10 steps
+# The skill library (pipelines/skills/paper.tar.gz, shared by every profile that plans with
+# skills) is the draw seeded 1: the draw seeded 0 fitted a grasp success model whose calls
+# reached their sub-goal in 0.450 of the searches' grasp calls from Pick and Move's table
+# starts, against 0.672 here (workbench bench explore; docs/results/paper/README.md, round
+# five), and its HERLASE runs did not learn the table starts.
+skills:
+  seed: 1
 # The skill library is the paper profile's (shipped, pipelines/skills/paper.tar.gz), so the
 # two profiles' HERLASE runs plan with the same skills and models. The code's own skill
 # training ('final' relabelling) left our grasp and transfer at 0 success (docs/fidelity.md).

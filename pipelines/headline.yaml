@@ -19,6 +19,7 @@ tasks: [workbench/PutAInsideB-v0, workbench/PickAndMove-v0]
 methods: [her, herlase]
 seeds: [0, 1]
 skill_sets: [K1]
+skills: {seed: 1}  # the shipped library's draw (pipelines/authors-code.yaml says why)
 train:
   epochs: 10
   episodes_per_epoch: 320

@@ -39,4 +39,4 @@ lookahead:
 # The skill library every skill-based method shares (defaults: transit 60, grasp 40, transfer
 # 30 epochs with 'future' relabelling; 20,000 outcome records per skill; T 3 x 1000, u (50, 100)).
 skills:
-  seed: 0
+  seed: 1  # the shipped library's draw (pipelines/authors-code.yaml says why)

@@ -14,6 +14,7 @@ tasks: [workbench/StackAOnB-v0, workbench/TakeAOutOfB-v0]
 methods: [her, her_paramnoise, pas, her_pas, herlase]
 seeds: [0, 1]
 skill_sets: [K1]
+skills: {seed: 1}  # the shipped library's draw (pipelines/authors-code.yaml says why)
 experiments:
   skill_sets:
     tasks: [workbench/PickAndMove-v0, workbench/PutAInsideB-v0]

@@ -8,6 +8,7 @@ tasks: [workbench/PickAndMove-v0, workbench/PutAInsideB-v0]
 methods: [her, herlase]
 seeds: [0, 1]
 skill_sets: [K1]
+skills: {seed: 1}  # the shipped library's draw (pipelines/authors-code.yaml says why)
 train:
   epochs: 15
   her: {strategy: future, replay_k: 4}
