@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import run_cli
 from workbench.pipeline.evaluate import wilson_interval
-from workbench.report.comparison import comparison_table
+from workbench.report.comparison import comparison_table, leader_table
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
 from workbench.report.statistics import aggregates_with_intervals, compare
@@ -109,6 +109,35 @@ def test_each_method_is_compared_with_her_on_its_task(home):
         assert row[f"{column}_p_improvement"] == 1.0
 
 
+def test_herlase_is_put_against_every_other_line_the_other_way_round():
+    """The paper's ordering: HERLASE against each other method of its task, PAS among them;
+    HERLASE's skill sets are not compared with each other."""
+    runs = pd.DataFrame(
+        [
+            ("t", method, seed, value)
+            for method, values in {
+                "herlase-K1": [0.9, 0.8, 1.0],
+                "herlase-K2": [0.5, 0.6, 0.4],
+                "her": [0.1, 0.9, 0.0],
+                "pas": [0.3, 0.2, 0.4],
+            }.items()
+            for seed, value in enumerate(values)
+        ],
+        columns=["task", "method", "seed", "final"],
+    )
+    table = leader_table(runs, ["final"]).set_index(["method", "baseline"])
+    assert sorted(table.index) == [
+        ("herlase-K1", "her"),
+        ("herlase-K1", "pas"),
+        ("herlase-K2", "her"),
+        ("herlase-K2", "pas"),
+    ]
+    assert table.loc[("herlase-K1", "pas"), "final_p_improvement"] == 1.0
+    assert table.loc[("herlase-K1", "pas"), "final_p_improvement_low"] == 1.0, "3 seeds a side"
+    assert table.loc[("herlase-K2", "her"), "final_p_improvement"] == pytest.approx(6 / 9)
+    assert leader_table(runs[runs["method"] == "her"], ["final"]).empty
+
+
 def test_probability_of_improvement_counts_ties_half_and_its_interval_spans_noise():
     assert compare(np.array([1.0, 2.0]), np.array([0.0, 2.0]))["p_improvement"] == 0.625
     assert compare(np.array([0.3]), np.array([0.3]))["p_improvement"] == 0.5
@@ -155,8 +184,13 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert "![main: model error](success_model_error.png)" in report
     assert "| PickAndMove-v0 | herlase-K1 | her | 1 / 2 | +0.30 | 1.00 |" in report  # 1 seed
     assert report.strip() in out, "piped, the report is its Markdown, no row wrapped"
-    compared = pd.read_csv(folder / "comparison.csv")
-    assert compared["figure"].tolist() == ["main"]  # lookahead_only ran no HER
+    assert "HERLASE against each other line on the same task" in report
+    assert "| PickAndMove-v0 | herlase-K1 | her | 1 / 2 |" in report
+    compared = pd.read_csv(folder / "comparison.csv")  # lookahead_only ran no other line
+    assert compared[["figure", "table"]].values.tolist() == [
+        ["main", "against_her"],
+        ["main", "herlase_against"],
+    ]
 
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):

@@ -14,7 +14,7 @@ import pandas as pd
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report import MAIN_FIGURE
-from workbench.report.comparison import comparison_table, markdown_comparison
+from workbench.report.comparison import comparison_table, leader_table, markdown_comparison
 from workbench.report.curves import per_seed_summary, summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
 from workbench.report.tables import (
@@ -40,10 +40,10 @@ def write_report(
     timing: Mapping[str, float] | None = None,
     by_start: pd.DataFrame | None = None,
 ) -> dict[str, Path]:
-    """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER,
-    where a task ran both), a PNG and an SVG per figure (the main one as ``success``),
-    ``timing.csv`` when timed, ``by-start.csv`` when given (``success_by_start``'s rows), and
-    ``report.md`` into ``folder``."""
+    """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER, and
+    HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
+    SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
+    when given (``success_by_start``'s rows), and ``report.md`` into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
@@ -71,7 +71,15 @@ def write_report(
                 "interval, each side's seeds resampled on their own, from 3 seeds a side].\n\n"
                 f"{markdown_comparison(compared)}\n"
             )
-            comparisons.append(compared.assign(figure=name))
+            comparisons.append(compared.assign(figure=name, table="against_her"))
+        led = leader_table(per_seed_summary(figure_curves))
+        if not led.empty:
+            sections.append(
+                "HERLASE against each other line on the same task (the paper's ordering: "
+                "HERLASE first; it holds on a task where the interval of each P(improvement) "
+                f"lies above 0.5), as above.\n\n{markdown_comparison(led)}\n"
+            )
+            comparisons.append(led.assign(figure=name, table="herlase_against"))
         planned = figure_curves[figure_curves["model_error_m"].notna()]
         if not planned.empty:
             png, *_ = curve_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
@@ -115,12 +123,15 @@ def write_report(
         per_seed = by_start.pivot_table(
             index=["task", "method", "seed"], columns="start", values="success"
         ).reset_index()
-        compared = comparison_table(per_seed, list(by_start["start"].unique()))
-        if not compared.empty:
-            sections.append(
-                "Each method's final policies against HER's by start, as above.\n\n"
-                f"{markdown_comparison(compared)}\n"
-            )
+        starts = list(by_start["start"].unique())
+        for compared, against in (
+            (comparison_table(per_seed, starts), "Each method's final policies against HER's"),
+            (leader_table(per_seed, starts), "HERLASE's final policies against each other line's"),
+        ):
+            if not compared.empty:
+                sections.append(
+                    f"{against} by start, as above.\n\n{markdown_comparison(compared)}\n"
+                )
     written["report"] = folder / "report.md"
     written["report"].write_text("\n".join(sections))
     return written

@@ -17,6 +17,9 @@ from workbench.report.statistics import compare
 
 BASELINE = "her"
 """The paper's baseline: every other method is compared with it."""
+LEADER = "herlase"
+"""The paper's method (its labels: ``herlase-K1``, ...): its ordering claim puts it against
+every other line."""
 COMPARED = {"final": "final", "last3": "last 3 epochs", "auc": "area under curve"}
 """Per-seed figures compared (``per_seed_summary``'s columns) and their names."""
 
@@ -35,19 +38,45 @@ def comparison_table(
         if theirs.empty:
             continue
         for method, ours in group[group["method"] != baseline].groupby("method"):
-            row: dict[str, object] = {
-                "task": task,
-                "method": method,
-                "baseline": baseline,
-                "seeds": len(ours),
-                "baseline_seeds": len(theirs),
-            }
-            for column in figures or list(COMPARED):
-                x, y = ours[column].to_numpy(float), theirs[column].to_numpy(float)
-                for key, value in compare(x, y).items():
-                    row[f"{column}_{key}"] = value
-            rows.append(row)
+            rows.append(_compared(task, method, ours, baseline, theirs, figures))
     return pd.DataFrame(rows)
+
+
+def leader_table(runs: pd.DataFrame, figures: list[str] | None = None) -> pd.DataFrame:
+    """``comparison_table``'s rows the other way round: per task, HERLASE (each of its skill
+    sets' labels) against every other method that ran there (the paper's ordering: HERLASE
+    first). Empty where no task ran HERLASE beside another method."""
+    rows = []
+    for task, group in runs.groupby("task"):
+        leaders = group[group["method"].str.startswith(f"{LEADER}-")]
+        for leader, ours in leaders.groupby("method"):
+            for method, theirs in group[group["method"] != leader].groupby("method"):
+                if not str(method).startswith(f"{LEADER}-"):
+                    rows.append(_compared(task, leader, ours, method, theirs, figures))
+    return pd.DataFrame(rows)
+
+
+def _compared(
+    task: str,
+    method: str,
+    ours: pd.DataFrame,
+    baseline: str,
+    theirs: pd.DataFrame,
+    figures: list[str] | None,
+) -> dict[str, object]:
+    """One row: ``method``'s seeds (``ours``) against ``baseline``'s (``theirs``)."""
+    row: dict[str, object] = {
+        "task": task,
+        "method": method,
+        "baseline": baseline,
+        "seeds": len(ours),
+        "baseline_seeds": len(theirs),
+    }
+    for column in figures or list(COMPARED):
+        x, y = ours[column].to_numpy(float), theirs[column].to_numpy(float)
+        for key, value in compare(x, y).items():
+            row[f"{column}_{key}"] = value
+    return row
 
 
 def markdown_comparison(table: pd.DataFrame) -> str:
