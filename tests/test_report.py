@@ -248,11 +248,12 @@ def test_each_panel_gives_its_own_seeds_and_every_legend_lies_inside_the_figure(
 
 @pytest.mark.slow
 def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
-    home, tmp_path, capsys
+    home, tmp_path, capsys, monkeypatch
 ):
     """A profile's finished runs, each evaluated from each start: every in-hand episode holds
     the object from its first step, no table start of a one-epoch policy does; the rows reach
-    by-start.csv and the report's table, one per (task, method), seeds in order."""
+    by-start.csv and the report's table, one per (task, method), seeds in order. The next
+    report reads the results back from the runs instead of evaluating again."""
     profile = tmp_path / "p.yaml"
     profile.write_text(
         "experiment: starts\ntasks: [workbench/PickAndMove-v0]\nseeds: [0, 1]\nreport: false\n"
@@ -280,6 +281,17 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     assert "## Test success by start" in out
     assert "| PickAndMove-v0 | her | 2 |" in out
 
+    def evaluated_again(*args, **kwargs):
+        raise AssertionError("a logged result was evaluated again")
+
+    monkeypatch.setattr("workbench.pipeline.by_start.evaluate_policy", evaluated_again)
+    code, _, err = run_cli(
+        ["--home", str(home.root), "report", str(profile), "--by-start", "3"], capsys
+    )
+    assert code == 0, err
+    again = pd.read_csv(home.root / "reports" / "starts" / "by-start.csv")
+    pd.testing.assert_frame_equal(again, rows)
+
 
 def test_report_by_start_on_tasks_without_in_hand_starts_is_an_input_error(home, tmp_path, capsys):
     profile = tmp_path / "p.yaml"
@@ -292,10 +304,11 @@ def test_report_by_start_on_tasks_without_in_hand_starts_is_an_input_error(home,
 
 
 @pytest.mark.slow
-def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, capsys):
+def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, capsys, monkeypatch):
     """Two seeds run in two homes, each exported, both imported into a third: its report
     holds both seeds' curves as the homes logged them, by-start evaluates both policies, a
-    second import changes nothing, and a bundle of another kind is refused whole."""
+    second import changes nothing, the runs exported again from there carry their by-start
+    results to a fourth home, and a bundle of another kind is refused whole."""
     import json
 
     from workbench.home import Home
@@ -344,6 +357,30 @@ def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, c
         assert mine == [value for _, value in logged]
     by_start = pd.read_csv(home.root / "reports" / "moved" / "by-start.csv")
     assert sorted(by_start["seed"].unique()) == [0, 1]
+    # exported again from the home that imported and evaluated them, the runs carry those
+    # results to the next home, whose report evaluates nothing
+    carried = tmp_path / "both.tar.gz"
+    args = ["--home", str(home.root), "runs", "export", str(profile), str(carried)]
+    code, out, err = run_cli(args, capsys)
+    assert code == 0 and "2 task run(s)" in out, err
+    third = tmp_path / "third"
+    assert run_cli(["--home", str(third), "runs", "import", str(carried)], capsys)[0] == 0
+
+    def evaluated_again(*args, **kwargs):
+        raise AssertionError("a carried result was evaluated again")
+
+    monkeypatch.setattr("workbench.pipeline.by_start.evaluate_policy", evaluated_again)
+    code, _, err = run_cli(
+        ["--home", str(third), "report", str(profile), "--by-start", "2"], capsys
+    )
+    assert code == 0, err
+    carried_rows = pd.read_csv(third / "reports" / "moved" / "by-start.csv")
+    columns = ["seed", "start", "success", "episodes", "held"]
+    key = ["seed", "start"]
+    pd.testing.assert_frame_equal(
+        carried_rows[columns].sort_values(key).reset_index(drop=True),
+        by_start[columns].sort_values(key).reset_index(drop=True),
+    )
     code, _, err = run_cli(
         [
             "--home",

@@ -7,6 +7,11 @@ scores 0.5. ``workbench report PROFILE --by-start N`` evaluates each final polic
 training-variant episodes from each start and adds the table to the report: the same N starts
 for every policy of a task, a list of env seeds drawn from ``--starts-seed`` (0 unless told;
 ``evaluate_policy``'s ``starts_seed``), whatever the policy or its number of envs.
+
+A finished policy and its starts do not change, so each result is logged as metrics of the
+run's MLflow run (``by_start/<N>-episodes-seed-<S>/<start>/<field>``, beside its curves) and
+read back on the next report instead of evaluated again; a bundle exported from the home
+carries them with the run's other metrics.
 """
 
 from __future__ import annotations
@@ -21,11 +26,14 @@ from workbench.home import Home
 from workbench.pipeline.evaluate import evaluate_policy
 from workbench.rl.policy_file import POLICY_FILE
 from workbench.run_config import method_label
+from workbench.tracking import Tracker
 
 STARTS = {"from the table": 0.0, "in hand": 1.0}
 """Each start's ``in_hand_probability``."""
 PHASES = ("reached", "held", "lifted")
 """The episode phases (``evaluate``'s ``phases``) kept beside each success rate."""
+LOGGED = ("success", "success_low", "success_high", "episodes", *PHASES)
+"""A row's figures, as the run's metrics hold them."""
 
 
 def splits_starts(env_id: str) -> bool:
@@ -44,48 +52,82 @@ def success_by_start(
     episodes: int,
     seed: int = 0,
     progress: Callable[[str], None] = lambda line: None,
+    tracker: Tracker | None = None,
 ) -> pd.DataFrame:
     """One row per (finished task run on a task with in-hand starts, start), for ``runs`` by
-    stage identity (``cached_task_runs``): its success rate on ``episodes`` fresh episodes,
-    the 95 % Wilson interval, and the fractions of episodes that reached, held and lifted the
-    object."""
+    stage identity (``cached_task_runs``: its MLflow run and tags): its success rate on
+    ``episodes`` fresh episodes, the 95 % Wilson interval, and the fractions of episodes that
+    reached, held and lifted the object. With ``tracker``, a result its run already holds is
+    read back, and each new one is logged there."""
     rows = []
-    for identity, (_, tags) in runs.items():
+    for identity, (run_id, tags) in runs.items():
         if not splits_starts(tags["task"]):
             continue
         for start, probability in STARTS.items():
-            result = evaluate_policy(
-                home.stages / identity / POLICY_FILE,
-                episodes,
-                seed,
-                "train",
-                {"in_hand_probability": probability},
-                starts_seed=seed,
-            )
-            rows.append(start_row(result, tags, start, identity))
+            prefix = metric_prefix(episodes, seed, start)
+            row = logged_row(tracker, run_id, prefix) if tracker is not None else None
+            if row is None:
+                result = evaluate_policy(
+                    home.stages / identity / POLICY_FILE,
+                    episodes,
+                    seed,
+                    "train",
+                    {"in_hand_probability": probability},
+                    starts_seed=seed,
+                )
+                row = result_figures(result)
+                if tracker is not None:
+                    figures = {k: v for k, v in row.items() if v is not None}
+                    tracker.log_metrics(run_id, {prefix + k: v for k, v in figures.items()}, 0)
+            rows.append(start_row(row, tags, start, identity))
             progress(
                 f"{tags['task']} {rows[-1]['method']} seed {tags['seed']} {start}: "
-                f"{result['success_rate']:.3f}"
+                f"{row['success']:.3f}"
             )
     return pd.DataFrame(rows)
 
 
-def start_row(
-    result: Mapping[str, Any], tags: Mapping[str, str], start: str, identity: str
-) -> dict[str, Any]:
-    """One row of ``success_by_start`` from an ``evaluate_policy`` result (or the JSON of
-    ``workbench evaluate --json``) of the run with these tags."""
+def metric_prefix(episodes: int, seed: int, start: str) -> str:
+    """Where a run's metrics hold its result from ``start`` on ``episodes`` starts of ``seed``:
+    ``by_start/200-episodes-seed-0/from_the_table/``."""
+    return f"by_start/{episodes}-episodes-seed-{seed}/{start.replace(' ', '_')}/"
+
+
+def logged_row(tracker: Tracker, run_id: str, prefix: str) -> dict[str, Any] | None:
+    """The figures of a result logged under ``prefix`` on the run, or None when it holds none
+    (a phase the evaluation could not tell is absent, as it was not logged)."""
+    metrics = tracker.client.get_run(run_id).data.metrics
+    if prefix + "success" not in metrics:
+        return None
+    row: dict[str, Any] = {field: metrics.get(prefix + field) for field in LOGGED}
+    row["episodes"] = int(row["episodes"])
+    return row
+
+
+def result_figures(result: Mapping[str, Any]) -> dict[str, Any]:
+    """An ``evaluate_policy`` result (or the JSON of ``workbench evaluate --json``) as a row's
+    figures."""
     low, high = result["interval_95"]
     phases = result["phases"] or {}
+    return {
+        "success": result["success_rate"],
+        "success_low": low,
+        "success_high": high,
+        "episodes": result["episodes"],
+        **{phase: phases.get(phase) for phase in PHASES},
+    }
+
+
+def start_row(
+    figures: Mapping[str, Any], tags: Mapping[str, str], start: str, identity: str
+) -> dict[str, Any]:
+    """One row of ``success_by_start`` from a result's figures (``result_figures``) for the
+    run with these tags."""
     return {
         "task": tags["task"],
         "method": method_label(dict(tags)),
         "seed": int(tags["seed"]),
         "start": start,
-        "success": result["success_rate"],
-        "success_low": low,
-        "success_high": high,
-        **{phase: phases.get(phase) for phase in PHASES},
-        "episodes": result["episodes"],
+        **{field: figures[field] for field in LOGGED},
         "identity": identity,
     }

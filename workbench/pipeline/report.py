@@ -102,9 +102,11 @@ def build_report(
         if run.data.tags[STAGE_TAG] == TIMING_STAGE
     ]
     timing = max(timed, key=lambda run: run.info.start_time).data.metrics if timed else None
-    # the profile's finished stages in this home: the policies there are to evaluate
+    # the profile's finished stages in this home: the policies there are to evaluate, once
     by_start = (
-        success_by_start(home, cached, by_start_episodes, starts_seed, progress=progress)
+        success_by_start(
+            home, cached, by_start_episodes, starts_seed, progress=progress, tracker=tracker
+        )
         if by_start_episodes
         else None
     )

@@ -41,6 +41,8 @@ RUN_RECORD = "mlflow-run.json"
 BUNDLE_KIND = "task-runs"
 ROLLOUT_FILE = re.compile(f"rollouts/{ROLLOUT_NAME.pattern}")
 IMPORTED_FROM_TAG = "workbench.imported_from"
+HOME_RECORDS = (RUN_RECORD, IMPORT_RECORD)
+"""Files an import adds beside a stage's own: a bundle writes its own, never lists them."""
 
 
 def finished_task_runs(home: Home, config: PipelineConfig) -> dict[str, str]:
@@ -90,11 +92,13 @@ def export_runs(home: Home, config: PipelineConfig, path: Path, rollout_epochs: 
             keep = kept_epochs(epochs, rollout_epochs)
 
             def thin(file: Path, target: Path, source: Path = source, keep: set = keep) -> bool:
+                if file.name in HOME_RECORDS and file.parent == source:
+                    return True  # this home's records of an earlier import: skipped
                 match = _rollout(source, file)
                 return match is not None and int(match.group(1)) not in keep  # skipped
 
             stage_folder_copy(source, staged / identity, thin)
-            record = run_record(tracker, StageFolder(home.stages, identity).manifest(), name)
+            record = run_record(tracker, StageFolder(home.stages, identity), name)
             (staged / identity / RUN_RECORD).write_text(json.dumps(record, sort_keys=True))
         about = {"bundle_kind": BUNDLE_KIND, "experiment": config.experiment}
         write_bundle(staged, runs, path, about)
@@ -105,13 +109,15 @@ def _rollout(folder: Path, file: Path) -> re.Match[str] | None:
     return ROLLOUT_FILE.fullmatch(file.relative_to(folder).as_posix())
 
 
-def run_record(tracker: Tracker, manifest: dict[str, Any], name: str) -> dict[str, Any]:
-    """A stage's MLflow run as the store holds it (the parent pipeline's link left out)."""
-    run_id = manifest.get("run_id")
-    if not run_id or not tracker.run_exists(run_id):
+def run_record(tracker: Tracker, folder: StageFolder, name: str) -> dict[str, Any]:
+    """A stage's MLflow run as the store holds it (the parent pipeline's link left out): the
+    run that produced it, or in a home that imported it the run the import recreated (with
+    what was logged there since, such as ``report --by-start``'s results)."""
+    run_id = tracked_run_id(folder, tracker)
+    if run_id is None:
         raise WorkbenchInputError(
-            f"task run '{name}' is finished, but its MLflow run {run_id} is not in "
-            f"{tracker.tracking_uri}: export from the home that ran it"
+            f"task run '{name}' is finished, but its MLflow run {folder.manifest().get('run_id')}"
+            f" is not in {tracker.tracking_uri}: export from the home that ran it"
         )
     run = tracker.client.get_run(run_id)
     return {
@@ -164,7 +170,7 @@ def recreate_run(tracker: Tracker, experiment: str, folder: StageFolder) -> str:
             by_step.setdefault(int(step), {})[key] = value
     for step in sorted(by_step):
         tracker.log_metrics(run_id, by_step[step], step)
-    bundled = {folder.final / RUN_RECORD, folder.final / IMPORT_RECORD}
+    bundled = {folder.final / name for name in HOME_RECORDS}
     with tempfile.TemporaryDirectory() as scratch:  # the output as the worker logged it
         stage_folder_copy(folder.final, Path(scratch), lambda file, _: file in bundled)
         tracker.log_artifacts(run_id, Path(scratch), "output")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from workbench.pipeline.by_start import start_row
+from workbench.pipeline.by_start import result_figures, start_row
 from workbench.report.build import MAIN_FIGURE, write_report
 
 HERE = Path(__file__).parent
@@ -34,7 +34,7 @@ def seed0_by_start() -> pd.DataFrame:
         if method == "herlase":
             tags["skill_set"] = "K1"
         start = "in hand" if result["in_hand_probability"] else "from the table"
-        rows.append(start_row(result, tags, start, result["identity"]))
+        rows.append(start_row(result_figures(result), tags, start, result["identity"]))
     return pd.DataFrame(rows)
 
 

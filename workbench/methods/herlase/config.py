@@ -16,7 +16,7 @@ class ImitationConfig(StrictModel):
     skill's action only where the critic rates that action above the actor's own. The cloned
     steps' goals are relabelled as HER relabels the replay batch's. (Variants that cloned
     towards other goals, or only the steps that moved the object, or the solved episodes,
-    reached no table start; docs/benchmarks.md, "Cloning the skills' steps, four ways".)"""
+    reached no table start; docs/notebook.md, "Cloning the skills' steps, four ways".)"""
 
     weight: float = Field(
         1.0, gt=0, description="weight of the squared action error in the actor's loss"
