@@ -4,7 +4,7 @@
 # per env step with the targets moved after every 40 (the paper's ratio, 400 cycles of 40), and
 # HERLASE's skill steps cloned into the policy, Q-filtered (`lookahead.imitation`, ours, after
 # Nair et al. 2018). 10 epochs = 160,000 env steps per run, 2 seeds: 8 task runs, 42-53 minutes
-# each two at a time on 2 cores (measured), so about 4 hours (docs/benchmarks.md, "The grasp gap";
+# each two at a time on 2 cores (measured), so about 4 hours (docs/notebook.md, "The grasp gap";
 # results in docs/results/headline/).
 #   workbench run-pipeline headline --jobs 2
 # HERLASE without the cloning term, the same budget (the control):
@@ -12,7 +12,7 @@
 # Put A inside B at 4 seeds (HER's seed-to-seed spread there decides the claim):
 #   workbench run-pipeline headline "tasks=[workbench/PutAInsideB-v0]" "seeds=[2,3]" --jobs 2
 # HER with exploratory actions that keep the policy's gripper command (ours; the paper's noise
-# drops a held object, docs/benchmarks.md "The noise drops what is held"):
+# drops a held object, docs/notebook.md "The noise drops what is held"):
 #   workbench run-pipeline headline experiment=headline-grip-policy train.noise.grip=policy "methods=[her]" "tasks=[workbench/PickAndMove-v0]"
 experiment: headline
 tasks: [workbench/PutAInsideB-v0, workbench/PickAndMove-v0]

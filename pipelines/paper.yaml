@@ -21,7 +21,7 @@ methods: [her, her-grip-policy, her_paramnoise, pas, her_pas, herlase]
 seeds: [0, 1, 2, 3, 4]
 skill_sets: [K1]
 # HER whose exploratory actions keep the policy's gripper command (ours): the paper's noise drops
-# a held object (docs/benchmarks.md, "The noise drops what is held"), so "HERLASE learns what HER
+# a held object (docs/notebook.md, "The noise drops what is held"), so "HERLASE learns what HER
 # cannot" is judged against this stronger HER too, a line of its own.
 variants:
   her-grip-policy:
