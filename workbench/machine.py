@@ -55,7 +55,8 @@ def machine_info() -> dict[str, object]:
 
 @contextlib.contextmanager
 def one_torch_thread() -> Iterator[None]:
-    """Benchmarks run with one intra-op thread (what `machine_info` reports), then restore."""
+    """One intra-op thread (what `machine_info` reports for the benchmarks), then restore: as a
+    context or a decorator."""
     import torch
 
     threads = torch.get_num_threads()

@@ -25,6 +25,7 @@ from workbench.envs.registry import (
 )
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
+from workbench.machine import one_torch_thread
 from workbench.methods import METHODS
 from workbench.methods.her.explorer import ActionNoiseExplorer
 from workbench.methods.pas.trainer import MacroAgent, evaluate_pas
@@ -82,6 +83,9 @@ def find_policy(home: Home, reference: str, best: bool = False) -> Path:
     return path
 
 
+# the actor sees a batch of a few states a step: on a second intra-op thread, beside two
+# training runs on 2 cores, 20 episodes took 71 s instead of 10.5
+@one_torch_thread()
 def evaluate_policy(
     path: Path,
     episodes: int,
