@@ -13,6 +13,7 @@ from workbench.report.comparison import comparison_table, leader_table
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
 from workbench.report.statistics import aggregates_with_intervals, compare
+from workbench.report.tables import results_table
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
 CURVES = {
@@ -85,6 +86,40 @@ def test_intervals_start_at_three_seeds_and_bracket_the_mean_and_the_iqm():
         assert estimates[f"{name}_low"] < estimates[name] < estimates[f"{name}_high"]
     assert np.isnan(aggregates_with_intervals(np.array([0.5, 0.5]))["mean_low"])
     assert all(np.isnan(v) for v in aggregates_with_intervals(np.array([np.nan])).values())
+
+
+def test_results_table_gives_each_start_its_iqm_interval_from_three_seeds():
+    """The zoo-style table: a line with 3 seeds gets an interval around its IQM from each
+    start, one with 2 each seed's value; the curve's figures come from the summary."""
+    seeds = {"herlase-K1": 3, "her": 2}
+    curves = pd.DataFrame(
+        {"task": "workbench/PickAndMove-v0", "method": method, "seed": seed, "epoch": epoch}
+        | {"run_id": f"{method}{seed}", "success": min(1.0, 0.3 * epoch)}
+        for method, n in seeds.items()
+        for seed in range(n)
+        for epoch in (1, 2, 3)
+    )
+    by_start = pd.DataFrame(
+        {"task": "workbench/PickAndMove-v0", "method": method, "seed": seed, "start": start}
+        | {"success": (0.9 if method == "her" else 0.5) - 0.1 * seed - shift}
+        for method, n in seeds.items()
+        for seed in range(n)
+        for start, shift in (("from the table", 0.2), ("in hand", 0.0))
+    )
+    table = results_table(summary_table(curves), by_start).set_index("method")
+    assert list(table.columns) == [
+        "task",
+        "seeds",
+        "from the table (IQM)",
+        "in hand (IQM)",
+        "area under curve",
+        "epochs to 0.5",
+    ]
+    low, high = table.loc["herlase-K1", "from the table (IQM)"].split(" [")[1][:-1].split(", ")
+    assert float(low) <= 0.2 <= float(high)  # seeds' 0.3 / 0.2 / 0.1
+    assert table.loc["herlase-K1", "from the table (IQM)"].startswith("0.20 [")
+    assert table.loc["her", "in hand (IQM)"] == "0.85 (0.900 / 0.800)"
+    assert table.loc["her", "epochs to 0.5"] == "2.0 (2.00 / 2.00) (2/2)"
 
 
 def test_each_method_is_compared_with_her_on_its_task(home):

@@ -21,6 +21,7 @@ from workbench.report.tables import (
     by_start_table,
     markdown_table,
     plain_markdown_table,
+    results_table,
     timing_table,
 )
 
@@ -43,10 +44,12 @@ def write_report(
     """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER, and
     HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
     SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
-    when given (``success_by_start``'s rows), and ``report.md`` into ``folder``."""
+    when given (``success_by_start``'s rows, and then ``results_table`` first in the report),
+    and ``report.md`` into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
+    main_summary: pd.DataFrame | None = None
     comparisons: list[pd.DataFrame] = []
     for name, figure_curves in figures.items():
         if figure_curves.empty:
@@ -55,6 +58,8 @@ def write_report(
         png, *_ = curve_figure(figure_curves, folder / stem)
         written[f"figure/{name}"] = png
         summary = summary_table(figure_curves)
+        if name == MAIN_FIGURE:
+            main_summary = summary
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
         sections.append(
             f"## {title}\n\n![{name}]({png.name})\n\n"
@@ -113,6 +118,17 @@ def write_report(
         written["by_start"] = folder / "by-start.csv"
         by_start.to_csv(written["by_start"], index=False)
         episodes = ", ".join(str(n) for n in sorted(by_start["episodes"].unique()))
+        if main_summary is not None:
+            sections.insert(
+                1,
+                "## Results\n\n"
+                f"The final policies of the main figure's runs, each on {episodes} fresh "
+                "episodes from each start: IQM over seeds [95 % stratified bootstrap interval, "
+                "rliable's, given from 3 seeds] or (each seed's value); beside them the logged "
+                "test success curve's area and the epochs it took to reach 0.5 (the tables "
+                "below).\n\n"
+                f"{plain_markdown_table(results_table(main_summary, by_start))}\n",
+            )
         sections.append(
             "## Test success by start\n\n"
             f"Each final policy on {episodes} fresh training-variant episodes starting with "

@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+import numpy as np
 import pandas as pd
+
+from workbench.report.statistics import aggregates_with_intervals, seed_values
 
 COLUMNS = {
     "final": "final success (mean)",
@@ -106,3 +109,35 @@ def by_start_table(rows: pd.DataFrame) -> pd.DataFrame:
             row[f"{start}, mean"] = f"{runs['success'].mean():.3f}"
         table.append(row)
     return pd.DataFrame(table)
+
+
+def results_table(summary: pd.DataFrame, by_start: pd.DataFrame) -> pd.DataFrame:
+    """The report's first table, as rl-baselines3-zoo gives one: per (task, method) of the main
+    figure, the final policies' success from each start (``success_by_start``'s rows; IQM over
+    seeds [95 % stratified bootstrap interval, from ``MIN_SEEDS`` seeds] or (each seed's
+    value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s)."""
+    table = []
+    for _, row in summary.iterrows():
+        runs = by_start[(by_start["task"] == row["task"]) & (by_start["method"] == row["method"])]
+        cells: dict[str, object] = {
+            "task": row["task"].removeprefix("workbench/"),
+            "method": row["method"],
+            "seeds": row["seeds"],
+        }
+        for start in by_start["start"].unique():  # in the order evaluated
+            values = runs[runs["start"] == start].sort_values("seed")["success"].to_numpy(float)
+            cells[f"{start} (IQM)"] = _iqm_cell(values)
+        cells[COLUMNS["auc"]] = _cell(row, "auc")
+        cells[COLUMNS["epochs_to_0.5"]] = _cell(row, "epochs_to_0.5")
+        table.append(cells)
+    return pd.DataFrame(table)
+
+
+def _iqm_cell(values: np.ndarray) -> str:
+    if len(values) == 0:
+        return "not evaluated"
+    estimates = aggregates_with_intervals(values)
+    text = f"{estimates['iqm']:.2f}"
+    if not math.isnan(estimates["iqm_low"]):
+        return f"{text} [{estimates['iqm_low']:.2f}, {estimates['iqm_high']:.2f}]"
+    return f"{text} ({seed_values(values, 3)})" if len(values) > 1 else text
