@@ -48,24 +48,25 @@ def splits_starts(env_id: str) -> bool:
 
 def success_by_start(
     home: Home,
+    tracker: Tracker,
     runs: Mapping[str, tuple[str, dict[str, str]]],
     episodes: int,
     seed: int = 0,
     progress: Callable[[str], None] = lambda line: None,
-    tracker: Tracker | None = None,
 ) -> pd.DataFrame:
     """One row per (finished task run on a task with in-hand starts, start), for ``runs`` by
-    stage identity (``cached_task_runs``: its MLflow run and tags): its success rate on
-    ``episodes`` fresh episodes, the 95 % Wilson interval, and the fractions of episodes that
-    reached, held and lifted the object. With ``tracker``, a result its run already holds is
-    read back, and each new one is logged there."""
+    stage identity (``cached_task_runs``: its MLflow run in ``tracker`` and its tags): its
+    success rate on ``episodes`` fresh episodes, the 95 % Wilson interval, and the fractions of
+    episodes that reached, held and lifted the object. A result the run already holds is read
+    back; each new one is logged there."""
     rows = []
     for identity, (run_id, tags) in runs.items():
         if not splits_starts(tags["task"]):
             continue
+        logged = tracker.client.get_run(run_id).data.metrics
         for start, probability in STARTS.items():
             prefix = metric_prefix(episodes, seed, start)
-            row = logged_row(tracker, run_id, prefix) if tracker is not None else None
+            row = logged_row(logged, prefix)
             if row is None:
                 result = evaluate_policy(
                     home.stages / identity / POLICY_FILE,
@@ -76,9 +77,8 @@ def success_by_start(
                     starts_seed=seed,
                 )
                 row = result_figures(result)
-                if tracker is not None:
-                    figures = {k: v for k, v in row.items() if v is not None}
-                    tracker.log_metrics(run_id, {prefix + k: v for k, v in figures.items()}, 0)
+                figures = {prefix + k: v for k, v in row.items() if v is not None}
+                tracker.log_metrics(run_id, figures, 0)
             rows.append(start_row(row, tags, start, identity))
             progress(
                 f"{tags['task']} {rows[-1]['method']} seed {tags['seed']} {start}: "
@@ -93,10 +93,9 @@ def metric_prefix(episodes: int, seed: int, start: str) -> str:
     return f"by_start/{episodes}-episodes-seed-{seed}/{start.replace(' ', '_')}/"
 
 
-def logged_row(tracker: Tracker, run_id: str, prefix: str) -> dict[str, Any] | None:
-    """The figures of a result logged under ``prefix`` on the run, or None when it holds none
-    (a phase the evaluation could not tell is absent, as it was not logged)."""
-    metrics = tracker.client.get_run(run_id).data.metrics
+def logged_row(metrics: Mapping[str, float], prefix: str) -> dict[str, Any] | None:
+    """The figures of a result logged under ``prefix`` among a run's ``metrics``, or None when
+    it holds none (a phase the evaluation could not tell is absent, as it was not logged)."""
     if prefix + "success" not in metrics:
         return None
     row: dict[str, Any] = {field: metrics.get(prefix + field) for field in LOGGED}

@@ -104,9 +104,7 @@ def build_report(
     timing = max(timed, key=lambda run: run.info.start_time).data.metrics if timed else None
     # the profile's finished stages in this home: the policies there are to evaluate, once
     by_start = (
-        success_by_start(
-            home, cached, by_start_episodes, starts_seed, progress=progress, tracker=tracker
-        )
+        success_by_start(home, tracker, cached, by_start_episodes, starts_seed, progress=progress)
         if by_start_episodes
         else None
     )

@@ -20,6 +20,15 @@ COLUMNS = {
 }
 
 
+def _with_interval(value: float, low: float, high: float, digits: int, per_seed: str | None) -> str:
+    """``value [low, high]``; with no interval (NaN: under ``MIN_SEEDS`` seeds) ``value
+    (per_seed)``, or the value alone when ``per_seed`` is None."""
+    text = f"{value:.{digits}f}"
+    if not math.isnan(low):
+        return f"{text} [{low:.{digits}f}, {high:.{digits}f}]"
+    return f"{text} ({per_seed})" if per_seed is not None else text
+
+
 def _cell(row: pd.Series, column: str) -> str:
     """A figure [its 95 % interval]; with no interval (under ``MIN_SEEDS`` seeds) each seed's
     value instead, in parentheses."""
@@ -28,12 +37,8 @@ def _cell(row: pd.Series, column: str) -> str:
         return "never"
     figure = column.removesuffix("_iqm")
     digits = 1 if figure.startswith("epochs_to") else 2
-    low, high = row[f"{column}_low"], row[f"{column}_high"]
-    text = f"{value:.{digits}f}"
-    if not math.isnan(low):
-        text += f" [{low:.{digits}f}, {high:.{digits}f}]"
-    elif row["seeds"] > 1 and column == figure:
-        text += f" ({row[f'{figure}_per_seed']})"
+    per_seed = row[f"{figure}_per_seed"] if row["seeds"] > 1 and column == figure else None
+    text = _with_interval(value, row[f"{column}_low"], row[f"{column}_high"], digits, per_seed)
     if figure.startswith("epochs_to"):
         text += f" ({row[f'{figure}_reached']}/{row['seeds']})"
     return text
@@ -137,7 +142,7 @@ def _iqm_cell(values: np.ndarray) -> str:
     if len(values) == 0:
         return "not evaluated"
     estimates = aggregates_with_intervals(values)
-    text = f"{estimates['iqm']:.2f}"
-    if not math.isnan(estimates["iqm_low"]):
-        return f"{text} [{estimates['iqm_low']:.2f}, {estimates['iqm_high']:.2f}]"
-    return f"{text} ({seed_values(values, 3)})" if len(values) > 1 else text
+    per_seed = seed_values(values, 3) if len(values) > 1 else None
+    return _with_interval(
+        estimates["iqm"], estimates["iqm_low"], estimates["iqm_high"], 2, per_seed
+    )
