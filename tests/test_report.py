@@ -12,7 +12,7 @@ from workbench.pipeline.evaluate import wilson_interval
 from workbench.report.comparison import comparison_table, leader_table
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
-from workbench.report.statistics import aggregates_with_intervals, compare
+from workbench.report.statistics import aggregates_with_intervals, compare, curve_band
 from workbench.report.tables import results_table
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
 
@@ -120,6 +120,24 @@ def test_results_table_gives_each_start_its_iqm_interval_from_three_seeds():
     assert table.loc["herlase-K1", "from the table (IQM)"].startswith("0.20 [")
     assert table.loc["her", "in hand (IQM)"] == "0.85 (0.900 / 0.800)"
     assert table.loc["her", "epochs to 0.5"] == "2.0 (2.00 / 2.00) (2/2)"
+
+
+def test_intervals_repeat_whatever_numpys_global_generator_holds():
+    """The same seeds give the same intervals in any report, whatever else drew from numpy's
+    global generator before (rliable's bootstrap draws from it), and leave it as it was."""
+    values, other = np.array([0.1, 0.3, 0.2, 0.6, 0.5]), np.array([0.0, 0.2, 0.1])
+    curves = np.array([[0.1, 0.4], [0.2, 0.5], [0.0, 0.7], [0.3, 0.2]])
+    results = []
+    for global_seed in (1, 2):
+        np.random.seed(global_seed)
+        results.append(
+            (aggregates_with_intervals(values), compare(values, other), curve_band(curves))
+        )
+        assert np.random.random() == np.random.RandomState(global_seed).random()  # left as it was
+    (first, first_compared, first_band), (second, second_compared, second_band) = results
+    assert first == second and first_compared == second_compared
+    for a, b in zip(first_band, second_band, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_each_method_is_compared_with_her_on_its_task(home):

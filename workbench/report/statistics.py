@@ -32,12 +32,21 @@ AGGREGATES = ("iqm", "mean")
 
 
 @contextlib.contextmanager
-def _arch_quiet() -> Iterator[None]:
-    """rliable hands arch a ``RandomState`` (for repeatable intervals), which arch deprecates
-    with a FutureWarning on every bootstrap: silenced here."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
-        yield
+def _seeded_bootstrap(seed: int) -> Iterator[np.random.RandomState]:
+    """The ``random_state`` for one of rliable's bootstraps, and what makes it repeatable:
+    rliable 1.2's ``StratifiedBootstrap.update_indices`` draws its resamples from numpy's
+    global generator, not from the ``random_state`` it is given, so the global generator is
+    seeded here and restored after (before, a report's intervals moved in the second digit
+    between two reports of the same runs). arch deprecates the ``RandomState`` rliable hands
+    it with a FutureWarning on every bootstrap: silenced here."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield np.random.RandomState(seed)
+    finally:
+        np.random.set_state(state)
 
 
 def _finite(values: np.ndarray) -> np.ndarray:
@@ -65,13 +74,13 @@ def aggregates_with_intervals(values: np.ndarray, seed: int = 0) -> dict[str, fl
     points = _aggregates(_column(values))
     lows = highs = np.full(len(AGGREGATES), nan)
     if len(values) >= MIN_SEEDS:
-        with _arch_quiet():
+        with _seeded_bootstrap(seed) as random_state:
             _, intervals = rly.get_interval_estimates(
                 {"scores": _column(values)},
                 _aggregates,
                 reps=REPS,
                 confidence_interval_size=LEVEL,
-                random_state=np.random.RandomState(seed),
+                random_state=random_state,
             )
         lows, highs = intervals["scores"]
     result: dict[str, float] = {}
@@ -91,10 +100,8 @@ def _pairwise_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def _resamples(values: np.ndarray, seed: int) -> np.ndarray:
     """``REPS`` stratified bootstrap resamples of ``values`` (rliable's), as columns."""
-    with _arch_quiet():
-        bootstrap = rly.StratifiedBootstrap(
-            _column(values), random_state=np.random.RandomState(seed)
-        )
+    with _seeded_bootstrap(seed) as random_state:
+        bootstrap = rly.StratifiedBootstrap(_column(values), random_state=random_state)
         return np.stack([data[0][0][:, 0] for data in bootstrap.bootstrap(REPS)], axis=1)
 
 
@@ -135,13 +142,13 @@ def curve_band(runs: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray,
     nan = np.full(runs.shape[1], np.nan)
     if len(runs) < MIN_SEEDS or np.isnan(runs).any():
         return mean, nan, nan.copy()
-    with _arch_quiet():
+    with _seeded_bootstrap(seed) as random_state:
         _, intervals = rly.get_interval_estimates(
             {"curves": runs},
             lambda scores: scores.mean(axis=0),
             reps=REPS,
             confidence_interval_size=LEVEL,
-            random_state=np.random.RandomState(seed),
+            random_state=random_state,
         )
     low, high = intervals["curves"]
     return mean, low, high
