@@ -90,6 +90,22 @@ def test_a_variant_runs_its_method_with_its_keys_under_its_own_name():
     assert variant.name in stages["report"].config.figures["main"]
 
 
+def test_a_variant_sets_an_env_argument_beside_the_profile_s_own():
+    variant = "variants.loose={method: herlase, set: [env_kwargs.xy_threshold=0.065]}"
+    grid = ["seeds=[0]", "tasks=[workbench/PutAInsideB-v0]", "methods=[herlase, loose]"]
+    config = load_config(PipelineConfig, "paper", [*grid, variant])
+    stages = {stage.name: stage for stage in build_stages(config)}
+    herlase = stages["train/workbench/PutAInsideB-v0/herlase-K1/seed0"].config
+    assert herlase.env_kwargs == {"xy_threshold": 0.05}, "the profile's own"
+    run = stages["train/workbench/PutAInsideB-v0/loose-K1/seed0"].config
+    assert run.env_kwargs == {"xy_threshold": 0.065}
+    config = load_config(
+        PipelineConfig, "paper", [*grid, variant, "tasks=[workbench/StackAOnB-v0]"]
+    )
+    with pytest.raises(WorkbenchInputError, match="StackAOnB-v0 takes no argument 'xy_threshold'"):
+        build_stages(config)
+
+
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
@@ -97,6 +113,14 @@ def test_a_variant_runs_its_method_with_its_keys_under_its_own_name():
         (["variants.her={method: her, set: [train.noise.grip=policy]}"], "variant name 'her'"),
         (["variants.v={method: her, set: [train.noise.grip=tight]}", "methods=[v]"], "variant 'v'"),
         (["variants.v={method: her, set: [train.noise.grip]}"], "must look like key.subkey=value"),
+        (
+            ["variants.v={method: her, set: [train.epoks=3]}", "methods=[v]"],
+            "TrainConfig has no setting 'epoks'",
+        ),
+        (
+            ["variants.v={method: her, set: [train.epochs.x=1]}", "methods=[v]"],
+            "is a value, it has no setting 'x'",
+        ),
     ],
 )
 def test_a_bad_variant_is_named_before_any_work(overrides, message):

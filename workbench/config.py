@@ -307,9 +307,19 @@ def with_settings(config: ModelT, values: Iterable[tuple[list[str], Any]]) -> Mo
     return config
 
 
-def _with_setting(config: ModelT, parts: list[str], value: Any) -> ModelT:
+def _with_setting(config: Any, parts: list[str], value: Any) -> Any:
     head, *rest = parts
+    if isinstance(config, Mapping):  # a free-form section (env_kwargs): its owner checks it
+        entries = dict(config)
+        entries[head] = _with_setting(entries.get(head, {}), rest, value) if rest else value
+        return entries
+    if not isinstance(config, BaseModel):
+        raise WorkbenchInputError(f"{config!r} is a value, it has no setting '{head}'")
     fields = {name: getattr(config, name) for name in type(config).model_fields}
+    if head not in fields:
+        raise WorkbenchInputError(
+            f"{type(config).__name__} has no setting '{head}'; allowed: {', '.join(fields)}"
+        )
     fields[head] = _with_setting(fields[head], rest, value) if rest else value
     return validate(type(config), fields)
 
