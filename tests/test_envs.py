@@ -121,6 +121,9 @@ def test_stacking_needs_contact_with_b():
     near = goal + [0.0, 0.0, 0.01]
     assert env.unwrapped.compute_reward(near, goal, {"touching_b": 1.0}) == 0.0
     assert env.unwrapped.compute_reward(near, goal, {"touching_b": 0.0}) == -1.0
+    distance_alone = make_env("workbench/StackAOnB-v0", contact=False)
+    assert distance_alone.unwrapped.compute_reward(near, goal, {"touching_b": 0.0}) == 0.0
+    assert distance_alone.unwrapped.compute_reward(near + 0.05, goal, {"touching_b": 1.0}) == -1.0
 
 
 @pytest.mark.parametrize(
@@ -128,6 +131,10 @@ def test_stacking_needs_contact_with_b():
     [
         (lambda: make_task("pour_water"), "unknown task 'pour_water'; allowed: transit"),
         (lambda: Container(wall_height=-0.02), "wall_height must be > 0 (above the table)"),
+        (
+            lambda: make_task("stack_a_on_b", contact="no"),
+            "contact must be true or false, got 'no'",
+        ),
         (lambda: make_task("pick_and_move", distance_threshold=-0.01), "distance_threshold"),
         (lambda: make_task("put_a_inside_b", xy_threshold=0.0), "xy_threshold must be a finite"),
         (lambda: make_task("pick_and_move", min_separation=10), "min_separation must be in"),

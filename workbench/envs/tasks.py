@@ -342,7 +342,11 @@ class PutAInsideBHighWall(PutAInsideB):
 
 @dataclass
 class StackAOnB(Task):
-    """Put the object on the fixed box B: within the threshold of B's top centre, touching B."""
+    """Put the object on the fixed box B: within the threshold of B's top centre, touching B.
+
+    ``contact=False`` drops the touch from the test, a diagnosis rather than the paper's task:
+    a hindsight goal (where the object was) then rewards without B under it, as on Pick and
+    Move, where with the touch nearly none does."""
 
     env_id: ClassVar[str] = "workbench/StackAOnB-v0"
     releases_on_goal: ClassVar[bool] = True
@@ -350,12 +354,15 @@ class StackAOnB(Task):
     b_position: tuple[float, float] = (1.3, 0.95)
     in_hand_probability: float = 0.0
     min_distance: float = 0.2
+    contact: bool = True
     reward_info_keys: tuple[str, ...] = ("touching_b",)
 
     def __post_init__(self) -> None:
         self.scene = SceneSpec(objects=("object0", "object1"), fixed_objects=("object1",))
         super().__post_init__()
         _check_probability("in_hand_probability", self.in_hand_probability)
+        if not isinstance(self.contact, bool):
+            raise WorkbenchInputError(f"contact must be true or false, got {self.contact!r}")
 
     def reset(self, arm: FetchArm, rng: np.random.Generator) -> None:
         arm.place_fixed_object("object1", np.array([*self.b_position, TABLE_TOP_Z + HALF]))
@@ -374,7 +381,7 @@ class StackAOnB(Task):
         return {"touching_b": float(arm.in_contact("object0", "object1"))}
 
     def success(self, achieved: np.ndarray, goal: np.ndarray, info: dict) -> np.ndarray:
-        touching = np.asarray(info["touching_b"]) > 0.5
+        touching = (np.asarray(info["touching_b"]) > 0.5) | (not self.contact)
         return ((_distance(achieved, goal) < self.distance_threshold) & touching).astype(np.float32)
 
 
