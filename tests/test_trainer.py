@@ -237,6 +237,11 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     phases = json.loads(out)["phases"]
     assert phases["reached"] == phases["held"] == 1.0 and phases["solved"] == 0.0
     assert phases["closest_approach_m"] < 0.04
+    # unsolved: every episode ends beyond Pick and Move's 3 cm
+    assert (
+        0.0 <= phases["closest_to_goal_m"] <= phases["last_to_goal_m"]
+        and phases["last_to_goal_m"] > 0.03
+    )
     assert -1.0 <= phases["heading_to_object"] <= 1.0 and -1.0 <= phases["heading_to_goal"] <= 1.0
     never = -sum(config.ddpg.gamma**t for t in range(50))
     assert phases["return_start"] == pytest.approx(never, rel=1e-5)

@@ -292,7 +292,9 @@ def evaluate_command(
             Console().print(
                 f"episodes that got this far: {got}; steps held {phases['held_steps']:.3f}; "
                 "closest approach (median) "
-                f"{100 * phases['closest_approach_m']:.1f} cm; first {APPROACH_STEPS} steps "
+                f"{100 * phases['closest_approach_m']:.1f} cm; object to the goal (median) "
+                f"closest {100 * phases['closest_to_goal_m']:.1f} cm, last "
+                f"{100 * phases['last_to_goal_m']:.1f} cm; first {APPROACH_STEPS} steps "
                 f"head to the object {phases['heading_to_object']:+.2f}, to the goal "
                 f"{phases['heading_to_goal']:+.2f} (mean cosine); critic's Q of the first "
                 f"state {phases['q_start']:.1f}, return got {phases['return_start']:.1f}",
@@ -330,8 +332,8 @@ def report_command(
         "--by-start",
         min=0,
         help="also evaluate each run's final policy on this many fresh episodes from the "
-        "table and as many in hand (tasks with in-hand starts; policies from this home's "
-        "stage cache)",
+        "table and as many in hand (a task without in-hand starts: from its own; policies "
+        "from this home's stage cache)",
     ),
     starts_seed: int = typer.Option(
         0,

@@ -57,6 +57,14 @@ def closest_approach(observations: np.ndarray) -> np.ndarray:
     return np.linalg.norm(observations[..., ObservationLayout.OBJECT_REL], axis=-1).min(-1)
 
 
+def distance_to_goal(observations: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """The object's distance to the goal at each step [episodes, steps + 1] (``goals`` as
+    ``observations``: the desired goal of each step). An episode that brings the object
+    near the goal and still fails does so at the task's test beyond the distance (contact
+    with B for stacking), one that never brings it near, in the carry."""
+    return np.linalg.norm(observations[..., ObservationLayout.OBJECT_POS] - goals, axis=-1)
+
+
 def heading(observations: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
     """Where the gripper goes over the first ``APPROACH_STEPS`` steps of each episode: the
     cosine between its displacement and the direction to the object (``to_object``), and to

@@ -15,7 +15,13 @@ from typing import Any
 import numpy as np
 
 from workbench.config import apply_overrides, validate
-from workbench.envs.phases import closest_approach, episode_phases, heading, held
+from workbench.envs.phases import (
+    closest_approach,
+    distance_to_goal,
+    episode_phases,
+    heading,
+    held,
+)
 from workbench.envs.registry import (
     TASK_ENVS,
     check_env_id,
@@ -185,16 +191,17 @@ def evaluate_policy(
 def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
     """The fraction of episodes that reached, held and lifted the object and solved the task
     (``episode_phases``); the fraction of steps after which the object was held; the median
-    closest approach (m); where the gripper headed over the
-    first steps (mean cosines, ``heading``); and the critic's value of each first state under
-    the policy, Q(s0, pi(s0)), beside the discounted return the episode then got (reward -1
-    at every step not solved): a critic far above that return believes in a success the
-    policy never has."""
+    closest approach (m); the object's median least and last distance to the goal (m); where
+    the gripper headed over the first steps (mean cosines, ``heading``); and the critic's
+    value of each first state under the policy, Q(s0, pi(s0)), beside the discounted return
+    the episode then got (reward -1 at every step not solved): a critic far above that return
+    believes in a success the policy never has."""
     observations = np.stack([episode["observation"] for episode in seen])
     goals = np.stack([episode["desired_goal"] for episode in seen])
     solved = np.stack([episode["success"] for episode in seen])
     phases = episode_phases(observations, solved[:, -1])
     headed = heading(observations, goals)
+    to_goal = distance_to_goal(observations, goals)
     first, first_goals = observations[:, 0], goals[:, 0]
     q = agent.q_value(first, first_goals, agent.act(first, first_goals))
     discounts = agent.config.gamma ** np.arange(solved.shape[1])
@@ -202,6 +209,8 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
         **{name: float(got.mean()) for name, got in phases.items()},
         "held_steps": float(held(observations[:, 1:]).mean()),
         "closest_approach_m": float(np.median(closest_approach(observations))),
+        "closest_to_goal_m": float(np.median(to_goal.min(-1))),
+        "last_to_goal_m": float(np.median(to_goal[:, -1])),
         "heading_to_object": float(headed["to_object"].mean()),
         "heading_to_goal": float(headed["to_goal"].mean()),
         "q_start": float(q.mean()),
