@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import run_cli
 from workbench.pipeline.evaluate import wilson_interval
-from workbench.report.comparison import comparison_table, leader_table
+from workbench.report.comparison import comparison_table, leader_table, markdown_comparison
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
 from workbench.report.statistics import aggregates_with_intervals, compare, curve_band
@@ -106,12 +106,23 @@ def test_results_table_gives_each_start_its_iqm_interval_from_three_seeds():
         for seed in range(n)
         for start, shift in (("from the table", 0.2), ("in hand", 0.0))
     )
-    table = results_table(summary_table(curves), by_start).set_index("method")
+    take = {"task": "workbench/TakeAOutOfB-v0", "method": "her", "start": "its own starts"}
+    curves = pd.concat([curves, curves[curves["method"] == "her"].assign(task=take["task"])])
+    by_start = pd.concat(
+        [by_start, pd.DataFrame([take | {"seed": s, "success": 0.4} for s in (0, 1)])]
+    )
+    table = results_table(summary_table(curves), by_start)
+    on_take = table[table["task"] == "TakeAOutOfB-v0"].iloc[0]
+    assert on_take["its own starts (IQM)"] == "0.40 (0.400 / 0.400)"
+    assert on_take["from the table (IQM)"] == on_take["in hand (IQM)"] == "", "no such start"
+    table = table[table["task"] == "PickAndMove-v0"].set_index("method")
+    assert table.loc["her", "its own starts (IQM)"] == ""
     assert list(table.columns) == [
         "task",
         "seeds",
         "from the table (IQM)",
         "in hand (IQM)",
+        "its own starts (IQM)",
         "area under curve",
         "epochs to 0.5",
     ]
@@ -189,6 +200,35 @@ def test_herlase_is_put_against_every_other_line_the_other_way_round():
     assert table.loc[("herlase-K1", "pas"), "final_p_improvement_low"] == 1.0, "3 seeds a side"
     assert table.loc[("herlase-K2", "her"), "final_p_improvement"] == pytest.approx(6 / 9)
     assert leader_table(runs[runs["method"] == "her"], ["final"]).empty
+
+
+def test_a_start_one_task_has_not_is_left_blank_in_its_comparison():
+    """By start, Pick and Move has table starts and Take A out of B its own: each task is
+    compared on the starts it has, the other cells of its row blank."""
+    runs = pd.DataFrame(
+        [
+            (
+                task,
+                method,
+                seed,
+                value if task == "pnm" else np.nan,
+                np.nan if task == "pnm" else value,
+            )
+            for task in ("pnm", "take")
+            for method, value in {"herlase-K1": 0.8, "her": 0.1}.items()
+            for seed in range(3)
+        ],
+        columns=["task", "method", "seed", "from the table", "its own starts"],
+    )
+    table = leader_table(runs, ["from the table", "its own starts"]).set_index("task")
+    assert table.loc["pnm", "from the table_p_improvement"] == 1.0
+    assert np.isnan(table.loc["pnm", "its own starts_p_improvement"])
+    assert table.loc["take", "its own starts_difference"] == pytest.approx(0.7)
+    lines = markdown_comparison(table.reset_index()).splitlines()
+    assert lines[2].startswith("| pnm | herlase-K1 | her | 3 / 3 | +0.70 [+0.70, +0.70] | 1.00")
+    assert lines[2].endswith("|  |  |") and lines[3].startswith(
+        "| take | herlase-K1 | her | 3 / 3 |  |  | +0.70"
+    )
 
 
 def test_probability_of_improvement_counts_ties_half_and_its_interval_spans_noise():
@@ -304,12 +344,14 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     home, tmp_path, capsys, monkeypatch
 ):
     """A profile's finished runs, each evaluated from each start: every in-hand episode holds
-    the object from its first step, no table start of a one-epoch policy does; the rows reach
-    by-start.csv and the report's table, one per (task, method), seeds in order. The next
-    report reads the results back from the runs instead of evaluating again."""
+    the object from its first step, no table start of a one-epoch policy does, and Take A out
+    of B (no in-hand start) is evaluated from its own; the rows reach by-start.csv and the
+    report's table, one per (task, method), seeds in order. The next report reads the results
+    back from the runs instead of evaluating again."""
     profile = tmp_path / "p.yaml"
     profile.write_text(
-        "experiment: starts\ntasks: [workbench/PickAndMove-v0]\nseeds: [0, 1]\nreport: false\n"
+        "experiment: starts\ntasks: [workbench/PickAndMove-v0, workbench/TakeAOutOfB-v0]\n"
+        "seeds: [0, 1]\nreport: false\n"
         "train: {epochs: 1, episodes_per_epoch: 2, cycles: 1, updates_per_cycle: 2, "
         "eval_episodes: 2}\n"
     )
@@ -320,6 +362,12 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     )
     assert code == 0, err
     rows = pd.read_csv(home.root / "reports" / "starts" / "by-start.csv")
+    take = rows[rows["task"] == "workbench/TakeAOutOfB-v0"]
+    assert sorted(zip(take["seed"], take["start"], strict=True)) == [
+        (0, "its own starts"),
+        (1, "its own starts"),
+    ]
+    rows = rows[rows["task"] == "workbench/PickAndMove-v0"]
     assert sorted(zip(rows["seed"], rows["start"], strict=True)) == [
         (0, "from the table"),
         (0, "in hand"),
@@ -343,17 +391,7 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     )
     assert code == 0, err
     again = pd.read_csv(home.root / "reports" / "starts" / "by-start.csv")
-    pd.testing.assert_frame_equal(again, rows)
-
-
-def test_report_by_start_on_tasks_without_in_hand_starts_is_an_input_error(home, tmp_path, capsys):
-    profile = tmp_path / "p.yaml"
-    profile.write_text("experiment: out\ntasks: [workbench/TakeAOutOfB-v0]\n")
-    args = ["--home", str(home.root), "report", str(profile), "--by-start", "4"]
-    code, _, err = run_cli(args, capsys)
-    assert code == 2 and len(err.strip().splitlines()) == 1, err
-    assert "--by-start: no task of the profile (workbench/TakeAOutOfB-v0) starts with the " in err
-    assert "those that do: workbench/PickAndMove-v0, workbench/PutAInsideB-v0" in err
+    pd.testing.assert_frame_equal(again[again["task"] == "workbench/PickAndMove-v0"], rows)
 
 
 @pytest.mark.slow

@@ -1,5 +1,6 @@
 """Test success of a profile's finished task runs split by where an episode starts: with the
-object on the table, or already in the gripper (``in_hand_probability`` 0 and 1).
+object on the table, or already in the gripper (``in_hand_probability`` 0 and 1); a task
+without in-hand starts (Take A out of B) from its own.
 
 A run's logged test success mixes the two starts on Pick and Move (half of each) and the
 paper's claim is about the first: a policy that solves every in-hand start and no table start
@@ -30,6 +31,9 @@ from workbench.tracking import Tracker
 
 STARTS = {"from the table": 0.0, "in hand": 1.0}
 """Each start's ``in_hand_probability``."""
+OWN_STARTS = "its own starts"
+"""The one start of a task without in-hand starts (Take A out of B: in the container) or of
+another env, evaluated as the env draws it."""
 PHASES = ("reached", "held", "lifted")
 """The episode phases (``evaluate``'s ``phases``) kept beside each success rate."""
 LOGGED = ("success", "success_low", "success_high", "episodes", *PHASES)
@@ -46,6 +50,14 @@ def splits_starts(env_id: str) -> bool:
     return True
 
 
+def starts_of(env_id: str) -> dict[str, dict[str, float]]:
+    """The starts a final policy of ``env_id`` is evaluated from, each with its env
+    arguments."""
+    if splits_starts(env_id):
+        return {start: {"in_hand_probability": p} for start, p in STARTS.items()}
+    return {OWN_STARTS: {}}
+
+
 def success_by_start(
     home: Home,
     tracker: Tracker,
@@ -54,17 +66,15 @@ def success_by_start(
     seed: int = 0,
     progress: Callable[[str], None] = lambda line: None,
 ) -> pd.DataFrame:
-    """One row per (finished task run on a task with in-hand starts, start), for ``runs`` by
+    """One row per (finished task run, start: ``starts_of`` its task), for ``runs`` by
     stage identity (``cached_task_runs``: its MLflow run in ``tracker`` and its tags): its
     success rate on ``episodes`` fresh episodes, the 95 % Wilson interval, and the fractions of
     episodes that reached, held and lifted the object. A result the run already holds is read
     back; each new one is logged there."""
     rows = []
     for identity, (run_id, tags) in runs.items():
-        if not splits_starts(tags["task"]):
-            continue
         logged = tracker.client.get_run(run_id).data.metrics
-        for start, probability in STARTS.items():
+        for start, env_kwargs in starts_of(tags["task"]).items():
             prefix = metric_prefix(episodes, seed, start)
             row = logged_row(logged, prefix)
             if row is None:
@@ -73,7 +83,7 @@ def success_by_start(
                     episodes,
                     seed,
                     "train",
-                    {"in_hand_probability": probability},
+                    env_kwargs,
                     starts_seed=seed,
                 )
                 row = result_figures(result)

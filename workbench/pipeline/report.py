@@ -8,11 +8,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from workbench.envs.registry import TASK_ENVS
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
-from workbench.pipeline.by_start import splits_starts, success_by_start
+from workbench.pipeline.by_start import success_by_start
 from workbench.pipeline.profile import (
     TIMING_STAGE,
     PipelineConfig,
@@ -75,14 +74,6 @@ def build_report(
     every finished task run of its experiment that belongs to one of its grids, and the
     latest finished timing stage's figures. With ``by_start_episodes`` each of those runs'
     final policies is also evaluated from each start (``success_by_start``)."""
-    if by_start_episodes:
-        tasks = sorted({task for grid in config.grids().values() for task in grid.tasks})
-        if not any(splits_starts(task) for task in tasks):
-            raise WorkbenchInputError(
-                f"--by-start: no task of the profile ({', '.join(tasks)}) starts with the "
-                "object in hand; those that do: "
-                + ", ".join(task for task in TASK_ENVS if splits_starts(task))
-            )
     if not home.has_tracking_store():
         raise WorkbenchInputError(
             f"experiment '{config.experiment}' holds no finished task runs: {home.root} "

@@ -133,7 +133,8 @@ def write_report(
             "## Test success by start\n\n"
             f"Each final policy on {episodes} fresh training-variant episodes starting with "
             "the object on the table, and as many starting with it in hand "
-            f"(`in_hand_probability` 0 and 1; each row in by-start.csv).\n\n"
+            "(`in_hand_probability` 0 and 1); on a task without in-hand starts (Take A out of "
+            f"B), from its own (each row in by-start.csv).\n\n"
             f"{plain_markdown_table(by_start_table(by_start))}\n"
         )
         per_seed = by_start.pivot_table(

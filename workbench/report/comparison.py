@@ -74,6 +74,8 @@ def _compared(
     }
     for column in figures or list(COMPARED):
         x, y = ours[column].to_numpy(float), theirs[column].to_numpy(float)
+        if not (np.isfinite(x).any() and np.isfinite(y).any()):
+            continue  # a figure this task has not (its start, by start): blank in the table
         for key, value in compare(x, y).items():
             row[f"{column}_{key}"] = value
     return row
@@ -96,6 +98,9 @@ def markdown_comparison(table: pd.DataFrame) -> str:
             f"{row['seeds']} / {row['baseline_seeds']}",
         ]
         for column in figures:
+            if pd.isna(row[f"{column}_difference"]):
+                cells += ["", ""]
+                continue
             for key, sign in (("difference", "+"), ("p_improvement", "")):
                 low, high = row[f"{column}_{key}_low"], row[f"{column}_{key}_high"]
                 interval = "" if np.isnan(low) else f" [{low:{sign}.2f}, {high:{sign}.2f}]"

@@ -111,7 +111,7 @@ def by_start_table(rows: pd.DataFrame) -> pd.DataFrame:
         for start in rows["start"].unique():  # in the order evaluated
             runs = group[group["start"] == start].sort_values("seed")
             row[f"{start}, per seed"] = " / ".join(f"{v:.3f}" for v in runs["success"])
-            row[f"{start}, mean"] = f"{runs['success'].mean():.3f}"
+            row[f"{start}, mean"] = f"{runs['success'].mean():.3f}" if len(runs) else ""
         table.append(row)
     return pd.DataFrame(table)
 
@@ -123,6 +123,7 @@ def results_table(summary: pd.DataFrame, by_start: pd.DataFrame) -> pd.DataFrame
     value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s)."""
     table = []
     for _, row in summary.iterrows():
+        starts = set(by_start[by_start["task"] == row["task"]]["start"])
         runs = by_start[(by_start["task"] == row["task"]) & (by_start["method"] == row["method"])]
         cells: dict[str, object] = {
             "task": row["task"].removeprefix("workbench/"),
@@ -131,7 +132,8 @@ def results_table(summary: pd.DataFrame, by_start: pd.DataFrame) -> pd.DataFrame
         }
         for start in by_start["start"].unique():  # in the order evaluated
             values = runs[runs["start"] == start].sort_values("seed")["success"].to_numpy(float)
-            cells[f"{start} (IQM)"] = _iqm_cell(values)
+            # blank: a start the task has not (Take A out of B has no table or in-hand start)
+            cells[f"{start} (IQM)"] = _iqm_cell(values) if start in starts or not starts else ""
         cells[COLUMNS["auc"]] = _cell(row, "auc")
         cells[COLUMNS["epochs_to_0.5"]] = _cell(row, "epochs_to_0.5")
         table.append(cells)
