@@ -1,14 +1,23 @@
 #!/usr/bin/env bash
 # The paper campaign, a cell at a time, each finished run exported at once as a bundle
 # (workbench runs export) for the home that reports them all.
-#   docs/results/paper/run-cells.sh HOME BUNDLES "TASK SEED METHOD [METHOD ...]" ...
+#   docs/results/paper/run-cells.sh HOME BUNDLES [--set OVERRIDE ...] "TASK SEED METHOD [METHOD ...]" ...
 # e.g. docs/results/paper/run-cells.sh ~/wb docs/results/paper/bundles "PickAndMove 0 herlase her"
+# --set adds an override to every cell, such as a diagnosis's variant:
+#   run-cells.sh ~/wb docs/results/paper/bundles/diagnosis \
+#     --set 'variants.herlase-no-contact={method: herlase, set: [env_kwargs.contact=false]}' \
+#     "StackAOnB 1 herlase-no-contact"
 # TASK is a workbench task without its prefix and -v0; a run already bundled is skipped. A cell
 # runs its methods side by side (one job each); two queues of one-method cells on one home keep
 # both cores busy when the runs' lengths differ.
 set -euo pipefail
 home=$1 bundles=$2
 shift 2
+overrides=()
+while [ "${1:-}" = --set ]; do
+    overrides+=("$2")
+    shift 2
+done
 for line in "$@"; do
     read -r task seed cell_methods <<< "$line"
     env="workbench/$task-v0"
@@ -18,7 +27,7 @@ for line in "$@"; do
     done
     [ ${#methods[@]} -gt 0 ] || continue
     list=$(IFS=,; echo "${methods[*]}")
-    cell=("tasks=[$env]" "seeds=[$seed]" "experiments={}" report=false timing=null)
+    cell=("tasks=[$env]" "seeds=[$seed]" "experiments={}" report=false timing=null ${overrides[@]+"${overrides[@]}"})
     workbench --home "$home" run-pipeline paper "${cell[@]}" "methods=[$list]" --jobs ${#methods[@]}
     for method in "${methods[@]}"; do
         workbench --home "$home" runs export paper "$bundles/$task-$method-seed$seed.tar.gz" \
