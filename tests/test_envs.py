@@ -126,6 +126,20 @@ def test_stacking_needs_contact_with_b():
     assert distance_alone.unwrapped.compute_reward(near + 0.05, goal, {"touching_b": 1.0}) == -1.0
 
 
+def test_a_hindsight_goal_off_b_asks_the_touch_only_under_hindsight_contact():
+    """A batch as HER rescores it: B's top (the env's goal) and a point off B, each met with
+    and without the touch."""
+    top, off_b = np.array([1.3, 0.95, 0.475]), np.array([1.2, 0.7, 0.45])
+    goals = np.array([top, top, off_b, off_b])
+    achieved = goals + [0.0, 0.0, 0.01]
+    info = {"touching_b": np.array([1.0, 0.0, 1.0, 0.0])}
+    as_written = make_env("workbench/StackAOnB-v0").unwrapped
+    assert list(as_written.compute_reward(achieved, goals, info)) == [0.0, -1.0, 0.0, -1.0]
+    on_b_alone = make_env("workbench/StackAOnB-v0", hindsight_contact=False).unwrapped
+    assert list(on_b_alone.compute_reward(achieved, goals, info)) == [0.0, -1.0, 0.0, 0.0]
+    assert on_b_alone.compute_reward(achieved[2] + 0.05, off_b, {"touching_b": 0.0}) == -1.0
+
+
 @pytest.mark.parametrize(
     ("make", "message"),
     [
@@ -134,6 +148,10 @@ def test_stacking_needs_contact_with_b():
         (
             lambda: make_task("stack_a_on_b", contact="no"),
             "contact must be true or false, got 'no'",
+        ),
+        (
+            lambda: make_task("stack_a_on_b", hindsight_contact=1),
+            "hindsight_contact must be true or false, got 1",
         ),
         (lambda: make_task("pick_and_move", distance_threshold=-0.01), "distance_threshold"),
         (lambda: make_task("put_a_inside_b", xy_threshold=0.0), "xy_threshold must be a finite"),

@@ -344,9 +344,13 @@ class PutAInsideBHighWall(PutAInsideB):
 class StackAOnB(Task):
     """Put the object on the fixed box B: within the threshold of B's top centre, touching B.
 
-    ``contact=False`` drops the touch from the test, a diagnosis rather than the paper's task:
-    a hindsight goal (where the object was) then rewards without B under it, as on Pick and
-    Move, where with the touch nearly none does."""
+    Every goal the env draws is B's top centre; a hindsight goal (where the object was) mostly
+    lies elsewhere, where the object can meet it only off B. ``hindsight_contact=True`` (the
+    test as written, for every goal) asks such a goal for the touch too, so hindsight rewards
+    only where the object already lay on B; ``False`` asks it of goals on B's top alone, so
+    the env's own goals are tested as the paper tests them and a goal off B rewards the
+    distance, as on Pick and Move. ``contact=False`` drops the touch from every test, a
+    diagnosis rather than the paper's task."""
 
     env_id: ClassVar[str] = "workbench/StackAOnB-v0"
     releases_on_goal: ClassVar[bool] = True
@@ -355,14 +359,18 @@ class StackAOnB(Task):
     in_hand_probability: float = 0.0
     min_distance: float = 0.2
     contact: bool = True
+    hindsight_contact: bool = True
     reward_info_keys: tuple[str, ...] = ("touching_b",)
 
     def __post_init__(self) -> None:
         self.scene = SceneSpec(objects=("object0", "object1"), fixed_objects=("object1",))
         super().__post_init__()
         _check_probability("in_hand_probability", self.in_hand_probability)
-        if not isinstance(self.contact, bool):
-            raise WorkbenchInputError(f"contact must be true or false, got {self.contact!r}")
+        for name in ("contact", "hindsight_contact"):
+            if not isinstance(getattr(self, name), bool):
+                raise WorkbenchInputError(
+                    f"{name} must be true or false, got {getattr(self, name)!r}"
+                )
 
     def reset(self, arm: FetchArm, rng: np.random.Generator) -> None:
         arm.place_fixed_object("object1", np.array([*self.b_position, TABLE_TOP_Z + HALF]))
@@ -375,13 +383,20 @@ class StackAOnB(Task):
             arm.place_object("object0", np.array([*xy, TABLE_TOP_Z + HALF]))
 
     def sample_goal(self, arm: FetchArm, rng: np.random.Generator) -> np.ndarray:
+        return self.top_of_b()
+
+    def top_of_b(self) -> np.ndarray:
+        """Where the object's centre lies when it sits on B: every goal the env draws."""
         return np.array([*self.b_position, TABLE_TOP_Z + 3 * HALF])
 
     def step_info(self, arm: FetchArm) -> dict[str, float]:
         return {"touching_b": float(arm.in_contact("object0", "object1"))}
 
     def success(self, achieved: np.ndarray, goal: np.ndarray, info: dict) -> np.ndarray:
-        touching = (np.asarray(info["touching_b"]) > 0.5) | (not self.contact)
+        asks_touch = self.contact & (
+            self.hindsight_contact | (_distance(goal, self.top_of_b()) < self.distance_threshold)
+        )
+        touching = (np.asarray(info["touching_b"]) > 0.5) | ~asks_touch
         return ((_distance(achieved, goal) < self.distance_threshold) & touching).astype(np.float32)
 
 
