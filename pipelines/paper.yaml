@@ -45,6 +45,12 @@ timing: {branching_factors: [5, 10, 15], episodes: 5}
 env_kwargs:
   workbench/PutAInsideB-v0:
     xy_threshold: 0.05      # the paper's 5 cm (the code's 6.5 cm is authors-code's)
+  workbench/StackAOnB-v0:
+    # the touch with B asked of goals on B's top alone: every goal the env draws, tested as
+    # the paper tests it; a hindsight goal off B rewards the distance. Asked of every goal,
+    # hindsight rewards only where the object already lay on B and no seed learned
+    # (docs/results/paper/README.md, round seven; docs/fidelity.md)
+    hindsight_contact: false
 train:
   epochs: 10                # 160,000 env steps per run
   cycles: 400               # x 40 updates: one update per env step
