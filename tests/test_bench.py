@@ -216,7 +216,8 @@ def test_bench_explore_counts_each_skills_calls_where_the_schedule_plans():
     assert set(start["skills"]) <= {"transit", "grasp", "transfer"}
     assert all(0 <= row["reached_subgoal"] <= 1 for row in start["skills"].values())
     assert end["skill_step_fraction"] == 0.0 and end["skills"] == {}
-    assert set(start["episodes_that"]) == {"reached", "held", "lifted", "solved"}
+    assert set(start["episodes_that"]) == {"reached", "held", "lifted", "solved_once", "solved"}
+    assert start["episodes_that"]["solved_once"] >= start["episodes_that"]["solved"]
 
 
 def test_bench_explore_refuses_a_skill_set_it_does_not_know(tmp_path, capsys):

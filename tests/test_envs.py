@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from workbench.envs import make_env
+from workbench.envs.phases import episode_phases
 from workbench.envs.registry import TASK_ENVS, WORKBENCH_ENVS
 from workbench.envs.scene import Container, SceneSpec
 from workbench.envs.scripted import ScriptedController
@@ -102,6 +103,17 @@ def test_scripted_controller_solves_every_task(env_id):
     controller = controller_for(env_id, env)
     successes = [scripted_episode(env, controller, seed)[1] for seed in range(6)]
     assert np.mean(successes) >= 5 / 6, successes
+
+
+def test_an_episode_solved_before_its_end_is_solved_once_not_at_the_last_step():
+    """The paper's episode ends at its first success (``solved_once``); the workbench's test
+    reads the last step (``solved``)."""
+    obs, _ = make_env("workbench/PickAndMove-v0").reset(seed=0)
+    observations = np.tile(obs["observation"], (3, 4, 1))  # 3 episodes of 3 steps
+    solved = np.array([[False, True, False], [False, False, True], [False, False, False]])
+    phases = episode_phases(observations, solved)
+    assert list(phases["solved_once"]) == [True, True, False]
+    assert list(phases["solved"]) == [False, True, False]
 
 
 def test_high_wall_blocks_the_straight_path_and_not_the_detour():

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
+from workbench.pipeline.by_start import PHASES, logged_row, metric_prefix
 from workbench.pipeline.evaluate import wilson_interval
 from workbench.report.comparison import comparison_table, leader_table, markdown_comparison
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
@@ -131,6 +132,40 @@ def test_results_table_gives_each_start_its_iqm_interval_from_three_seeds():
     assert table.loc["herlase-K1", "from the table (IQM)"].startswith("0.20 [")
     assert table.loc["her", "in hand (IQM)"] == "0.85 (0.900 / 0.800)"
     assert table.loc["her", "epochs to 0.5"] == "2.0 (2.00 / 2.00) (2/2)"
+
+
+def test_results_table_scores_the_paper_s_test_and_leaves_a_policy_without_it_blank():
+    """Under the paper's test (``solved_once``, an episode solved at any step) the same table
+    is drawn from that column; a policy whose phases the evaluation could not tell (a PAS
+    policy's: None) is not scored there, the others are."""
+    curves = pd.DataFrame(
+        {"task": "workbench/PickAndMove-v0", "method": method, "seed": seed, "epoch": 1}
+        | {"run_id": f"{method}{seed}", "success": 0.1}
+        for method in ("herlase-K1", "pas")
+        for seed in range(2)
+    )
+    by_start = pd.DataFrame(
+        {"task": "workbench/PickAndMove-v0", "method": method, "seed": seed}
+        | {"start": "from the table", "success": 0.3 + 0.1 * seed}
+        | {"solved_once": 0.5 + 0.1 * seed if method == "herlase-K1" else None}
+        for method in ("herlase-K1", "pas")
+        for seed in range(2)
+    )
+    table = results_table(summary_table(curves), by_start, "solved_once").set_index("method")
+    assert table.loc["herlase-K1", "from the table (IQM)"] == "0.55 (0.500 / 0.600)"
+    assert table.loc["pas", "from the table (IQM)"] == "not evaluated"
+    last_step = results_table(summary_table(curves), by_start).set_index("method")
+    assert last_step.loc["pas", "from the table (IQM)"] == "0.35 (0.300 / 0.400)"
+
+
+def test_a_result_logged_before_a_phase_was_kept_is_evaluated_again():
+    prefix = metric_prefix(200, 0, "from the table")
+    before = {prefix + field: 0.5 for field in ("success", "episodes", "reached", "held")}
+    assert logged_row(before, prefix) is None
+    whole = before | {prefix + phase: 0.5 for phase in PHASES}
+    assert logged_row(whole, prefix)["solved_once"] == 0.5
+    no_phases = {prefix + "success": 0.2, prefix + "episodes": 200}  # a PAS policy's
+    assert logged_row(no_phases, prefix)["reached"] is None
 
 
 def test_intervals_repeat_whatever_numpys_global_generator_holds():

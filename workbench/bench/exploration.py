@@ -4,9 +4,10 @@ The run's explorer (its search, skill set and hand-over) acts from seeded starts
 point of the run's schedule (``progress`` 0: eps at its start, the first epoch's), the task
 policy untrained, as in a run's first episodes. It reports, per skill, how many calls the
 searches made and the fraction that reached their sub-goal, and per episode whether the
-object was reached, held, lifted and the task solved at the end. It answers in minutes what
-a library's fitted models are worth inside the task, where a training run takes an hour: two
-libraries (or one library with one skill's files swapped) compared on the same starts.
+object was reached, held, lifted and the task solved (at some step, and at the end). It
+answers in minutes what a library's fitted models are worth inside the task, where a training
+run takes an hour: two libraries (or one library with one skill's files swapped) compared on
+the same starts.
 """
 
 from __future__ import annotations
@@ -47,12 +48,13 @@ def explore_from_starts(
         for episode in range(episodes):
             obs = envs.reset([START_SEEDS + episode])
             explorer.start_episodes(np.arange(1))
-            states, success = [obs["observation"][0]], np.zeros(1, bool)
+            states, steps_solved = [obs["observation"][0]], []
             for _ in range(envs.horizon):
                 obs, success, _ = envs.step(explorer.act(obs, agent.act, progress))
                 states.append(obs["observation"][0])
+                steps_solved.append(bool(success[0]))
             observations.append(states)
-            solved.append(bool(success[0]))
+            solved.append(steps_solved)
         envs.close()
     metrics = explorer.metrics()
     phases = episode_phases(np.array(observations), np.array(solved))

@@ -12,7 +12,7 @@ import numpy as np
 
 from workbench.envs.robot import ObservationLayout
 
-PHASES = ("reached", "held", "lifted", "solved")
+PHASES = ("reached", "held", "lifted", "solved_once", "solved")
 HELD_OBJECT_DISTANCE = 0.04
 """In hand: the object's centre this close to the grip site (measured on in-hand starts:
 0.3-3.4 cm, the block is held off-centre) ..."""
@@ -36,13 +36,18 @@ def held(observations: np.ndarray) -> np.ndarray:
 
 
 def episode_phases(observations: np.ndarray, solved: np.ndarray) -> dict[str, np.ndarray]:
-    """Per episode (``observations`` [episodes, steps + 1, 25], ``solved`` [episodes]):
-    whether it reached, held and lifted the object at some step, and whether it ended solved."""
+    """Per episode (``observations`` [episodes, steps + 1, 25], ``solved`` [episodes, steps]:
+    the task's test after each step): whether it reached, held and lifted the object at some
+    step, whether the test held at some step (``solved_once``: the paper's and its code's
+    episode ends on success, so it counts as solved there) and whether it held at the last
+    step (``solved``: the workbench's test, as the HER baselines score)."""
+    solved = np.asarray(solved, bool)
     return {
         "reached": closest_approach(observations) < REACHED_DISTANCE,
         "held": np.asarray(held(observations).any(-1)),
         "lifted": lifted(observations),
-        "solved": np.asarray(solved, bool),
+        "solved_once": np.asarray(solved.any(-1)),
+        "solved": solved[:, -1],
     }
 
 

@@ -34,8 +34,10 @@ STARTS = {"from the table": 0.0, "in hand": 1.0}
 OWN_STARTS = "its own starts"
 """The one start of a task without in-hand starts (Take A out of B: in the container) or of
 another env, evaluated as the env draws it."""
-PHASES = ("reached", "held", "lifted")
-"""The episode phases (``evaluate``'s ``phases``) kept beside each success rate."""
+PHASES = ("reached", "held", "lifted", "solved_once")
+"""The episode phases (``evaluate``'s ``phases``) kept beside each success rate;
+``solved_once`` is the success rate under the paper's test, where an episode ends at its
+first success."""
 LOGGED = ("success", "success_low", "success_high", "episodes", *PHASES)
 """A row's figures, as the run's metrics hold them."""
 
@@ -68,8 +70,9 @@ def success_by_start(
 ) -> pd.DataFrame:
     """One row per (finished task run, start: ``starts_of`` its task), for ``runs`` by
     stage identity (``cached_task_runs``: its MLflow run in ``tracker`` and its tags): its
-    success rate on ``episodes`` fresh episodes, the 95 % Wilson interval, and the fractions of
-    episodes that reached, held and lifted the object. A result the run already holds is read
+    success rate on ``episodes`` fresh episodes, the 95 % Wilson interval, the fractions of
+    episodes that reached, held and lifted the object, and the success rate under the paper's
+    test (``solved_once``). A result the run already holds is read
     back; each new one is logged there."""
     rows = []
     for identity, (run_id, tags) in runs.items():
@@ -105,8 +108,12 @@ def metric_prefix(episodes: int, seed: int, start: str) -> str:
 
 def logged_row(metrics: Mapping[str, float], prefix: str) -> dict[str, Any] | None:
     """The figures of a result logged under ``prefix`` among a run's ``metrics``, or None when
-    it holds none (a phase the evaluation could not tell is absent, as it was not logged)."""
+    it holds none, or one logged before a phase was kept (some phases and not all: it is
+    evaluated again). A policy's phases the evaluation could not tell (a PAS policy's) are
+    all absent, as none was logged."""
     if prefix + "success" not in metrics:
+        return None
+    if len({prefix + phase in metrics for phase in PHASES}) > 1:
         return None
     row: dict[str, Any] = {field: metrics.get(prefix + field) for field in LOGGED}
     row["episodes"] = int(row["episodes"])

@@ -199,7 +199,7 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
     observations = np.stack([episode["observation"] for episode in seen])
     goals = np.stack([episode["desired_goal"] for episode in seen])
     solved = np.stack([episode["success"] for episode in seen])
-    phases = episode_phases(observations, solved[:, -1])
+    phases = episode_phases(observations, solved)
     headed = heading(observations, goals)
     to_goal = distance_to_goal(observations, goals)
     first, first_goals = observations[:, 0], goals[:, 0]

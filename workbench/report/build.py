@@ -127,7 +127,13 @@ def write_report(
                 "rliable's, given from 3 seeds] or (each seed's value); beside them the logged "
                 "test success curve's area and the epochs it took to reach 0.5 (the tables "
                 "below).\n\n"
-                f"{plain_markdown_table(results_table(main_summary, by_start))}\n",
+                f"{plain_markdown_table(results_table(main_summary, by_start))}\n\n"
+                "The same policies and episodes under the paper's test: there an episode "
+                "ends at its first success (the paper's and its code's done on success), so "
+                "an episode counts as solved if the task's test held at any step; above, as "
+                "the HER baselines score, at the last step.\n\n"
+                f"{plain_markdown_table(results_table(main_summary, by_start, 'solved_once'))}"
+                "\n",
             )
         sections.append(
             "## Test success by start\n\n"

@@ -116,11 +116,16 @@ def by_start_table(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(table)
 
 
-def results_table(summary: pd.DataFrame, by_start: pd.DataFrame) -> pd.DataFrame:
+def results_table(
+    summary: pd.DataFrame, by_start: pd.DataFrame, figure: str = "success"
+) -> pd.DataFrame:
     """The report's first table, as rl-baselines3-zoo gives one: per (task, method) of the main
     figure, the final policies' success from each start (``success_by_start``'s rows; IQM over
     seeds [95 % stratified bootstrap interval, from ``MIN_SEEDS`` seeds] or (each seed's
-    value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s)."""
+    value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s).
+    ``figure`` is the rows' column scored: ``success`` (at the last step) or ``solved_once``
+    (the paper's test); a policy that has no such figure (a PAS policy's phases) is left
+    blank."""
     table = []
     for _, row in summary.iterrows():
         starts = set(by_start[by_start["task"] == row["task"]]["start"])
@@ -131,7 +136,8 @@ def results_table(summary: pd.DataFrame, by_start: pd.DataFrame) -> pd.DataFrame
             "seeds": row["seeds"],
         }
         for start in by_start["start"].unique():  # in the order evaluated
-            values = runs[runs["start"] == start].sort_values("seed")["success"].to_numpy(float)
+            values = runs[runs["start"] == start].sort_values("seed")[figure].to_numpy(float)
+            values = values[~np.isnan(values)]
             # blank: a start the task has not (Take A out of B has no table or in-hand start)
             cells[f"{start} (IQM)"] = _iqm_cell(values) if start in starts or not starts else ""
         cells[COLUMNS["auc"]] = _cell(row, "auc")
