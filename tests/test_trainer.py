@@ -235,13 +235,16 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     code, out, err = run_cli([*args, "--env-kwarg", "in_hand_probability=1"], capsys)
     assert code == 0, err
     phases = json.loads(out)["phases"]
-    assert phases["reached"] == phases["held"] == 1.0 and phases["solved"] == 0.0
+    assert phases["reached"] == phases["held"] == 1.0
+    assert phases["solved"] == phases["solved_once"] == 0.0
     assert phases["closest_approach_m"] < 0.04
     # unsolved: every episode ends beyond Pick and Move's 3 cm
     assert (
         0.0 <= phases["closest_to_goal_m"] <= phases["last_to_goal_m"]
         and phases["last_to_goal_m"] > 0.03
     )
+    # every episode a miss: its height off the goal is at most its distance, median for median
+    assert 0.0 < abs(phases["missed_above_goal_m"]) <= phases["last_to_goal_m"]
     assert -1.0 <= phases["heading_to_object"] <= 1.0 and -1.0 <= phases["heading_to_goal"] <= 1.0
     never = -sum(config.ddpg.gamma**t for t in range(50))
     assert phases["return_start"] == pytest.approx(never, rel=1e-5)

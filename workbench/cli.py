@@ -294,7 +294,8 @@ def evaluate_command(
                 "closest approach (median) "
                 f"{100 * phases['closest_approach_m']:.1f} cm; object to the goal (median) "
                 f"closest {100 * phases['closest_to_goal_m']:.1f} cm, last "
-                f"{100 * phases['last_to_goal_m']:.1f} cm; first {APPROACH_STEPS} steps "
+                f"{100 * phases['last_to_goal_m']:.1f} cm, the misses' end above it "
+                f"{100 * phases['missed_above_goal_m']:+.1f} cm; first {APPROACH_STEPS} steps "
                 f"head to the object {phases['heading_to_object']:+.2f}, to the goal "
                 f"{phases['heading_to_goal']:+.2f} (mean cosine); critic's Q of the first "
                 f"state {phases['q_start']:.1f}, return got {phases['return_start']:.1f}",

@@ -29,6 +29,7 @@ from workbench.envs.registry import (
     env_arguments_in_effect,
     variant_env_kwargs,
 )
+from workbench.envs.robot import ObservationLayout
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.machine import one_torch_thread
@@ -191,7 +192,8 @@ def evaluate_policy(
 def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
     """The fraction of episodes that reached, held and lifted the object and solved the task
     (``episode_phases``); the fraction of steps after which the object was held; the median
-    closest approach (m); the object's median least and last distance to the goal (m); where
+    closest approach (m); the object's median least and last distance to the goal (m) and its
+    median height above the goal at the end of the episodes not solved (m); where
     the gripper headed over the first steps (mean cosines, ``heading``); and the critic's
     value of each first state under the policy, Q(s0, pi(s0)), beside the discounted return
     the episode then got (reward -1 at every step not solved): a critic far above that return
@@ -211,11 +213,21 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
         "closest_approach_m": float(np.median(closest_approach(observations))),
         "closest_to_goal_m": float(np.median(to_goal.min(-1))),
         "last_to_goal_m": float(np.median(to_goal[:, -1])),
+        "missed_above_goal_m": _median_height_above(observations, goals, solved[:, -1] == 0),
         "heading_to_object": float(headed["to_object"].mean()),
         "heading_to_goal": float(headed["to_goal"].mean()),
         "q_start": float(q.mean()),
         "return_start": float(((solved - 1.0) * discounts).sum(1).mean()),
     }
+
+
+def _median_height_above(observations: np.ndarray, goals: np.ndarray, which: np.ndarray) -> float:
+    """The object's median height above the goal (m, below it < 0) at the last step of the
+    episodes ``which`` selects (NaN for none): where a near miss in the air lies."""
+    if not which.any():
+        return math.nan
+    height = observations[which, -1, ObservationLayout.OBJECT_POS][:, 2] - goals[which, -1, 2]
+    return float(np.median(height))
 
 
 def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:
