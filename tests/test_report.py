@@ -382,7 +382,8 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     the object from its first step, no table start of a one-epoch policy does, and Take A out
     of B (no in-hand start) is evaluated from its own; the rows reach by-start.csv and the
     report's table, one per (task, method), seeds in order. The next report reads the results
-    back from the runs instead of evaluating again."""
+    back from the runs instead of evaluating again; a cell run again under a changed profile
+    is one curve."""
     profile = tmp_path / "p.yaml"
     profile.write_text(
         "experiment: starts\ntasks: [workbench/PickAndMove-v0, workbench/TakeAOutOfB-v0]\n"
@@ -427,6 +428,17 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     assert code == 0, err
     again = pd.read_csv(home.root / "reports" / "starts" / "by-start.csv")
     pd.testing.assert_frame_equal(again[again["task"] == "workbench/PickAndMove-v0"], rows)
+    # the profile changed under its experiment's name and seed 0 ran again: that cell's
+    # earlier run (another identity) is superseded, seed 1's, not run again, stays
+    profile.write_text(profile.read_text().replace("eval_episodes: 2", "eval_episodes: 3"))
+    grid = [str(profile), "seeds=[0]", "tasks=[workbench/PickAndMove-v0]"]
+    code, _, err = run_cli(["--home", str(home.root), "run-pipeline", *grid], capsys)
+    assert code == 0, err
+    code, _, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
+    assert code == 0, err
+    curves = pd.read_csv(home.root / "reports" / "starts" / "curves.csv")
+    curves = curves[curves["task"] == "workbench/PickAndMove-v0"]
+    assert curves.groupby("seed")["run_id"].nunique().to_dict() == {0: 1, 1: 1}
 
 
 @pytest.mark.slow

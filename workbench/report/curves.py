@@ -6,12 +6,13 @@ logs none).
 A reused stage adds no run; a profile's report also reads the runs that produced its cached
 stages (``cached``). Homes of earlier versions hold reuse records that name the run they
 reused (``workbench.reused_from``); curves are read from that run. Runs with the same stage
-identity are one curve.
+identity are one curve; a run of the same cell (task, line, seed) as a cached stage under
+another identity (an earlier profile or code of the experiment) is superseded by it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -42,12 +43,21 @@ def success_curves(
     ``cached`` runs (stage identity -> producing run id and tags: stages this experiment's
     pipelines reused from elsewhere): task, method (with its skill set), seed, epoch, success."""
     runs: dict[str, tuple[str, dict[str, str]]] = dict(cached or {})
+    current = {_cell(tags) for _, tags in runs.values()}
     for run in tracker.finished_runs(experiment, STAGE_TAG):
         tags = run.data.tags
         identity = tags.get(HASH_TAG, run.info.run_id)
+        if identity not in runs and _cell(tags) in current:
+            continue  # superseded: the cached stage of its cell is another identity
         if tags[STAGE_TAG].startswith("train/") and identity not in runs:
             runs[identity] = (tags.get(REUSED_FROM_TAG) or run.info.run_id, tags)
     return run_curves(tracker, list(runs.values()))
+
+
+def _cell(tags: Mapping[str, str]) -> tuple[str | None, str | None, str | None]:
+    """A task run's cell: its task, line (``method_label``) and seed."""
+    line = method_label(tags) if "method" in tags else None
+    return tags.get("task"), line, str(tags.get("seed"))
 
 
 def epoch_histories(
