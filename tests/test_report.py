@@ -152,6 +152,7 @@ def test_results_table_scores_the_paper_s_test_and_leaves_a_policy_without_it_bl
         for seed in range(2)
     )
     table = results_table(summary_table(curves), by_start, "solved_once").set_index("method")
+    assert list(table.columns) == ["task", "seeds", "from the table (IQM)"], "no curve"
     assert table.loc["herlase-K1", "from the table (IQM)"] == "0.55 (0.500 / 0.600)"
     assert table.loc["pas", "from the table (IQM)"] == "not evaluated"
     last_step = results_table(summary_table(curves), by_start).set_index("method")

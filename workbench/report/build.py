@@ -131,7 +131,7 @@ def write_report(
                 "The same policies and episodes under the paper's test: there an episode "
                 "ends at its first success (the paper's and its code's done on success), so "
                 "an episode counts as solved if the task's test held at any step; above, as "
-                "the HER baselines score, at the last step.\n\n"
+                "the HER baselines score, at the last step (as the logged curves are).\n\n"
                 f"{plain_markdown_table(results_table(main_summary, by_start, 'solved_once'))}"
                 "\n",
             )

@@ -124,8 +124,9 @@ def results_table(
     seeds [95 % stratified bootstrap interval, from ``MIN_SEEDS`` seeds] or (each seed's
     value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s).
     ``figure`` is the rows' column scored: ``success`` (at the last step) or ``solved_once``
-    (the paper's test); a policy that has no such figure (a PAS policy's phases) is left
-    blank."""
+    (the paper's test; a policy that has no such figure, a PAS policy's phases, is not
+    evaluated there). The logged curve is scored at the last step, so only ``success``'s
+    table carries its columns."""
     table = []
     for _, row in summary.iterrows():
         starts = set(by_start[by_start["task"] == row["task"]]["start"])
@@ -140,8 +141,9 @@ def results_table(
             values = values[~np.isnan(values)]
             # blank: a start the task has not (Take A out of B has no table or in-hand start)
             cells[f"{start} (IQM)"] = _iqm_cell(values) if start in starts or not starts else ""
-        cells[COLUMNS["auc"]] = _cell(row, "auc")
-        cells[COLUMNS["epochs_to_0.5"]] = _cell(row, "epochs_to_0.5")
+        if figure == "success":
+            cells[COLUMNS["auc"]] = _cell(row, "auc")
+            cells[COLUMNS["epochs_to_0.5"]] = _cell(row, "epochs_to_0.5")
         table.append(cells)
     return pd.DataFrame(table)
 
