@@ -70,6 +70,12 @@ def distance_to_goal(observations: np.ndarray, goals: np.ndarray) -> np.ndarray:
     return np.linalg.norm(observations[..., ObservationLayout.OBJECT_POS] - goals, axis=-1)
 
 
+def height_above_goal(observations: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """The object's height above the goal at each step [episodes, steps + 1] (below it < 0):
+    where a near miss in the air lies."""
+    return observations[..., ObservationLayout.OBJECT_POS][..., 2] - goals[..., 2]
+
+
 def heading(observations: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
     """Where the gripper goes over the first ``APPROACH_STEPS`` steps of each episode: the
     cosine between its displacement and the direction to the object (``to_object``), and to

@@ -64,6 +64,11 @@ def _check_distances(task: object) -> None:
             )
 
 
+def _check_flag(name: str, value: object) -> None:
+    if not isinstance(value, bool):
+        raise WorkbenchInputError(f"{name} must be true or false, got {value!r}")
+
+
 def _check_probability(name: str, value: float) -> None:
     if not 0.0 <= value <= 1.0:
         raise WorkbenchInputError(f"{name} must be in [0, 1], got {value}")
@@ -366,11 +371,8 @@ class StackAOnB(Task):
         self.scene = SceneSpec(objects=("object0", "object1"), fixed_objects=("object1",))
         super().__post_init__()
         _check_probability("in_hand_probability", self.in_hand_probability)
-        for name in ("contact", "hindsight_contact"):
-            if not isinstance(getattr(self, name), bool):
-                raise WorkbenchInputError(
-                    f"{name} must be true or false, got {getattr(self, name)!r}"
-                )
+        _check_flag("contact", self.contact)
+        _check_flag("hindsight_contact", self.hindsight_contact)
 
     def reset(self, arm: FetchArm, rng: np.random.Generator) -> None:
         arm.place_fixed_object("object1", np.array([*self.b_position, TABLE_TOP_Z + HALF]))
@@ -393,11 +395,13 @@ class StackAOnB(Task):
         return {"touching_b": float(arm.in_contact("object0", "object1"))}
 
     def success(self, achieved: np.ndarray, goal: np.ndarray, info: dict) -> np.ndarray:
-        asks_touch = self.contact & (
-            self.hindsight_contact | (_distance(goal, self.top_of_b()) < self.distance_threshold)
-        )
-        touching = (np.asarray(info["touching_b"]) > 0.5) | ~asks_touch
-        return ((_distance(achieved, goal) < self.distance_threshold) & touching).astype(np.float32)
+        close = _distance(achieved, goal) < self.distance_threshold
+        if not self.contact:
+            return close.astype(np.float32)
+        touching = np.asarray(info["touching_b"]) > 0.5
+        if not self.hindsight_contact:  # a goal off B's top (only hindsight's) asks no touch
+            touching = touching | (_distance(goal, self.top_of_b()) >= self.distance_threshold)
+        return (close & touching).astype(np.float32)
 
 
 @dataclass

@@ -113,7 +113,8 @@ def logged_row(metrics: Mapping[str, float], prefix: str) -> dict[str, Any] | No
     all absent, as none was logged."""
     if prefix + "success" not in metrics:
         return None
-    if len({prefix + phase in metrics for phase in PHASES}) > 1:
+    logged_phases = [prefix + phase in metrics for phase in PHASES]
+    if any(logged_phases) and not all(logged_phases):
         return None
     row: dict[str, Any] = {field: metrics.get(prefix + field) for field in LOGGED}
     row["episodes"] = int(row["episodes"])

@@ -20,6 +20,7 @@ from workbench.envs.phases import (
     distance_to_goal,
     episode_phases,
     heading,
+    height_above_goal,
     held,
 )
 from workbench.envs.registry import (
@@ -29,7 +30,6 @@ from workbench.envs.registry import (
     env_arguments_in_effect,
     variant_env_kwargs,
 )
-from workbench.envs.robot import ObservationLayout
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.machine import one_torch_thread
@@ -204,6 +204,7 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
     phases = episode_phases(observations, solved)
     headed = heading(observations, goals)
     to_goal = distance_to_goal(observations, goals)
+    missed = solved[:, -1] == 0
     first, first_goals = observations[:, 0], goals[:, 0]
     q = agent.q_value(first, first_goals, agent.act(first, first_goals))
     discounts = agent.config.gamma ** np.arange(solved.shape[1])
@@ -213,7 +214,7 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
         "closest_approach_m": float(np.median(closest_approach(observations))),
         "closest_to_goal_m": float(np.median(to_goal.min(-1))),
         "last_to_goal_m": float(np.median(to_goal[:, -1])),
-        "missed_above_goal_m": _median_height_above(observations, goals, solved[:, -1] == 0),
+        "missed_above_goal_m": _median(height_above_goal(observations, goals)[missed, -1]),
         "heading_to_object": float(headed["to_object"].mean()),
         "heading_to_goal": float(headed["to_goal"].mean()),
         "q_start": float(q.mean()),
@@ -221,13 +222,9 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
     }
 
 
-def _median_height_above(observations: np.ndarray, goals: np.ndarray, which: np.ndarray) -> float:
-    """The object's median height above the goal (m, below it < 0) at the last step of the
-    episodes ``which`` selects (NaN for none): where a near miss in the air lies."""
-    if not which.any():
-        return math.nan
-    height = observations[which, -1, ObservationLayout.OBJECT_POS][:, 2] - goals[which, -1, 2]
-    return float(np.median(height))
+def _median(values: np.ndarray) -> float:
+    """The median of ``values``, NaN for none (no episode of that kind)."""
+    return float(np.median(values)) if len(values) else math.nan
 
 
 def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:

@@ -47,17 +47,17 @@ def success_curves(
     for run in tracker.finished_runs(experiment, STAGE_TAG):
         tags = run.data.tags
         identity = tags.get(HASH_TAG, run.info.run_id)
-        if identity not in runs and _cell(tags) in current:
+        if not tags[STAGE_TAG].startswith("train/") or identity in runs:
+            continue
+        if _cell(tags) in current:
             continue  # superseded: the cached stage of its cell is another identity
-        if tags[STAGE_TAG].startswith("train/") and identity not in runs:
-            runs[identity] = (tags.get(REUSED_FROM_TAG) or run.info.run_id, tags)
+        runs[identity] = (tags.get(REUSED_FROM_TAG) or run.info.run_id, tags)
     return run_curves(tracker, list(runs.values()))
 
 
-def _cell(tags: Mapping[str, str]) -> tuple[str | None, str | None, str | None]:
+def _cell(tags: Mapping[str, str]) -> tuple[str, str, str]:
     """A task run's cell: its task, line (``method_label``) and seed."""
-    line = method_label(tags) if "method" in tags else None
-    return tags.get("task"), line, str(tags.get("seed"))
+    return tags["task"], method_label(tags), str(tags["seed"])
 
 
 def epoch_histories(
