@@ -251,6 +251,30 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     assert np.isfinite(phases["q_start"])
 
 
+def test_evaluate_says_none_missed_where_every_episode_is_solved(tmp_path, capsys):
+    """Under a 10 m threshold every episode is solved: the misses have no height to give,
+    valid JSON (no NaN) and words in the text rather than '+nan cm'."""
+    import json
+
+    from tests.conftest import run_cli
+    from workbench.rl.policy_file import POLICY_FILE, save_policy
+
+    config = TrainConfig()
+    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    path = tmp_path / POLICY_FILE
+    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "2"]
+    args += ["--env-kwarg", "distance_threshold=10"]
+    code, out, err = run_cli([*args, "--json"], capsys)
+    assert code == 0, err
+    phases = json.loads(out)["phases"]
+    assert phases["solved"] == 1.0 and phases["missed_above_goal_m"] is None
+    code, out, err = run_cli(args, capsys)
+    assert code == 0, err
+    assert "none missed" in out and "nan" not in out
+
+
 def test_evaluate_explore_acts_through_the_noise_that_drops_what_is_held(tmp_path, capsys):
     """A policy that keeps its fingers closed and its hand still holds an in-hand object to
     the end; acting through the paper's noise (--explore) it drops it, since a uniform random

@@ -294,8 +294,8 @@ def evaluate_command(
                 "closest approach (median) "
                 f"{100 * phases['closest_approach_m']:.1f} cm; object to the goal (median) "
                 f"closest {100 * phases['closest_to_goal_m']:.1f} cm, last "
-                f"{100 * phases['last_to_goal_m']:.1f} cm, the misses' end above it "
-                f"{100 * phases['missed_above_goal_m']:+.1f} cm; first {APPROACH_STEPS} steps "
+                f"{100 * phases['last_to_goal_m']:.1f} cm, {_misses_height(phases)}; "
+                f"first {APPROACH_STEPS} steps "
                 f"head to the object {phases['heading_to_object']:+.2f}, to the goal "
                 f"{phases['heading_to_goal']:+.2f} (mean cosine); critic's Q of the first "
                 f"state {phases['q_start']:.1f}, return got {phases['return_start']:.1f}",
@@ -303,6 +303,12 @@ def evaluate_command(
             )
         if video is not None:
             Console().print(f"videos: {len(result['videos'])} MP4 files in {video}", markup=False)
+
+
+def _misses_height(phases: dict[str, float | None]) -> str:
+    """Where the unsolved episodes end, above (+) or below the goal, for ``evaluate``'s text."""
+    above = phases["missed_above_goal_m"]
+    return "none missed" if above is None else f"the misses' end above it {100 * above:+.1f} cm"
 
 
 def _log_videos(home: Home, policy: Path, folder: Path) -> str | None:

@@ -189,11 +189,12 @@ def evaluate_policy(
     }
 
 
-def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float]:
+def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float | None]:
     """The fraction of episodes that reached, held and lifted the object and solved the task
     (``episode_phases``); the fraction of steps after which the object was held; the median
     closest approach (m); the object's median least and last distance to the goal (m) and its
-    median height above the goal at the end of the episodes not solved (m); where
+    median height above the goal at the end of the episodes not solved (m; None when every
+    episode is solved); where
     the gripper headed over the first steps (mean cosines, ``heading``); and the critic's
     value of each first state under the policy, Q(s0, pi(s0)), beside the discounted return
     the episode then got (reward -1 at every step not solved): a critic far above that return
@@ -222,9 +223,9 @@ def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, fl
     }
 
 
-def _median(values: np.ndarray) -> float:
-    """The median of ``values``, NaN for none (no episode of that kind)."""
-    return float(np.median(values)) if len(values) else math.nan
+def _median(values: np.ndarray) -> float | None:
+    """The median of ``values``, None for none (no episode of that kind): JSON has no NaN."""
+    return float(np.median(values)) if len(values) else None
 
 
 def exploration_noise(path: Path, overrides: list[str]) -> NoiseConfig:
