@@ -598,6 +598,16 @@ def test_a_read_only_home_is_one_line_naming_the_path_and_left_as_it_was(command
     assert _tree(home) == before, "nothing in the home changed"
 
 
+@pytest.mark.parametrize("where", ["missing/episodes.csv", "."])
+def test_an_episodes_csv_outside_a_folder_is_one_line_before_any_episode(where, tmp_path, capsys):
+    target = tmp_path / where
+    args = ["--home", str(tmp_path / "h"), "evaluate", str(good_policy(tmp_path))]
+    code, _, err = run_cli([*args, "--episodes-csv", str(target)], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"--episodes-csv '{target}' must be a file in an existing folder" in err
+    assert not (tmp_path / "missing").exists() and not (tmp_path / "h" / "mlflow.db").exists()
+
+
 def test_a_video_without_an_opengl_context_is_one_line_naming_the_backend(
     tmp_path, capsys, monkeypatch
 ):

@@ -197,7 +197,7 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
 def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, capsys):
     """``workbench evaluate`` on a PAS stage: the meta-controller and the skills named in the
     stage's manifest act (every end counts under a 10 m threshold); a PAS policy file away
-    from its stage folder is refused with the reason."""
+    from its stage folder is refused with the reason, as are per-episode rows."""
     import json
     import shutil
 
@@ -232,6 +232,10 @@ def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, caps
     code, out, err = run_cli(base + ["--env-kwarg", "distance_threshold=10"], capsys)
     assert code == 0, err
     assert json.loads(out)["success_rate"] == 1.0
+    # its episodes are macro decisions: no rows of primitive steps to write
+    code, _, err = run_cli([*base, "--episodes-csv", str(tmp_path / "rows.csv")], capsys)
+    assert code == 2 and "is a PAS policy (it chooses skills)" in err
+    assert not (tmp_path / "rows.csv").exists()
     alone = tmp_path / "policy.pt"
     shutil.copy(policy, alone)
     code, _, err = run_cli([*base[:3], str(alone)], capsys)

@@ -4,6 +4,7 @@ SIGKILLed task run of every method resuming exactly: tests/test_random_kills.py)
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -232,9 +233,20 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     path = tmp_path / POLICY_FILE
     save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
     args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "4", "--json"]
+    rows = tmp_path / "episodes.csv"
+    args += ["--episodes-csv", str(rows)]
     code, out, err = run_cli([*args, "--env-kwarg", "in_hand_probability=1"], capsys)
     assert code == 0, err
     phases = json.loads(out)["phases"]
+    # the episodes' rows are what the medians and fractions summarise
+    table = pd.read_csv(rows, index_col="episode")
+    assert len(table) == 4 and table["held"].all() and not table["solved"].any()
+    assert table["last_to_goal_m"].median() == pytest.approx(phases["last_to_goal_m"])
+    assert table["above_goal_at_end_m"].median() == pytest.approx(phases["missed_above_goal_m"])
+    # the last distance is the object's end to the episode's goal
+    end = table[[f"object_end_{a}" for a in "xyz"]].to_numpy()
+    goal = table[[f"goal_{a}" for a in "xyz"]].to_numpy()
+    assert np.linalg.norm(end - goal, axis=1) == pytest.approx(table["last_to_goal_m"], abs=1e-6)
     assert phases["reached"] == phases["held"] == 1.0
     assert phases["solved"] == phases["solved_once"] == 0.0
     assert phases["closest_approach_m"] < 0.04

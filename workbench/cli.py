@@ -249,6 +249,12 @@ def evaluate_command(
     best: bool = typer.Option(
         False, "--best", help="the policy of the run's best epoch (best_policy.pt), not its last"
     ),
+    episodes_csv: Path | None = typer.Option(
+        None,
+        "--episodes-csv",
+        help="also write every episode as a CSV row: goal, object start and end, distances "
+        "to the goal, the phases it got to (a task policy over primitive actions)",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Test success of a trained policy on fresh episodes, under env arguments of your choice
@@ -262,6 +268,10 @@ def evaluate_command(
 
     if video is not None and video.exists() and not video.is_dir():
         raise WorkbenchInputError(f"--video '{video}' is a file, not a folder")
+    if episodes_csv is not None and (episodes_csv.is_dir() or not episodes_csv.parent.is_dir()):
+        raise WorkbenchInputError(
+            f"--episodes-csv '{episodes_csv}' must be a file in an existing folder"
+        )
     if noise and not explore:
         raise WorkbenchInputError(f"--noise {noise[0]} needs --explore (it changes that noise)")
     if video is not None:  # before any env is made: rendering reads MUJOCO_GL
@@ -272,7 +282,15 @@ def evaluate_command(
     kwargs = apply_overrides({}, env_kwargs or [])
     acting = exploration_noise(path, noise or []) if explore else None
     result = evaluate_policy(
-        path, episodes, seed, variant, kwargs, force=force, video=video, noise=acting
+        path,
+        episodes,
+        seed,
+        variant,
+        kwargs,
+        force=force,
+        video=video,
+        noise=acting,
+        episodes_csv=episodes_csv,
     )
     if video is not None:
         result["videos_logged_to"] = _log_videos(ctx.obj, path, video)
@@ -303,6 +321,8 @@ def evaluate_command(
             )
         if video is not None:
             Console().print(f"videos: {len(result['videos'])} MP4 files in {video}", markup=False)
+        if episodes_csv is not None:
+            Console().print(f"episodes: one row each in {episodes_csv}", markup=False)
 
 
 def _misses_height(phases: dict[str, float | None]) -> str:

@@ -13,9 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from workbench.config import apply_overrides, validate
 from workbench.envs.phases import (
+    PHASES,
     closest_approach,
     distance_to_goal,
     episode_phases,
@@ -30,6 +32,7 @@ from workbench.envs.registry import (
     env_arguments_in_effect,
     variant_env_kwargs,
 )
+from workbench.envs.robot import ObservationLayout
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.machine import one_torch_thread
@@ -104,6 +107,7 @@ def evaluate_policy(
     video: Path | None = None,
     noise: NoiseConfig | None = None,
     starts_seed: int | None = None,
+    episodes_csv: Path | None = None,
 ) -> dict[str, Any]:
     """Test success of the policy in ``path`` on ``episodes`` fresh episodes of its env;
     ``env_kwargs`` are checked against that env and the variant before any episode runs (see
@@ -113,7 +117,8 @@ def evaluate_policy(
     With ``noise`` the policy acts as HER's exploration does in training, through that action
     noise, so one can see what the noise does to what the policy can do. With ``starts_seed``
     a policy over primitive actions meets the seeded list of starts ``start_seeds`` names:
-    the same starts for every policy given the same seed."""
+    the same starts for every policy given the same seed. With ``episodes_csv`` (a file) a
+    task policy's episodes are also written there, one row each (``episode_table``)."""
     payload = read_policy(path)
     env_id = payload["env"]
     try:
@@ -125,6 +130,13 @@ def evaluate_policy(
     except ValueError as error:
         raise WorkbenchInputError(str(error)) from None
     run = stage_run(path)
+    # a PAS or HER-PAS run: its policy chooses skills
+    skills_run = run if run is not None and METHODS[run.method].chooses_skills else None
+    if episodes_csv is not None and (env_id not in TASK_ENVS or skills_run is not None):
+        raise WorkbenchInputError(
+            f"--episodes-csv needs a task policy over primitive actions; '{path}' is "
+            + ("a PAS policy (it chooses skills)" if skills_run else f"of {env_id}, a skill")
+        )
     trained = dict(run.env_kwargs) if run is not None else {}
     # the run's own arguments (authors-code's 6.5 cm, say) hold unless yours or the variant's
     # replace them, as in the run's own test envs
@@ -137,13 +149,13 @@ def evaluate_policy(
     seen: list[dict[str, np.ndarray]] | None = [] if env_id in TASK_ENVS else None
     phases = None
     try:
-        if run is not None and METHODS[run.method].chooses_skills:
+        if skills_run is not None:
             if noise is not None:
                 raise WorkbenchInputError(
                     f"policy '{path}' chooses skills (a PAS policy): exploration noise acts on "
                     "policies over primitive actions"
                 )
-            success = _evaluate_meta_controller(path, payload, envs, episodes, run)
+            success = _evaluate_meta_controller(path, payload, envs, episodes, skills_run)
         else:
             expected = [envs.obs_dim, envs.goal_dim, envs.action_dim]
             if run is None and payload["dims"][2] != envs.action_dim:
@@ -168,6 +180,8 @@ def evaluate_policy(
             success, _ = evaluate(agent, envs, episodes, seen, explorer, starts)
             if seen is not None:
                 phases = _phases(seen, agent)
+                if episodes_csv is not None:
+                    episode_table(seen).to_csv(episodes_csv, index_label="episode")
     finally:
         envs.close()
     return {
@@ -186,7 +200,31 @@ def evaluate_policy(
         "interval_95": list(wilson_interval(round(success * episodes), episodes)),
         "phases": phases,
         "videos": sorted(str(p) for p in video.glob("*.mp4")) if video is not None else [],
+        "episodes_csv": None if episodes_csv is None else str(episodes_csv),
     }
+
+
+def episode_table(seen: list[dict[str, np.ndarray]]) -> pd.DataFrame:
+    """One row per episode: its goal, the object's start and end (m), the object's least and
+    last distance to the goal and its height above the goal at the end (m), and whether it
+    got to each phase (``episode_phases``): the rows ``evaluate``'s medians summarise, for
+    questions they cannot answer (which goals does it miss?)."""
+    observations = np.stack([episode["observation"] for episode in seen])
+    goals = np.stack([episode["desired_goal"] for episode in seen])
+    solved = np.stack([episode["success"] for episode in seen])
+    objects = observations[..., ObservationLayout.OBJECT_POS]
+    to_goal = distance_to_goal(observations, goals)
+    columns: dict[str, np.ndarray] = {}
+    for axis, name in enumerate("xyz"):
+        columns[f"goal_{name}"] = goals[:, 0, axis]
+        columns[f"object_start_{name}"] = objects[:, 0, axis]
+        columns[f"object_end_{name}"] = objects[:, -1, axis]
+    columns["closest_to_goal_m"] = to_goal.min(-1)
+    columns["last_to_goal_m"] = to_goal[:, -1]
+    columns["above_goal_at_end_m"] = height_above_goal(observations, goals)[:, -1]
+    phases = episode_phases(observations, solved)
+    columns.update({name: phases[name] for name in PHASES})
+    return pd.DataFrame(columns)
 
 
 def _phases(seen: list[dict[str, np.ndarray]], agent: DDPGAgent) -> dict[str, float | None]:
