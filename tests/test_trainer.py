@@ -3,6 +3,8 @@ SIGKILLed task run of every method resuming exactly: tests/test_random_kills.py)
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -75,6 +77,20 @@ def test_exploration_noise_leaves_the_grip_to_the_policy_when_asked(grip):
         assert (grip_commands > -0.5).mean() > 0.1, "uniform random actions open the fingers"
 
 
+def untrained_task_policy(
+    path: Path, env_id: str = "workbench/PickAndMove-v0", agent: DDPGAgent | None = None
+) -> Path:
+    """A task policy file (obs 25, goal 3, action 4) at ``path``: ``agent``, untrained by
+    default."""
+    from workbench.rl.policy_file import save_policy
+
+    config = TrainConfig()
+    agent = agent or DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    save_policy(path, env_id, (25, 3, 4), config, checkpoint)
+    return path
+
+
 def test_agent_checkpoint_round_trip(tmp_path):
     config = TrainConfig()
     agent = DDPGAgent(10, 3, 4, config.network, config.ddpg)
@@ -132,19 +148,17 @@ def test_env_stepping_is_not_part_of_a_runs_identity():
 
 def test_evaluate_a_policy_under_other_env_arguments(tmp_path, capsys):
     """``workbench evaluate`` finds a policy by stage identity, and the env arguments reach
-    the evaluation envs: an untrained policy never succeeds, unless every end counts."""
+    the evaluation envs: an untrained policy never succeeds, unless every end counts (then no
+    episode is missed)."""
     import json
 
     from tests.conftest import run_cli
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
+    from workbench.rl.policy_file import POLICY_FILE
 
-    config = TrainConfig()
-    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
     identity = "0123456789abcdef"
     path = tmp_path / "home" / "stages" / identity / POLICY_FILE
     path.parent.mkdir(parents=True)
-    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    untrained_task_policy(path)
     base = ["--home", str(tmp_path / "home"), "evaluate", identity, "--episodes", "4", "--json"]
     results = []
     for extra in ([], ["--env-kwarg", "distance_threshold=10"]):
@@ -153,6 +167,10 @@ def test_evaluate_a_policy_under_other_env_arguments(tmp_path, capsys):
         results.append(json.loads(out))
     assert results[0]["success_rate"] == 0.0 and results[1]["success_rate"] == 1.0
     assert results[1]["env_kwargs"] == {"distance_threshold": 10}
+    # every episode solved: the misses have no height to give, in JSON (no NaN) or in words
+    assert results[1]["phases"]["missed_above_goal_m"] is None
+    code, out, _ = run_cli([*base[:-1], "--env-kwarg", "distance_threshold=10"], capsys)
+    assert code == 0 and "none missed" in out and "nan" not in out
     code, _, err = run_cli(base[:3] + ["fedcba9876543210"], capsys)
     assert code == 2 and "no policy file for 'fedcba9876543210'" in err
     code, _, err = run_cli(base + ["--env-kwarg", "reach=1"], capsys)
@@ -167,13 +185,9 @@ def test_evaluate_shows_the_env_arguments_in_effect_and_refuses_a_silent_overrid
 
     from tests.conftest import run_cli
     from workbench.envs.registry import make_env
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
+    from workbench.rl.policy_file import POLICY_FILE
 
-    config = TrainConfig()
-    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
-    path = tmp_path / POLICY_FILE
-    save_policy(path, "workbench/PutAInsideB-v0", (25, 3, 4), config, checkpoint)
+    path = untrained_task_policy(tmp_path / POLICY_FILE, "workbench/PutAInsideB-v0")
     base = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "2"]
     in_hand = ["--env-kwarg", "in_hand_probability=1"]
 
@@ -225,13 +239,9 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     import json
 
     from tests.conftest import run_cli
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
+    from workbench.rl.policy_file import POLICY_FILE
 
-    config = TrainConfig()
-    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
-    path = tmp_path / POLICY_FILE
-    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    path = untrained_task_policy(tmp_path / POLICY_FILE)
     args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "4", "--json"]
     rows = tmp_path / "episodes.csv"
     args += ["--episodes-csv", str(rows)]
@@ -258,33 +268,9 @@ def test_evaluate_places_each_episode_and_sets_the_critic_against_the_return(tmp
     # every episode a miss: its height off the goal is at most its distance, median for median
     assert 0.0 < abs(phases["missed_above_goal_m"]) <= phases["last_to_goal_m"]
     assert -1.0 <= phases["heading_to_object"] <= 1.0 and -1.0 <= phases["heading_to_goal"] <= 1.0
-    never = -sum(config.ddpg.gamma**t for t in range(50))
+    never = -sum(TrainConfig().ddpg.gamma ** t for t in range(50))
     assert phases["return_start"] == pytest.approx(never, rel=1e-5)
     assert np.isfinite(phases["q_start"])
-
-
-def test_evaluate_says_none_missed_where_every_episode_is_solved(tmp_path, capsys):
-    """Under a 10 m threshold every episode is solved: the misses have no height to give,
-    valid JSON (no NaN) and words in the text rather than '+nan cm'."""
-    import json
-
-    from tests.conftest import run_cli
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
-
-    config = TrainConfig()
-    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
-    path = tmp_path / POLICY_FILE
-    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
-    args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "2"]
-    args += ["--env-kwarg", "distance_threshold=10"]
-    code, out, err = run_cli([*args, "--json"], capsys)
-    assert code == 0, err
-    phases = json.loads(out)["phases"]
-    assert phases["solved"] == 1.0 and phases["missed_above_goal_m"] is None
-    code, out, err = run_cli(args, capsys)
-    assert code == 0, err
-    assert "none missed" in out and "nan" not in out
 
 
 def test_evaluate_explore_acts_through_the_noise_that_drops_what_is_held(tmp_path, capsys):
@@ -295,16 +281,13 @@ def test_evaluate_explore_acts_through_the_noise_that_drops_what_is_held(tmp_pat
     import json
 
     from tests.conftest import run_cli
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
+    from workbench.rl.policy_file import POLICY_FILE
 
-    config = TrainConfig()
-    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    agent = DDPGAgent(25, 3, 4, TrainConfig().network, TrainConfig().ddpg)
     with torch.no_grad():
         agent.actor.head.weight.zero_()
         agent.actor.head.bias.copy_(torch.tensor([0.0, 0.0, 0.0, -5.0]))  # fingers closed
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
-    path = tmp_path / POLICY_FILE
-    save_policy(path, "workbench/PickAndMove-v0", (25, 3, 4), config, checkpoint)
+    path = untrained_task_policy(tmp_path / POLICY_FILE, agent=agent)
     args = ["--home", str(tmp_path / "home"), "evaluate", str(path), "--episodes", "6"]
     args += ["--variant", "train", "--env-kwarg", "in_hand_probability=1", "--json"]
 
@@ -337,11 +320,8 @@ def test_evaluate_keeps_the_runs_own_env_arguments_unless_told_otherwise(tmp_pat
     from workbench.pipeline.artifacts import MANIFEST
     from workbench.pipeline.profile import task_run_stage
     from workbench.pipeline.stages import TASK_RUN_KIND
-    from workbench.rl.policy_file import POLICY_FILE, save_policy
+    from workbench.rl.policy_file import POLICY_FILE
 
-    config = TrainConfig()
-    agent = DDPGAgent(25, 3, 4, config.network, config.ddpg)
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
     run = TaskRunConfig(env="workbench/PutAInsideB-v0", env_kwargs={"xy_threshold": 0.065})
     assert task_run_stage(run).kind == TASK_RUN_KIND
     home = tmp_path / "home"
@@ -349,7 +329,7 @@ def test_evaluate_keeps_the_runs_own_env_arguments_unless_told_otherwise(tmp_pat
     for identity, kind in kinds:
         folder = home / "stages" / identity
         folder.mkdir(parents=True)
-        save_policy(folder / POLICY_FILE, run.env, (25, 3, 4), config, checkpoint)
+        untrained_task_policy(folder / POLICY_FILE, run.env)
         manifest = {"kind": kind, "config": run.model_dump(mode="json")}
         (folder / MANIFEST).write_text(json.dumps(manifest))
 
