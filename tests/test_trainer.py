@@ -24,6 +24,20 @@ def reach_run(strategy: str, epochs: int, seed: int = 0) -> TaskRunConfig:
     return TaskRunConfig(env="FetchReach-v4", seed=seed, train=train_config)
 
 
+def untrained_task_policy(
+    path: Path, env_id: str = "workbench/PickAndMove-v0", agent: DDPGAgent | None = None
+) -> Path:
+    """A task policy file (obs 25, goal 3, action 4) at ``path``: ``agent``, untrained by
+    default."""
+    from workbench.rl.policy_file import save_policy
+
+    config = TrainConfig()
+    agent = agent or DDPGAgent(25, 3, 4, config.network, config.ddpg)
+    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
+    save_policy(path, env_id, (25, 3, 4), config, checkpoint)
+    return path
+
+
 @pytest.mark.slow
 def test_her_learns_fetch_reach_and_plain_ddpg_does_not():
     with_her = train(reach_run("final", epochs=4), InMemoryContext()).summary
@@ -75,20 +89,6 @@ def test_exploration_noise_leaves_the_grip_to_the_policy_when_asked(grip):
         assert (grip_commands == -1.0).all()
     else:
         assert (grip_commands > -0.5).mean() > 0.1, "uniform random actions open the fingers"
-
-
-def untrained_task_policy(
-    path: Path, env_id: str = "workbench/PickAndMove-v0", agent: DDPGAgent | None = None
-) -> Path:
-    """A task policy file (obs 25, goal 3, action 4) at ``path``: ``agent``, untrained by
-    default."""
-    from workbench.rl.policy_file import save_policy
-
-    config = TrainConfig()
-    agent = agent or DDPGAgent(25, 3, 4, config.network, config.ddpg)
-    checkpoint = {"agent": agent.state_dict(), "history": [0.0], "epoch": 1, "env_steps": 800}
-    save_policy(path, env_id, (25, 3, 4), config, checkpoint)
-    return path
 
 
 def test_agent_checkpoint_round_trip(tmp_path):
