@@ -70,6 +70,20 @@ def test_gumbel_softmax_shows_the_critic_a_one_hot_and_trains_the_logits():
     assert logits_grad.abs().sum() > 0, "gradients reach the logits straight through"
 
 
+def test_the_compile_flag_leaves_the_macro_update_eager():
+    """``train.ddpg.compile`` (set by authors-code, so by paper) speeds the DDPG + HER
+    methods; PAS's update, whose Gumbel draw and inverted gradients' hooks stay eager, is
+    built without it (it could not be built under the flag) and its choice still learns."""
+    torch.manual_seed(0)
+    config = DDPGConfig(compile=True)
+    agent = MacroAgent(25, 3, 12, NetworkConfig(), config, macro=MacroConfig())
+    assert agent.compile_seconds == 0.0, "nothing compiled"
+    obs, goal = np.random.default_rng(0).normal(size=(64, 25)), np.zeros((64, 3))
+    actions = agent.policy_actions(agent.inputs(obs, goal))
+    agent.critic(agent.inputs(obs, goal), actions).mean().backward()
+    assert agent.actor.head.weight.grad[:3].abs().sum() > 0
+
+
 def test_chosen_params_hide_the_other_skills_parameters_from_the_critic():
     agent = macro_agent(choice="scores", critic_params="chosen")
     raw = torch.tensor([[0.1, 0.7, -0.2, *[0.3] * 3, *[0.5] * 3, *[-0.4] * 3]])

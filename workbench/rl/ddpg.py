@@ -36,6 +36,10 @@ it (``DDPGAgent.update``)."""
 class DDPGAgent:
     """Actor, critic, their polyak-averaged targets, Adam optimisers and input normalisers."""
 
+    compiles_update = True
+    """Whether ``DDPGConfig.compile`` compiles this agent's update (a subclass whose update
+    must stay eager says no)."""
+
     def __init__(
         self,
         obs_dim: int,
@@ -67,7 +71,7 @@ class DDPGAgent:
         self.q_max = 0.0 if config.clip_target else np.inf
         self._losses = self.losses
         self.compile_seconds = 0.0  # spent compiling the update, before the first one
-        if config.compile:
+        if config.compile and self.compiles_update:
             self._losses = torch.compile(self.losses)
             self.compile_seconds = self._compile_update(obs_dim, goal_dim, action_dim)
 

@@ -71,11 +71,13 @@ class MacroAgent(DDPGAgent):
     logit per skill) and each skill's parameters, bounded by inverting gradients; the critic is
     shown the choice (scores, or the chosen skill's one-hot) and the parameters."""
 
+    compiles_update = False
+    """The skill sampled by the Gumbel trick and the inverted gradients' hooks stay eager:
+    ``train.ddpg.compile`` (the DDPG + HER methods' speed-up) leaves this update alone."""
+
     def __init__(self, *agent_args: Any, macro: MacroConfig, **agent_kwargs: Any) -> None:
         """``DDPGAgent``'s arguments, its action size n_skills x (1 + PARAMS_PER_SKILL)."""
         super().__init__(*agent_args, **agent_kwargs)
-        # the skill sampled by the Gumbel trick and the inverted gradients' hooks stay eager
-        self._losses = self.losses
         self.macro = macro
         self.n_skills = self.actor.head.out_features // (1 + PARAMS_PER_SKILL)
 
