@@ -53,6 +53,30 @@ def test_the_td_target_is_the_reward_plus_the_discounted_clipped_target_value(va
     assert logged["critic_loss"] == pytest.approx(((q - target) ** 2).mean().item(), rel=1e-5)
 
 
+@pytest.mark.parametrize("done_on_success", [False, True])
+def test_done_on_success_cuts_the_target_of_the_transitions_that_reach_their_goal(
+    done_on_success,
+):
+    """Half the batch reaches its goal (reward 0): with ``done_on_success`` their target is
+    0 whatever the target critic says, without it 0 + gamma * Q'; the others' is -1 + gamma *
+    Q' either way."""
+    torch.manual_seed(0)
+    config = DDPGConfig(action_l2=0.0, done_on_success=done_on_success)
+    model = DDPGAgent(OBS, GOAL, ACTION, NetworkConfig(hidden=[16, 16]), config)
+    value = -10.0
+    constant_head(model.critic_target, value)
+    data = batch()
+    data.reward[::2] = 0.0
+    inputs = model.inputs(data.obs, data.goal)
+    with torch.no_grad():
+        q = model.critic(inputs, torch.as_tensor(data.action))
+    bootstrapped = torch.as_tensor(data.reward) + config.gamma * value
+    reached = torch.as_tensor(data.reward == 0)
+    target = torch.where(reached, 0.0, bootstrapped) if done_on_success else bootstrapped
+    logged = model.update(data)
+    assert logged["critic_loss"] == pytest.approx(((q - target) ** 2).mean().item(), rel=1e-5)
+
+
 def test_a_checkpoint_carries_the_networks_and_their_targets():
     trained = agent()
     for _ in range(3):
@@ -72,18 +96,21 @@ def test_a_checkpoint_carries_the_networks_and_their_targets():
 @pytest.mark.slow
 def test_the_compiled_update_is_the_eager_update_up_to_rounding():
     """The same agent updated eagerly and through torch.compile, the authors' networks (layer
-    norm, the action after the first layer): the same losses and the same weights after a few
-    updates, to float rounding, and the eager agent's weights moved by them."""
+    norm, the action after the first layer) and done on success: the same losses and the
+    same weights after a few updates, to float rounding, and the eager agent's weights moved
+    by them."""
     network = NetworkConfig(hidden=[16, 16], layer_norm=True, critic_action="first_hidden")
     agents = []
     for compiled in (False, True):
         torch.manual_seed(0)
-        config = DDPGConfig(compile=compiled)
+        config = DDPGConfig(compile=compiled, done_on_success=True)
         agents.append(DDPGAgent(OBS, GOAL, ACTION, network, config))
     eager, compiled = agents
     before = [p.clone() for p in eager.actor.parameters()]
+    data = batch()
+    data.reward[::2] = 0.0  # half of it at its goal: done_on_success's discount, a tensor
     for step in range(3):
-        losses = [agent.update(batch()) for agent in agents]
+        losses = [agent.update(data) for agent in agents]
         assert losses[0] == pytest.approx(losses[1], rel=1e-4, abs=1e-6), step
         eager.update_targets()
         compiled.update_targets()

@@ -151,6 +151,26 @@ def test_macro_rewards_sum_the_steps_and_hindsight_rerewards_every_step():
     envs.close()
 
 
+def test_done_on_success_ends_the_discount_of_a_macro_step_that_ends_at_its_goal():
+    envs, episode = random_episode(seed=3)
+    transitions = episode.transitions
+    goals = np.stack([episode.final_achieved[t.env] for t in transitions])
+    kept = macro_columns(transitions, 0.98, goals, envs.compute_reward)
+    done = macro_columns(transitions, 0.98, goals, envs.compute_reward, done_on_success=True)
+    at_goal = np.array(
+        [
+            envs.compute_reward(t.achieved[-1][None], g[None], {})[0] == 0
+            for t, g in zip(transitions, goals, strict=True)
+        ]
+    )
+    last = [i for i, t in enumerate(transitions) if t.env == 0][-1]
+    assert at_goal[last] and not at_goal.all()
+    np.testing.assert_array_equal(done["discount"][at_goal], 0.0)
+    np.testing.assert_array_equal(done["discount"][~at_goal], kept["discount"][~at_goal])
+    np.testing.assert_array_equal(done["reward"], kept["reward"])
+    envs.close()
+
+
 def pas_run(method: str, epochs: int) -> TaskRunConfig:
     train = TrainConfig(
         epochs=epochs, episodes_per_epoch=4, cycles=4, updates_per_cycle=5, eval_episodes=2

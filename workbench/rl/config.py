@@ -57,6 +57,13 @@ class DDPGConfig(StrictModel):
         description="what the actor's L2 penalty (action_l2) reads: its tanh-bounded actions "
         "(the HER baselines) or their pre-activation (the authors' code, HER/ddpg/ddpg.py)",
     )
+    done_on_success: bool = Field(
+        False,
+        description="the TD target does not bootstrap past a transition that reaches its goal "
+        "(a relabelled one too: read off each sampled transition's reward): the paper's and "
+        "its code's done on success, as the value sees it; the episodes still run to their "
+        "time limit",
+    )
     compile: bool = Field(
         False,
         exclude=True,  # not part of a run's identity: the same update, fused

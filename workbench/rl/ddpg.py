@@ -14,6 +14,7 @@ from torch import nn
 from workbench.errors import WorkbenchInputError
 from workbench.rl.config import DDPGConfig, NetworkConfig
 from workbench.rl.flat_parameters import flatten, zero_gradients
+from workbench.rl.her_buffer import Batch
 from workbench.rl.networks import Actor, Critic
 from workbench.rl.normalizer import RunningNormalizer
 
@@ -141,7 +142,9 @@ class DDPGAgent:
         size = self.config.batch_size
         inputs, next_inputs = (torch.zeros(size, obs_dim + goal_dim) for _ in range(2))
         actions, reward = torch.zeros(size, action_dim), torch.zeros(size)
-        discount = self.config.gamma  # the value the updates pass (a compiled constant)
+        # what the updates pass: a compiled constant, or a tensor with done_on_success
+        zeros = np.zeros((size, 0), np.float32)
+        discount = self.discounts(Batch(zeros, zeros, zeros, reward.numpy(), zeros))
         try:
             critic_loss, actor_loss, _ = self._losses(
                 inputs, next_inputs, actions, reward, discount
@@ -195,7 +198,10 @@ class DDPGAgent:
         return torch.tanh(pre_activation), pre_activation
 
     def discounts(self, batch: Transitions) -> float | torch.Tensor:
-        """The TD target's discount of each transition: gamma for one-step transitions."""
+        """The TD target's discount of each transition: gamma for one-step transitions, and
+        with ``done_on_success`` none for those that reach their goal (reward 0)."""
+        if self.config.done_on_success:
+            return torch.as_tensor(self.config.gamma * (batch.reward < 0), dtype=torch.float32)
         return self.config.gamma
 
     def action_penalty(self, actions: torch.Tensor) -> torch.Tensor | float:

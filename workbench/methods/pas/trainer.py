@@ -330,9 +330,11 @@ def macro_columns(
     gamma: float,
     goals: np.ndarray | None = None,
     reward_fn: RewardFunction | None = None,
+    done_on_success: bool = False,
 ) -> dict[str, np.ndarray]:
     """Buffer columns of transitions; with ``goals`` (one per transition), relabelled: each
-    low-level step re-rewarded by ``reward_fn`` under the transition's new goal."""
+    low-level step re-rewarded by ``reward_fn`` under the transition's new goal. With
+    ``done_on_success`` a transition whose last step reaches its goal is discounted to 0."""
     rewards, discounts = [], []
     for index, transition in enumerate(transitions):
         step_rewards = np.asarray(transition.rewards)
@@ -347,7 +349,8 @@ def macro_columns(
                 achieved, np.repeat(goals[index][None], len(achieved), 0), info
             )
         rewards.append(float(np.sum(step_rewards)))
-        discounts.append(gamma ** len(step_rewards))
+        done = done_on_success and step_rewards[-1] == 0
+        discounts.append(0.0 if done else gamma ** len(step_rewards))
     return {
         "obs": np.stack([t.obs for t in transitions]),
         "goal": np.stack([t.goal for t in transitions]) if goals is None else goals,
@@ -411,13 +414,14 @@ class MacroTrainer(EpochLoop):
         return self.agent.explore(obs, goal, noise.noise_std, noise.random_eps, self.rng)
 
     def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
-        run, gamma, agent, envs = self.run, self.cfg.ddpg.gamma, self.agent, self.envs
+        run, agent, envs = self.run, self.agent, self.envs
+        gamma, done_on_success = self.cfg.ddpg.gamma, self.cfg.ddpg.done_on_success
         episode = run_macro_episode(
             envs, self.skills, self.explore, self.step_done, self.macro.commit, record
         )
         transitions = episode.transitions
         self.macro_steps += len(transitions)
-        columns = macro_columns(transitions, gamma)
+        columns = macro_columns(transitions, gamma, done_on_success=done_on_success)
         self.buffer.add(**columns)
         agent.obs_norm.update(columns["obs"])
         agent.goal_norm.update(columns["goal"])
@@ -425,7 +429,9 @@ class MacroTrainer(EpochLoop):
             chosen, goals = hindsight_goals(episode, self.macro.hindsight, self.rng)
             if chosen:
                 new_goals = np.stack(goals)
-                relabelled = macro_columns(chosen, gamma, new_goals, envs.compute_reward)
+                relabelled = macro_columns(
+                    chosen, gamma, new_goals, envs.compute_reward, done_on_success
+                )
                 self.buffer.add(**relabelled)
                 agent.goal_norm.update(new_goals)
         return episode.success, episode.record
