@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -20,7 +21,9 @@ from workbench.methods.pas.trainer import (
 )
 from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
+from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
+from workbench.rl.trainer import evaluate, start_seeds
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
@@ -197,6 +200,30 @@ def test_pas_runs_resume_exactly(method):
         assert buffer_after_one > macro_steps
 
 
+def test_a_pas_policy_meets_the_seeded_starts_a_primitive_policy_meets():
+    """The same list of starts (``start_seeds``) gives a PAS policy and a policy over
+    primitive actions the same first states and goals, and another list other ones; each
+    episode's steps are kept for its phases."""
+    envs = LockstepGoalEnvs("workbench/PickAndMove-v0", 2, seed=5, horizon=4)
+    primitive = DDPGAgent(25, 3, 4, NetworkConfig(hidden=[8]), DDPGConfig())
+    skills = library().select("K1")[0]
+    firsts = []
+    for starts_seed in (0, 0, 1):
+        starts = start_seeds(starts_seed, 4, len(envs))
+        seen: list = []
+        evaluate(primitive, envs, 4, seen, starts=starts)
+        macro_seen: list = []
+        evaluate_pas(macro_agent(), skills, envs, 4, seen=macro_seen, starts=starts)
+        assert len(macro_seen) == 4 and macro_seen[0]["success"].shape == (4,)
+        for mine, theirs in zip(macro_seen, seen, strict=True):
+            np.testing.assert_array_equal(mine["observation"][0], theirs["observation"][0])
+            np.testing.assert_array_equal(mine["desired_goal"][0], theirs["desired_goal"][0])
+        firsts.append(np.stack([episode["desired_goal"][0] for episode in macro_seen]))
+    envs.close()
+    np.testing.assert_array_equal(firsts[0], firsts[1])
+    assert not np.array_equal(firsts[0], firsts[2])
+
+
 def held_object_run(method: str, epochs: int) -> TaskRunConfig:
     """Pick and Move with the object in hand, 10-step episodes and a 15 cm threshold: one
     call, transfer towards the goal, solves it."""
@@ -230,8 +257,9 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
 
 def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, capsys):
     """``workbench evaluate`` on a PAS stage: the meta-controller and the skills named in the
-    stage's manifest act (every end counts under a 10 m threshold); a PAS policy file away
-    from its stage folder is refused with the reason, as are per-episode rows."""
+    stage's manifest act (every end counts under a 10 m threshold), their episodes' phases
+    and rows kept; a PAS policy file away from its stage folder is refused with the
+    reason."""
     import json
     import shutil
 
@@ -266,10 +294,14 @@ def test_evaluate_runs_a_pas_policy_with_its_stages_skill_library(tmp_path, caps
     code, out, err = run_cli(base + ["--env-kwarg", "distance_threshold=10"], capsys)
     assert code == 0, err
     assert json.loads(out)["success_rate"] == 1.0
-    # its episodes are macro decisions: no rows of primitive steps to write
-    code, _, err = run_cli([*base, "--episodes-csv", str(tmp_path / "rows.csv")], capsys)
-    assert code == 2 and "is a PAS policy (it chooses skills)" in err
-    assert not (tmp_path / "rows.csv").exists()
+    # its low-level steps are kept as a primitive policy's: the phases, a row an episode
+    rows = tmp_path / "rows.csv"
+    code, out, err = run_cli([*base, "--episodes-csv", str(rows)], capsys)
+    assert code == 0, err
+    phases = json.loads(out)["phases"]
+    assert set(phases) >= {"reached", "held", "lifted", "solved_once"}
+    table = pd.read_csv(rows)
+    assert len(table) == 4 and {"closest_to_goal_m", "solved_once"} <= set(table.columns)
     alone = tmp_path / "policy.pt"
     shutil.copy(policy, alone)
     code, _, err = run_cli([*base[:3], str(alone)], capsys)

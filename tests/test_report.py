@@ -165,8 +165,8 @@ def test_a_result_logged_before_a_phase_was_kept_is_evaluated_again():
     assert logged_row(before, prefix) is None
     whole = before | {prefix + phase: 0.5 for phase in PHASES}
     assert logged_row(whole, prefix)["solved_once"] == 0.5
-    no_phases = {prefix + "success": 0.2, prefix + "episodes": 200}  # a PAS policy's
-    assert logged_row(no_phases, prefix)["reached"] is None
+    no_phases = {prefix + "success": 0.2, prefix + "episodes": 200}  # a PAS policy's, before
+    assert logged_row(no_phases, prefix) is None
 
 
 def test_intervals_repeat_whatever_numpys_global_generator_holds():

@@ -108,13 +108,9 @@ def metric_prefix(episodes: int, seed: int, start: str) -> str:
 
 def logged_row(metrics: Mapping[str, float], prefix: str) -> dict[str, Any] | None:
     """The figures of a result logged under ``prefix`` among a run's ``metrics``, or None when
-    it holds none, or one logged before a phase was kept (some phases and not all: it is
-    evaluated again). A policy's phases the evaluation could not tell (a PAS policy's) are
-    all absent, as none was logged."""
-    if prefix + "success" not in metrics:
-        return None
-    logged_phases = [prefix + phase in metrics for phase in PHASES]
-    if any(logged_phases) and not all(logged_phases):
+    it holds none, or one logged before every phase was kept (a PAS policy's before its
+    episodes were kept, one before ``solved_once``): it is evaluated again."""
+    if not all(prefix + field in metrics for field in ("success", *PHASES)):
         return None
     row: dict[str, Any] = {field: metrics.get(prefix + field) for field in LOGGED}
     row["episodes"] = int(row["episodes"])

@@ -116,8 +116,8 @@ def evaluate_policy(
     stage trained with. With ``video`` (a folder) every episode is also written as an MP4.
     With ``noise`` the policy acts as HER's exploration does in training, through that action
     noise, so one can see what the noise does to what the policy can do. With ``starts_seed``
-    a policy over primitive actions meets the seeded list of starts ``start_seeds`` names:
-    the same starts for every policy given the same seed. With ``episodes_csv`` (a file) a
+    a task policy meets the seeded list of starts ``start_seeds`` names: the same starts for
+    every policy given the same seed, a PAS policy's too. With ``episodes_csv`` (a file) a
     task policy's episodes are also written there, one row each (``episode_table``)."""
     payload = read_policy(path)
     env_id = payload["env"]
@@ -132,10 +132,9 @@ def evaluate_policy(
     run = stage_run(path)
     # a PAS or HER-PAS run: its policy chooses skills
     skills_run = run if run is not None and METHODS[run.method].chooses_skills else None
-    if episodes_csv is not None and (env_id not in TASK_ENVS or skills_run is not None):
+    if episodes_csv is not None and env_id not in TASK_ENVS:
         raise WorkbenchInputError(
-            f"--episodes-csv needs a task policy over primitive actions; '{path}' is "
-            + ("a PAS policy (it chooses skills)" if skills_run else f"of {env_id}, a skill")
+            f"--episodes-csv needs a task policy; '{path}' is of {env_id}, a skill"
         )
     trained = dict(run.env_kwargs) if run is not None else {}
     # the run's own arguments (authors-code's 6.5 cm, say) hold unless yours or the variant's
@@ -148,6 +147,8 @@ def evaluate_policy(
     in_effect = env_arguments_in_effect(envs.reference, effective)
     seen: list[dict[str, np.ndarray]] | None = [] if env_id in TASK_ENVS else None
     phases = None
+    starts = None if starts_seed is None else start_seeds(starts_seed, episodes, n_envs)
+    agent: DDPGAgent
     try:
         if skills_run is not None:
             if noise is not None:
@@ -155,7 +156,9 @@ def evaluate_policy(
                     f"policy '{path}' chooses skills (a PAS policy): exploration noise acts on "
                     "policies over primitive actions"
                 )
-            success = _evaluate_meta_controller(path, payload, envs, episodes, skills_run)
+            agent, success = _evaluate_meta_controller(
+                path, payload, envs, episodes, skills_run, seen, starts
+            )
         else:
             expected = [envs.obs_dim, envs.goal_dim, envs.action_dim]
             if run is None and payload["dims"][2] != envs.action_dim:
@@ -176,12 +179,11 @@ def evaluate_policy(
                 if noise is None
                 else ActionNoiseExplorer(noise, envs.action_dim, np.random.default_rng(seed))
             )
-            starts = None if starts_seed is None else start_seeds(starts_seed, episodes, n_envs)
             success, _ = evaluate(agent, envs, episodes, seen, explorer, starts)
-            if seen is not None:
-                phases = _phases(seen, agent)
-                if episodes_csv is not None:
-                    episode_table(seen).to_csv(episodes_csv, index_label="episode")
+        if seen is not None:
+            phases = _phases(seen, agent)
+            if episodes_csv is not None:
+                episode_table(seen).to_csv(episodes_csv, index_label="episode")
     finally:
         envs.close()
     return {
@@ -303,10 +305,12 @@ def _evaluate_meta_controller(
     envs: LockstepGoalEnvs,
     episodes: int,
     run: TaskRunConfig,
-) -> float:
-    """A PAS policy's success: its ``run`` (``stage_run``) and skill library come from the
-    manifest of the stage folder it lies in (the library's stages looked up beside it, by
-    identity)."""
+    seen: list[dict[str, np.ndarray]] | None,
+    starts: np.ndarray | None,
+) -> tuple[MacroAgent, float]:
+    """A PAS policy and its success (``seen`` and ``starts`` as ``evaluate_pas`` takes them):
+    its ``run`` (``stage_run``) and skill library come from the manifest of the stage folder
+    it lies in (the library's stages looked up beside it, by identity)."""
     stage = read_json(path.parent / MANIFEST)
     inputs = {
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
@@ -315,4 +319,4 @@ def _evaluate_meta_controller(
     skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
     agent = agent_from_payload(payload, MacroAgent, macro=run.macro)
     assert isinstance(agent, MacroAgent)
-    return evaluate_pas(agent, skills, envs, episodes, run.macro.commit)[0]
+    return agent, evaluate_pas(agent, skills, envs, episodes, run.macro.commit, seen, starts)[0]

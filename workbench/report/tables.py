@@ -124,9 +124,8 @@ def results_table(
     seeds [95 % stratified bootstrap interval, from ``MIN_SEEDS`` seeds] or (each seed's
     value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s).
     ``figure`` is the rows' column scored: ``success`` (at the last step) or ``solved_once``
-    (the paper's test; a policy that has no such figure, a PAS policy's phases, is not
-    evaluated there). The logged curve is scored at the last step, so only ``success``'s
-    table carries its columns."""
+    (the paper's test; a run with no such figure is not evaluated there). The logged curve
+    is scored at the last step, so only ``success``'s table carries its columns."""
     table = []
     for _, row in summary.iterrows():
         starts = set(by_start[by_start["task"] == row["task"]]["start"])

@@ -165,8 +165,7 @@ def evaluate(
     successes: list[np.ndarray] = []
     first: RolloutRecorder | None = None
     for index in range(math.ceil(episodes / len(envs))):
-        chunk = None if starts is None else starts[index * len(envs) : (index + 1) * len(envs)]
-        obs = envs.reset(None if chunk is None else [int(seed) for seed in chunk])
+        obs = envs.reset(round_starts(starts, index, len(envs)))
         observed, solved = [obs], []  # kept for ``seen`` alone
         recording = None
         if first is None:
@@ -186,7 +185,7 @@ def evaluate(
                 recording.step(actions[0], success[0])
         successes.append(success)
         if seen is not None:
-            seen += _episodes_seen(observed, solved)
+            seen += episodes_seen(observed, solved)
     if seen is not None:
         del seen[episodes:]
     assert first is not None, "at least one episode"
@@ -200,10 +199,18 @@ def start_seeds(seed: int, episodes: int, n_envs: int) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 2**31 - 1, rounds * n_envs)
 
 
+def round_starts(starts: np.ndarray | None, index: int, n_envs: int) -> list[int] | None:
+    """The env seeds of round ``index`` of a list of starts (``start_seeds``), one per env;
+    None (the envs' own next starts) without one."""
+    if starts is None:
+        return None
+    return [int(seed) for seed in starts[index * n_envs : (index + 1) * n_envs]]
+
+
 EPISODE_KEYS = ("observation", "desired_goal")
 
 
-def _episodes_seen(
+def episodes_seen(
     observed: list[dict[str, np.ndarray]], solved: list[np.ndarray]
 ) -> list[dict[str, np.ndarray]]:
     """Per env of a lockstep episode: its observations and desired goals [steps + 1, dim] and

@@ -41,6 +41,7 @@ from workbench.methods.pas.config import MacroConfig
 from workbench.rl.ddpg import DDPGAgent, Transitions
 from workbench.rl.epoch_loop import EpochLoop, RunContext, TrainedRun
 from workbench.rl.rollouts import RolloutRecorder
+from workbench.rl.trainer import episodes_seen, round_starts
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
@@ -260,13 +261,17 @@ def run_macro_episode(
     on_step: Callable[[], None] | None = None,
     commit: int | None = None,
     record: bool = False,
+    starts: list[int] | None = None,
+    seen: list[dict[str, np.ndarray]] | None = None,
 ) -> MacroEpisode:
     """One episode in every env, macro-action by macro-action. ``act(obs, goal)`` gives the
     parameterized actions; ``on_step()`` is called after every low-level step; a skill runs
     until it terminates, or ``commit`` steps if given. With ``record``, env 0's steps are
-    recorded, each labelled with the skill that took it."""
+    recorded, each labelled with the skill that took it. ``starts``: the envs' seeds
+    (``round_starts``); ``seen`` gets each env's low-level episode as ``evaluate``'s does."""
     n, horizon = len(envs), envs.horizon
-    obs = envs.reset()
+    obs = envs.reset(starts)
+    observed, solved = [obs], []  # kept for ``seen`` alone
     recorder = (
         RolloutRecorder.start(lambda: envs.poses(0), obs["desired_goal"][0]) if record else None
     )
@@ -297,6 +302,9 @@ def run_macro_episode(
             ]
         )
         obs, success, info = envs.step(actions)
+        if seen is not None:
+            observed.append(obs)
+            solved.append(success)
         if recorder is not None:
             recorder.step(actions[0], success[0], skills[calls[0].skill].name)
         if on_step is not None:
@@ -319,6 +327,8 @@ def run_macro_episode(
             if done or t == horizon:
                 transition.next_obs = obs["observation"][env].copy()
                 running[env] = None
+    if seen is not None:
+        seen += episodes_seen(observed, solved)
     return MacroEpisode(transitions, success, obs["achieved_goal"].copy(), recorder)
 
 
@@ -476,13 +486,26 @@ def evaluate_pas(
     envs: LockstepGoalEnvs,
     episodes: int,
     commit: int | None = None,
+    seen: list[dict[str, np.ndarray]] | None = None,
+    starts: np.ndarray | None = None,
 ) -> tuple[float, RolloutRecorder]:
     """Success of the deterministic meta-controller at the last step of fresh episodes, and the
-    record of the first."""
+    record of the first; ``seen`` and ``starts`` as the primitive policies' ``evaluate``
+    takes them (the same seeded starts, each episode's steps for its phases)."""
     played = [
-        run_macro_episode(envs, skills, agent.act, commit=commit, record=index == 0)
+        run_macro_episode(
+            envs,
+            skills,
+            agent.act,
+            commit=commit,
+            record=index == 0,
+            starts=round_starts(starts, index, len(envs)),
+            seen=seen,
+        )
         for index in range(math.ceil(episodes / len(envs)))
     ]
+    if seen is not None:
+        del seen[episodes:]
     success = np.concatenate([episode.success for episode in played])[:episodes]
     record = played[0].record
     assert record is not None, "the first episode is recorded"
