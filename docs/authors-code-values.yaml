@@ -57,6 +57,9 @@ train.ddpg.action_l2:
 train.ddpg.action_penalty_on:
   value: pre_activation
   code: the actor's pre-activation
+train.ddpg.done_on_success:
+  value: true
+  code: 'target `r + (1 - terminal) * gamma * Q''`, terminal at the goal (`HER/ddpg/ddpg.py`)'
 train.noise.random_eps:
   value: 0.2
   code: '`epsnorm_0.01_0.2`: 20 % uniform'

@@ -38,6 +38,7 @@ train:
     clip_target: true       # code: target Q clipped to [-1/(1-gamma), 0]
     action_l2: 1.0          # code: actor-reg, weight 1
     action_penalty_on: pre_activation  # code: the penalty on the actor's pre-activation
+    done_on_success: true   # code: target r + (1 - terminal) gamma Q', terminal at the goal
     compile: true           # ours, speed only (no part of a run's identity): the update
                             #   through torch.compile, ~13 % cheaper (docs/benchmarks.md)
   noise:

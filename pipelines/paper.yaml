@@ -3,7 +3,8 @@
 # (pipelines/authors-code.yaml, which this profile extends) at the code's data volume, 16,000 env
 # steps per epoch, with one update per env step (the paper's 40 updates per cycle of 2 episodes,
 # here 400 cycles of 40), the paper's per-step hand-over to skills (Algorithm 1), and the paper's
-# tasks (Put A inside B's 5 cm, not the code's 6.5). At the printed budget (16 episodes per
+# tasks (Put A inside B's 5 cm, not the code's 6.5), and the code's done on success in the TD
+# target (train.ddpg.done_on_success, from authors-code). At the printed budget (16 episodes per
 # epoch) no method learns a table start: that profile is paper-printed. docs/fidelity.md says
 # why this is the default.
 #   workbench run-pipeline paper --jobs 2
