@@ -34,6 +34,10 @@ def report_folder(home: Home, experiment: str) -> Path:
     return home.root / "reports" / experiment.replace("/", "_")
 
 
+REPORT_SUFFIXES = (".md", ".csv", ".png", ".svg", ".pdf")
+"""The kinds of file a report writes into its folder."""
+
+
 def write_report(
     folder: Path,
     experiment: str,
@@ -45,8 +49,12 @@ def write_report(
     HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
     SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
     when given (``success_by_start``'s rows, and then ``results_table`` first in the report),
-    and ``report.md`` into ``folder``."""
+    and ``report.md`` into ``folder``; what an earlier report wrote there goes first, so that
+    no file of another selection of runs (a comparison, a figure) stays beside this one."""
     folder.mkdir(parents=True, exist_ok=True)
+    for earlier in folder.iterdir():
+        if earlier.is_file() and earlier.suffix in REPORT_SUFFIXES:
+            earlier.unlink()
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
     main_summary: pd.DataFrame | None = None
