@@ -320,13 +320,16 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
         ["main", "against_her"],
         ["main", "herlase_against"],
     ]
-    # a report of HERLASE alone, in the same folder: nothing of the earlier one stays
+    # a report of HERLASE alone, in the same folder: nothing of the earlier one stays, and
+    # nothing else goes
+    (folder / "notes.md").write_text("mine")
     overrides = ["methods=[herlase]", "experiments={}"]
     code, _, err = run_cli(["--home", str(home.root), "report", str(profile), *overrides], capsys)
     assert code == 0, err
     assert not (folder / "comparison.csv").exists(), "no other line: no comparison"
     assert not (folder / "lookahead_only.png").exists()
     assert set(pd.read_csv(folder / "curves.csv")["method"]) == {"herlase-K1"}
+    assert (folder / "notes.md").read_text() == "mine"
 
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):

@@ -34,8 +34,16 @@ def report_folder(home: Home, experiment: str) -> Path:
     return home.root / "reports" / experiment.replace("/", "_")
 
 
-REPORT_SUFFIXES = (".md", ".csv", ".png", ".svg", ".pdf")
-"""The kinds of file a report writes into its folder."""
+REPORT_FILES = (
+    "report.md",
+    "curves.csv",
+    "summary.csv",
+    "comparison.csv",
+    "timing.csv",
+    "by-start.csv",
+)
+"""The files a report writes into its folder, beside its figures (``FIGURE_SUFFIXES``)."""
+FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
 def write_report(
@@ -52,8 +60,8 @@ def write_report(
     and ``report.md`` into ``folder``; what an earlier report wrote there goes first, so that
     no file of another selection of runs (a comparison, a figure) stays beside this one."""
     folder.mkdir(parents=True, exist_ok=True)
-    for earlier in folder.iterdir():
-        if earlier.is_file() and earlier.suffix in REPORT_SUFFIXES:
+    for earlier in folder.iterdir():  # the report's own files; any other file stays
+        if earlier.name in REPORT_FILES or earlier.suffix in FIGURE_SUFFIXES:
             earlier.unlink()
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
