@@ -253,7 +253,7 @@ def evaluate_command(
         None,
         "--episodes-csv",
         help="also write every episode as a CSV row: goal, object start and end, distances "
-        "to the goal, the phases it got to (a task policy over primitive actions)",
+        "to the goal, the phases it got to (a task policy, PAS included)",
     ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
