@@ -34,15 +34,16 @@ def report_folder(home: Home, experiment: str) -> Path:
     return home.root / "reports" / experiment.replace("/", "_")
 
 
-REPORT_FILES = (
-    "report.md",
-    "curves.csv",
-    "summary.csv",
-    "comparison.csv",
-    "timing.csv",
-    "by-start.csv",
-)
-"""The files a report writes into its folder, beside its figures (``FIGURE_SUFFIXES``)."""
+REPORT_FILES = {
+    "report": "report.md",
+    "curves": "curves.csv",
+    "summary": "summary.csv",
+    "comparison": "comparison.csv",
+    "timing": "timing.csv",
+    "by_start": "by-start.csv",
+}
+"""The files a report writes into its folder, by their key in ``write_report``'s result,
+beside its figures (``FIGURE_SUFFIXES``)."""
 FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
@@ -61,7 +62,7 @@ def write_report(
     no file of another selection of runs (a comparison, a figure) stays beside this one."""
     folder.mkdir(parents=True, exist_ok=True)
     for earlier in folder.iterdir():  # the report's own files; any other file stays
-        if earlier.name in REPORT_FILES or earlier.suffix in FIGURE_SUFFIXES:
+        if earlier.name in REPORT_FILES.values() or earlier.suffix in FIGURE_SUFFIXES:
             earlier.unlink()
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
@@ -114,16 +115,16 @@ def write_report(
         summaries.append(summary.assign(figure=name))
     if not curves:
         raise WorkbenchInputError(f"experiment '{experiment}' has no task-run curves to report")
-    written["curves"] = folder / "curves.csv"
-    written["summary"] = folder / "summary.csv"
+    written["curves"] = folder / REPORT_FILES["curves"]
+    written["summary"] = folder / REPORT_FILES["summary"]
     pd.concat(curves).to_csv(written["curves"], index=False)
     pd.concat(summaries).to_csv(written["summary"], index=False)
     if comparisons:
-        written["comparison"] = folder / "comparison.csv"
+        written["comparison"] = folder / REPORT_FILES["comparison"]
         pd.concat(comparisons).to_csv(written["comparison"], index=False)
     if timing:
         table = timing_table(timing)
-        written["timing"] = folder / "timing.csv"
+        written["timing"] = folder / REPORT_FILES["timing"]
         table.to_csv(written["timing"], index=False)
         sections.append(
             "## Planning time against the branching factor\n\n"
@@ -131,7 +132,7 @@ def write_report(
             f"on the fitted skill models, beside the paper's.\n\n{plain_markdown_table(table)}\n"
         )
     if by_start is not None and not by_start.empty:
-        written["by_start"] = folder / "by-start.csv"
+        written["by_start"] = folder / REPORT_FILES["by_start"]
         by_start.to_csv(written["by_start"], index=False)
         episodes = ", ".join(str(n) for n in sorted(by_start["episodes"].unique()))
         if main_summary is not None:
@@ -171,6 +172,6 @@ def write_report(
                 sections.append(
                     f"{against} by start, as above.\n\n{markdown_comparison(compared)}\n"
                 )
-    written["report"] = folder / "report.md"
+    written["report"] = folder / REPORT_FILES["report"]
     written["report"].write_text("\n".join(sections))
     return written
