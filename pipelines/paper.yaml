@@ -8,7 +8,7 @@
 # epoch) no method learns a table start: that profile is paper-printed. docs/fidelity.md says
 # why this is the default.
 #   workbench run-pipeline paper --jobs 2
-# One run is 160,000 env steps, about 30-40 minutes of a core here (docs/benchmarks.md, "Where a
+# One run is 160,000 env steps, 10-50 minutes of a core on the 2-core VMs so far (docs/benchmarks.md, "Where a
 # run's time goes"); a cell at a time, e.g.:
 #   workbench run-pipeline paper "tasks=[workbench/PickAndMove-v0]" "methods=[her, herlase]" "seeds=[0]"
 extends: authors-code
