@@ -454,7 +454,8 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
 
 @pytest.mark.slow
 def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, capsys, monkeypatch):
-    """Two seeds run in two homes, each exported, both imported into a third: its report
+    """Two seeds run in two homes, each exported, both imported into a third in one call (a
+    call with a skill bundle among them imports none): its report
     holds both seeds' curves as the homes logged them, by-start evaluates both policies, a
     second import changes nothing, the runs exported again from there carry their by-start
     results to a fourth home, and a bundle of another kind is refused whole."""
@@ -480,9 +481,13 @@ def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, c
         code, out, err = run_cli(args, capsys)
         assert code == 0 and "1 task run(s)" in out, err
         bundles.append(bundle)
-    for bundle in bundles:
-        code, out, err = run_cli(["--home", str(home.root), "runs", "import", str(bundle)], capsys)
-        assert code == 0 and "imported" in out, err
+    # a skill bundle among them: refused before any is imported
+    args = ["--home", str(home.root), "runs", "import", *map(str, bundles)]
+    code, _, err = run_cli([*args, "pipelines/skills/paper.tar.gz"], capsys)
+    assert code == 2 and "is not one of task runs" in err, err
+    assert not home.stages.is_dir() or not any(home.stages.iterdir())
+    code, out, err = run_cli(args, capsys)
+    assert code == 0 and out.count("imported") == 2, err
     code, out, _ = run_cli(["--home", str(home.root), "runs", "import", str(bundles[0])], capsys)
     assert code == 0 and "already present" in out
     finished = [p for p in home.stages.iterdir() if (p / RUN_RECORD).is_file()]

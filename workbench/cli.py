@@ -561,16 +561,22 @@ def runs_export_command(
 @runs_app.command("import")
 def runs_import_command(
     ctx: typer.Context,
-    bundle: Path = typer.Argument(..., help="a bundle written by 'workbench runs export'"),
+    bundles: list[Path] = typer.Argument(
+        ..., help="bundles written by 'workbench runs export', e.g. bundles/*.tar.gz"
+    ),
 ) -> None:
-    """Put a bundle's task runs into this home's stage cache and its MLflow store; a bundle
-    with any mismatch is refused whole, a run the home already holds is kept as it is."""
+    """Put bundles' task runs into this home's stage cache and its MLflow store; every
+    bundle's index is checked before any is imported, a bundle with any mismatch is refused
+    whole, a run the home already holds is kept as it is."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
-    from workbench.pipeline.run_bundle import import_runs
+    from workbench.pipeline.run_bundle import import_runs, run_bundle_index
 
-    table = Table("stage", "identity", "status", title="task runs")
-    for stage in import_runs(ctx.obj, bundle):
-        table.add_row(stage.name, stage.identity, stage.status)
+    for bundle in bundles:
+        run_bundle_index(bundle)
+    table = Table("bundle", "stage", "identity", "status", title="task runs")
+    for bundle in bundles:
+        for stage in import_runs(ctx.obj, bundle):
+            table.add_row(bundle.name, stage.name, stage.identity, stage.status)
     table_console().print(table)
 
 

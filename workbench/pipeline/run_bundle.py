@@ -128,9 +128,9 @@ def run_record(tracker: Tracker, folder: StageFolder, name: str) -> dict[str, An
     }
 
 
-def import_runs(home: Home, path: Path) -> list[ImportedStage]:
-    """Import a bundle of task runs: the stage folders into the cache (all or nothing), then
-    each run into MLflow unless the home already has it there."""
+def run_bundle_index(path: Path) -> dict[str, Any]:
+    """The index of a bundle of task runs, checked: a one-line error for anything else (a
+    skill bundle, a stage without its MLflow run)."""
     index = read_index(path)
     if index.get("bundle_kind") != BUNDLE_KIND or not isinstance(index.get("experiment"), str):
         raise WorkbenchInputError(
@@ -139,6 +139,13 @@ def import_runs(home: Home, path: Path) -> list[ImportedStage]:
     for name, entry in index["stages"].items():
         if RUN_RECORD not in entry["files"]:
             raise WorkbenchInputError(f"bundle '{path}': stage '{name}' lacks {RUN_RECORD}")
+    return index
+
+
+def import_runs(home: Home, path: Path) -> list[ImportedStage]:
+    """Import a bundle of task runs: the stage folders into the cache (all or nothing), then
+    each run into MLflow unless the home already has it there."""
+    index = run_bundle_index(path)
     imported = import_bundle(path, home.create().stages, {TASK_RUN_KIND: TaskRunConfig})
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     experiment = tracker.experiment(index["experiment"])

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The paper campaign, a cell at a time, each finished run exported at once as a bundle
-# (workbench runs export) for the home that reports them all.
+# The paper campaign, a cell at a time, each finished run evaluated from 200 seeded starts of
+# each kind (the report's --by-start, logged with the run's metrics) and exported at once as a
+# bundle (workbench runs export) that carries its evaluation to the home that reports them all.
 #   docs/results/paper/run-cells.sh HOME BUNDLES [--set OVERRIDE ...] "TASK SEED METHOD [METHOD ...]" ...
 # e.g. docs/results/paper/run-cells.sh ~/wb docs/results/paper/bundles "PickAndMove 0 herlase her"
 # --set adds an override to every cell, such as a diagnosis's variant:
@@ -29,6 +30,7 @@ for line in "$@"; do
     list=$(IFS=,; echo "${methods[*]}")
     cell=("tasks=[$env]" "seeds=[$seed]" "experiments={}" report=false timing=null ${overrides[@]+"${overrides[@]}"})
     workbench --home "$home" run-pipeline paper "${cell[@]}" "methods=[$list]" --jobs ${#methods[@]}
+    workbench --home "$home" report paper "${cell[@]}" "methods=[$list]" --by-start 200 > /dev/null
     for method in "${methods[@]}"; do
         workbench --home "$home" runs export paper "$bundles/$task-$method-seed$seed.tar.gz" \
             "${cell[@]}" "methods=[$method]"
