@@ -18,15 +18,22 @@ tasks:
   - workbench/PutAInsideB-v0
   - workbench/StackAOnB-v0
   - workbench/TakeAOutOfB-v0
-methods: [her, her-grip-policy, her_paramnoise, pas, her_pas, herlase]
+methods: [her, her-grip-policy, her_paramnoise, pas, her_pas, herlase, herlase-grip-policy]
 seeds: [0, 1, 2, 3, 4]
 skill_sets: [K1]
 # HER whose exploratory actions keep the policy's gripper command (ours): the paper's noise drops
 # a held object (docs/notebook.md, "The noise drops what is held"), so "HERLASE learns what HER
-# cannot" is judged against this stronger HER too, a line of its own.
+# cannot" is judged against this stronger HER too, a line of its own. HERLASE's steps between
+# skill calls explore through the same noise, so HERLASE with the policy's grip is a line too:
+# the two methods compared under the noise that keeps a held object (Pick and Move seed 0 from
+# the table: 0.400 with the paper's noise, 0.855 with it; docs/results/paper/README.md, round
+# eleven).
 variants:
   her-grip-policy:
     method: her
+    set: [train.noise.grip=policy]
+  herlase-grip-policy:
+    method: herlase
     set: [train.noise.grip=policy]
 # The paper's further experiments, each with its own figure in the report (runs they share
 # with the grid above are run once): which skills matter (K1, K2, K3), and how model error

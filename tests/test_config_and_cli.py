@@ -67,13 +67,13 @@ def test_further_grids_add_their_runs_once_and_a_figure_each():
     stages = {stage.name: stage for stage in build_stages(config)}
     figures = stages["report"].config.figures
     assert set(figures) == {"main", "skill_sets", "model_error"}
-    assert len(figures["main"]) == 24, "4 tasks x (5 methods + HER with the policy's grip)"
+    assert len(figures["main"]) == 28, "4 tasks x (5 methods + HER and HERLASE, policy's grip)"
     assert len(figures["skill_sets"]) == 8, "HER and 3 sets"
     shared = "train/workbench/PutAInsideB-v0/herlase-K1/seed0"
     assert shared in figures["main"] and shared in figures["skill_sets"]
     assert shared in figures["model_error"]
     runs = [name for name in stages if name.startswith("train/")]
-    assert len(runs) == 24 + 4 + 2, "main, then K2 and K3 on two tasks, then the high wall"
+    assert len(runs) == 28 + 4 + 2, "main, then K2 and K3 on two tasks, then the high wall"
     assert set(stages["timing"].needs) == set(stages[shared].needs), "the library"
 
 
