@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
+from workbench.config import load_config
 from workbench.pipeline.by_start import PHASES, logged_row, metric_prefix
 from workbench.pipeline.evaluate import wilson_interval
+from workbench.pipeline.profile import PipelineConfig
+from workbench.pipeline.report import task_stages
 from workbench.report.comparison import comparison_table, leader_table, markdown_comparison
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
@@ -24,14 +29,20 @@ CURVES = {
 }
 
 
-def track_runs(home) -> Tracker:
+def track_runs(home, profile: Path | None = None) -> Tracker:
+    """``CURVES`` as runs of experiment ``exp``; with ``profile``, each of a cell of it under
+    that cell's stage identity (as a worker of another home logs it to a shared store)."""
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     experiment = tracker.experiment("exp")
+    identities = {}
+    if profile is not None:
+        stages = task_stages(load_config(PipelineConfig, str(profile), []))
+        identities = {(t["method"], int(t["seed"])): i for i, t in stages.items()}
     for (method, seed), curve in CURVES.items():
         stage = f"train/workbench/PickAndMove-v0/{method}/seed{seed}"
         tags = {
             STAGE_TAG: stage,
-            HASH_TAG: f"{method}{seed}",
+            HASH_TAG: identities.get((method, seed), f"{method}{seed}"),
             "task": "workbench/PickAndMove-v0",
             "method": method,
             "seed": seed,
@@ -286,13 +297,13 @@ def test_the_wilson_interval_covers_its_rate_and_stays_inside_zero_and_one():
 
 
 def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
-    track_runs(home)
     profile = tmp_path / "p.yaml"
     profile.write_text(
         "experiment: exp\ntasks: [workbench/PickAndMove-v0]\nmethods: [her, herlase]\n"
         "seeds: [0, 1]\nexperiments:\n"
         "  lookahead_only: {tasks: [workbench/PickAndMove-v0], methods: [herlase]}\n"
     )
+    track_runs(home, profile)
     code, out, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
     assert code == 0, err
     assert "herlase-K1" in out
@@ -334,13 +345,14 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):
     """Runs of the experiment outside the profile's tasks, methods and seeds are left out."""
-    track_runs(home)
     profile = tmp_path / "p.yaml"
     profile.write_text("experiment: exp\ntasks: [workbench/PickAndMove-v0]\nseeds: [1]\n")
+    track_runs(home, profile)
     code, _, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
     assert code == 0, err
     curves = pd.read_csv(home.root / "reports" / "exp" / "curves.csv")
     assert set(zip(curves["method"], curves["seed"], strict=True)) == {("her", 1)}
+    assert not (home.root / "reports" / "exp" / "left-out.csv").exists(), "none of its cells"
     assert not (home.root / "reports" / "exp" / "success_model_error.png").exists(), "no HERLASE"
 
 
@@ -393,8 +405,8 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     the object from its first step, no table start of a one-epoch policy does, and Take A out
     of B (no in-hand start) is evaluated from its own; the rows reach by-start.csv and the
     report's table, one per (task, method), seeds in order. The next report reads the results
-    back from the runs instead of evaluating again; a cell run again under a changed profile
-    is one curve."""
+    back from the runs instead of evaluating again; under a changed profile the runs of the
+    earlier one are left out of the report and listed."""
     profile = tmp_path / "p.yaml"
     profile.write_text(
         "experiment: starts\ntasks: [workbench/PickAndMove-v0, workbench/TakeAOutOfB-v0]\n"
@@ -439,17 +451,28 @@ def test_report_by_start_evaluates_each_final_policy_from_the_table_and_in_hand(
     assert code == 0, err
     again = pd.read_csv(home.root / "reports" / "starts" / "by-start.csv")
     pd.testing.assert_frame_equal(again[again["task"] == "workbench/PickAndMove-v0"], rows)
-    # the profile changed under its experiment's name and seed 0 ran again: that cell's
-    # earlier run (another identity) is superseded, seed 1's, not run again, stays
+    # the profile changed under its experiment's name and one cell ran again: the report
+    # draws that run alone and lists the 4 of the earlier config, its cell's among them
     profile.write_text(profile.read_text().replace("eval_episodes: 2", "eval_episodes: 3"))
     grid = [str(profile), "seeds=[0]", "tasks=[workbench/PickAndMove-v0]"]
     code, _, err = run_cli(["--home", str(home.root), "run-pipeline", *grid], capsys)
     assert code == 0, err
-    code, _, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
+    code, out, err = run_cli(["--home", str(home.root), "report", str(profile)], capsys)
     assert code == 0, err
     curves = pd.read_csv(home.root / "reports" / "starts" / "curves.csv")
-    curves = curves[curves["task"] == "workbench/PickAndMove-v0"]
-    assert curves.groupby("seed")["run_id"].nunique().to_dict() == {0: 1, 1: 1}
+    assert curves.groupby(["task", "seed"])["run_id"].nunique().to_dict() == {
+        ("workbench/PickAndMove-v0", 0): 1
+    }
+    left_out = pd.read_csv(home.root / "reports" / "starts" / "left-out.csv")
+    assert sorted(zip(left_out["task"], left_out["seed"], strict=True)) == [
+        ("workbench/PickAndMove-v0", 0),
+        ("workbench/PickAndMove-v0", 1),
+        ("workbench/TakeAOutOfB-v0", 0),
+        ("workbench/TakeAOutOfB-v0", 1),
+    ]
+    assert not set(left_out["run_id"]) & set(curves["run_id"])
+    assert "**Left out**: 4 finished task run(s)" in out
+    assert "PickAndMove-v0 her seeds 0, 1; TakeAOutOfB-v0 her seeds 0, 1." in out
 
 
 @pytest.mark.slow

@@ -23,7 +23,7 @@ from workbench.pipeline.run_bundle import tracked_run_id
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.redaction import redacted
 from workbench.report.build import report_folder, write_report
-from workbench.report.curves import success_curves
+from workbench.report.curves import report_runs, run_curves
 from workbench.run_config import method_label
 from workbench.tracking import STAGE_TAG, Tracker
 
@@ -46,20 +46,30 @@ def grid_curves(
     return figures
 
 
-def cached_task_runs(
-    home: Home, config: PipelineConfig, tracker: Tracker
-) -> dict[str, tuple[str, dict[str, str]]]:
-    """The profile's task runs finished in the home's stage cache, by identity: the run that
-    produced each (when this tracking store holds it) and the stage's tags."""
+def task_stages(config: PipelineConfig) -> dict[str, dict[str, str]]:
+    """The profile's task runs, finished or not: stage identity -> the stage's tags."""
     stages = build_stages(config)
     identities = stage_identities(stage_order(stages))
+    return {
+        identities[stage.name]: {k: str(v) for k, v in stage.tags.items()}
+        for stage in stages
+        if stage.name.startswith("train/")
+    }
+
+
+def cached_task_runs(
+    home: Home, stages: Mapping[str, dict[str, str]], tracker: Tracker
+) -> dict[str, tuple[str, dict[str, str]]]:
+    """Of a profile's task runs (``task_stages``), those finished in the home's stage cache,
+    by identity: the run that produced each (when this tracking store holds it) and the
+    stage's tags."""
     runs = {}
-    for stage in stages:
-        folder = StageFolder(home.stages, identities[stage.name])
-        if stage.name.startswith("train/") and folder.is_finished():
+    for identity, tags in stages.items():
+        folder = StageFolder(home.stages, identity)
+        if folder.is_finished():
             run_id = tracked_run_id(folder, tracker)
             if run_id is not None:
-                runs[folder.identity] = (run_id, {k: str(v) for k, v in stage.tags.items()})
+                runs[identity] = (run_id, tags)
     return runs
 
 
@@ -80,12 +90,16 @@ def build_report(
             "holds no runs at all"
         )
     tracker = Tracker(home.tracking_uri, home.artifact_root)
-    cached = cached_task_runs(home, config, tracker)
-    curves = success_curves(tracker, config.experiment, cached)
+    stages = task_stages(config)
+    cached = cached_task_runs(home, stages, tracker)
+    # a run of the experiment under another config (an earlier profile or code) is left out
+    runs, left_out = report_runs(tracker, config.experiment, cached, stages)
+    curves = run_curves(tracker, list(runs.values()))
     if curves.empty:
+        other = f" ({len(left_out)} of another config)" if len(left_out) else ""
         raise WorkbenchInputError(
-            f"experiment '{config.experiment}' holds no finished task runs in "
-            f"{redacted(home.tracking_uri)}"
+            f"experiment '{config.experiment}' holds no finished task runs of the profile's "
+            f"config in {redacted(home.tracking_uri)}{other}"
         )
     timed = [
         run
@@ -101,4 +115,4 @@ def build_report(
     )
     folder = report_folder(home, config.experiment)
     figures = grid_curves(curves, config.grids(), config.variants)
-    return write_report(folder, config.experiment, figures, timing, by_start)
+    return write_report(folder, config.experiment, figures, timing, by_start, left_out)

@@ -41,6 +41,7 @@ REPORT_FILES = {
     "comparison": "comparison.csv",
     "timing": "timing.csv",
     "by_start": "by-start.csv",
+    "left_out": "left-out.csv",
 }
 """The files a report writes into its folder, by their key in ``write_report``'s result,
 beside its figures (``FIGURE_SUFFIXES``)."""
@@ -53,13 +54,16 @@ def write_report(
     figures: Mapping[str, pd.DataFrame],
     timing: Mapping[str, float] | None = None,
     by_start: pd.DataFrame | None = None,
+    left_out: pd.DataFrame | None = None,
 ) -> dict[str, Path]:
     """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER, and
     HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
     SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
     when given (``success_by_start``'s rows, and then ``results_table`` first in the report),
-    and ``report.md`` into ``folder``; what an earlier report wrote there goes first, so that
-    no file of another selection of runs (a comparison, a figure) stays beside this one."""
+    ``left-out.csv`` and a paragraph after the title naming the cells of ``left_out`` (the
+    experiment's runs of another config: ``report_runs``' second) when there are any, and
+    ``report.md`` into ``folder``; what an earlier report wrote there goes first, so that no
+    file of another selection of runs (a comparison, a figure) stays beside this one."""
     folder.mkdir(parents=True, exist_ok=True)
     for earlier in folder.iterdir():  # the report's own files; any other file stays
         if earlier.name in REPORT_FILES.values() or earlier.suffix in FIGURE_SUFFIXES:
@@ -172,6 +176,25 @@ def write_report(
                 sections.append(
                     f"{against} by start, as above.\n\n{markdown_comparison(compared)}\n"
                 )
+    if left_out is not None and not left_out.empty:
+        written["left_out"] = folder / REPORT_FILES["left_out"]
+        left_out.to_csv(written["left_out"], index=False)
+        sections.insert(1, left_out_paragraph(left_out))
     written["report"] = folder / REPORT_FILES["report"]
     written["report"].write_text("\n".join(sections))
     return written
+
+
+def left_out_paragraph(left_out: pd.DataFrame) -> str:
+    """What the report leaves out: the experiment's finished runs of another config, their
+    cells by task and line."""
+    cells = "; ".join(
+        f"{task.removeprefix('workbench/')} {method} seed{'s' if len(g) > 1 else ''} "
+        + ", ".join(str(seed) for seed in sorted(g["seed"]))
+        for (task, method), g in left_out.groupby(["task", "method"])
+    )
+    return (
+        f"**Left out**: {len(left_out)} finished task run(s) of this experiment of another "
+        "config than the profile's now (an earlier profile or code: their stage identities "
+        f"are none of its runs'), listed in {REPORT_FILES['left_out']}: {cells}.\n"
+    )

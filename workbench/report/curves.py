@@ -7,7 +7,10 @@ A reused stage adds no run; a profile's report also reads the runs that produced
 stages (``cached``). Homes of earlier versions hold reuse records that name the run they
 reused (``workbench.reused_from``); curves are read from that run. Runs with the same stage
 identity are one curve; a run of the same cell (task, line, seed) as a cached stage under
-another identity (an earlier profile or code of the experiment) is superseded by it.
+another identity (an earlier profile or code of the experiment) is superseded by it. Given the
+profile's own task runs (``current``), a run of one of its cells under none of their
+identities is left out whether or not its cell ran again, and listed: a report never mixes
+runs of two configs under one line.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ LAST_EPOCHS = 3
 SUMMARISED = ("final", "last3", "auc", *(f"epochs_to_{t}" for t in THRESHOLDS))
 
 
+LEFT_OUT_COLUMNS = ["task", "method", "seed", "identity", "run_id"]
+
+
 def success_curves(
     tracker: Tracker,
     experiment: str,
@@ -42,17 +48,39 @@ def success_curves(
     """One row per (run, epoch) of every finished task run of ``experiment``, and of the
     ``cached`` runs (stage identity -> producing run id and tags: stages this experiment's
     pipelines reused from elsewhere): task, method (with its skill set), seed, epoch, success."""
+    runs, _ = report_runs(tracker, experiment, cached)
+    return run_curves(tracker, list(runs.values()))
+
+
+def report_runs(
+    tracker: Tracker,
+    experiment: str,
+    cached: dict[str, tuple[str, dict[str, str]]] | None = None,
+    current: Mapping[str, Mapping[str, str]] | None = None,
+) -> tuple[dict[str, tuple[str, dict[str, str]]], pd.DataFrame]:
+    """The task runs a report draws, by stage identity (run id and tags): the ``cached`` ones
+    and every finished task run of ``experiment`` that no cached stage of its cell
+    supersedes; with ``current`` (the profile's task runs: identity -> tags), only those of
+    its cells, each under its identity. Second, the runs of its cells under another
+    identity, left out (``LEFT_OUT_COLUMNS``)."""
     runs: dict[str, tuple[str, dict[str, str]]] = dict(cached or {})
-    current = {_cell(tags) for _, tags in runs.values()}
+    cells = {_cell(tags) for _, tags in runs.values()}
+    profile_cells = {_cell(tags) for tags in (current or {}).values()}
+    left_out = []
     for run in tracker.finished_runs(experiment, STAGE_TAG):
         tags = run.data.tags
         identity = tags.get(HASH_TAG, run.info.run_id)
         if not tags[STAGE_TAG].startswith("train/") or identity in runs:
             continue
-        if _cell(tags) in current:
+        if current is not None and identity not in current:
+            if _cell(tags) in profile_cells:  # another config of one of its cells
+                task, method, seed = _cell(tags)
+                left_out.append([task, method, int(seed), identity, run.info.run_id])
+            continue
+        if _cell(tags) in cells:
             continue  # superseded: the cached stage of its cell is another identity
         runs[identity] = (tags.get(REUSED_FROM_TAG) or run.info.run_id, tags)
-    return run_curves(tracker, list(runs.values()))
+    return runs, pd.DataFrame(left_out, columns=LEFT_OUT_COLUMNS)
 
 
 def _cell(tags: Mapping[str, str]) -> tuple[str, str, str]:
