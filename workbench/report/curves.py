@@ -35,9 +35,8 @@ THRESHOLDS = (0.5, 0.8)
 LAST_EPOCHS = 3
 """The last epochs whose mean success is a run's ``last3`` (steadier than its last epoch)."""
 SUMMARISED = ("final", "last3", "auc", *(f"epochs_to_{t}" for t in THRESHOLDS))
-
-
 LEFT_OUT_COLUMNS = ["task", "method", "seed", "identity", "run_id"]
+"""A run ``report_runs`` leaves out: its cell, stage identity and MLflow run."""
 
 
 def success_curves(
@@ -72,12 +71,13 @@ def report_runs(
         identity = tags.get(HASH_TAG, run.info.run_id)
         if not tags[STAGE_TAG].startswith("train/") or identity in runs:
             continue
+        cell = _cell(tags)
         if current is not None and identity not in current:
-            if _cell(tags) in profile_cells:  # another config of one of its cells
-                task, method, seed = _cell(tags)
+            if cell in profile_cells:  # another config of one of its cells
+                task, method, seed = cell
                 left_out.append([task, method, int(seed), identity, run.info.run_id])
             continue
-        if _cell(tags) in cells:
+        if cell in cells:
             continue  # superseded: the cached stage of its cell is another identity
         runs[identity] = (tags.get(REUSED_FROM_TAG) or run.info.run_id, tags)
     return runs, pd.DataFrame(left_out, columns=LEFT_OUT_COLUMNS)
