@@ -15,7 +15,13 @@ from workbench.pipeline.by_start import PHASES, logged_row, metric_prefix
 from workbench.pipeline.evaluate import wilson_interval
 from workbench.pipeline.profile import PipelineConfig
 from workbench.pipeline.report import task_stages
-from workbench.report.comparison import comparison_table, leader_table, markdown_comparison
+from workbench.report.comparison import (
+    comparison_table,
+    leader_table,
+    markdown_comparison,
+    markdown_ordering,
+    ordering_table,
+)
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
 from workbench.report.statistics import aggregates_with_intervals, compare, curve_band
@@ -249,6 +255,48 @@ def test_herlase_is_put_against_every_other_line_the_other_way_round():
     assert leader_table(runs[runs["method"] == "her"], ["final"]).empty
 
 
+def test_the_ordering_is_judged_per_task_and_names_who_is_ahead_where_it_fails():
+    """Task "lead": HERLASE above both lines in final success (from the table) and area, 3
+    seeds a side: holds. Task "behind": HER with the policy's grip ahead from the table (the
+    logged last epoch says otherwise, and the table start stands for final success): does not
+    hold, and says by how much. Task "few": 2 seeds a side, not judged; task "alone": HERLASE
+    alone, not judged."""
+    curves, table = [], []
+    for task, lines in {
+        "lead": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1), "pas": (0.2, 0.1)},
+        "behind": {"herlase-K1": (0.9, 0.6), "her-grip-policy": (0.5, 0.2)},
+        "few": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1)},
+        "alone": {"herlase-K1": (0.9, 0.6)},
+    }.items():
+        for method, (final, auc) in lines.items():
+            for seed in range(2 if task == "few" else 3):
+                curves.append((task, method, seed, final + 0.01 * seed, auc + 0.01 * seed))
+                from_table = 0.3 if task == "behind" and method == "herlase-K1" else final
+                table.append((task, method, seed, from_table + 0.01 * seed))
+    curves = pd.DataFrame(curves, columns=["task", "method", "seed", "final", "auc"])
+    table = pd.DataFrame(table, columns=["task", "method", "seed", "from the table"])
+    ordering = ordering_table(
+        leader_table(curves, ["final", "auc"]),
+        leader_table(table, ["from the table"]),
+        curves["task"].unique(),
+    ).set_index("task")
+    assert ordering["verdict"].to_dict() == {
+        "alone": "not judged",
+        "behind": "does not hold",
+        "few": "not judged",
+        "lead": "holds",
+    }
+    assert ordering.loc["lead", "lines"] == 2 and ordering.loc["lead", "where not"] == ""
+    assert ordering.loc["behind", "where not"] == (
+        "her-grip-policy ahead in final success from the table by 0.20 [0.19, 0.21], "
+        "P(improvement) 0.00 [0.00, 0.00]"
+    ), "the area (HERLASE ahead, 3 seeds a side) holds"
+    assert ordering.loc["few", "where not"] == "her (2 / 2 seeds)"
+    assert "| behind | herlase-K1 | 1 | does not hold | her-grip-policy ahead" in (
+        markdown_ordering(ordering.reset_index())
+    )
+
+
 def test_a_start_one_task_has_not_is_left_blank_in_its_comparison():
     """By start, Pick and Move has table starts and Take A out of B its own: each task is
     compared on the starts it has, the other cells of its row blank."""
@@ -326,6 +374,8 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert report.strip() in out, "piped, the report is its Markdown, no row wrapped"
     assert "HERLASE against each other line on the same task" in report
     assert "| PickAndMove-v0 | herlase-K1 | her | 1 / 2 |" in report
+    assert report.index("## The paper's ordering, task by task") < report.index("## Test success")
+    assert "| PickAndMove-v0 | herlase-K1 | 1 | not judged | her (1 / 2 seeds) |" in report
     compared = pd.read_csv(folder / "comparison.csv")  # lookahead_only ran no other line
     assert compared[["figure", "table"]].values.tolist() == [
         ["main", "against_her"],
@@ -340,6 +390,9 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert not (folder / "comparison.csv").exists(), "no other line: no comparison"
     assert not (folder / "lookahead_only.png").exists()
     assert set(pd.read_csv(folder / "curves.csv")["method"]) == {"herlase-K1"}
+    assert pd.read_csv(folder / "ordering.csv")["where not"].tolist() == [
+        "HERLASE did not run beside another line"
+    ]
     assert (folder / "notes.md").read_text() == "mine"
 
 

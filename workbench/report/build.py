@@ -14,7 +14,13 @@ import pandas as pd
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report import MAIN_FIGURE
-from workbench.report.comparison import comparison_table, leader_table, markdown_comparison
+from workbench.report.comparison import (
+    comparison_table,
+    leader_table,
+    markdown_comparison,
+    markdown_ordering,
+    ordering_table,
+)
 from workbench.report.curves import per_seed_summary, summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
 from workbench.report.tables import (
@@ -42,6 +48,7 @@ REPORT_FILES = {
     "timing": "timing.csv",
     "by_start": "by-start.csv",
     "left_out": "left-out.csv",
+    "ordering": "ordering.csv",
 }
 """The files a report writes into its folder, by their key in ``write_report``'s result,
 beside its figures (``FIGURE_SUFFIXES``)."""
@@ -60,8 +67,11 @@ def write_report(
     HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
     SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
     when given (``success_by_start``'s rows, and then ``results_table`` first in the report),
-    ``left-out.csv`` and a paragraph after the title naming the cells of ``left_out`` (the
-    experiment's runs of another config: ``report_runs``' second) when there are any, and
+    ``ordering.csv`` and its section after the results (``ordering_table``: the paper's
+    ordering judged per task of the main figure, final success from the table where evaluated
+    by start), ``left-out.csv`` and a paragraph after the title naming the cells of
+    ``left_out`` (the experiment's runs of another config: ``report_runs``' second) when there
+    are any, and
     ``report.md`` into ``folder``; what an earlier report wrote there goes first, so that no
     file of another selection of runs (a comparison, a figure) stays beside this one."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -71,6 +81,8 @@ def write_report(
     written: dict[str, Path] = {}
     sections, curves, summaries = [f"# {experiment}\n"], [], []
     main_summary: pd.DataFrame | None = None
+    main_led: pd.DataFrame | None = None
+    main_tasks: list[str] = []
     comparisons: list[pd.DataFrame] = []
     for name, figure_curves in figures.items():
         if figure_curves.empty:
@@ -81,6 +93,7 @@ def write_report(
         summary = summary_table(figure_curves)
         if name == MAIN_FIGURE:
             main_summary = summary
+            main_tasks = list(figure_curves["task"].unique())
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
         sections.append(
             f"## {title}\n\n![{name}]({png.name})\n\n"
@@ -99,6 +112,8 @@ def write_report(
             )
             comparisons.append(compared.assign(figure=name, table="against_her"))
         led = leader_table(per_seed_summary(figure_curves))
+        if name == MAIN_FIGURE:
+            main_led = led
         if not led.empty:
             sections.append(
                 "HERLASE against each other line on the same task (the paper's ordering: "
@@ -135,11 +150,14 @@ def write_report(
             "Seconds of look-ahead search per 50-step episode (planning whenever no skill runs), "
             f"on the fitted skill models, beside the paper's.\n\n{plain_markdown_table(table)}\n"
         )
+    final_led: pd.DataFrame | None = None
+    results_first = False  # the Results section opens the report, after its title
     if by_start is not None and not by_start.empty:
         written["by_start"] = folder / REPORT_FILES["by_start"]
         by_start.to_csv(written["by_start"], index=False)
         episodes = ", ".join(str(n) for n in sorted(by_start["episodes"].unique()))
         if main_summary is not None:
+            results_first = True
             sections.insert(
                 1,
                 "## Results\n\n"
@@ -168,14 +186,23 @@ def write_report(
             index=["task", "method", "seed"], columns="start", values="success"
         ).reset_index()
         starts = list(by_start["start"].unique())
+        final_led = leader_table(per_seed, starts)
         for compared, against in (
             (comparison_table(per_seed, starts), "Each method's final policies against HER's"),
-            (leader_table(per_seed, starts), "HERLASE's final policies against each other line's"),
+            (final_led, "HERLASE's final policies against each other line's"),
         ):
             if not compared.empty:
                 sections.append(
                     f"{against} by start, as above.\n\n{markdown_comparison(compared)}\n"
                 )
+    if main_led is not None:
+        ordering = ordering_table(main_led, final_led, main_tasks)
+        written["ordering"] = folder / REPORT_FILES["ordering"]
+        ordering.to_csv(written["ordering"], index=False)
+        sections.insert(
+            2 if results_first else 1,
+            ordering_section(ordering, final_led is not None),
+        )
     if left_out is not None and not left_out.empty:
         written["left_out"] = folder / REPORT_FILES["left_out"]
         left_out.to_csv(written["left_out"], index=False)
@@ -183,6 +210,24 @@ def write_report(
     written["report"] = folder / REPORT_FILES["report"]
     written["report"].write_text("\n".join(sections))
     return written
+
+
+def ordering_section(ordering: pd.DataFrame, from_starts: bool) -> str:
+    """The paper's ordering, task by task: ``ordering_table``'s verdicts and what they rest on."""
+    final = (
+        "final success from the final policies' table starts (Take A out of B: its own)"
+        if from_starts
+        else "final success at the logged last epoch"
+    )
+    return (
+        "## The paper's ordering, task by task\n\n"
+        "The paper's claim: HERLASE first, in final success and in area under the curve. It "
+        "holds on a task where HERLASE's probability of improvement against every other line "
+        f"there has its 95 % interval above 0.5 in both ({final}; the logged curve's area), "
+        "from 3 seeds a side at least; where it does not, who is ahead and by how much "
+        "[95 % interval] (each pair in the tables below).\n\n"
+        f"{markdown_ordering(ordering)}\n"
+    )
 
 
 def left_out_paragraph(left_out: pd.DataFrame) -> str:

@@ -10,6 +10,8 @@ resampled on its own (``workbench.report.statistics.compare``).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 import pandas as pd
 
@@ -22,6 +24,8 @@ LEADER = "herlase"
 every other line."""
 COMPARED = {"final": "final", "last3": "last 3 epochs", "auc": "area under curve"}
 """Per-seed figures compared (``per_seed_summary``'s columns) and their names."""
+ORDERING_COLUMNS = ["task", "method", "lines", "verdict", "where not"]
+"""``ordering_table``'s columns."""
 
 
 def comparison_table(
@@ -54,6 +58,112 @@ def leader_table(runs: pd.DataFrame, figures: list[str] | None = None) -> pd.Dat
                 if not str(method).startswith(f"{LEADER}-"):
                     rows.append(_compared(task, leader, ours, method, theirs, figures))
     return pd.DataFrame(rows)
+
+
+def ordering_table(
+    led: pd.DataFrame, final_led: pd.DataFrame | None = None, tasks: Iterable[str] = ()
+) -> pd.DataFrame:
+    """The paper's ordering claim judged per task and HERLASE line: it holds where, against
+    every other line of the task, the 95 % interval of the probability of improvement lies
+    above 0.5 both in final success and in area under the curve. ``led``: ``leader_table``'s
+    rows of the logged curves (their ``final`` and ``auc``); ``final_led``, when given, its
+    rows of the final policies' success by start, whose first start a task has (from the
+    table, or Take A out of B's own) then stands for final success. Where it does not hold,
+    ``where not`` says which line is ahead, by how much, and with what probability; a pair
+    without intervals (fewer seeds than ``MIN_SEEDS`` a side) leaves the task not judged, as
+    does each of ``tasks`` (the figure's) where HERLASE did not run beside another line."""
+    rows = []
+    pairs = led.groupby(["task", "method"], sort=True) if not led.empty else []
+    for (task, leader), group in pairs:
+        failed, unjudged = [], []
+        for _, row in group.iterrows():
+            final = _final_figure(final_led, task, leader, row["baseline"])
+            checks = [
+                final or ("final success (logged last epoch)", row, "final"),
+                ("area under curve", row, "auc"),
+            ]
+            for name, source, column in checks:
+                if np.isnan(source[f"{column}_p_improvement_low"]):
+                    unjudged.append(
+                        f"{row['baseline']} ({row['seeds']} / {row['baseline_seeds']} seeds)"
+                    )
+                elif source[f"{column}_p_improvement_low"] <= 0.5:
+                    failed.append(_behind(row["baseline"], name, source, column))
+        verdict = "does not hold" if failed else "not judged" if unjudged else "holds"
+        rows.append(
+            {
+                "task": task,
+                "method": leader,
+                "lines": group["baseline"].nunique(),
+                "verdict": verdict,
+                "where not": "; ".join(failed or list(dict.fromkeys(unjudged))),
+            }
+        )
+    for task in sorted(set(tasks) - {row["task"] for row in rows}):
+        rows.append(
+            {
+                "task": task,
+                "method": LEADER,
+                "lines": 0,
+                "verdict": "not judged",
+                "where not": "HERLASE did not run beside another line",
+            }
+        )
+    return pd.DataFrame(rows, columns=ORDERING_COLUMNS).sort_values("task", kind="stable")
+
+
+def _final_figure(
+    final_led: pd.DataFrame | None, task: str, leader: str, baseline: str
+) -> tuple[str, pd.Series, str] | None:
+    """Final success from the first start the task was evaluated from, as ``ordering_table``'s
+    check (name, row, column); None without by-start rows for the pair."""
+    if final_led is None or final_led.empty:
+        return None
+    pair = final_led[
+        (final_led["task"] == task)
+        & (final_led["method"] == leader)
+        & (final_led["baseline"] == baseline)
+    ]
+    if pair.empty:
+        return None
+    row = pair.iloc[0]
+    for column in (
+        c.removesuffix("_difference") for c in pair.columns if c.endswith("_difference")
+    ):
+        if pd.notna(row[f"{column}_difference"]):
+            start = column if column.startswith("from ") else f"from {column}"
+            return f"final success {start}", row, column
+    return None
+
+
+def _behind(baseline: str, name: str, row: pd.Series, column: str) -> str:
+    """Where HERLASE is not first against ``baseline`` in a figure: who is ahead, by how
+    much [95 % interval], and HERLASE's probability of improvement [interval]."""
+    difference = row[f"{column}_difference"]
+    low, high = row[f"{column}_difference_low"], row[f"{column}_difference_high"]
+    chance = (
+        f"P(improvement) {row[f'{column}_p_improvement']:.2f} "
+        f"[{row[f'{column}_p_improvement_low']:.2f}, {row[f'{column}_p_improvement_high']:.2f}]"
+    )
+    if difference < 0:
+        return (
+            f"{baseline} ahead in {name} by {-difference:.2f} [{-high:.2f}, {-low:.2f}], {chance}"
+        )
+    return (
+        f"ahead of {baseline} in {name} by {difference:.2f} [{low:+.2f}, {high:+.2f}], "
+        f"within the seeds' spread: {chance}"
+    )
+
+
+def markdown_ordering(table: pd.DataFrame) -> str:
+    """``ordering_table`` as markdown, a row per task and HERLASE line."""
+    lines = ["| task | method | lines against | verdict | where not |", "|---|---|---|---|---|"]
+    for _, row in table.iterrows():
+        task = str(row["task"]).removeprefix("workbench/")
+        lines.append(
+            f"| {task} | {row['method']} | {row['lines']} | {row['verdict']} | {row['where not']} |"
+        )
+    return "\n".join(lines)
 
 
 def _compared(
