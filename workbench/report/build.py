@@ -71,9 +71,9 @@ def write_report(
     ordering judged per task of the main figure, final success from the table where evaluated
     by start), ``left-out.csv`` and a paragraph after the title naming the cells of
     ``left_out`` (the experiment's runs of another config: ``report_runs``' second) when there
-    are any, and
-    ``report.md`` into ``folder``; what an earlier report wrote there goes first, so that no
-    file of another selection of runs (a comparison, a figure) stays beside this one."""
+    are any, and ``report.md`` into ``folder``; what an earlier report wrote there goes first,
+    so that no file of another selection of runs (a comparison, a figure) stays beside this
+    one."""
     folder.mkdir(parents=True, exist_ok=True)
     for earlier in folder.iterdir():  # the report's own files; any other file stays
         if earlier.name in REPORT_FILES.values() or earlier.suffix in FIGURE_SUFFIXES:
