@@ -79,10 +79,11 @@ def write_report(
         if earlier.name in REPORT_FILES.values() or earlier.suffix in FIGURE_SUFFIXES:
             earlier.unlink()
     written: dict[str, Path] = {}
-    sections, curves, summaries = [f"# {experiment}\n"], [], []
+    opening: list[str] = []  # what follows the title: left out, results, the ordering
+    sections: list[str] = []
+    curves, summaries = [], []
     main_summary: pd.DataFrame | None = None
     main_led: pd.DataFrame | None = None
-    main_tasks: list[str] = []
     comparisons: list[pd.DataFrame] = []
     for name, figure_curves in figures.items():
         if figure_curves.empty:
@@ -93,7 +94,6 @@ def write_report(
         summary = summary_table(figure_curves)
         if name == MAIN_FIGURE:
             main_summary = summary
-            main_tasks = list(figure_curves["task"].unique())
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
         sections.append(
             f"## {title}\n\n![{name}]({png.name})\n\n"
@@ -101,7 +101,8 @@ def write_report(
             "rliable's, given from 3 seeds] or (each seed's value).\n\n"
             f"{markdown_table(summary)}\n"
         )
-        compared = comparison_table(per_seed_summary(figure_curves))
+        figure_seeds = per_seed_summary(figure_curves)
+        compared = comparison_table(figure_seeds)
         if not compared.empty:
             sections.append(
                 "Each method against HER on the same task: the difference of the means and the "
@@ -111,7 +112,7 @@ def write_report(
                 f"{markdown_comparison(compared)}\n"
             )
             comparisons.append(compared.assign(figure=name, table="against_her"))
-        led = leader_table(per_seed_summary(figure_curves))
+        led = leader_table(figure_seeds)
         if name == MAIN_FIGURE:
             main_led = led
         if not led.empty:
@@ -151,15 +152,12 @@ def write_report(
             f"on the fitted skill models, beside the paper's.\n\n{plain_markdown_table(table)}\n"
         )
     final_led: pd.DataFrame | None = None
-    results_first = False  # the Results section opens the report, after its title
     if by_start is not None and not by_start.empty:
         written["by_start"] = folder / REPORT_FILES["by_start"]
         by_start.to_csv(written["by_start"], index=False)
         episodes = ", ".join(str(n) for n in sorted(by_start["episodes"].unique()))
         if main_summary is not None:
-            results_first = True
-            sections.insert(
-                1,
+            opening.append(
                 "## Results\n\n"
                 f"The final policies of the main figure's runs, each on {episodes} fresh "
                 "episodes from each start: IQM over seeds [95 % stratified bootstrap interval, "
@@ -196,19 +194,16 @@ def write_report(
                     f"{against} by start, as above.\n\n{markdown_comparison(compared)}\n"
                 )
     if main_led is not None:
-        ordering = ordering_table(main_led, final_led, main_tasks)
+        ordering = ordering_table(main_led, final_led, figures[MAIN_FIGURE]["task"].unique())
         written["ordering"] = folder / REPORT_FILES["ordering"]
         ordering.to_csv(written["ordering"], index=False)
-        sections.insert(
-            2 if results_first else 1,
-            ordering_section(ordering, final_led is not None),
-        )
+        opening.append(ordering_section(ordering, final_led is not None))
     if left_out is not None and not left_out.empty:
         written["left_out"] = folder / REPORT_FILES["left_out"]
         left_out.to_csv(written["left_out"], index=False)
-        sections.insert(1, left_out_paragraph(left_out))
+        opening.insert(0, left_out_paragraph(left_out))
     written["report"] = folder / REPORT_FILES["report"]
-    written["report"].write_text("\n".join(sections))
+    written["report"].write_text("\n".join([f"# {experiment}\n", *opening, *sections]))
     return written
 
 

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from workbench.report.statistics import compare
+from workbench.report.tables import with_interval
 
 BASELINE = "her"
 """The paper's baseline: every other method is compared with it."""
@@ -140,17 +141,15 @@ def _behind(baseline: str, name: str, row: pd.Series, column: str) -> str:
     """Where HERLASE is not first against ``baseline`` in a figure: who is ahead, by how
     much [95 % interval], and HERLASE's probability of improvement [interval]."""
     difference = row[f"{column}_difference"]
-    low, high = row[f"{column}_difference_low"], row[f"{column}_difference_high"]
-    chance = (
-        f"P(improvement) {row[f'{column}_p_improvement']:.2f} "
-        f"[{row[f'{column}_p_improvement_low']:.2f}, {row[f'{column}_p_improvement_high']:.2f}]"
-    )
+    chance = f"P(improvement) {_figure(row, f'{column}_p_improvement')}"
     if difference < 0:
+        low, high = row[f"{column}_difference_low"], row[f"{column}_difference_high"]
         return (
             f"{baseline} ahead in {name} by {-difference:.2f} [{-high:.2f}, {-low:.2f}], {chance}"
         )
     return (
-        f"ahead of {baseline} in {name} by {difference:.2f} [{low:+.2f}, {high:+.2f}], "
+        f"ahead of {baseline} in {name} by {difference:.2f} "
+        f"[{row[f'{column}_difference_low']:+.2f}, {row[f'{column}_difference_high']:+.2f}], "
         f"within the seeds' spread: {chance}"
     )
 
@@ -211,9 +210,12 @@ def markdown_comparison(table: pd.DataFrame) -> str:
             if pd.isna(row[f"{column}_difference"]):
                 cells += ["", ""]
                 continue
-            for key, sign in (("difference", "+"), ("p_improvement", "")):
-                low, high = row[f"{column}_{key}_low"], row[f"{column}_{key}_high"]
-                interval = "" if np.isnan(low) else f" [{low:{sign}.2f}, {high:{sign}.2f}]"
-                cells.append(f"{row[f'{column}_{key}']:{sign}.2f}{interval}")
+            cells.append(_figure(row, f"{column}_difference", "+"))
+            cells.append(_figure(row, f"{column}_p_improvement"))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _figure(row: pd.Series, key: str, sign: str = "") -> str:
+    """``row[key]`` with its interval (``key``_low, _high), as ``with_interval`` writes it."""
+    return with_interval(row[key], row[f"{key}_low"], row[f"{key}_high"], sign=sign)

@@ -20,12 +20,19 @@ COLUMNS = {
 }
 
 
-def _with_interval(value: float, low: float, high: float, digits: int, per_seed: str | None) -> str:
+def with_interval(
+    value: float,
+    low: float,
+    high: float,
+    digits: int = 2,
+    per_seed: str | None = None,
+    sign: str = "",
+) -> str:
     """``value [low, high]``; with no interval (NaN: under ``MIN_SEEDS`` seeds) ``value
-    (per_seed)``, or the value alone when ``per_seed`` is None."""
-    text = f"{value:.{digits}f}"
+    (per_seed)``, or the value alone when ``per_seed`` is None; ``sign="+"`` signs all three."""
+    text = f"{value:{sign}.{digits}f}"
     if not math.isnan(low):
-        return f"{text} [{low:.{digits}f}, {high:.{digits}f}]"
+        return f"{text} [{low:{sign}.{digits}f}, {high:{sign}.{digits}f}]"
     return f"{text} ({per_seed})" if per_seed is not None else text
 
 
@@ -38,7 +45,7 @@ def _cell(row: pd.Series, column: str) -> str:
     figure = column.removesuffix("_iqm")
     digits = 1 if figure.startswith("epochs_to") else 2
     per_seed = row[f"{figure}_per_seed"] if row["seeds"] > 1 and column == figure else None
-    text = _with_interval(value, row[f"{column}_low"], row[f"{column}_high"], digits, per_seed)
+    text = with_interval(value, row[f"{column}_low"], row[f"{column}_high"], digits, per_seed)
     if figure.startswith("epochs_to"):
         text += f" ({row[f'{figure}_reached']}/{row['seeds']})"
     return text
@@ -152,6 +159,4 @@ def _iqm_cell(values: np.ndarray) -> str:
         return "not evaluated"
     estimates = aggregates_with_intervals(values)
     per_seed = seed_values(values, 3) if len(values) > 1 else None
-    return _with_interval(
-        estimates["iqm"], estimates["iqm_low"], estimates["iqm_high"], 2, per_seed
-    )
+    return with_interval(estimates["iqm"], estimates["iqm_low"], estimates["iqm_high"], 2, per_seed)
