@@ -33,11 +33,11 @@ pytestmark = pytest.mark.slow  # trains and kills whole pipelines (minutes)
 
 REPO = Path(__file__).resolve().parent.parent
 
-# The smoke profile at a budget of seconds per stage: short episodes, four epochs per task run
-# (a kill is due after the first, leaving three for it to land in: with two left, the fastest
-# run, HER-PAS, once ended inside the random delay), collections checkpointed every round, fits
-# of many small epochs (each one logged).
-TASK_EPOCHS = 4
+# The smoke profile at a budget of seconds per stage: short episodes, six epochs per task run
+# (a kill is due after the first, leaving five for it to land in: with three left, HERLASE's
+# took 0.23 s on a 2-core EPYC and ended inside the random delay on a faster CI machine),
+# collections checkpointed every round, fits of many small epochs (each one logged).
+TASK_EPOCHS = 6
 OVERRIDES = [
     *TINY_LIBRARY,
     "skills.train.episode_length=10",
@@ -130,6 +130,16 @@ class Killer:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
         self.unhit -= {self.kinds[name] for name in self.unfinished()}
+        self.run_again_what_ended_unhit()
+
+    def run_again_what_ended_unhit(self) -> None:
+        """A finished stage of a kind no kill has hit (it ended inside the random delay, or
+        beside the stage that made the kill due) is removed, so that a later run of the
+        pipeline runs it again from its start and a kill can land inside it."""
+        for name, identity in self.identities.items():
+            finished = self.home.stages / identity
+            if self.kinds[name] in self.unhit and (finished / "manifest.json").is_file():
+                shutil.rmtree(finished)
 
 
 def clock(key: str) -> bool:
