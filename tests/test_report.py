@@ -260,14 +260,17 @@ def test_the_ordering_is_judged_per_task_and_names_who_is_ahead_where_it_fails()
     seeds a side: holds. Task "behind": HER with the policy's grip ahead from the table (the
     logged last epoch says otherwise, and the table start stands for final success): does not
     hold, and says by how much. Task "few": 2 seeds a side, not judged; task "alone": HERLASE
-    alone, not judged."""
+    alone, not judged. Task "unrun": HERLASE ahead of HER, but the grid plans HER + ParamNoise
+    there too, and HERLASE with the policy's grip, neither run: not judged, either line."""
     curves, table = [], []
-    for task, lines in {
+    ran = {
         "lead": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1), "pas": (0.2, 0.1)},
         "behind": {"herlase-K1": (0.9, 0.6), "her-grip-policy": (0.5, 0.2)},
         "few": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1)},
         "alone": {"herlase-K1": (0.9, 0.6)},
-    }.items():
+        "unrun": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1)},
+    }
+    for task, lines in ran.items():
         for method, (final, auc) in lines.items():
             for seed in range(2 if task == "few" else 3):
                 curves.append((task, method, seed, final + 0.01 * seed, auc + 0.01 * seed))
@@ -275,23 +278,31 @@ def test_the_ordering_is_judged_per_task_and_names_who_is_ahead_where_it_fails()
                 table.append((task, method, seed, from_table + 0.01 * seed))
     curves = pd.DataFrame(curves, columns=["task", "method", "seed", "final", "auc"])
     table = pd.DataFrame(table, columns=["task", "method", "seed", "from the table"])
+    planned = {task: set(lines) for task, lines in ran.items()}
+    planned["unrun"] |= {"her_paramnoise", "herlase-grip-policy-K1"}
     ordering = ordering_table(
-        leader_table(curves, ["final", "auc"]),
-        leader_table(table, ["from the table"]),
-        curves["task"].unique(),
-    ).set_index("task")
+        leader_table(curves, ["final", "auc"]), leader_table(table, ["from the table"]), planned
+    ).set_index(["task", "method"])
     assert ordering["verdict"].to_dict() == {
-        "alone": "not judged",
-        "behind": "does not hold",
-        "few": "not judged",
-        "lead": "holds",
+        ("alone", "herlase-K1"): "not judged",
+        ("behind", "herlase-K1"): "does not hold",
+        ("few", "herlase-K1"): "not judged",
+        ("lead", "herlase-K1"): "holds",
+        ("unrun", "herlase-K1"): "not judged",
+        ("unrun", "herlase-grip-policy-K1"): "not judged",
     }
-    assert ordering.loc["lead", "lines"] == 2 and ordering.loc["lead", "where not"] == ""
-    assert ordering.loc["behind", "where not"] == (
+    lead, behind = ordering.loc[("lead", "herlase-K1")], ordering.loc[("behind", "herlase-K1")]
+    assert lead["lines"] == 2 and lead["where not"] == ""
+    assert behind["where not"] == (
         "her-grip-policy ahead in final success from the table by 0.20 [0.19, 0.21], "
         "P(improvement) 0.00 [0.00, 0.00]"
     ), "the area (HERLASE ahead, 3 seeds a side) holds"
-    assert ordering.loc["few", "where not"] == "her (2 / 2 seeds)"
+    assert ordering.loc[("few", "herlase-K1"), "where not"] == "her (2 / 2 seeds)"
+    assert ordering.loc[("unrun", "herlase-K1"), "where not"] == "her_paramnoise (no run)"
+    assert ordering.loc[("alone", "herlase-K1"), "where not"] == (
+        "it did not run beside another line"
+    )
+    assert ordering.loc[("unrun", "herlase-grip-policy-K1"), "lines"] == 0
     assert "| behind | herlase-K1 | 1 | does not hold | her-grip-policy ahead" in (
         markdown_ordering(ordering.reset_index())
     )
@@ -391,9 +402,16 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert not (folder / "lookahead_only.png").exists()
     assert set(pd.read_csv(folder / "curves.csv")["method"]) == {"herlase-K1"}
     assert pd.read_csv(folder / "ordering.csv")["where not"].tolist() == [
-        "HERLASE did not run beside another line"
+        "it did not run beside another line"
     ]
     assert (folder / "notes.md").read_text() == "mine"
+    # a line the profile plans and nothing ran leaves the ordering not judged, and is named
+    overrides = ["methods=[her, herlase, pas]", "experiments={}"]
+    code, _, err = run_cli(["--home", str(home.root), "report", str(profile), *overrides], capsys)
+    assert code == 0, err
+    assert pd.read_csv(folder / "ordering.csv")["where not"].tolist() == [
+        "her (1 / 2 seeds); pas-K1 (no run)"
+    ]
 
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):

@@ -20,7 +20,7 @@ from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, train_task
 from workbench.report import MAIN_FIGURE
 from workbench.rl.config import TrainConfig
-from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit
+from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit, method_label
 from workbench.search.config import SearchConfig
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS
@@ -79,6 +79,13 @@ class RunGrid(StrictModel):
                 for skill_set in self.skill_sets if method in SKILL_METHODS else [None]:
                     for seed in self.seeds or []:
                         yield task, name, skill_set, seed
+
+    def lines(self, variants: Mapping[str, Variant]) -> dict[str, set[str]]:
+        """Per task, the labels (``method_label``'s) of the lines the grid plans there."""
+        lines: dict[str, set[str]] = {task: set() for task in self.tasks}
+        for task, name, skill_set, _ in self.cells(variants):
+            lines[task].add(method_label({"method": name, "skill_set": skill_set}))
+        return lines
 
 
 class TimingConfig(StrictModel):

@@ -22,9 +22,9 @@ from workbench.pipeline.profile import (
 from workbench.pipeline.run_bundle import tracked_run_id
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.redaction import redacted
+from workbench.report import MAIN_FIGURE
 from workbench.report.build import report_folder, write_report
 from workbench.report.curves import report_runs, run_curves
-from workbench.run_config import method_label
 from workbench.tracking import STAGE_TAG, Tracker
 
 
@@ -34,10 +34,7 @@ def grid_curves(
     """The curves of each grid's runs (a variant's under its name)."""
     figures = {}
     for name, grid in grids.items():
-        labels = {
-            method_label({"method": method, "skill_set": skill_set})
-            for _, method, skill_set, _ in grid.cells(variants)
-        }
+        labels = set().union(*grid.lines(variants).values())
         figures[name] = curves[
             curves["task"].isin(grid.tasks)
             & curves["method"].isin(labels)
@@ -114,5 +111,7 @@ def build_report(
         else None
     )
     folder = report_folder(home, config.experiment)
-    figures = grid_curves(curves, config.grids(), config.variants)
-    return write_report(folder, config.experiment, figures, timing, by_start, left_out)
+    grids = config.grids()
+    figures = grid_curves(curves, grids, config.variants)
+    planned = grids[MAIN_FIGURE].lines(config.variants)
+    return write_report(folder, config.experiment, figures, timing, by_start, left_out, planned)

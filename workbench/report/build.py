@@ -6,7 +6,7 @@ PROFILE` (``workbench.pipeline.report``) from what MLflow holds."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 
 import pandas as pd
@@ -62,14 +62,16 @@ def write_report(
     timing: Mapping[str, float] | None = None,
     by_start: pd.DataFrame | None = None,
     left_out: pd.DataFrame | None = None,
+    planned: Mapping[str, Collection[str]] | None = None,
 ) -> dict[str, Path]:
     """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER, and
     HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
     SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
     when given (``success_by_start``'s rows, and then ``results_table`` first in the report),
     ``ordering.csv`` and its section after the results (``ordering_table``: the paper's
-    ordering judged per task of the main figure, final success from the table where evaluated
-    by start), ``left-out.csv`` and a paragraph after the title naming the cells of
+    ordering judged per task of the main figure against every line ``planned`` there, by
+    default the lines that ran, final success from the table where evaluated by start),
+    ``left-out.csv`` and a paragraph after the title naming the cells of
     ``left_out`` (the experiment's runs of another config: ``report_runs``' second) when there
     are any, and ``report.md`` into ``folder``; what an earlier report wrote there goes first,
     so that no file of another selection of runs (a comparison, a figure) stays beside this
@@ -122,9 +124,11 @@ def write_report(
                 f"lies above 0.5), as above.\n\n{markdown_comparison(led)}\n"
             )
             comparisons.append(led.assign(figure=name, table="herlase_against"))
-        planned = figure_curves[figure_curves["model_error_m"].notna()]
-        if not planned.empty:
-            png, *_ = curve_figure(planned, folder / f"{stem}_model_error", MODEL_ERROR_AXIS)
+        with_model_error = figure_curves[figure_curves["model_error_m"].notna()]
+        if not with_model_error.empty:
+            png, *_ = curve_figure(
+                with_model_error, folder / f"{stem}_model_error", MODEL_ERROR_AXIS
+            )
             written[f"figure/{name}/model_error"] = png
             sections.append(
                 f"![{name}: model error]({png.name})\n\nThe look-ahead's model error: how far "
@@ -194,7 +198,10 @@ def write_report(
                     f"{against} by start, as above.\n\n{markdown_comparison(compared)}\n"
                 )
     if main_led is not None:
-        ordering = ordering_table(main_led, final_led, figures[MAIN_FIGURE]["task"].unique())
+        if planned is None:
+            ran = figures[MAIN_FIGURE].groupby("task")["method"].unique()
+            planned = {task: set(methods) for task, methods in ran.items()}
+        ordering = ordering_table(main_led, final_led, planned)
         written["ordering"] = folder / REPORT_FILES["ordering"]
         ordering.to_csv(written["ordering"], index=False)
         opening.append(ordering_section(ordering, final_led is not None))
@@ -218,8 +225,9 @@ def ordering_section(ordering: pd.DataFrame, from_starts: bool) -> str:
         "## The paper's ordering, task by task\n\n"
         "The paper's claim: HERLASE first, in final success and in area under the curve. It "
         "holds on a task where HERLASE's probability of improvement against every other line "
-        f"there has its 95 % interval above 0.5 in both ({final}; the logged curve's area), "
-        "from 3 seeds a side at least; where it does not, who is ahead and by how much "
+        f"the profile plans there has its 95 % interval above 0.5 in both ({final}; the "
+        "logged curve's area), from 3 seeds a side at least; a planned line with no run "
+        "leaves the task not judged; where it does not hold, who is ahead and by how much "
         "[95 % interval] (each pair in the tables below).\n\n"
         f"{markdown_ordering(ordering)}\n"
     )

@@ -10,7 +10,7 @@ resampled on its own (``workbench.report.statistics.compare``).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Collection, Mapping
 
 import numpy as np
 import pandas as pd
@@ -62,7 +62,9 @@ def leader_table(runs: pd.DataFrame, figures: list[str] | None = None) -> pd.Dat
 
 
 def ordering_table(
-    led: pd.DataFrame, final_led: pd.DataFrame | None = None, tasks: Iterable[str] = ()
+    led: pd.DataFrame,
+    final_led: pd.DataFrame | None = None,
+    planned: Mapping[str, Collection[str]] | None = None,
 ) -> pd.DataFrame:
     """The paper's ordering claim judged per task and HERLASE line: it holds where, against
     every other line of the task, the 95 % interval of the probability of improvement lies
@@ -70,9 +72,11 @@ def ordering_table(
     rows of the logged curves (their ``final`` and ``auc``); ``final_led``, when given, its
     rows of the final policies' success by start, whose first start a task has (from the
     table, or Take A out of B's own) then stands for final success. Where it does not hold,
-    ``where not`` says which line is ahead, by how much, and with what probability; a pair
-    without intervals (fewer seeds than ``MIN_SEEDS`` a side) leaves the task not judged, as
-    does each of ``tasks`` (the figure's) where HERLASE did not run beside another line."""
+    ``where not`` says which line is ahead, by how much, and with what probability. A task is
+    not judged for a HERLASE line where a pair lacks intervals (fewer seeds than
+    ``MIN_SEEDS`` a side), where a line ``planned`` there (per task, the labels the figure's
+    grid plans) has no run, or where the HERLASE line did not run beside another line."""
+    planned = planned or {}
     rows = []
     pairs = led.groupby(["task", "method"], sort=True) if not led.empty else []
     for (task, leader), group in pairs:
@@ -90,26 +94,36 @@ def ordering_table(
                     )
                 elif source[f"{column}_p_improvement_low"] <= 0.5:
                     failed.append(_behind(row["baseline"], name, source, column))
+        ran = set(group["baseline"])
+        unjudged += [
+            f"{line} (no run)"
+            for line in sorted(planned.get(task, ()))
+            if line not in ran and not line.startswith(f"{LEADER}-")
+        ]
         verdict = "does not hold" if failed else "not judged" if unjudged else "holds"
         rows.append(
             {
                 "task": task,
                 "method": leader,
-                "lines": group["baseline"].nunique(),
+                "lines": len(ran),
                 "verdict": verdict,
                 "where not": "; ".join(failed or list(dict.fromkeys(unjudged))),
             }
         )
-    for task in sorted(set(tasks) - {row["task"] for row in rows}):
-        rows.append(
+    judged = {(row["task"], row["method"]) for row in rows}
+    for task, lines in sorted(planned.items()):
+        leaders = sorted(line for line in lines if line.startswith(f"{LEADER}-")) or [LEADER]
+        rows += [
             {
                 "task": task,
-                "method": LEADER,
+                "method": leader,
                 "lines": 0,
                 "verdict": "not judged",
-                "where not": "HERLASE did not run beside another line",
+                "where not": "it did not run beside another line",
             }
-        )
+            for leader in leaders
+            if (task, leader) not in judged
+        ]
     return pd.DataFrame(rows, columns=ORDERING_COLUMNS).sort_values("task", kind="stable")
 
 
