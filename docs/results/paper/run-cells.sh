@@ -8,6 +8,8 @@
 #   run-cells.sh ~/wb docs/results/paper/bundles/diagnosis \
 #     --set 'variants.herlase-no-contact={method: herlase, set: [env_kwargs.contact=false]}' \
 #     "StackAOnB 1 herlase-no-contact"
+# or another skill set (a bundle is named by task, method and seed, so each set has a folder):
+#   run-cells.sh ~/wb docs/results/paper/bundles/K2 --set 'skill_sets=[K2]' "PickAndMove 0 herlase"
 # TASK is a workbench task without its prefix and -v0; a run already bundled is skipped. A cell
 # runs its methods side by side (one job each); two queues of one-method cells on one home keep
 # both cores busy when the runs' lengths differ.
