@@ -155,15 +155,14 @@ def _behind(baseline: str, name: str, row: pd.Series, column: str) -> str:
     """Where HERLASE is not first against ``baseline`` in a figure: who is ahead, by how
     much [95 % interval], and HERLASE's probability of improvement [interval]."""
     difference = row[f"{column}_difference"]
+    low, high = row[f"{column}_difference_low"], row[f"{column}_difference_high"]
     chance = f"P(improvement) {_figure(row, f'{column}_p_improvement')}"
     if difference < 0:
-        low, high = row[f"{column}_difference_low"], row[f"{column}_difference_high"]
         return (
             f"{baseline} ahead in {name} by {-difference:.2f} [{-high:.2f}, {-low:.2f}], {chance}"
         )
     return (
-        f"ahead of {baseline} in {name} by {difference:.2f} "
-        f"[{row[f'{column}_difference_low']:+.2f}, {row[f'{column}_difference_high']:+.2f}], "
+        f"ahead of {baseline} in {name} by {difference:.2f} [{low:+.2f}, {high:+.2f}], "
         f"within the seeds' spread: {chance}"
     )
 
