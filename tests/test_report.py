@@ -21,6 +21,7 @@ from workbench.report.comparison import (
     markdown_comparison,
     markdown_ordering,
     ordering_table,
+    skill_set_table,
 )
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
 from workbench.report.figures import draw_curves, method_name
@@ -253,6 +254,42 @@ def test_herlase_is_put_against_every_other_line_the_other_way_round():
     assert table.loc[("herlase-K1", "pas"), "final_p_improvement_low"] == 1.0, "3 seeds a side"
     assert table.loc[("herlase-K2", "her"), "final_p_improvement"] == pytest.approx(6 / 9)
     assert leader_table(runs[runs["method"] == "her"], ["final"]).empty
+
+
+def test_each_skill_set_is_put_against_the_same_line_with_k1():
+    """The paper's Experiment 2: HERLASE's K2 and K3 lines, and a variant's K2 line, each
+    against the same line with K1 on their task; HER (no skill set) and a line whose K1 did
+    not run on that task are not compared."""
+    values = {
+        ("t", "herlase-K1"): [0.9, 0.8, 1.0],
+        ("t", "herlase-K2"): [0.5, 0.6, 0.4],
+        ("t", "herlase-K3"): [0.9, 0.8, 1.0],
+        ("t", "herlase-grip-policy-K1"): [0.2, 0.3, 0.1],
+        ("t", "herlase-grip-policy-K2"): [0.6, 0.7, 0.8],
+        ("t", "her"): [0.1, 0.9, 0.0],
+        ("u", "herlase-K2"): [0.5, 0.6, 0.4],
+    }
+    runs = pd.DataFrame(
+        [
+            (task, method, seed, value)
+            for (task, method), seeds in values.items()
+            for seed, value in enumerate(seeds)
+        ],
+        columns=["task", "method", "seed", "final"],
+    )
+    table = skill_set_table(runs, ["final"]).set_index(["task", "method", "baseline"])
+    assert sorted(table.index) == [
+        ("t", "herlase-K2", "herlase-K1"),
+        ("t", "herlase-K3", "herlase-K1"),
+        ("t", "herlase-grip-policy-K2", "herlase-grip-policy-K1"),
+    ]
+    assert table.loc[("t", "herlase-K2", "herlase-K1"), "final_p_improvement"] == 0.0
+    assert table.loc[("t", "herlase-K3", "herlase-K1"), "final_p_improvement"] == 0.5
+    assert table.loc[("t", "herlase-K2", "herlase-K1"), "final_difference"] == pytest.approx(-0.4)
+    assert table.loc[("t", "herlase-grip-policy-K2", "herlase-grip-policy-K1"), "seeds"] == 3
+    assert skill_set_table(runs[runs["method"] != "herlase-K1"], ["final"]).set_index(
+        "method"
+    ).index.tolist() == ["herlase-grip-policy-K2"]
 
 
 def test_the_ordering_is_judged_per_task_and_names_who_is_ahead_where_it_fails():

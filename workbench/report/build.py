@@ -20,6 +20,7 @@ from workbench.report.comparison import (
     markdown_comparison,
     markdown_ordering,
     ordering_table,
+    skill_set_table,
 )
 from workbench.report.curves import per_seed_summary, summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
@@ -53,6 +54,11 @@ REPORT_FILES = {
 """The files a report writes into its folder, by their key in ``write_report``'s result,
 beside its figures (``FIGURE_SUFFIXES``)."""
 FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+SKILL_SET_COMPARISON = (
+    "Each line of another skill set against the same line with K1 on the same task (the "
+    "paper's Experiment 2: K1 the fastest, K2 slower on Pick and Move, K3 on Put A inside B)"
+)
+"""The heading of ``skill_set_table``'s rows in the report."""
 
 
 def write_report(
@@ -64,8 +70,9 @@ def write_report(
     left_out: pd.DataFrame | None = None,
     planned: Mapping[str, Collection[str]] | None = None,
 ) -> dict[str, Path]:
-    """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER, and
-    HERLASE against each other method, where a task ran both; column ``table``), a PNG and an
+    """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER,
+    HERLASE against each other method, where a task ran both, and each line of another skill
+    set against its K1 line, ``skill_set_table``; column ``table``), a PNG and an
     SVG per figure (the main one as ``success``), ``timing.csv`` when timed, ``by-start.csv``
     when given (``success_by_start``'s rows, and then ``results_table`` first in the report),
     ``ordering.csv`` and its section after the results (``ordering_table``: the paper's
@@ -124,6 +131,12 @@ def write_report(
                 f"lies above 0.5), as above.\n\n{markdown_comparison(led)}\n"
             )
             comparisons.append(led.assign(figure=name, table="herlase_against"))
+        by_skill_set = skill_set_table(figure_seeds)
+        if not by_skill_set.empty:
+            sections.append(
+                f"{SKILL_SET_COMPARISON}, as above.\n\n{markdown_comparison(by_skill_set)}\n"
+            )
+            comparisons.append(by_skill_set.assign(figure=name, table="against_first_skill_set"))
         with_model_error = figure_curves[figure_curves["model_error_m"].notna()]
         if not with_model_error.empty:
             png, *_ = curve_figure(
@@ -192,6 +205,7 @@ def write_report(
         for compared, against in (
             (comparison_table(per_seed, starts), "Each method's final policies against HER's"),
             (final_led, "HERLASE's final policies against each other line's"),
+            (skill_set_table(per_seed, starts), f"{SKILL_SET_COMPARISON}: the final policies"),
         ):
             if not compared.empty:
                 sections.append(

@@ -17,6 +17,7 @@ import pandas as pd
 
 from workbench.report.statistics import compare
 from workbench.report.tables import with_interval
+from workbench.skills.library import SKILL_SETS
 
 BASELINE = "her"
 """The paper's baseline: every other method is compared with it."""
@@ -58,6 +59,23 @@ def leader_table(runs: pd.DataFrame, figures: list[str] | None = None) -> pd.Dat
             for method, theirs in group[group["method"] != leader].groupby("method"):
                 if not str(method).startswith(f"{LEADER}-"):
                     rows.append(_compared(task, leader, ours, method, theirs, figures))
+    return pd.DataFrame(rows)
+
+
+def skill_set_table(runs: pd.DataFrame, figures: list[str] | None = None) -> pd.DataFrame:
+    """Per task, each skill-based line of another skill set against the same line with the
+    first skill set (``herlase-K2`` against ``herlase-K1``): the paper's Experiment 2 claims
+    K1 the fastest. ``runs`` and the rows as ``comparison_table``'s. Empty where no task ran
+    one line with two skill sets."""
+    first, *others = SKILL_SETS
+    rows = []
+    for task, group in runs.groupby("task"):
+        lines = {str(label): seeds for label, seeds in group.groupby("method")}
+        for label, ours in lines.items():
+            stem, _, skill_set = label.rpartition("-")
+            baseline = f"{stem}-{first}"
+            if skill_set in others and baseline in lines:
+                rows.append(_compared(task, label, ours, baseline, lines[baseline], figures))
     return pd.DataFrame(rows)
 
 
