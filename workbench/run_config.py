@@ -19,7 +19,7 @@ from workbench.methods.her_paramnoise.config import ParamNoiseConfig
 from workbench.methods.herlase.config import LookaheadConfig
 from workbench.methods.pas.config import MacroConfig
 from workbench.rl.config import TrainConfig
-from workbench.skills.library import check_skill_set
+from workbench.skills.library import SKILL_SETS, check_skill_set
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]
 SkillSet = Annotated[str, AfterValidator(check_skill_set)]
@@ -113,6 +113,14 @@ def method_label(tags: Mapping[str, str | None]) -> str:
     assert name is not None, "a run's method"
     skill_set = tags.get("skill_set")
     return f"{name}-{skill_set}" if skill_set else name
+
+
+def split_method_label(label: str) -> tuple[str, str | None]:
+    """``method_label``'s inverse: the line's method or variant name and its skill set
+    (``herlase-K1`` -> ``("herlase", "K1")``; ``her-grip-policy`` -> ``("her-grip-policy",
+    None)``)."""
+    head, _, tail = label.rpartition("-")
+    return (head, tail) if head and tail in SKILL_SETS else (label, None)
 
 
 def check_skills_fit(method: str, env: str) -> None:

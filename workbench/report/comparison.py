@@ -17,6 +17,7 @@ import pandas as pd
 
 from workbench.report.statistics import compare
 from workbench.report.tables import with_interval
+from workbench.run_config import split_method_label
 from workbench.skills.library import SKILL_SETS
 
 BASELINE = "her"
@@ -72,8 +73,8 @@ def skill_set_table(runs: pd.DataFrame, figures: list[str] | None = None) -> pd.
     for task, group in runs.groupby("task"):
         lines = {str(label): seeds for label, seeds in group.groupby("method")}
         for label, ours in lines.items():
-            stem, _, skill_set = label.rpartition("-")
-            baseline = f"{stem}-{first}"
+            name, skill_set = split_method_label(label)
+            baseline = f"{name}-{first}"
             if skill_set in others and baseline in lines:
                 rows.append(_compared(task, label, ours, baseline, lines[baseline], figures))
     return pd.DataFrame(rows)

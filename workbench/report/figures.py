@@ -21,14 +21,13 @@ from matplotlib.ticker import MaxNLocator
 from workbench.methods import METHODS
 from workbench.report.curves import mean_band
 from workbench.report.statistics import MIN_SEEDS
-from workbench.skills.library import SKILL_SETS
+from workbench.run_config import split_method_label
 
 
 def method_name(label: str) -> str:
     """A figure's name of a method label (``herlase-K1`` -> ``HERLASE (K1)``); a variant's
     label (``her-grip-policy``) is its name."""
-    head, _, tail = label.rpartition("-")
-    base, skill_set = (head, tail) if head and tail in SKILL_SETS else (label, "")
+    base, skill_set = split_method_label(label)
     name = METHODS[base].label if base in METHODS else base
     return f"{name} ({skill_set})" if skill_set else name
 
