@@ -184,12 +184,12 @@ def _a_manifest_of_bytes():
         (_flip_a_policy_byte, "does not match its checksum"),
         (_relabel_a_manifest, "its bundle.json lists"),  # its size changed with it
         (_escape_the_cache, "does not list as a file"),
-        (_nest_the_index, "cannot be read (RecursionError)"),
-        (_indexed(lambda e: e["files"].update({MANIFEST_NAME: "x"})), "without a size in bytes"),
+        (_nest_the_index, "cannot be read (RecursionError"),
+        (_indexed(lambda e: e["files"].update({MANIFEST_NAME: "x"})), "should be a valid dict"),
         (_indexed(lambda e: e["files"].update({"/etc/passwd": {}})), "no relative path inside"),
         (_indexed(lambda e: e["files"].update({"": {}})), "no relative path inside"),
         (_indexed(lambda e: e["files"][MANIFEST_NAME].update(bytes=1)), "its bundle.json lists 1"),
-        (_a_manifest_of_bytes(), "is malformed (UnicodeDecodeError)"),
+        (_a_manifest_of_bytes(), "cannot be read (UnicodeDecodeError"),
     ],
 )
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from workbench.bench.commands import bench_app, env_kwarg_option
-from workbench.errors import MAX_JOBS, WorkbenchInputError, first_line
+from workbench.errors import MAX_JOBS, WorkbenchInputError, cut, first_line
 from workbench.home import HOME_ENV, Home
 from workbench.method_names import Method
 from workbench.study.cli import study_app, worker_command
@@ -518,12 +518,22 @@ def skills_export_command(
         )
 
 
+MAX_UNPACKED_OPTION = typer.Option(
+    256,
+    "--max-unpacked-mib",
+    min=1,
+    max=1 << 20,
+    help="refuse a bundle that unpacks to more than this (the paper's skill library: 16 MiB)",
+)
+
+
 @skills_app.command("import")
 def skills_import_command(
     ctx: typer.Context,
     bundle: str = typer.Argument(
         ..., help="a shipped library's name (paper) or a bundle path from 'skills export'"
     ),
+    max_unpacked_mib: int = MAX_UNPACKED_OPTION,
 ) -> None:
     """Put a skill-library bundle's stages into the home's stage cache under their own
     identities: pipelines then reuse them instead of training and fitting the skills."""
@@ -531,7 +541,7 @@ def skills_import_command(
     from workbench.pipeline.skill_bundle import import_library
 
     table = Table("stage", "identity", "status", title="skill library")
-    for stage in import_library(ctx.obj, bundle):
+    for stage in import_library(ctx.obj, bundle, max_unpacked_mib << 20):
         table.add_row(stage.name, stage.identity, stage.status)
     table_console().print(table)
 
@@ -564,6 +574,7 @@ def runs_import_command(
     bundles: list[Path] = typer.Argument(
         ..., help="bundles written by 'workbench runs export', e.g. bundles/*.tar.gz"
     ),
+    max_unpacked_mib: int = MAX_UNPACKED_OPTION,
 ) -> None:
     """Put bundles' task runs into this home's stage cache and its MLflow store; every
     bundle's index is checked before any is imported, a bundle with any mismatch is refused
@@ -575,7 +586,7 @@ def runs_import_command(
         run_bundle_index(bundle)
     table = Table("bundle", "stage", "identity", "status", title="task runs")
     for bundle in bundles:
-        for stage in import_runs(ctx.obj, bundle):
+        for stage in import_runs(ctx.obj, bundle, max_unpacked_mib << 20):
             table.add_row(bundle.name, stage.name, stage.identity, stage.status)
     table_console().print(table)
 
@@ -625,7 +636,7 @@ def library_hint(skills: dict[str, str]) -> str:
         "paper's budget"
     )
     for name, bundle in shipped_bundles().items():
-        shipped = {entry["identity"] for entry in read_index(bundle)["stages"].values()}
+        shipped = {entry.identity for entry in read_index(bundle).stages.values()}
         needed = {identity for stage, identity in skills.items() if not stage.endswith("/collect")}
         if needed <= shipped:
             return f"{line}; 'workbench skills import {name}' puts the shipped library in place"
@@ -792,8 +803,13 @@ def home_first(args: list[str]) -> list[str]:
     return args
 
 
+MAX_MESSAGE = 1_000
+"""The longest error line the CLI prints, whatever raised it."""
+
+
 def _fail(message: str, code: int = 2) -> None:
     from workbench.redaction import redacted  # no message shows a password, whatever raised it
 
-    print(f"workbench: error: {redacted(' '.join(message.split()))}", file=sys.stderr)
+    line = cut(redacted(" ".join(message.split())), MAX_MESSAGE)
+    print(f"workbench: error: {line}", file=sys.stderr)
     sys.exit(code)

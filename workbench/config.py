@@ -33,7 +33,7 @@ from pydantic import (
     model_validator,
 )
 
-from workbench.errors import WorkbenchInputError
+from workbench.errors import WorkbenchInputError, cut, shown
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
@@ -387,7 +387,7 @@ def describe_validation_error(model: type[BaseModel], error: ValidationError) ->
     kind = first["type"]
     if kind == "extra_forbidden":
         allowed = _allowed_keys(model, loc[:-1])
-        message = f"unknown key '{key}'; allowed: {', '.join(allowed)}"
+        message = f"unknown key '{cut(key)}'; allowed: {', '.join(allowed)}"
     elif kind == "missing":
         message = f"missing required key '{key}'"
     else:
@@ -399,7 +399,7 @@ def describe_validation_error(model: type[BaseModel], error: ValidationError) ->
         elif isinstance(bad, dict):  # a check across several keys of one section
             message = f"invalid section '{key}': {reason}"
         else:
-            message = f"invalid value for '{key}': {bad!r} ({reason})"
+            message = f"invalid value for '{cut(key)}': {shown(bad)} ({cut(reason, 200)})"
     if len(problems) > 1:
         message += f" [and {len(problems) - 1} more problem(s)]"
     return message

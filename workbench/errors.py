@@ -17,3 +17,18 @@ def first_line(error: BaseException, limit: int = 300) -> str:
 
 MAX_JOBS = 64
 """The most worker processes one command starts (each a training run with its envs)."""
+
+
+MAX_SHOWN = 80
+"""The most characters of a bad value an error message repeats."""
+
+
+def cut(text: str, limit: int = MAX_SHOWN) -> str:
+    """``text`` cut to about ``limit`` characters, saying how long it was (a 10,000-character
+    value stays one readable line)."""
+    return text if len(text) <= limit else f"{text[: limit - 15]}... ({len(text):,} chars)"
+
+
+def shown(value: object, limit: int = MAX_SHOWN) -> str:
+    """A value as an error message names it: its repr, cut to ``limit`` characters."""
+    return cut(repr(value), limit)

@@ -16,6 +16,7 @@ import functools
 import getpass
 import logging
 import os
+import re
 import socket
 import subprocess
 import time
@@ -51,6 +52,8 @@ NO_OP_TAG = "workbench.no_op"  # on a pipeline's run that ran nothing: its invoc
 HOST_TAG = "workbench.host"
 PID_TAG = "workbench.pid"
 PIPELINE_KIND = "pipeline"
+RUN_ID = re.compile(r"[0-9a-f]{32}")
+"""An MLflow run id."""
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 EXPERIMENT_KIND = "custom_model_development"  # the UI opens on runs, not on GenAI traces
 
@@ -296,6 +299,32 @@ class Tracker:
         except Exception:  # the store says "not found" with backend-specific exceptions
             return False
         return True
+
+    def run_of_stage(self, run_id: str, identity: str) -> bool:
+        """Whether ``run_id`` is a run of this store, not deleted, tagged with the stage
+        ``identity``."""
+        try:
+            run = self.client.get_run(run_id)
+        except Exception:  # the store says "not found" with backend-specific exceptions
+            return False
+        return run.info.lifecycle_stage == "active" and run.data.tags.get(HASH_TAG) == identity
+
+    def delete_runs_of_dead_processes(self, key: str, value: str) -> list[str]:
+        """Delete the runs of every experiment tagged ``key = value`` whose process, on this
+        host, no longer exists. Returns their ids."""
+        host = socket.gethostname()
+        experiments = [e.experiment_id for e in self.client.search_experiments()]
+        deleted = []
+        for chunk in _chunks(experiments, 100):
+            runs = self.client.search_runs(
+                chunk, filter_string=f"tags.`{key}` = '{value}'", max_results=5000
+            )
+            for run in runs:
+                tags = run.data.tags
+                if tags.get(HOST_TAG) == host and not pid_alive(int(tags.get(PID_TAG, "0"))):
+                    self.client.delete_run(run.info.run_id)
+                    deleted.append(run.info.run_id)
+        return deleted
 
     def run_tag(self, run_id: str, key: str) -> str | None:
         """A tag of a run; None when the run or its tag does not exist."""

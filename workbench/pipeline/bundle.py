@@ -3,33 +3,46 @@
 A bundle is a gzipped tar holding ``bundle.json`` and ``stages/<identity>/...``, the folders of
 finished stages as the cache keeps them. ``bundle.json`` lists, per stage, its identity and the
 SHA-256 and size of every file. Importing checks everything before it moves anything into the
-cache: the member names (regular files under the listed stage folders, nothing else), the
-checksums, and each stage's identity, recomputed from its manifest (kind, schema, the
-config's identity values, input identities) exactly as the pipeline computes it. A bundle
-that fails any check is refused whole; a stage already finished in the home is kept as it is.
+cache: the index and every manifest against their schemas (``bundle_schema``), what the bundle
+unpacks to against a cap, the member names (regular files under the listed stage folders,
+nothing else), the checksums (the bundle's and the manifest's own), and each stage's identity,
+recomputed from its manifest (kind, schema, the config's identity values, input identities)
+exactly as the pipeline computes it. A bundle that fails any check is refused whole; a stage
+already finished in the home is kept as it is. Each imported stage keeps an import record of
+where it came from (``provenance``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
-import re
 import shutil
+import socket
 import tarfile
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+import zlib
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 from pydantic import BaseModel
 
+from workbench import __version__
 from workbench.config import validate
-from workbench.errors import WorkbenchInputError
-from workbench.files import atomic_path, file_listing, listing_mismatch, pid_alive
-from workbench.pipeline.artifacts import MANIFEST, StageFolder, relist_outputs
+from workbench.errors import WorkbenchInputError, first_line, shown
+from workbench.files import atomic_path, file_listing, listing_mismatch, pid_alive, sha256
+from workbench.pipeline.artifacts import MANIFEST, StageFolder, relist_outputs, write_json
+from workbench.pipeline.bundle_schema import (
+    BundleIndex,
+    ListedFile,
+    StageEntry,
+    StageManifest,
+    checked,
+)
 from workbench.pipeline.identity import identity_values, stage_identity
 
 BUNDLE_FORMAT = 1
@@ -37,6 +50,9 @@ INDEX = "bundle.json"
 IMPORT_RECORD = "imported.json"
 IMPORT_PREFIX = ".import-"
 MAX_INDEX_BYTES = 1 << 20
+MAX_UNPACKED_BYTES = 256 << 20
+"""What one bundle may unpack to unless the importer raises it: the largest real bundle, the
+paper's skill library, unpacks to 16 MiB, a task run's to about 1 MiB."""
 
 FileTransform = Callable[[Path, Path], bool]
 """``(source file, target file) -> handled``: writes ``target`` itself (a smaller encoding of
@@ -71,6 +87,8 @@ def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Map
     index: dict[str, Any] = {
         "format": BUNDLE_FORMAT,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "host": socket.gethostname(),
+        "workbench_version": __version__,
         **about,
         "stages": {},
     }
@@ -90,114 +108,164 @@ def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Map
                 tar.add(staged / identity / relative, f"stages/{identity}/{relative}")
 
 
-def read_index(path: Path) -> dict[str, Any]:
-    """The bundle's ``bundle.json``, checked for shape; a one-line error otherwise."""
+def read_index(path: Path) -> BundleIndex:
+    """The bundle's ``bundle.json``, checked against its schema; a one-line error otherwise."""
     if not path.is_file():
         raise WorkbenchInputError(f"bundle '{path}' is not a file")
+    with reading_bundle(path), tarfile.open(path, "r:gz") as tar:
+        member = tar.next()
+        if member is None or member.name != INDEX or not member.isfile():
+            raise WorkbenchInputError(f"bundle '{path}' does not start with {INDEX}")
+        if member.size > MAX_INDEX_BYTES:
+            raise WorkbenchInputError(f"bundle '{path}': {INDEX} is over 1 MiB")
+        handle = tar.extractfile(member)
+        index = json.loads(handle.read()) if handle else None
+    if not isinstance(index, dict) or index.get("format") != BUNDLE_FORMAT:
+        found = index.get("format") if isinstance(index, dict) else None
+        raise WorkbenchInputError(
+            f"bundle '{path}' has format {shown(found)}; this workbench reads only format "
+            f"{BUNDLE_FORMAT}"
+        )
+    parsed: BundleIndex = checked(BundleIndex, index, f"bundle '{path}': its {INDEX}")
+    for name, entry in parsed.stages.items():
+        if MANIFEST not in entry.files:
+            raise WorkbenchInputError(f"bundle '{path}': stage '{name}' lists no {MANIFEST}")
+    return parsed
+
+
+@contextlib.contextmanager
+def reading_bundle(path: Path) -> Iterator[None]:
+    """A bundle that cannot be read (cut short, not gzip, damaged members, JSON nested past
+    the recursion limit) is one line naming it; a file-system error that is the machine's
+    state (a full disk) keeps its own."""
     try:
-        with tarfile.open(path, "r:gz") as tar:
-            member = tar.next()
-            if member is None or member.name != INDEX or not member.isfile():
-                raise WorkbenchInputError(f"bundle '{path}' does not start with {INDEX}")
-            if member.size > MAX_INDEX_BYTES:
-                raise WorkbenchInputError(f"bundle '{path}': {INDEX} is over 1 MiB")
-            handle = tar.extractfile(member)
-            index = json.loads(handle.read()) if handle else None
+        yield
     except (
         tarfile.TarError,
-        OSError,
         EOFError,
+        zlib.error,
         json.JSONDecodeError,
         UnicodeDecodeError,
         RecursionError,
-    ) as e:
+    ) as error:
         raise WorkbenchInputError(
-            f"bundle '{path}' cannot be read ({type(e).__name__}); expected a .tar.gz "
-            "written by 'workbench skills export' or 'workbench runs export'"
+            f"bundle '{path}' cannot be read ({type(error).__name__}: {first_line(error, 80)})"
+            "; expected a whole .tar.gz written by 'workbench skills export' or "
+            "'workbench runs export'"
         ) from None
-    if not isinstance(index, dict) or index.get("format") != BUNDLE_FORMAT:
+    except OSError as error:
+        if error.errno is not None:  # the disk's or the folder's, not the file's content
+            raise
         raise WorkbenchInputError(
-            f"bundle '{path}' has format {index.get('format') if isinstance(index, dict) else '?'}"
-            f"; this workbench reads format {BUNDLE_FORMAT}"
-        )
-    stages = index.get("stages")
-    if not isinstance(stages, dict) or not stages:
-        raise WorkbenchInputError(f"bundle '{path}' lists no stages")
-    for name, entry in stages.items():
-        if not (
-            isinstance(entry, dict)
-            and isinstance(entry.get("identity"), str)
-            and len(entry["identity"]) == 16
-            and all(c in "0123456789abcdef" for c in entry["identity"])
-            and isinstance(entry.get("files"), dict)
-            and MANIFEST in entry["files"]
-        ):
-            raise WorkbenchInputError(f"bundle '{path}': stage '{name}' is listed malformed")
-        for relative, listed in entry["files"].items():
-            problem = _listed_file_problem(relative, listed)
-            if problem:
-                raise WorkbenchInputError(
-                    f"bundle '{path}': stage '{name}' lists file {relative!r}, {problem}"
-                )
-    return index
+            f"bundle '{path}' cannot be read ({type(error).__name__}: {first_line(error, 80)})"
+            "; expected a whole .tar.gz"
+        ) from None
 
 
-SHA256 = re.compile(r"[0-9a-f]{64}")
+@dataclass(frozen=True)
+class UnpackedStage:
+    """One stage of a bundle, unpacked into the import's scratch folder and checked."""
+
+    name: str
+    identity: str
+    folder: Path
+    manifest: StageManifest
+    config: BaseModel
 
 
-def _listed_file_problem(relative: str, listed: Any) -> str | None:
-    """What is wrong with one entry of a stage's file list (None when nothing is)."""
-    parts = PurePosixPath(relative).parts
-    if not relative or relative.startswith("/") or any(p in ("", ".", "..") for p in parts):
-        return "which is no relative path inside the stage's folder"
-    if not (
-        isinstance(listed, dict)
-        and isinstance(listed.get("bytes"), int)
-        and not isinstance(listed["bytes"], bool)
-        and listed["bytes"] >= 0
-        and isinstance(listed.get("sha256"), str)
-        and SHA256.fullmatch(listed["sha256"])
-    ):
-        return "without a size in bytes and a SHA-256"
-    return None
+@dataclass(frozen=True)
+class UnpackedBundle:
+    path: Path
+    index: BundleIndex
+    sha256: str
+    stages: list[UnpackedStage]
 
 
-def import_bundle(
-    path: Path, stages_root: Path, configs: Mapping[str, type[BaseModel]]
-) -> list[ImportedStage]:
-    """Unpack the bundle into the stage cache ``stages_root``, all of it or nothing; its
-    stages may be of the kinds of ``configs`` (kind -> config model), each stage's config
-    valid for its kind."""
+@contextlib.contextmanager
+def unpacked_bundle(
+    path: Path,
+    stages_root: Path,
+    configs: Mapping[str, type[BaseModel]],
+    max_bytes: int = MAX_UNPACKED_BYTES,
+) -> Iterator[UnpackedBundle]:
+    """The bundle unpacked into a scratch folder of the home (``stages_root``) and checked
+    whole: the index, the extraction cap, every member, every manifest, each stage's identity
+    recomputed from its config. Its stages may be of the kinds of ``configs`` (kind -> config
+    model). Nothing outside the scratch folder is written; it is removed on leaving."""
     index = read_index(path)
+    listed = index.listed_bytes()
+    if listed > max_bytes:
+        raise WorkbenchInputError(
+            f"bundle '{path}' unpacks to {listed / 2**20:,.1f} MiB, over the limit of "
+            f"{max_bytes / 2**20:,.0f} MiB; pass --max-unpacked-mib to raise it"
+        )
     expected = {
-        f"stages/{entry['identity']}/{relative}": (name, entry["files"][relative])
-        for name, entry in index["stages"].items()
-        for relative in entry["files"]
+        f"stages/{entry.identity}/{relative}": listed_file
+        for entry in index.stages.values()
+        for relative, listed_file in entry.files.items()
     }
     stages_root.mkdir(parents=True, exist_ok=True)
     remove_abandoned_imports(stages_root)
     prefix = f"{IMPORT_PREFIX}{os.getpid()}-"
     with tempfile.TemporaryDirectory(dir=stages_root, prefix=prefix) as scratch:
         unpacked = Path(scratch)
-        _extract_listed(path, expected, unpacked)
-        for name, entry in index["stages"].items():
-            _check_stage(path, name, entry, unpacked / "stages" / entry["identity"], configs)
-        results = []
-        for name, entry in index["stages"].items():
-            identity = entry["identity"]
-            folder = StageFolder(stages_root, identity)
-            with folder.lock():
-                if folder.is_finished():
-                    results.append(ImportedStage(name, identity, "already present"))
-                    continue
-                source = unpacked / "stages" / identity
-                about = {k: v for k, v in index.items() if k not in ("stages", "format")}
-                record = {"bundle": path.name, **about}
-                (source / IMPORT_RECORD).write_text(json.dumps(record, indent=2, sort_keys=True))
-                folder.set_aside_damaged()
-                os.replace(source, folder.final)
-                results.append(ImportedStage(name, identity, "imported"))
+        _extract_listed(path, expected, unpacked, max_bytes)
+        stages = [
+            _check_stage(path, name, entry, unpacked / "stages" / entry.identity, configs)
+            for name, entry in index.stages.items()
+        ]
+        yield UnpackedBundle(path, index, sha256(path), stages)
+
+
+def publish_stages(
+    bundle: UnpackedBundle,
+    stages_root: Path,
+    records: Mapping[str, Mapping[str, Any]] | None = None,
+) -> list[ImportedStage]:
+    """Move the bundle's checked stages into the cache, each with its import record (where it
+    came from, and ``records[name]``: what the importer made of it, such as its MLflow run);
+    a stage the home has finished already is kept as it is."""
+    results = []
+    for stage in bundle.stages:
+        folder = StageFolder(stages_root, stage.identity)
+        with folder.lock():
+            if folder.is_finished():
+                results.append(ImportedStage(stage.name, stage.identity, "already present"))
+                continue
+            record = {**provenance(bundle), **(records or {}).get(stage.name, {})}
+            write_json(stage.folder / IMPORT_RECORD, record)
+            folder.set_aside_damaged()
+            os.replace(stage.folder, folder.final)
+            results.append(ImportedStage(stage.name, stage.identity, "imported"))
     return results
+
+
+def provenance(bundle: UnpackedBundle) -> dict[str, Any]:
+    """Where an imported stage came from: the bundle's file and content, the host and the
+    workbench version that exported it (the stage's own host for bundles older than that
+    record), and when and by whom it was imported."""
+    first = bundle.stages[0].manifest if bundle.stages else None
+    return {
+        "bundle": bundle.path.name,
+        "bundle_sha256": bundle.sha256,
+        "created": bundle.index.created,
+        "exported_by": bundle.index.host or (first.host if first else ""),
+        "exported_version": bundle.index.workbench_version or "unknown",
+        "imported": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "imported_by": socket.gethostname(),
+        "importer_version": __version__,
+    }
+
+
+def import_bundle(
+    path: Path,
+    stages_root: Path,
+    configs: Mapping[str, type[BaseModel]],
+    max_bytes: int = MAX_UNPACKED_BYTES,
+) -> list[ImportedStage]:
+    """Unpack the bundle into the stage cache ``stages_root``, all of it or nothing."""
+    with unpacked_bundle(path, stages_root, configs, max_bytes) as bundle:
+        return publish_stages(bundle, stages_root)
 
 
 def remove_abandoned_imports(stages_root: Path) -> None:
@@ -208,34 +276,42 @@ def remove_abandoned_imports(stages_root: Path) -> None:
             shutil.rmtree(folder, ignore_errors=True)
 
 
-def _extract_listed(path: Path, expected: Mapping[str, Any], target: Path) -> None:
-    """Extract exactly the listed regular files; any other member refuses the bundle."""
+def _extract_listed(
+    path: Path, expected: Mapping[str, ListedFile], target: Path, max_bytes: int
+) -> None:
+    """Extract exactly the listed regular files, at most ``max_bytes`` of them counted as
+    they stream; any other member refuses the bundle."""
     seen = set()
-    with tarfile.open(path, "r:gz") as tar:
+    written = 0
+    with reading_bundle(path), tarfile.open(path, "r:gz") as tar:
         for member in tar:
             if member.name == INDEX:
                 continue
             if member.name not in expected or not member.isfile() or member.name in seen:
                 raise WorkbenchInputError(
-                    f"bundle '{path}' holds '{member.name}', which its {INDEX} does not list "
-                    "as a file"
+                    f"bundle '{path}' holds {shown(member.name)}, which its {INDEX} does not "
+                    "list as a file"
                 )
-            parts = PurePosixPath(member.name).parts
-            if any(part in ("", ".", "..") for part in parts):
-                raise WorkbenchInputError(f"bundle '{path}' holds an unsafe path '{member.name}'")
-            listed = expected[member.name][1]["bytes"]
+            listed = expected[member.name].bytes
             if member.size != listed:  # before a byte is written: no 200 MiB behind "bytes: 1"
                 raise WorkbenchInputError(
                     f"bundle '{path}': '{member.name}' holds {member.size:,} bytes, its "
                     f"{INDEX} lists {listed:,}"
                 )
             seen.add(member.name)
-            destination = target.joinpath(*parts)
+            destination = target.joinpath(*PurePosixPath(member.name).parts)
             destination.parent.mkdir(parents=True, exist_ok=True)
             source = tar.extractfile(member)
             assert source is not None
             with open(destination, "wb") as handle:
-                shutil.copyfileobj(source, handle)
+                while block := source.read(1 << 20):
+                    written += len(block)
+                    if written > max_bytes:
+                        raise WorkbenchInputError(
+                            f"bundle '{path}' streams over {max_bytes / 2**20:,.0f} MiB; pass "
+                            "--max-unpacked-mib to raise the limit"
+                        )
+                    handle.write(block)
     missing = sorted(set(expected) - seen)
     if missing:
         raise WorkbenchInputError(f"bundle '{path}' lacks '{missing[0]}', which it lists")
@@ -244,53 +320,53 @@ def _extract_listed(path: Path, expected: Mapping[str, Any], target: Path) -> No
 def _check_stage(
     path: Path,
     name: str,
-    entry: Mapping[str, Any],
+    entry: StageEntry,
     folder: Path,
     configs: Mapping[str, type[BaseModel]],
-) -> None:
-    mismatch = listing_mismatch(folder, entry["files"])
+) -> UnpackedStage:
+    listed = {relative: listed.model_dump() for relative, listed in entry.files.items()}
+    mismatch = listing_mismatch(folder, listed)
     if mismatch is not None:
         raise WorkbenchInputError(f"bundle '{path}': of '{name}', {mismatch}")
+    what = f"bundle '{path}': the manifest of '{name}'"
+    with reading_bundle(path):
+        document = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    if isinstance(document, dict) and "kind" not in document and "function" in document:
+        raise WorkbenchInputError(
+            f"bundle '{path}': stage '{name}' was written before identities by stage kind "
+            "and schema; its identity would match no stage of this version, so run the "
+            "stage again"
+        )
+    manifest: StageManifest = checked(StageManifest, document, what)
+    if manifest.kind not in configs:
+        raise WorkbenchInputError(
+            f"bundle '{path}': stage '{name}' is of kind {shown(manifest.kind)}; this bundle "
+            f"may hold {', '.join(configs)}"
+        )
     try:
-        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
-        if "kind" not in manifest and "function" in manifest:
-            raise WorkbenchInputError(
-                f"bundle '{path}': stage '{name}' was written before identities by stage kind "
-                "and schema; its identity would match no stage of this version, so run the "
-                "stage again"
-            )
-        kind = manifest["kind"]
-        if kind not in configs:
-            raise WorkbenchInputError(
-                f"bundle '{path}': stage '{name}' is of kind '{kind}'; this bundle may hold "
-                f"{', '.join(configs)}"
-            )
-        try:
-            config = validate(configs[kind], manifest["config"])
-        except WorkbenchInputError as error:
-            raise WorkbenchInputError(
-                f"bundle '{path}': the config of stage '{name}' is not valid: {error}"
-            ) from None
-        identity = stage_identity(
-            kind,
-            manifest["schema"],
-            identity_values(config),
-            {need: Path(p).name for need, p in manifest["inputs"].items()},
-        )
-    except (
-        KeyError,
-        TypeError,
-        AttributeError,
-        json.JSONDecodeError,
-        UnicodeDecodeError,
-        RecursionError,
-    ) as error:
+        config = validate(configs[manifest.kind], manifest.config)
+    except WorkbenchInputError as error:
         raise WorkbenchInputError(
-            f"bundle '{path}': the manifest of '{name}' is malformed ({type(error).__name__})"
+            f"bundle '{path}': the config of stage '{name}' is not valid: {error}"
         ) from None
+    identity = stage_identity(
+        manifest.kind,
+        manifest.schema_,
+        identity_values(config),
+        {need: PurePosixPath(p).name for need, p in manifest.inputs.items()},
+    )
     # the identity recomputed from the config, and the one the manifest states, are the listed
-    if manifest.get("stage") != name or {identity, manifest.get("identity")} != {entry["identity"]}:
+    if manifest.stage != name or {identity, manifest.identity} != {entry.identity}:
         raise WorkbenchInputError(
-            f"bundle '{path}': stage '{name}' is listed as {entry['identity']}, but its "
-            f"manifest is of '{manifest.get('stage')}' with identity {identity}"
+            f"bundle '{path}': stage '{name}' is listed as {entry.identity}, but its "
+            f"manifest is of {shown(manifest.stage)} with identity {identity}"
         )
+    # the manifest's own hashes of the stage's files (its policy among them) hold too
+    if manifest.files is not None:
+        own = {relative: listed.model_dump() for relative, listed in manifest.files.items()}
+        mismatch = listing_mismatch(folder, own)
+        if mismatch is not None:
+            raise WorkbenchInputError(
+                f"bundle '{path}': of '{name}', {mismatch} in its manifest's own listing"
+            )
+    return UnpackedStage(name, entry.identity, folder, manifest, config)

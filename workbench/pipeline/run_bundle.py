@@ -12,6 +12,7 @@ folder's import record, where the report looks for it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import tempfile
@@ -20,27 +21,48 @@ from typing import Any
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
-from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.artifacts import StageFolder, read_json, write_json
 from workbench.pipeline.bundle import (
     IMPORT_RECORD,
+    MAX_UNPACKED_BYTES,
     ImportedStage,
-    import_bundle,
+    UnpackedBundle,
+    UnpackedStage,
+    provenance,
+    publish_stages,
     read_index,
+    reading_bundle,
     stage_folder_copy,
+    unpacked_bundle,
     write_bundle,
 )
+from workbench.pipeline.bundle_schema import BundleIndex, RunRecord, checked
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
+from workbench.pipeline.stage import stage_label
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.rollouts import ROLLOUT_NAME
 from workbench.run_config import TaskRunConfig
-from workbench.tracking import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME, Tracker
+from workbench.tracking import (
+    HASH_TAG,
+    MLFLOW_GIT_COMMIT,
+    MLFLOW_PARENT_RUN_ID,
+    MLFLOW_SOURCE_NAME,
+    MLFLOW_SOURCE_TYPE,
+    MLFLOW_USER,
+    RUN_ID,
+    STAGE_TAG,
+    Tracker,
+)
 
 BUNDLE_SUFFIX = ".tar.gz"
 RUN_RECORD = "mlflow-run.json"
 BUNDLE_KIND = "task-runs"
 ROLLOUT_FILE = re.compile(f"rollouts/{ROLLOUT_NAME.pattern}")
 IMPORTED_FROM_TAG = "workbench.imported_from"
+IMPORT_TAG_PREFIX = "workbench.import."
+IMPORT_STATE_TAG = f"{IMPORT_TAG_PREFIX}state"
+"""``pending`` while an import's run waits for its stage folder to reach the cache."""
 HOME_RECORDS = (RUN_RECORD, IMPORT_RECORD)
 """Files an import adds beside a stage's own: a bundle writes its own, never lists them."""
 
@@ -128,61 +150,133 @@ def run_record(tracker: Tracker, folder: StageFolder, name: str) -> dict[str, An
     }
 
 
-def run_bundle_index(path: Path) -> dict[str, Any]:
+def run_bundle_index(path: Path) -> BundleIndex:
     """The index of a bundle of task runs, checked: a one-line error for anything else (a
     skill bundle, a stage without its MLflow run)."""
     index = read_index(path)
-    if index.get("bundle_kind") != BUNDLE_KIND or not isinstance(index.get("experiment"), str):
+    if index.bundle_kind != BUNDLE_KIND or index.experiment is None:
         raise WorkbenchInputError(
             f"bundle '{path}' is not one of task runs (written by 'workbench runs export')"
         )
-    for name, entry in index["stages"].items():
-        if RUN_RECORD not in entry["files"]:
+    for name, entry in index.stages.items():
+        if RUN_RECORD not in entry.files:
             raise WorkbenchInputError(f"bundle '{path}': stage '{name}' lacks {RUN_RECORD}")
     return index
 
 
-def import_runs(home: Home, path: Path) -> list[ImportedStage]:
-    """Import a bundle of task runs: the stage folders into the cache (all or nothing), then
-    each run into MLflow unless the home already has it there."""
+def import_runs(home: Home, path: Path, max_bytes: int = MAX_UNPACKED_BYTES) -> list[ImportedStage]:
+    """Import a bundle of task runs as one transaction: everything it holds is checked first
+    (the stages as ``skills import`` checks them, each MLflow record against its schema); then
+    each run the home lacks is recreated in MLflow from the record and its stage folder, and
+    only then are the folders moved into the cache. Any failure on the way deletes the runs it
+    created and leaves the cache as it was."""
     index = run_bundle_index(path)
-    imported = import_bundle(path, home.create().stages, {TASK_RUN_KIND: TaskRunConfig})
-    tracker = Tracker(home.tracking_uri, home.artifact_root)
-    experiment = tracker.experiment(index["experiment"])
-    for stage in imported:
-        folder = StageFolder(home.stages, stage.identity)
-        if tracked_run_id(folder, tracker) is None:
-            recreate_run(tracker, experiment, folder)
+    with unpacked_bundle(path, home.create().stages, {TASK_RUN_KIND: TaskRunConfig}, max_bytes) as (
+        bundle
+    ):
+        records: dict[str, RunRecord] = {}
+        for stage in bundle.stages:
+            with reading_bundle(path):
+                document = json.loads((stage.folder / RUN_RECORD).read_text(encoding="utf-8"))
+            what = f"bundle '{path}': the MLflow record of '{stage.name}'"
+            records[stage.name] = checked(RunRecord, document, what)
+        tracker = Tracker(home.tracking_uri, home.artifact_root)
+        discard_abandoned_imports(tracker)
+        assert index.experiment is not None  # run_bundle_index: a task-run bundle names one
+        experiment = tracker.experiment(index.experiment)
+        created: dict[str, str] = {}
+        try:
+            for stage in bundle.stages:
+                folder = StageFolder(home.stages, stage.identity)
+                present = folder.is_finished()
+                if present and tracked_run_id(folder, tracker) is not None:
+                    continue
+                record = records[stage.name]
+                created[stage.name] = start_imported_run(tracker, experiment, bundle, stage, record)
+                fill_imported_run(tracker, created[stage.name], stage, record)
+                if present:  # an earlier import's stage whose run is gone: named anew
+                    _name_run(folder.final, created[stage.name])
+            imported = publish_stages(
+                bundle, home.stages, {name: {"run_id": r} for name, r in created.items()}
+            )
+        except BaseException:
+            for run_id in created.values():
+                with contextlib.suppress(Exception):  # the store itself may be what failed
+                    tracker.delete(run_id)
+            raise
+        for run_id in created.values():
+            tracker.set_tags(run_id, {IMPORT_STATE_TAG: "done"})
+            tracker.finish(run_id)
     return imported
 
 
+def _name_run(stage_folder: Path, run_id: str) -> None:
+    record = stage_folder / IMPORT_RECORD
+    about = read_json(record) if record.is_file() else {}
+    write_json(record, {**(about if isinstance(about, dict) else {}), "run_id": run_id})
+
+
 def tracked_run_id(folder: StageFolder, tracker: Tracker) -> str | None:
-    """The MLflow run of a finished stage in ``tracker``'s store: the one that produced it, or
-    the one an import recreated; None when the store holds neither."""
+    """The MLflow run of a finished stage in ``tracker``'s store: for an imported stage the
+    run its import created, else the one that produced it; None when the store holds neither.
+    The run must be tagged with the stage's identity and not deleted: a manifest that names
+    some other run of the home never binds the stage to it."""
     record = folder.final / IMPORT_RECORD
-    candidates = [json.loads(record.read_text()).get("run_id")] if record.is_file() else []
-    candidates.append(folder.manifest().get("run_id"))
-    return next((r for r in candidates if r and tracker.run_exists(r)), None)
+    try:
+        about = read_json(record) if record.is_file() else folder.manifest()
+    except (OSError, ValueError):  # an import record damaged by hand: no run
+        return None
+    candidate = about.get("run_id") if isinstance(about, dict) else None
+    if not isinstance(candidate, str) or not RUN_ID.fullmatch(candidate):
+        return None
+    return candidate if tracker.run_of_stage(candidate, folder.identity) else None
 
 
-def recreate_run(tracker: Tracker, experiment: str, folder: StageFolder) -> str:
-    record = json.loads((folder.final / RUN_RECORD).read_text())
-    tags = dict(record["tags"])
-    name = tags.pop(MLFLOW_RUN_NAME, folder.manifest()["stage"])
-    run_id = tracker.start_run(experiment, name, {**tags, IMPORTED_FROM_TAG: record["run_id"]})
-    tracker.log_params(run_id, record["params"])
+IDENTIFYING_TAGS = ("task", "method", "seed", "skill_set", "variant")
+"""Tags that say which run a run is: derived from the stage's manifest on import, never
+copied from the bundle's record."""
+KEPT_SOURCE_TAGS = (MLFLOW_GIT_COMMIT, MLFLOW_USER, MLFLOW_SOURCE_NAME, MLFLOW_SOURCE_TYPE)
+
+
+def start_imported_run(
+    tracker: Tracker,
+    experiment: str,
+    bundle: UnpackedBundle,
+    stage: UnpackedStage,
+    record: RunRecord,
+) -> str:
+    """A new MLflow run for an imported stage, left RUNNING and tagged as a pending import
+    until its stage folder is in the cache: identified by its manifest (stage name, identity,
+    task, method, seed), with the record's source tags and the bundle's provenance."""
+    assert isinstance(stage.config, TaskRunConfig)
+    tags = {
+        **{k: v for k, v in record.tags.items() if k in KEPT_SOURCE_TAGS},
+        STAGE_TAG: stage.name,
+        HASH_TAG: stage.identity,
+        **stage.config.tags(),
+        IMPORTED_FROM_TAG: record.run_id,
+        IMPORT_STATE_TAG: "pending",
+        **{f"{IMPORT_TAG_PREFIX}{key}": str(value) for key, value in provenance(bundle).items()},
+    }
+    return tracker.start_run(experiment, stage_label(stage.name), tags)
+
+
+def fill_imported_run(tracker: Tracker, run_id: str, stage: UnpackedStage, record: RunRecord):
+    """The record's params and metric histories, and the stage's output as its artifacts."""
+    tracker.log_params(run_id, record.params)
     by_step: dict[int, dict[str, float]] = {}
-    for key, history in record["metrics"].items():
+    for key, history in record.metrics.items():
         for step, value in history:
-            by_step.setdefault(int(step), {})[key] = value
+            by_step.setdefault(step, {})[key] = value
     for step in sorted(by_step):
         tracker.log_metrics(run_id, by_step[step], step)
-    bundled = {folder.final / name for name in HOME_RECORDS}
+    bundled = {stage.folder / name for name in HOME_RECORDS}
     with tempfile.TemporaryDirectory() as scratch:  # the output as the worker logged it
-        stage_folder_copy(folder.final, Path(scratch), lambda file, _: file in bundled)
+        stage_folder_copy(stage.folder, Path(scratch), lambda file, _: file in bundled)
         tracker.log_artifacts(run_id, Path(scratch), "output")
-    tracker.finish(run_id)
-    import_record = folder.final / IMPORT_RECORD
-    about = json.loads(import_record.read_text()) if import_record.is_file() else {}
-    import_record.write_text(json.dumps({**about, "run_id": run_id}, indent=2, sort_keys=True))
-    return run_id
+
+
+def discard_abandoned_imports(tracker: Tracker) -> list[str]:
+    """Delete the runs of imports killed before their stages reached the cache (left RUNNING,
+    tagged pending, by a process of this host that is gone): the next import makes them anew."""
+    return tracker.delete_runs_of_dead_processes(IMPORT_STATE_TAG, "pending")

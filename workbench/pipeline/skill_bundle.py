@@ -22,6 +22,7 @@ from workbench.home import Home
 from workbench.models.skill_model import MODEL_FILE, write_half_precision
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.bundle import (
+    MAX_UNPACKED_BYTES,
     ImportedStage,
     import_bundle,
     read_index,
@@ -116,8 +117,10 @@ def _library(root: Path, identities: dict[str, str]) -> SkillLibrary:
     return SkillLibrary.from_stage_outputs({name: root / i for name, i in identities.items()})
 
 
-def import_library(home: Home, name: str) -> list[ImportedStage]:
+def import_library(
+    home: Home, name: str, max_bytes: int = MAX_UNPACKED_BYTES
+) -> list[ImportedStage]:
     """Import a shipped or saved bundle; a bad one is refused before the home is touched."""
     path = find_bundle(name)
     read_index(path)
-    return import_bundle(path, home.create().stages, SKILL_STAGE_CONFIGS)
+    return import_bundle(path, home.create().stages, SKILL_STAGE_CONFIGS, max_bytes)

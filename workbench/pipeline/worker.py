@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import signal
 import socket
@@ -19,7 +18,7 @@ from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.identity import identity_values
 from workbench.pipeline.stage import Stage, StageContext, StageStopped
 from workbench.pipeline.worker_pools import ignore_interrupts, interruptible
-from workbench.tracking import HASH_TAG, STAGE_TAG, Tracker
+from workbench.tracking import HASH_TAG, RUN_ID, STAGE_TAG, Tracker
 
 if TYPE_CHECKING:
     from multiprocessing.queues import Queue
@@ -124,10 +123,6 @@ def record_reuse(job: StageJob, folder: StageFolder) -> StageOutcome:
     manifest = folder.manifest()
     metrics = manifest.get("metrics", {})
     return StageOutcome(job.stage.name, "reused", job.identity, manifest.get("run_id"), metrics)
-
-
-RUN_ID = re.compile(r"[0-9a-f]{32}")
-"""An MLflow run id."""
 
 
 def _recorded_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> str | None:
