@@ -672,6 +672,7 @@ def _run_stages(
 ) -> None:
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
+    from workbench.pipeline.preflight import check_memory
     from workbench.pipeline.profile import REPORT_STAGE
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
     from workbench.pipeline.stage import stage_label
@@ -680,6 +681,7 @@ def _run_stages(
     console = Console(stderr=True, soft_wrap=True)  # a line piped to a file stays one line
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
+    check_memory([(stage.name, stage.config) for stage in ordered], jobs)
     if dry_run:
         import yaml
 

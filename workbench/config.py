@@ -64,6 +64,18 @@ Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 MAX_WIDTH = 4096
 """The widest layer a network may have (a 3 x 4096 critic is ~35 M parameters)."""
 MAX_NAME_LENGTH = 100
+MAX_COUNT = 1_000_000
+"""The most of any count of episodes, cycles, records, steps or epochs per stage section."""
+MAX_UPDATES = 100_000
+"""The most gradient updates of one cycle or refit."""
+MAX_ENVS = 256
+"""The most environments one process steps together (each is a MuJoCo model and its data)."""
+MAX_BATCH = 65_536
+"""The largest batch of one gradient step."""
+MAX_RATE = 10.0
+"""The largest learning rate (Adam's step size); anything above it diverges at once."""
+MAX_WEIGHT = 1e6
+"""The largest weight, scale or noise level of a loss or a search term."""
 
 
 def check_experiment_name(name: str) -> str:

@@ -11,15 +11,17 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import torch
 from pydantic import Field
 from torch import nn
 
-from workbench.config import StrictModel
+from workbench.config import MAX_BATCH, MAX_COUNT, MAX_RATE, MAX_WIDTH, StrictModel
 from workbench.errors import WorkbenchInputError
 from workbench.files import atomic_path
+
+Width = Annotated[int, Field(ge=1, le=MAX_WIDTH)]
 
 MODEL_FILE = "skill_model.pt"
 
@@ -34,16 +36,22 @@ class SkillModelConfig(StrictModel):
         "than the mean of successes and failures",
     )
 
-    successor_hidden: list[int] = Field([1000, 1000, 1000], min_length=1)
-    success_hidden: list[int] = Field([50, 100], min_length=1)
+    successor_hidden: list[Width] = Field([1000, 1000, 1000], min_length=1, max_length=16)
+    success_hidden: list[Width] = Field([50, 100], min_length=1, max_length=16)
     layer_norm: bool = Field(False, description="LayerNorm after hidden layers (authors' code)")
     successor_lr: float = Field(
-        1e-4, gt=0, description="Adam lr of T (paper prints 1e-5, its code uses 1e-4)"
+        1e-4, gt=0, le=MAX_RATE, description="Adam lr of T (paper prints 1e-5, its code uses 1e-4)"
     )
-    success_lr: float = Field(1e-3, gt=0, description="Adam lr of u")
-    batch_size: int = Field(64, ge=1, description="records per gradient step (authors' code)")
-    max_epochs: int = Field(200, ge=1, description="upper bound on passes over the training split")
-    patience: int = Field(10, ge=1, description="epochs without validation improvement before stop")
+    success_lr: float = Field(1e-3, gt=0, le=MAX_RATE, description="Adam lr of u")
+    batch_size: int = Field(
+        64, ge=1, le=MAX_BATCH, description="records per gradient step (authors' code)"
+    )
+    max_epochs: int = Field(
+        200, ge=1, le=MAX_COUNT, description="upper bound on passes over the training split"
+    )
+    patience: int = Field(
+        10, ge=1, le=MAX_COUNT, description="epochs without validation improvement before stop"
+    )
     validation_fraction: float = Field(0.1, gt=0, lt=0.5, description="early-stopping split")
     test_fraction: float = Field(0.1, gt=0, lt=0.5, description="held-out split for the report")
 

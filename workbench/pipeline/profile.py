@@ -21,7 +21,7 @@ from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, t
 from workbench.report import MAIN_FIGURE
 from workbench.rl.config import TrainConfig
 from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit, method_label
-from workbench.search.config import SearchConfig
+from workbench.search.config import MAX_BRANCHING, SearchConfig
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS
 
@@ -94,10 +94,10 @@ class TimingConfig(StrictModel):
     cores: for clean figures run it alone (``--jobs 1``) or use the bench command."""
 
     task: EnvId = Field("workbench/PickAndMove-v0", description="task env id")
-    branching_factors: Annotated[list[Annotated[int, Field(ge=1)]], Listed] = Field(
-        [5, 10, 15], min_length=1, description="B values (H is lookahead.search.max_height)"
+    branching_factors: Annotated[list[Annotated[int, Field(ge=1, le=MAX_BRANCHING)]], Listed] = (
+        Field([5, 10, 15], min_length=1, description="B values (H is lookahead.search.max_height)")
     )
-    episodes: int = Field(5, ge=1, description="episodes per measurement")
+    episodes: int = Field(5, ge=1, le=10_000, description="episodes per measurement")
 
     @model_validator(mode="after")
     def _a_task(self) -> TimingConfig:

@@ -23,6 +23,7 @@ from workbench.config import stable_hash
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
+from workbench.pipeline.preflight import check_memory
 from workbench.pipeline.progress import PipelineProgress
 from workbench.pipeline.stage import CHECKPOINT_FILE, Stage
 from workbench.pipeline.worker import (
@@ -157,6 +158,7 @@ def run_pipeline(
         raise WorkbenchInputError(f"--jobs must be at least 1, got {jobs}")
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
+    check_memory([(stage.name, stage.config) for stage in ordered], jobs)
     home.create()
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     experiment_id = tracker.experiment(experiment)

@@ -7,7 +7,16 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from workbench.config import MAX_WIDTH, StrictModel
+from workbench.config import (
+    MAX_BATCH,
+    MAX_COUNT,
+    MAX_ENVS,
+    MAX_RATE,
+    MAX_UPDATES,
+    MAX_WEIGHT,
+    MAX_WIDTH,
+    StrictModel,
+)
 
 EnvStepping = Literal["serial", "threads", "processes"]
 
@@ -25,10 +34,13 @@ class NetworkConfig(StrictModel):
 
 
 class DDPGConfig(StrictModel):
-    actor_lr: float = Field(1e-3, gt=0, description="Adam learning rate of the actor (paper)")
+    actor_lr: float = Field(
+        1e-3, gt=0, le=MAX_RATE, description="Adam learning rate of the actor (paper)"
+    )
     critic_lr: float = Field(
         1e-3,
         gt=0,
+        le=MAX_RATE,
         description="Adam learning rate of the critic; the paper prints 1e-4, its code and the "
         "HER paper use 1e-3",
     )
@@ -36,10 +48,14 @@ class DDPGConfig(StrictModel):
     polyak: float = Field(
         0.95, ge=0, lt=1, description="target <- polyak * target + (1 - polyak) * online"
     )
-    batch_size: int = Field(128, ge=1, description="transitions per gradient update")
-    action_l2: float = Field(1.0, ge=0, description="weight of the actor's squared-action penalty")
+    batch_size: int = Field(128, ge=1, le=MAX_BATCH, description="transitions per gradient update")
+    action_l2: float = Field(
+        1.0, ge=0, le=MAX_WEIGHT, description="weight of the actor's squared-action penalty"
+    )
     clip_target: bool = Field(True, description="clip target Q to [-1/(1-gamma), 0]")
-    obs_clip: float = Field(5.0, gt=0, description="normalised inputs are clipped to +-obs_clip")
+    obs_clip: float = Field(
+        5.0, gt=0, le=MAX_WEIGHT, description="normalised inputs are clipped to +-obs_clip"
+    )
     buffer_size: int = Field(
         1_000_000,
         ge=1,
@@ -83,6 +99,7 @@ class HERConfig(StrictModel):
     replay_k: int = Field(
         1,
         ge=1,
+        le=1_000,
         description="relabelled : original samples in a batch is replay_k : 1 (1 = the authors' "
         "original + relabelled copy of every transition; the HER paper uses 4 with 'future')",
     )
@@ -90,7 +107,9 @@ class HERConfig(StrictModel):
 
 class NoiseConfig(StrictModel):
     random_eps: float = Field(0.3, ge=0, le=1, description="probability of a uniform random action")
-    noise_std: float = Field(0.2, ge=0, description="std of Gaussian noise on policy actions")
+    noise_std: float = Field(
+        0.2, ge=0, le=MAX_WEIGHT, description="std of Gaussian noise on policy actions"
+    )
     grip: Literal["noisy", "policy"] = Field(
         "noisy",
         description="the gripper command (a 4-D action's last) in the exploratory actions of "
@@ -107,11 +126,16 @@ class TrainConfig(StrictModel):
         50, ge=1, le=100_000, description="epochs of training; test success is logged after each"
     )
     episodes_per_epoch: int = Field(
-        16, ge=1, description="environment interaction per epoch, in episodes (paper: 16)"
+        16,
+        ge=1,
+        le=MAX_COUNT,
+        description="environment interaction per epoch, in episodes (paper: 16)",
     )
-    cycles: int = Field(20, ge=1, description="cycles per epoch (paper: 20)")
-    updates_per_cycle: int = Field(40, ge=0, description="gradient updates per cycle (paper: 40)")
-    n_envs: int = Field(2, ge=1, description="environments stepped together")
+    cycles: int = Field(20, ge=1, le=MAX_COUNT, description="cycles per epoch (paper: 20)")
+    updates_per_cycle: int = Field(
+        40, ge=0, le=MAX_UPDATES, description="gradient updates per cycle (paper: 40)"
+    )
+    n_envs: int = Field(2, ge=1, le=MAX_ENVS, description="environments stepped together")
     env_stepping: EnvStepping = Field(
         "serial",
         exclude=True,  # not part of a run's identity: it changes the speed, not the result
@@ -120,10 +144,13 @@ class TrainConfig(StrictModel):
         "while it steps, no pipe in between) or each in a process of its own ('processes'); "
         "the same episodes bit for bit, faster where cores are free",
     )
-    eval_episodes: int = Field(20, ge=1, description="deterministic test episodes per epoch")
+    eval_episodes: int = Field(
+        20, ge=1, le=MAX_COUNT, description="deterministic test episodes per epoch"
+    )
     video_every: int | None = Field(
         None,
         ge=1,
+        le=100_000,
         exclude=True,  # not part of a run's identity: its episodes are on envs of their own
         description="every N epochs, one more test episode (its own env, seeded apart) "
         "rendered to an MP4 logged to the run's MLflow artifacts under videos/ (CleanRL's "

@@ -7,24 +7,36 @@ from typing import Literal
 
 from pydantic import Field, field_validator
 
-from workbench.config import StrictModel
+from workbench.config import MAX_WEIGHT, StrictModel
 from workbench.skills.library import GoalSampling
+
+MAX_BRANCHING = 1_000
+MAX_HEIGHT = 20
+"""Bounds of B and H each; what a tree of both may hold is checked against the machine's
+memory before a run starts (``worst_case_nodes``)."""
 
 
 class SearchConfig(StrictModel):
     """Shape and scoring of the look-ahead tree."""
 
-    branching_factor: int = Field(5, ge=1, description="children sampled per open node (B)")
-    max_height: int = Field(3, ge=1, description="levels of the tree (H; authors' code: 3)")
+    branching_factor: int = Field(
+        5, ge=1, le=MAX_BRANCHING, description="children sampled per open node (B)"
+    )
+    max_height: int = Field(
+        3, ge=1, le=MAX_HEIGHT, description="levels of the tree (H; authors' code: 3)"
+    )
     success_threshold: float = Field(
         0.5, ge=0, lt=1, description="children with u <= this are pruned"
     )
     value_weight: float = Field(
         0.0,
         ge=0,
+        le=MAX_WEIGHT,
         description="weight of the skill critics' edge values (paper: 1; authors' code: 0)",
     )
-    final_weight: float = Field(1.0, ge=0, description="weight of r_final = -distance to goal")
+    final_weight: float = Field(
+        1.0, ge=0, le=MAX_WEIGHT, description="weight of r_final = -distance to goal"
+    )
     goal_sampling: GoalSampling = Field(
         "uniform", description="sub-goals uniform over each goal space, or the authors' biased"
     )
@@ -53,6 +65,10 @@ class SearchConfig(StrictModel):
         "/ cuda:N where torch sees a CUDA device; the sampling stays on the CPU, so a tree's "
         "random draws are the same on either",
     )
+
+    def worst_case_nodes(self) -> int:
+        """Nodes of a tree that no child of is pruned: B + B^2 + ... + B^H."""
+        return sum(self.branching_factor**level for level in range(1, self.max_height + 1))
 
     @field_validator("device")
     @classmethod

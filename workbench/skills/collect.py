@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from pydantic import AfterValidator, Field, field_validator
 
-from workbench.config import StrictModel
+from workbench.config import MAX_COUNT, MAX_ENVS, StrictModel
 from workbench.envs.registry import WORKBENCH_ENVS, check_env_id, make_env
 from workbench.envs.robot import ObservationLayout
 from workbench.skills.library import GoalSampling
@@ -48,9 +48,11 @@ def _check_start_env(env_id: str) -> str:
 class CollectConfig(StrictModel):
     """How many skill outcomes to record, and from which start states."""
 
-    records: int = Field(20_000, ge=1, description="records per skill")
-    n_envs: int = Field(16, ge=1, description="scenes stepped together")
-    start_envs: dict[Annotated[str, AfterValidator(_check_start_env)], float] = Field(
+    records: int = Field(20_000, ge=1, le=100 * MAX_COUNT, description="records per skill")
+    n_envs: int = Field(16, ge=1, le=MAX_ENVS, description="scenes stepped together")
+    start_envs: dict[
+        Annotated[str, AfterValidator(_check_start_env)], Annotated[float, Field(ge=0, le=1e6)]
+    ] = Field(
         default_factory=lambda: dict(DEFAULT_START_ENVS),
         description="start scenes and their weights",
     )
@@ -60,7 +62,7 @@ class CollectConfig(StrictModel):
     state_biased_fraction: float = Field(
         0.5, ge=0, le=1, description="fraction of sub-goals sampled state-biased, not uniform"
     )
-    checkpoint_every: int = Field(50, ge=1, description="rounds between checkpoints")
+    checkpoint_every: int = Field(50, ge=1, le=MAX_COUNT, description="rounds between checkpoints")
 
     @field_validator("start_envs")
     @classmethod

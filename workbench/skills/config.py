@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
-from workbench.config import Seed, StrictModel
+from workbench.config import MAX_COUNT, Seed, StrictModel
 from workbench.models.skill_model import SkillModelConfig
 from workbench.rl.config import HERConfig, TrainConfig
 from workbench.skills.collect import CollectConfig
@@ -13,9 +13,9 @@ from workbench.skills.collect import CollectConfig
 class SkillEpochs(StrictModel):
     """Training epochs of each skill (16 episodes each, as every epoch)."""
 
-    transit: int = Field(60, ge=1)
-    grasp: int = Field(40, ge=1)
-    transfer: int = Field(30, ge=1)
+    transit: int = Field(60, ge=1, le=MAX_COUNT)
+    grasp: int = Field(40, ge=1, le=MAX_COUNT)
+    transfer: int = Field(30, ge=1, le=MAX_COUNT)
 
 
 def _skill_training() -> TrainConfig:
@@ -34,7 +34,10 @@ class SkillLibraryConfig(StrictModel):
         "default: 'future' relabelling with replay_k 4",
     )
     final_eval_episodes: int = Field(
-        100, ge=1, description="deterministic test episodes after training, for the skill's score"
+        100,
+        ge=1,
+        le=MAX_COUNT,
+        description="deterministic test episodes after training, for the skill's score",
     )
     collect: CollectConfig = CollectConfig()
     models: SkillModelConfig = SkillModelConfig()

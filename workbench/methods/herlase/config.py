@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from workbench.config import StrictModel
+from workbench.config import MAX_BATCH, MAX_COUNT, MAX_RATE, MAX_UPDATES, MAX_WEIGHT, StrictModel
 from workbench.search.config import SearchConfig
 
 
@@ -19,9 +19,14 @@ class ImitationConfig(StrictModel):
     reached no table start; docs/notebook.md, "Cloning the skills' steps, four ways".)"""
 
     weight: float = Field(
-        1.0, gt=0, description="weight of the squared action error in the actor's loss"
+        1.0,
+        gt=0,
+        le=MAX_WEIGHT,
+        description="weight of the squared action error in the actor's loss",
     )
-    batch_size: int = Field(128, ge=1, description="skill-executed transitions per update")
+    batch_size: int = Field(
+        128, ge=1, le=MAX_BATCH, description="skill-executed transitions per update"
+    )
     q_filter: bool = Field(
         True, description="clone a skill's action only where Q(s, a_skill) > Q(s, pi(s))"
     )
@@ -33,12 +38,19 @@ class RefitConfig(StrictModel):
     saw, like the high wall, stays mispredicted)."""
 
     every_calls: int = Field(
-        50, ge=1, description="refit a skill's models after this many more of its finished calls"
+        50,
+        ge=1,
+        le=MAX_COUNT,
+        description="refit a skill's models after this many more of its finished calls",
     )
-    steps: int = Field(100, ge=1, description="Adam steps per refit")
-    batch_size: int = Field(64, ge=1, description="executed calls per step")
-    lr: float = Field(1e-4, gt=0, description="Adam learning rate (T's when it was fitted)")
-    capacity: int = Field(5000, ge=1, description="most recent executed calls kept per skill")
+    steps: int = Field(100, ge=1, le=MAX_UPDATES, description="Adam steps per refit")
+    batch_size: int = Field(64, ge=1, le=MAX_BATCH, description="executed calls per step")
+    lr: float = Field(
+        1e-4, gt=0, le=MAX_RATE, description="Adam learning rate (T's when it was fitted)"
+    )
+    capacity: int = Field(
+        5000, ge=1, le=MAX_COUNT, description="most recent executed calls kept per skill"
+    )
 
 
 class LookaheadConfig(StrictModel):
@@ -58,6 +70,7 @@ class LookaheadConfig(StrictModel):
     commit: int | None = Field(
         None,
         ge=1,
+        le=10_000,
         description="end a skill's call once its skill has acted this many steps, ignoring its "
         "sub-goal, step limit and the task's goal (authors' code: 10, commit_for); default: "
         "the paper's termination",

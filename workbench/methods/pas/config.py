@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from workbench.config import StrictModel
+from workbench.config import MAX_WEIGHT, StrictModel
 
 
 class MacroConfig(StrictModel):
@@ -22,12 +22,14 @@ class MacroConfig(StrictModel):
     temperature: float = Field(
         1.0,
         gt=0,
+        le=MAX_WEIGHT,
         description="Gumbel-softmax temperature of the actor's straight-through gradient (the "
         "sampled skill does not depend on it)",
     )
     commit: int | None = Field(
         None,
         ge=1,
+        le=10_000,
         description="steps a chosen skill runs for: None runs it until it terminates (sub-goal "
         "reached, its step limit, the task's goal reached); N runs it N steps, whatever "
         "happens (authors' code: 10); either way no longer than the episode",
