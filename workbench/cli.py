@@ -757,7 +757,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         args = home_first(sys.argv[1:] if argv is None else list(argv))
         code = app(args=args, prog_name="workbench", standalone_mode=False)
-    except typer.Abort:
+    except typer.Abort as error:
+        if isinstance(error.__cause__, EOFError):  # click takes every EOFError for Ctrl-D
+            _fail(f"input ended early (EOFError: {first_line(error.__cause__)}): a file cut short?")
         sys.exit(130)
     except typer.TyperException as error:  # usage errors (exit 2) and other CLI errors
         _fail(error.format_message(), getattr(error, "exit_code", 1))

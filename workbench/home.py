@@ -16,7 +16,7 @@ import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.errors import WorkbenchInputError
+from workbench.errors import WorkbenchInputError, cut
 
 HOME_ENV = "WORKBENCH_HOME"
 DEFAULT_HOME = "workbench-home"
@@ -36,9 +36,19 @@ class Home:
             raise WorkbenchInputError(
                 f"the home is empty (--home or {HOME_ENV}); give a folder, e.g. {DEFAULT_HOME}"
             )
-        root = Path(chosen).expanduser().resolve()
-        if root.exists() and not root.is_dir():
-            raise WorkbenchInputError(f"home '{root}' is a file, not a folder")
+        try:
+            root = Path(chosen).expanduser().resolve()
+            if root.exists() and not root.is_dir():
+                raise WorkbenchInputError(f"home '{cut(str(root))}' is a file, not a folder")
+        except RuntimeError:  # Path.resolve's "Symlink loop"
+            raise WorkbenchInputError(
+                f"home '{cut(str(chosen))}' is a symbolic link that loops; give a folder"
+            ) from None
+        except OSError as error:  # a path over PATH_MAX, a name over 255 bytes, ELOOP
+            raise WorkbenchInputError(
+                f"home '{cut(str(chosen))}' cannot be used ({error.strerror or error}); give "
+                "a shorter path to a folder"
+            ) from None
         return cls(root)
 
     @property

@@ -17,8 +17,10 @@ import getpass
 import logging
 import os
 import re
+import signal
 import socket
 import subprocess
+import threading
 import time
 import urllib.error
 import urllib.parse
@@ -116,12 +118,16 @@ def _now_ms() -> int:
 
 
 REACH_TIMEOUT_S = 10
+API_TIMEOUT_S = 20
+"""How long the probe waits for the tracking store's API to answer one real request."""
+DATABASE_SCHEMES = ("postgresql", "mysql", "mssql", "oracle")
 
 
 @functools.cache
 def check_reachable(tracking_uri: str) -> None:
-    """A tracking server that does not answer is a one-line input error within seconds (MLflow
-    itself retries for minutes), naming the server without its password."""
+    """A tracking store that does not answer is a one-line input error within seconds (MLflow
+    itself retries for minutes), naming it without its password: a server must answer
+    ``/health`` and then one real API request, a database must take a connection."""
     try:
         parts = urllib.parse.urlsplit(tracking_uri)
     except ValueError as error:
@@ -129,14 +135,15 @@ def check_reachable(tracking_uri: str) -> None:
             f"MLflow tracking URI '{redacted(tracking_uri)}' is malformed ({error}); check "
             "MLFLOW_TRACKING_URI"
         ) from None
+    if parts.scheme.partition("+")[0] in DATABASE_SCHEMES:
+        check_database_reachable(tracking_uri)
     if parts.scheme not in ("http", "https"):
         return
     host = parts.netloc.rpartition("@")[2]
-    probe = urllib.parse.urlunsplit(
-        (parts.scheme, host, parts.path.rstrip("/") + "/health", "", "")
-    )
+    base = parts.path.rstrip("/")
+    health = urllib.parse.urlunsplit((parts.scheme, host, base + "/health", "", ""))
     try:
-        urllib.request.urlopen(probe, timeout=REACH_TIMEOUT_S).close()
+        urllib.request.urlopen(health, timeout=REACH_TIMEOUT_S).close()
     except urllib.error.HTTPError as error:
         if error.code == 404:  # every MLflow server answers /health; a 401 or 403 is a proxy
             raise WorkbenchInputError(
@@ -148,6 +155,44 @@ def check_reachable(tracking_uri: str) -> None:
         raise WorkbenchInputError(
             f"MLflow tracking server {redacted(tracking_uri)} cannot be reached "
             f"({type(reason).__name__}: {reason}); check MLFLOW_TRACKING_URI"
+        ) from None
+    query = urllib.parse.urlencode({"max_results": 1})
+    api = urllib.parse.urlunsplit(
+        (parts.scheme, host, base + "/api/2.0/mlflow/experiments/search", query, "")
+    )
+    try:
+        urllib.request.urlopen(api, timeout=API_TIMEOUT_S).close()
+    except urllib.error.HTTPError:  # an answer (401 without the password, say): it serves
+        return
+    except (OSError, ValueError) as error:
+        reason = getattr(error, "reason", error)
+        raise WorkbenchInputError(
+            f"MLflow tracking server {redacted(tracking_uri)} answers /health but not its API "
+            f"within {API_TIMEOUT_S} s ({type(reason).__name__}: {reason}); check the server"
+        ) from None
+
+
+def check_database_reachable(tracking_uri: str) -> None:
+    """A database tracking URI (``postgresql://...``) takes one connection within
+    ``API_TIMEOUT_S``, or one line: MLflow's own store retries a refused login for minutes and
+    ends in a long traceback."""
+    import sqlalchemy
+
+    url = tracking_uri
+    if url.startswith("postgresql://"):  # SQLAlchemy's default driver is psycopg2's
+        url = "postgresql+psycopg" + url.removeprefix("postgresql")
+    arguments = {"connect_timeout": API_TIMEOUT_S} if url.startswith("postgresql") else {}
+    try:
+        engine = sqlalchemy.create_engine(url, connect_args=arguments)
+        try:
+            with engine.connect():
+                pass
+        finally:
+            engine.dispose()
+    except Exception as error:  # the driver's, SQLAlchemy's: a wrong password, no server
+        raise WorkbenchInputError(
+            f"MLflow tracking database {redacted(tracking_uri)} cannot be opened "
+            f"({type(error).__name__}: {first_line(error, 200)}); check MLFLOW_TRACKING_URI"
         ) from None
 
 
@@ -171,7 +216,11 @@ def initialise_store(tracking_uri: str) -> None:
         database.parent.mkdir(parents=True, exist_ok=True)
         with open(lock, "w") as handle:
             fcntl.flock(handle, fcntl.LOCK_EX)
-            MlflowClient(tracking_uri).search_experiments(max_results=1)
+            if drop_abandoned_migration_tables(database) and not holds_runs(database):
+                # a new home's schema creation killed half-way, which may not restart (a
+                # revision's column already added): nothing in it to keep, so made anew
+                os.replace(database, database.with_name(f"{database.name}.cut-{time.time():.0f}"))
+            open_schema(tracking_uri)
             follow_moved_home(database)
     except Exception as error:  # sqlite's, SQLAlchemy's, MLflow's or the file system's
         reason = f"{type(error).__name__}: {first_line(error)}"
@@ -182,6 +231,66 @@ def initialise_store(tracking_uri: str) -> None:
         raise WorkbenchInputError(
             f"the home's MLflow database '{database}' cannot be opened ({reason}); {fix}"
         ) from None
+
+
+def open_schema(tracking_uri: str) -> None:
+    """MLflow's store opened once: a new database's schema created, an old one's migrated.
+    A Ctrl-C meanwhile waits for it to finish (a migration cut short breaks the home)."""
+    with signals_held(signal.SIGINT):
+        MlflowClient(tracking_uri).search_experiments(max_results=1)
+
+
+def holds_runs(database: Path) -> bool:
+    """Whether the home's database records any run (unreadable: taken to hold some)."""
+    import sqlite3
+
+    try:
+        with contextlib.closing(sqlite3.connect(database)) as connection:
+            tables = {n for (n,) in connection.execute("SELECT name FROM sqlite_master")}
+            return "runs" in tables and connection.execute("SELECT 1 FROM runs").fetchone()
+    except sqlite3.Error:
+        return True
+
+
+@contextlib.contextmanager
+def signals_held(*signals: int) -> Iterator[None]:
+    """Delivered only once the block ends: a Ctrl-C during MLflow's schema creation (a few
+    seconds on a new home) waits for it to finish, then stops the command as always."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
+
+
+MIGRATION_TABLE_PREFIX = "_alembic_tmp_"
+
+
+def drop_abandoned_migration_tables(database: Path) -> list[str]:
+    """The temporary tables of an MLflow schema migration that a kill cut short: with them
+    every later opening fails ("table _alembic_tmp_experiments already exists"). Once they
+    are dropped a migration cut between its statements starts again; one cut inside a
+    revision that had already added a column does not, so a new home's database (no run in
+    it) is set aside and made anew by ``initialise_store``. Called under the home's database
+    lock, so no migration is running. Returns the tables dropped."""
+    import sqlite3
+
+    if not database.is_file() or not database.stat().st_size:
+        return []
+    with contextlib.closing(sqlite3.connect(database)) as connection, connection:
+        tables = [
+            name
+            for (name,) in connection.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND substr(name, 1, ?) = ?",
+                (len(MIGRATION_TABLE_PREFIX), MIGRATION_TABLE_PREFIX),
+            )
+        ]
+        for table in tables:
+            connection.execute(f'DROP TABLE "{table}"')
+    return tables
 
 
 SQLITE_HEADER = b"SQLite format 3\x00"

@@ -92,7 +92,7 @@ def _meaning(dump: dict, sweep: Sweep) -> dict:
 
 def stored_sweep(home: Home, storage_url: str | None, name: str) -> Sweep:
     """What a study was created from, read from its storage."""
-    if storage_url is None and not (home.optuna / JOURNAL_FILE).is_file():
+    if storage_url is None and not (home.optuna / JOURNAL_FILE).exists():
         raise WorkbenchInputError(f"no study '{name}' in the journal file; existing: none")
     storage = open_storage(home, storage_url)
     names = [summary.study_name for summary in optuna.get_all_study_summaries(storage)]

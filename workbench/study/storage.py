@@ -11,7 +11,10 @@ worker`` next starts on that host. A retried trial's task runs resume from their
 
 from __future__ import annotations
 
+import json
+import time
 import warnings
+from pathlib import Path
 
 from optuna.exceptions import ExperimentalWarning
 from optuna.storages import (
@@ -20,7 +23,7 @@ from optuna.storages import (
     RDBStorage,
     RetryHeartbeatStaleTrialCallback,
 )
-from optuna.storages.journal import JournalFileBackend
+from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
@@ -45,7 +48,9 @@ def open_storage(
     every ``heartbeat`` seconds and are failed after ``GRACE_FACTOR`` times as long."""
     if url is None:
         home.create()
-        return JournalStorage(JournalFileBackend(str(home.optuna / JOURNAL_FILE)))
+        journal = home.optuna / JOURNAL_FILE
+        check_journal(journal)
+        return JournalStorage(JournalFileBackend(str(journal)))
     scheme = url.partition("://")[0]
     if scheme not in RDB_SCHEMES or "://" not in url:
         raise WorkbenchInputError(
@@ -68,6 +73,51 @@ def open_storage(
             f"cannot open storage '{redacted(url)}': {type(error).__name__}: "
             f"{str(error).splitlines()[0]}"
         ) from None
+
+
+def check_journal(path: Path) -> None:
+    """A journal Optuna can read, or one line naming the damage and the fix, before Optuna
+    opens it. Its last record cut short by a kill mid-write (no writer holds the journal's
+    lock, so none will finish it) is moved aside into a file of its own, else the next record
+    appended would be glued to it and the journal broken for good."""
+    if path.exists() and not path.is_file():
+        raise WorkbenchInputError(
+            f"the study journal '{path}' is not a file (a folder?): move it aside, and a new, "
+            "empty one is made; the task runs its trials trained stay cached"
+        )
+    if not path.is_file():
+        return
+    lock = JournalFileSymlinkLock(str(path))
+    lock.acquire()
+    try:
+        data = path.read_bytes()
+        *lines, tail = data.split(b"\n")
+        for number, line in enumerate(lines, start=1):
+            if not _journal_record(line):
+                raise WorkbenchInputError(
+                    f"the study journal '{path}' is damaged at line {number} of {len(lines)} "
+                    "(not a JSON record): move it aside (its studies are lost to Optuna, the "
+                    "task runs their trials trained stay cached) or mend that line"
+                )
+        if tail and not tail.startswith(b"{"):
+            raise WorkbenchInputError(
+                f"the study journal '{path}' ends in {len(tail):,} bytes that are no record "
+                "(not an Optuna journal?): move it aside, and a new, empty one is made"
+            )
+        if tail:
+            aside = path.with_name(f"{path.name}.cut-{time.strftime('%Y%m%d-%H%M%S')}")
+            aside.write_bytes(tail)
+            with open(path, "r+b") as handle:
+                handle.truncate(len(data) - len(tail))
+    finally:
+        lock.release()
+
+
+def _journal_record(line: bytes) -> bool:
+    try:
+        return isinstance(json.loads(line), dict)
+    except (ValueError, RecursionError):  # not JSON, not UTF-8, nested past the limit
+        return False
 
 
 def describe(storage: BaseStorage) -> str:
