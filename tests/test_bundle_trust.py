@@ -275,3 +275,61 @@ def test_every_field_an_import_reads_is_checked(home, tmp_path, capsys, member, 
     _refused_in_one_line(code, out, err)
     assert message in err and len(err) < 1_200, err
     _assert_untouched(home)
+
+
+def _without_by_start(record):
+    return {
+        **record,
+        "metrics": {k: v for k, v in record["metrics"].items() if "by_start" not in k},
+    }
+
+
+def _verify(home: Home, capsys, *targets) -> tuple[int, str, str]:
+    args = ["--home", str(home.root), "runs", "verify", *map(str, targets), "--episodes", "20"]
+    return run_cli(args, capsys)
+
+
+def test_runs_verify_flags_a_curve_its_policy_cannot_reproduce(home, tmp_path, capsys):
+    """A genuine HERLASE run's last test point (0.9 of 20) against 20 fresh episodes:
+    reproduced. The same bundle claiming 0.0, and HER's claiming 1.0: not, exit 1."""
+    herlase = PAPER_BUNDLES / "PutAInsideB-herlase-seed0.tar.gz"
+    genuine = forge(
+        herlase, tmp_path / "genuine.tar.gz", {RUN_RECORD: json_edit(_without_by_start)}
+    )
+
+    def claiming(value):
+        def change(record):
+            record = _without_by_start(record)
+            history = record["metrics"]["test/success_rate"]
+            history[-1] = [history[-1][0], value]
+            return record
+
+        return json_edit(change)
+
+    low = forge(herlase, tmp_path / "low.tar.gz", {RUN_RECORD: claiming(0.0)})
+    high = forge(HER, tmp_path / "high.tar.gz", {RUN_RECORD: claiming(1.0)})
+    code, out, err = _verify(home, capsys, genuine)
+    assert code == 0 and "reproduced" in out and "NOT" not in out, out + err
+    code, out, err = _verify(home, capsys, low, high)
+    assert code == 1 and out.count("NOT REPRODUCED") == 2, out
+    assert "2 claim(s) the runs' own policies cannot reproduce" in err
+    assert _stage_folders(home) == [], "verifying a bundle imports nothing"
+
+
+@pytest.mark.slow
+def test_runs_verify_evaluates_the_seeded_starts_a_run_claims_again(home, tmp_path, capsys):
+    """HER's 200 seeded table starts (0 of 200 logged) evaluated again: the same count; the
+    bundle claiming 100 of them: not reproduced. An imported run is verified by its id."""
+
+    def half_solved(record):
+        key = "by_start/200-episodes-seed-0/from_the_table/success"
+        return {**record, "metrics": {**record["metrics"], key: [[0, 0.5]]}}
+
+    forged = forge(HER, tmp_path / "forged.tar.gz", {RUN_RECORD: json_edit(half_solved)})
+    code, out, _ = _verify(home, capsys, forged)
+    assert code == 1, out
+    row = next(line for line in out.splitlines() if "200 seeded starts" in line)
+    assert "100 / 200" in row and "0 / 200" in row and "NOT REPRODUCED" in row
+    assert _import(home, HER, capsys)[0] == 0
+    code, out, err = _verify(home, capsys, _imported_run(home, HER_STAGE))
+    assert code == 0 and out.count("reproduced") == 2, out + err

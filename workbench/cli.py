@@ -591,6 +591,43 @@ def runs_import_command(
     table_console().print(table)
 
 
+@runs_app.command("verify")
+def runs_verify_command(
+    ctx: typer.Context,
+    targets: list[str] = typer.Argument(
+        ..., help="bundles (.tar.gz), or task runs of this home by stage identity or MLflow run id"
+    ),
+    episodes: int = typer.Option(
+        100, "--episodes", min=1, max=100_000, help="fresh test episodes per final policy"
+    ),
+    seed: int = typer.Option(0, "--seed", min=0, help="seeds the fresh episodes"),
+) -> None:
+    """Re-score each run's final policy and set it against what the run claims: the last
+    point of its logged test curve, and each success from the report's seeded starts it
+    carries. Exit status 1 if a claim is one its policy cannot reproduce (Fisher's exact
+    test, p < 0.001): a forged curve."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.pipeline.verify import verify_runs
+
+    table = Table("run", "claim", "logged", "re-scored", "p", "verdict", title="runs verify")
+    forged = 0
+    for target in targets:
+        for claim in verify_runs(ctx.obj, target, episodes, seed):
+            forged += not claim.reproduced
+            table.add_row(
+                claim.run,
+                claim.claim,
+                f"{claim.successes} / {claim.episodes}",
+                f"{claim.rescored} / {claim.rescored_episodes}",
+                f"{claim.p:.2g}",
+                "reproduced" if claim.reproduced else "NOT REPRODUCED",
+            )
+    table_console().print(table)
+    if forged:
+        typer.echo(f"{forged} claim(s) the runs' own policies cannot reproduce", err=True)
+        raise typer.Exit(1)
+
+
 @skills_app.command("report")
 def skills_report_command(
     ctx: typer.Context,
