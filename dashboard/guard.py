@@ -42,14 +42,19 @@ def is_own_name(host: str) -> bool:
 
 
 def refusal(request: Request) -> str | None:
-    """Why ``request`` is refused, or None to let viser answer it."""
-    authority = request.headers.get("Host", "")
+    """Why ``request`` is refused, or None to let viser answer it. A header given twice
+    (two Hosts, two Origins) is refused: which one a proxy or browser read is unknown."""
+    hosts = request.headers.get_all("Host")
+    authority = hosts[0] if len(hosts) == 1 else ""
     if not authority or not is_own_name(host_of(authority)):
-        return f"Host {authority!r} is not this server's"
-    if request.headers.get("Upgrade", "").lower() == "websocket":
-        origin = request.headers.get("Origin")
-        if origin is None:
+        return f"Host {', '.join(hosts)[:100]!r} is not this server's"
+    if any(value.lower() == "websocket" for value in request.headers.get_all("Upgrade")):
+        origins = request.headers.get_all("Origin")
+        if not origins:
             return None  # not a browser (a script the user runs): browsers always send one
+        if len(origins) > 1:
+            return "more than one Origin header"
+        origin = origins[0]
         parts = urllib.parse.urlsplit(origin)
         if parts.scheme not in ("http", "https") or parts.netloc.lower() != authority.lower():
             return f"Origin {origin!r} is not this server ({authority})"

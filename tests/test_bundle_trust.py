@@ -333,3 +333,31 @@ def test_runs_verify_evaluates_the_seeded_starts_a_run_claims_again(home, tmp_pa
     assert _import(home, HER, capsys)[0] == 0
     code, out, err = _verify(home, capsys, _imported_run(home, HER_STAGE))
     assert code == 0 and out.count("reproduced") == 2, out + err
+
+
+def test_a_home_whose_database_was_moved_aside_gets_its_runs_back_on_import(home, capsys):
+    """The fix a damaged database's message gives (move it aside): the stages stay cached,
+    and importing their bundles again makes their MLflow runs anew, which the report draws."""
+    assert _import(home, HER, capsys)[0] == 0
+    (home.root / "mlflow.db").rename(home.root / "mlflow.db.aside")
+
+    def workbench(*args: str) -> subprocess.CompletedProcess:  # a fresh process, as a user's
+        command = [sys.executable, "-m", "workbench", "--home", str(home.root), *args]
+        return subprocess.run(command, capture_output=True, text=True, timeout=300)
+
+    done = workbench("runs", "import", str(HER))
+    assert done.returncode == 0 and "run restored" in done.stdout, done.stdout + done.stderr
+    done = workbench("report", "paper", *PICK_AND_MOVE_CELL)
+    assert done.returncode == 0, done.stderr
+    curves = pd.read_csv(home.root / "reports" / "paper" / "curves.csv")
+    assert set(curves["method"]) == {"her"} and len(curves) == 10
+
+
+@pytest.mark.parametrize("target", ["a-folder.tar.gz", "no-folder/x.tar.gz", "x.zip"])
+def test_an_export_to_a_path_it_cannot_write_is_one_line(home, tmp_path, capsys, target):
+    assert _import(home, HER, capsys)[0] == 0
+    (tmp_path / "a-folder.tar.gz").mkdir()
+    args = ["--home", str(home.root), "runs", "export", "paper", str(tmp_path / target)]
+    code, out, err = run_cli([*args, *PICK_AND_MOVE_CELL, "methods=[her]"], capsys)
+    _refused_in_one_line(code, out, err)
+    assert "bundle path" in err

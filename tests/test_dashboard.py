@@ -366,14 +366,19 @@ def test_only_pages_of_its_own_address_reach_the_server(recorded, capsys):
     port = dashboard.server.get_port()
     own = f"127.0.0.1:{port}"
 
-    def page(host: str) -> int:
+    def page(*hosts: str) -> int:
         connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-        connection.request("GET", "/", headers={"Host": host})
+        connection.putrequest("GET", "/", skip_host=True)
+        for host in hosts:
+            connection.putheader("Host", host)
+        connection.endheaders()
         return connection.getresponse().status
 
     try:
         assert page(own) == 200 and page(f"localhost:{port}") == 200
         assert page(f"rebound.example.com:{port}") == 403
+        assert page(own, f"rebound.example.com:{port}") == 403  # which one counts is unknown
+        assert page(own, own) == 403
         with connect(f"ws://{own}", origin=f"http://{own}", open_timeout=10):
             pass
         for origin in ("http://evil.example.com", f"http://evil.example.com:{port}", "null"):
@@ -383,6 +388,22 @@ def test_only_pages_of_its_own_address_reach_the_server(recorded, capsys):
         dashboard.stop()
     code, _, err = run_cli(["--home", str(home.root), "dashboard", "--host", ""], capsys)
     assert code == 2 and "every interface" in err
+
+
+def test_a_header_given_twice_is_refused_not_a_server_error():
+    """Two Hosts, or a websocket upgrade with two Origins: 403, never viser's 500."""
+    from websockets import Headers
+    from websockets.http11 import Request
+
+    from dashboard.guard import refusal
+
+    own = "127.0.0.1:8080"
+    assert refusal(Request("/", Headers([("Host", own)]))) is None
+    assert "is not this server's" in refusal(Request("/", Headers([("Host", own)] * 2)))
+    upgrade = [("Host", own), ("Upgrade", "websocket")]
+    origins = [("Origin", f"http://{own}")] * 2
+    assert refusal(Request("/", Headers([*upgrade, origins[0]]))) is None
+    assert refusal(Request("/", Headers([*upgrade, *origins]))) == "more than one Origin header"
 
 
 def test_rollout_files_are_found_by_epoch_counted_from_1_in_runs_old_and_new():

@@ -426,3 +426,24 @@ def test_a_task_run_keeps_its_best_epochs_policy_and_evaluate_best_reads_it(tmp_
     (folder / BEST_POLICY_FILE).unlink()
     code, _, err = run_cli([*evaluate, "--best"], capsys)
     assert code == 2 and "no best policy for" in err and "drop --best" in err
+
+
+@pytest.mark.parametrize(("epoch", "history"), [(999, None), (1, [0.5, 0.5])])
+def test_a_checkpoint_claiming_progress_the_run_cannot_have_made_is_refused(epoch, history):
+    """A checkpoint edited to claim epoch 999 of a 2-epoch run (or a history of another
+    length) fails the run with the reason, instead of publishing it finished untrained."""
+
+    def reach(epochs: int) -> TaskRunConfig:
+        budget = TrainConfig(
+            epochs=epochs, episodes_per_epoch=2, cycles=1, updates_per_cycle=1, eval_episodes=2
+        )
+        return TaskRunConfig(env="FetchReach-v4", method="her", train=budget)
+
+    ctx = InMemoryContext()
+    train(reach(1), ctx)
+    assert ctx.checkpoint is not None and ctx.checkpoint["epoch"] == 1
+    ctx.checkpoint["epoch"] = epoch
+    if history is not None:
+        ctx.checkpoint["history"] = history
+    with pytest.raises(ValueError, match=f"claims epoch {epoch} of this 2-epoch run"):
+        train(reach(2), ctx)

@@ -49,6 +49,7 @@ BUNDLE_FORMAT = 1
 INDEX = "bundle.json"
 IMPORT_RECORD = "imported.json"
 IMPORT_PREFIX = ".import-"
+BUNDLE_SUFFIX = ".tar.gz"
 MAX_INDEX_BYTES = 1 << 20
 MAX_UNPACKED_BYTES = 256 << 20
 """What one bundle may unpack to unless the importer raises it: the largest real bundle, the
@@ -81,6 +82,21 @@ def stage_folder_copy(source: Path, target: Path, transform: FileTransform | Non
         relist_outputs(target)
 
 
+def check_bundle_path(path: Path) -> None:
+    """Where an export may write its bundle: a ``.tar.gz`` name in a folder that exists and
+    can be written, not an existing folder."""
+    if not path.name.endswith(BUNDLE_SUFFIX):
+        raise WorkbenchInputError(f"bundle path '{path}' must end in {BUNDLE_SUFFIX}")
+    if not path.parent.is_dir():
+        raise WorkbenchInputError(f"bundle path '{path}': folder '{path.parent}' does not exist")
+    if path.exists() and not path.is_file():
+        raise WorkbenchInputError(f"bundle path '{path}' is a folder; give a file's name")
+    if not os.access(path.parent, os.W_OK):
+        raise WorkbenchInputError(
+            f"bundle path '{path}': folder '{path.parent}' cannot be written; choose another"
+        )
+
+
 def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Mapping[str, Any]):
     """Pack the stage folders under ``staged/<identity>`` (stage name -> identity) into the
     bundle ``path``, atomically; ``about`` goes into ``bundle.json`` as it is."""
@@ -99,13 +115,16 @@ def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Map
             "files": file_listing(folder),
         }
     payload = json.dumps(index, indent=2, sort_keys=True).encode()
-    with atomic_path(path) as temporary, tarfile.open(temporary, "w:gz") as tar:
-        info = tarfile.TarInfo(INDEX)
-        info.size, info.mtime = len(payload), int(time.time())
-        tar.addfile(info, io.BytesIO(payload))
-        for name, identity in stages.items():
-            for relative in index["stages"][name]["files"]:
-                tar.add(staged / identity / relative, f"stages/{identity}/{relative}")
+    try:
+        with atomic_path(path) as temporary, tarfile.open(temporary, "w:gz") as tar:
+            info = tarfile.TarInfo(INDEX)
+            info.size, info.mtime = len(payload), int(time.time())
+            tar.addfile(info, io.BytesIO(payload))
+            for name, identity in stages.items():
+                for relative in index["stages"][name]["files"]:
+                    tar.add(staged / identity / relative, f"stages/{identity}/{relative}")
+    except OSError as error:  # the bundle's folder, not a temporary file, is what to name
+        raise OSError(error.errno, error.strerror, str(path)) from None
 
 
 def read_index(path: Path) -> BundleIndex:

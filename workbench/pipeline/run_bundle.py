@@ -28,6 +28,7 @@ from workbench.pipeline.bundle import (
     ImportedStage,
     UnpackedBundle,
     UnpackedStage,
+    check_bundle_path,
     provenance,
     publish_stages,
     read_index,
@@ -55,7 +56,6 @@ from workbench.tracking import (
     Tracker,
 )
 
-BUNDLE_SUFFIX = ".tar.gz"
 RUN_RECORD = "mlflow-run.json"
 BUNDLE_KIND = "task-runs"
 ROLLOUT_FILE = re.compile(f"rollouts/{ROLLOUT_NAME.pattern}")
@@ -91,10 +91,7 @@ def kept_epochs(epochs: list[int], keep: int) -> set[int]:
 def export_runs(home: Home, config: PipelineConfig, path: Path, rollout_epochs: int = 3) -> dict:
     """Write the bundle of ``config``'s task runs finished in ``home`` to ``path``, each with
     the rollouts of ``rollout_epochs`` epochs (first to last); returns what it holds."""
-    if not path.name.endswith(BUNDLE_SUFFIX):
-        raise WorkbenchInputError(f"bundle path '{path}' must end in {BUNDLE_SUFFIX}")
-    if not path.parent.is_dir():
-        raise WorkbenchInputError(f"bundle path '{path}': folder '{path.parent}' does not exist")
+    check_bundle_path(path)
     if rollout_epochs < 0:
         raise WorkbenchInputError(f"--rollout-epochs {rollout_epochs}: give 0 or more")
     runs = finished_task_runs(home, config)
@@ -196,9 +193,14 @@ def import_runs(home: Home, path: Path, max_bytes: int = MAX_UNPACKED_BYTES) -> 
                 fill_imported_run(tracker, created[stage.name], stage, record)
                 if present:  # an earlier import's stage whose run is gone: named anew
                     _name_run(folder.final, created[stage.name])
-            imported = publish_stages(
-                bundle, home.stages, {name: {"run_id": r} for name, r in created.items()}
-            )
+            imported = [
+                ImportedStage(stage.name, stage.identity, "run restored")
+                if stage.name in created and stage.status == "already present"
+                else stage
+                for stage in publish_stages(
+                    bundle, home.stages, {name: {"run_id": r} for name, r in created.items()}
+                )
+            ]
         except BaseException:
             for run_id in created.values():
                 with contextlib.suppress(Exception):  # the store itself may be what failed

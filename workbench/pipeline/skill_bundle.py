@@ -22,8 +22,10 @@ from workbench.home import Home
 from workbench.models.skill_model import MODEL_FILE, write_half_precision
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.bundle import (
+    BUNDLE_SUFFIX,
     MAX_UNPACKED_BYTES,
     ImportedStage,
+    check_bundle_path,
     import_bundle,
     read_index,
     stage_folder_copy,
@@ -37,7 +39,6 @@ from workbench.skills.loaded import SkillLibrary
 
 PRECISIONS = ("float32", "float16")
 SHIPPED_FOLDER = "skills"
-BUNDLE_SUFFIX = ".tar.gz"
 
 
 def shipped_bundles() -> dict[str, Path]:
@@ -78,10 +79,7 @@ def export_library(
     what ``bundle.json`` says beside its file list."""
     if precision not in PRECISIONS:
         raise WorkbenchInputError(f"precision '{precision}' is not one of {', '.join(PRECISIONS)}")
-    if not path.name.endswith(BUNDLE_SUFFIX):
-        raise WorkbenchInputError(f"bundle path '{path}' must end in {BUNDLE_SUFFIX}")
-    if not path.parent.is_dir():
-        raise WorkbenchInputError(f"bundle path '{path}': folder '{path.parent}' does not exist")
+    check_bundle_path(path)
     identities = library_stage_identities(config, with_records)
     missing = [n for n, i in identities.items() if not StageFolder(home.stages, i).is_finished()]
     if missing:

@@ -210,6 +210,7 @@ class EpochLoop(ABC):
             start_epoch, env_steps, wall_s, history = restore_progress(
                 state, self.rng, envs, self.eval_envs
             )
+            check_progress(start_epoch, cfg.epochs, history)
         epoch_steps = self.steps_per_env * len(envs)
         # a run resumed after its last epoch trains none: its summary reads these
         metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
@@ -422,6 +423,18 @@ def restore_progress(
         float(state["wall_s"]),
         list(state["history"]),
     )
+
+
+def check_progress(epoch: int, epochs: int, history: list[float]) -> None:
+    """A checkpoint's progress must be one this run can have made: a checkpoint edited (or of
+    another run) to claim more epochs than the run has, or a history of another length, would
+    publish a run as finished that never trained its epochs."""
+    if not 0 <= epoch <= epochs or len(history) != epoch:
+        raise ValueError(
+            f"the checkpoint claims epoch {epoch} of this {epochs}-epoch run with "
+            f"{len(history)} test results: not this run's progress; delete the stage's "
+            "checkpoint to train it from the start"
+        )
 
 
 def summarize(history: list[float], last: dict[str, float]) -> dict[str, float]:
