@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import random
+import shutil
 import subprocess
 import sys
 
@@ -361,3 +362,49 @@ def test_an_export_to_a_path_it_cannot_write_is_one_line(home, tmp_path, capsys,
     code, out, err = run_cli([*args, *PICK_AND_MOVE_CELL, "methods=[her]"], capsys)
     _refused_in_one_line(code, out, err)
     assert "bundle path" in err
+
+
+needs_ssh_keygen = pytest.mark.skipif(
+    shutil.which("ssh-keygen") is None, reason="ssh-keygen (openssh-client) is not installed"
+)
+
+
+@needs_ssh_keygen
+def test_a_lab_imports_only_bundles_its_members_signed(home, tmp_path, capsys):
+    """Exported with --sign, imported with --trusted: the signer's principal is recorded; an
+    unsigned bundle, one signed by a key not listed, and one changed after signing are
+    refused in one line with the home as it was."""
+    keys = {}
+    for name in ("alice", "mallory"):
+        subprocess.run(
+            ["ssh-keygen", "-q", "-t", "ed25519", "-N", "", "-C", name, "-f", tmp_path / name],
+            check=True,
+            timeout=60,
+        )
+        keys[name] = tmp_path / name
+    allowed = tmp_path / "allowed_signers"
+    allowed.write_text(f"alice@lab {(tmp_path / 'alice.pub').read_text()}")
+    source = Home.resolve(tmp_path / "source")
+    assert _import(source, HER, capsys)[0] == 0
+    signed = {}
+    for name, key in keys.items():
+        signed[name] = tmp_path / f"{name}.tar.gz"
+        args = ["--home", str(source.root), "runs", "export", "paper", str(signed[name])]
+        code, out, err = run_cli([*args, *PICK_AND_MOVE_CELL, "--sign", str(key)], capsys)
+        assert code == 0 and "signed: " in out, err
+    changed = tmp_path / "changed.tar.gz"
+    changed.write_bytes(signed["alice"].read_bytes() + b"\0")
+    (tmp_path / "changed.tar.gz.sig").write_bytes((tmp_path / "alice.tar.gz.sig").read_bytes())
+    for bundle, message in (
+        (HER, "has no signature"),
+        (signed["mallory"], "does not list"),
+        (changed, "does not match its content"),
+    ):
+        code, out, err = _import(home, bundle, capsys, "--trusted", str(allowed))
+        _refused_in_one_line(code, out, err)
+        assert message in err, err
+        _assert_untouched(home)
+    code, out, err = _import(home, signed["alice"], capsys, "--trusted", str(allowed))
+    assert code == 0 and "imported" in out, err
+    (run,) = _runs(home)
+    assert run.data.tags["workbench.import.signed_by"] == "alice@lab"

@@ -555,6 +555,9 @@ def runs_export_command(
     rollout_epochs: int = typer.Option(
         3, "--rollout-epochs", help="epochs whose recorded rollouts go along, first to last"
     ),
+    sign: Path | None = typer.Option(
+        None, "--sign", help="an SSH private key: sign the bundle (BUNDLE.sig beside it)"
+    ),
 ) -> None:
     """Pack the profile's task runs finished in this home (narrowed by overrides such as
     "seeds=[0]"): stage folders, MLflow params and metrics, a few epochs' rollouts."""
@@ -564,8 +567,14 @@ def runs_export_command(
     from workbench.pipeline.run_bundle import export_runs
 
     config = load_config(PipelineConfig, profile, overrides or [])
+    if sign is not None and not sign.is_file():
+        raise WorkbenchInputError(f"--sign {sign}: no such key file")
     about = export_runs(ctx.obj, config, path, rollout_epochs)
     typer.echo(f"wrote {path}: {about['runs']} task run(s), {about['bytes'] / 2**20:.1f} MiB")
+    if sign is not None:
+        from workbench.pipeline.signature import sign_bundle
+
+        typer.echo(f"signed: {sign_bundle(path, sign)}")
 
 
 @runs_app.command("import")
@@ -575,18 +584,26 @@ def runs_import_command(
         ..., help="bundles written by 'workbench runs export', e.g. bundles/*.tar.gz"
     ),
     max_unpacked_mib: int = MAX_UNPACKED_OPTION,
+    trusted: Path | None = typer.Option(
+        None,
+        "--trusted",
+        help="an allowed-signers file (git's format): import only bundles signed by its keys",
+    ),
 ) -> None:
     """Put bundles' task runs into this home's stage cache and its MLflow store; every
     bundle's index is checked before any is imported, a bundle with any mismatch is refused
     whole, a run the home already holds is kept as it is."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline.run_bundle import import_runs, run_bundle_index
+    from workbench.pipeline.signature import trusted_signer
 
     for bundle in bundles:
         run_bundle_index(bundle)
+        if trusted is not None:
+            trusted_signer(bundle, trusted)
     table = Table("bundle", "stage", "identity", "status", title="task runs")
     for bundle in bundles:
-        for stage in import_runs(ctx.obj, bundle, max_unpacked_mib << 20):
+        for stage in import_runs(ctx.obj, bundle, max_unpacked_mib << 20, trusted):
             table.add_row(bundle.name, stage.name, stage.identity, stage.status)
     table_console().print(table)
 

@@ -198,6 +198,8 @@ class UnpackedBundle:
     index: BundleIndex
     sha256: str
     stages: list[UnpackedStage]
+    signed_by: str | None = None
+    """The trusted principal whose SSH key signed the bundle, where it was checked."""
 
 
 @contextlib.contextmanager
@@ -206,6 +208,7 @@ def unpacked_bundle(
     stages_root: Path,
     configs: Mapping[str, type[BaseModel]],
     max_bytes: int = MAX_UNPACKED_BYTES,
+    signed_by: str | None = None,
 ) -> Iterator[UnpackedBundle]:
     """The bundle unpacked into a scratch folder of the home (``stages_root``) and checked
     whole: the index, the extraction cap, every member, every manifest, each stage's identity
@@ -233,7 +236,7 @@ def unpacked_bundle(
             _check_stage(path, name, entry, unpacked / "stages" / entry.identity, configs)
             for name, entry in index.stages.items()
         ]
-        yield UnpackedBundle(path, index, sha256(path), stages)
+        yield UnpackedBundle(path, index, sha256(path), stages, signed_by)
 
 
 def publish_stages(
@@ -273,6 +276,7 @@ def provenance(bundle: UnpackedBundle) -> dict[str, Any]:
         "imported": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "imported_by": socket.gethostname(),
         "importer_version": __version__,
+        **({"signed_by": bundle.signed_by} if bundle.signed_by else {}),
     }
 
 

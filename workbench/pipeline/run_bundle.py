@@ -40,6 +40,7 @@ from workbench.pipeline.bundle import (
 from workbench.pipeline.bundle_schema import BundleIndex, RunRecord, checked
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
+from workbench.pipeline.signature import trusted_signer
 from workbench.pipeline.stage import stage_label
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.rollouts import ROLLOUT_NAME
@@ -161,16 +162,22 @@ def run_bundle_index(path: Path) -> BundleIndex:
     return index
 
 
-def import_runs(home: Home, path: Path, max_bytes: int = MAX_UNPACKED_BYTES) -> list[ImportedStage]:
+def import_runs(
+    home: Home,
+    path: Path,
+    max_bytes: int = MAX_UNPACKED_BYTES,
+    trusted: Path | None = None,
+) -> list[ImportedStage]:
     """Import a bundle of task runs as one transaction: everything it holds is checked first
     (the stages as ``skills import`` checks them, each MLflow record against its schema); then
     each run the home lacks is recreated in MLflow from the record and its stage folder, and
     only then are the folders moved into the cache. Any failure on the way deletes the runs it
-    created and leaves the cache as it was."""
+    created and leaves the cache as it was. With ``trusted`` (an allowed-signers file) only a
+    bundle signed by a key it lists is imported."""
     index = run_bundle_index(path)
-    with unpacked_bundle(path, home.create().stages, {TASK_RUN_KIND: TaskRunConfig}, max_bytes) as (
-        bundle
-    ):
+    signer = trusted_signer(path, trusted) if trusted is not None else None
+    configs = {TASK_RUN_KIND: TaskRunConfig}
+    with unpacked_bundle(path, home.create().stages, configs, max_bytes, signer) as bundle:
         records: dict[str, RunRecord] = {}
         for stage in bundle.stages:
             with reading_bundle(path):
