@@ -93,6 +93,12 @@ def run_pipeline_command(
         help="spread the task runs over `workbench worker --study pipeline-EXPERIMENT` "
         "processes sharing this database URL (e.g. postgresql://user:pw@host/db)",
     ),
+    ray_address: str | None = typer.Option(
+        None,
+        "--ray",
+        help="run the stages as tasks on the Ray cluster at this address (HOST:PORT, or auto: "
+        "RAY_ADDRESS or the one started here); needs pip install -e '.[ray]' (docs/cluster.md)",
+    ),
 ) -> None:
     """Run a profile's stage graph: finished stages are reused, interrupted ones resumed."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
@@ -111,6 +117,8 @@ def run_pipeline_command(
         if any(row["state"] != "COMPLETE" for row in rows):
             raise typer.Exit(1)
         return
+    if ray_address is not None and storage is not None:
+        raise WorkbenchInputError("--ray and --storage are two ways to spread the runs: give one")
     _run_stages(
         ctx.obj,
         config.experiment,
@@ -118,6 +126,7 @@ def run_pipeline_command(
         build_stages(config),
         jobs,
         dry_run,
+        ray_address,
     )
 
 
@@ -723,6 +732,7 @@ def _run_stages(
     stages: list[Stage],
     jobs: int,
     dry_run: bool,
+    ray_address: str | None = None,
 ) -> None:
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
@@ -765,8 +775,21 @@ def _run_stages(
         from workbench.envs.video import prepare_rendering
 
         prepare_rendering()  # the workers it starts render with this process's MUJOCO_GL
+    if ray_address is not None:
+        try:
+            import ray  # noqa: F401  # the optional extra
+        except ImportError:
+            raise WorkbenchInputError(
+                "--ray needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.58,<3')"
+            ) from None
     result = run_pipeline(
-        stages, home=home, experiment=experiment, config=config, jobs=jobs, console=console
+        stages,
+        home=home,
+        experiment=experiment,
+        config=config,
+        jobs=jobs,
+        console=console,
+        ray_address=ray_address,
     )
     # short stage labels; the identity (what `evaluate` takes) folds rather than being cut
     summary = Table("stage", "status", "success", "time", "identity", title="pipeline")

@@ -65,7 +65,9 @@ have the file copied as it is."""
 class ImportedStage:
     name: str
     identity: str
-    status: str  # imported | already present
+    status: str  # imported | already present | run restored
+    run_id: str | None = None
+    """The MLflow run the import made for it, where it made one."""
 
 
 def stage_folder_copy(source: Path, target: Path, transform: FileTransform | None = None) -> None:
@@ -243,14 +245,16 @@ def publish_stages(
     bundle: UnpackedBundle,
     stages_root: Path,
     records: Mapping[str, Mapping[str, Any]] | None = None,
+    locked: bool = False,
 ) -> list[ImportedStage]:
     """Move the bundle's checked stages into the cache, each with its import record (where it
     came from, and ``records[name]``: what the importer made of it, such as its MLflow run);
-    a stage the home has finished already is kept as it is."""
+    a stage the home has finished already is kept as it is. Each stage's lock is taken,
+    unless the caller holds them (``locked``: a pipeline's driver importing what it ran)."""
     results = []
     for stage in bundle.stages:
         folder = StageFolder(stages_root, stage.identity)
-        with folder.lock():
+        with contextlib.nullcontext() if locked else folder.lock():
             if folder.is_finished():
                 results.append(ImportedStage(stage.name, stage.identity, "already present"))
                 continue

@@ -19,8 +19,8 @@ from workbench.pipeline.profile import (
     Variant,
     build_stages,
 )
-from workbench.pipeline.run_bundle import tracked_run_id
 from workbench.pipeline.runner import stage_identities, stage_order
+from workbench.pipeline.stage_runs import tracked_run_id
 from workbench.redaction import redacted
 from workbench.report import MAIN_FIGURE
 from workbench.report.build import report_folder, write_report

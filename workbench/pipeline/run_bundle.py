@@ -16,8 +16,11 @@ import contextlib
 import json
 import re
 import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
+
+from pydantic import BaseModel
 
 from workbench.errors import WorkbenchInputError
 from workbench.home import Home
@@ -42,6 +45,7 @@ from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.pipeline.runner import stage_identities, stage_order
 from workbench.pipeline.signature import trusted_signer
 from workbench.pipeline.stage import stage_label
+from workbench.pipeline.stage_runs import tracked_run_id
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.rollouts import ROLLOUT_NAME
 from workbench.run_config import TaskRunConfig
@@ -52,7 +56,6 @@ from workbench.tracking import (
     MLFLOW_SOURCE_NAME,
     MLFLOW_SOURCE_TYPE,
     MLFLOW_USER,
-    RUN_ID,
     STAGE_TAG,
     Tracker,
 )
@@ -101,6 +104,20 @@ def export_runs(home: Home, config: PipelineConfig, path: Path, rollout_epochs: 
             f"no task run of profile experiment '{config.experiment}' (with these overrides) "
             f"is finished in {home.root}"
         )
+    about = write_run_bundle(home, runs, path, config.experiment, rollout_epochs)
+    return {**about, "runs": len(runs), "bytes": path.stat().st_size}
+
+
+def write_run_bundle(
+    home: Home,
+    runs: Mapping[str, str],
+    path: Path,
+    experiment: str,
+    rollout_epochs: int | None = None,
+) -> dict[str, Any]:
+    """The bundle of finished stages (name -> identity) of ``home`` with their MLflow runs,
+    each with the rollouts of ``rollout_epochs`` epochs (first to last; all with None);
+    returns what its index says beside the stages."""
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     with tempfile.TemporaryDirectory() as scratch:
         staged = Path(scratch)
@@ -109,7 +126,7 @@ def export_runs(home: Home, config: PipelineConfig, path: Path, rollout_epochs: 
             epochs = sorted(
                 {int(m.group(1)) for p in source.rglob("*.npz") if (m := _rollout(source, p))}
             )
-            keep = kept_epochs(epochs, rollout_epochs)
+            keep = kept_epochs(epochs, len(epochs) if rollout_epochs is None else rollout_epochs)
 
             def thin(file: Path, target: Path, source: Path = source, keep: set = keep) -> bool:
                 if file.name in HOME_RECORDS and file.parent == source:
@@ -120,9 +137,9 @@ def export_runs(home: Home, config: PipelineConfig, path: Path, rollout_epochs: 
             stage_folder_copy(source, staged / identity, thin)
             record = run_record(tracker, StageFolder(home.stages, identity), name)
             (staged / identity / RUN_RECORD).write_text(json.dumps(record, sort_keys=True))
-        about = {"bundle_kind": BUNDLE_KIND, "experiment": config.experiment}
+        about = {"bundle_kind": BUNDLE_KIND, "experiment": experiment}
         write_bundle(staged, runs, path, about)
-    return {**about, "runs": len(runs), "bytes": path.stat().st_size}
+    return about
 
 
 def _rollout(folder: Path, file: Path) -> re.Match[str] | None:
@@ -168,15 +185,46 @@ def import_runs(
     max_bytes: int = MAX_UNPACKED_BYTES,
     trusted: Path | None = None,
 ) -> list[ImportedStage]:
-    """Import a bundle of task runs as one transaction: everything it holds is checked first
-    (the stages as ``skills import`` checks them, each MLflow record against its schema); then
-    each run the home lacks is recreated in MLflow from the record and its stage folder, and
-    only then are the folders moved into the cache. Any failure on the way deletes the runs it
-    created and leaves the cache as it was. With ``trusted`` (an allowed-signers file) only a
-    bundle signed by a key it lists is imported."""
+    """Import a bundle of task runs (``runs export``'s) into its experiment, each run tagged
+    from its own manifest; with ``trusted`` (an allowed-signers file) only a bundle signed by
+    a key it lists."""
     index = run_bundle_index(path)
     signer = trusted_signer(path, trusted) if trusted is not None else None
-    configs = {TASK_RUN_KIND: TaskRunConfig}
+    assert index.experiment is not None  # run_bundle_index: a task-run bundle names one
+    return import_run_bundle(
+        home,
+        path,
+        {TASK_RUN_KIND: TaskRunConfig},
+        index.experiment,
+        _task_run_tags,
+        max_bytes=max_bytes,
+        signer=signer,
+    )
+
+
+def _task_run_tags(stage: UnpackedStage) -> dict[str, str]:
+    assert isinstance(stage.config, TaskRunConfig)
+    return stage.config.tags()
+
+
+def import_run_bundle(
+    home: Home,
+    path: Path,
+    configs: Mapping[str, type[BaseModel]],
+    experiment_name: str,
+    tags_of: Callable[[UnpackedStage], Mapping[str, str]],
+    *,
+    parent_run_id: str | None = None,
+    max_bytes: int = MAX_UNPACKED_BYTES,
+    signer: str | None = None,
+    locked: bool = False,
+) -> list[ImportedStage]:
+    """Import a bundle of stages with their MLflow runs as one transaction: everything it
+    holds is checked first (the stages as ``skills import`` checks them, of the kinds of
+    ``configs``, each MLflow record against its schema); then each run the home lacks is made
+    anew in ``experiment_name`` from the record and its stage folder, tagged by ``tags_of``
+    the stage (never from the record), and only then are the folders moved into the cache.
+    Any failure on the way deletes the runs it made and leaves the cache as it was."""
     with unpacked_bundle(path, home.create().stages, configs, max_bytes, signer) as bundle:
         records: dict[str, RunRecord] = {}
         for stage in bundle.stages:
@@ -186,8 +234,7 @@ def import_runs(
             records[stage.name] = checked(RunRecord, document, what)
         tracker = Tracker(home.tracking_uri, home.artifact_root)
         discard_abandoned_imports(tracker)
-        assert index.experiment is not None  # run_bundle_index: a task-run bundle names one
-        experiment = tracker.experiment(index.experiment)
+        experiment = tracker.experiment(experiment_name)
         created: dict[str, str] = {}
         try:
             for stage in bundle.stages:
@@ -196,7 +243,9 @@ def import_runs(
                 if present and tracked_run_id(folder, tracker) is not None:
                     continue
                 record = records[stage.name]
-                created[stage.name] = start_imported_run(tracker, experiment, bundle, stage, record)
+                created[stage.name] = start_imported_run(
+                    tracker, experiment, bundle, stage, record, tags_of(stage), parent_run_id
+                )
                 fill_imported_run(tracker, created[stage.name], stage, record)
                 if present:  # an earlier import's stage whose run is gone: named anew
                     _name_run(folder.final, created[stage.name])
@@ -205,7 +254,10 @@ def import_runs(
                 if stage.name in created and stage.status == "already present"
                 else stage
                 for stage in publish_stages(
-                    bundle, home.stages, {name: {"run_id": r} for name, r in created.items()}
+                    bundle,
+                    home.stages,
+                    {name: {"run_id": r} for name, r in created.items()},
+                    locked,
                 )
             ]
         except BaseException:
@@ -216,29 +268,16 @@ def import_runs(
         for run_id in created.values():
             tracker.set_tags(run_id, {IMPORT_STATE_TAG: "done"})
             tracker.finish(run_id)
-    return imported
+    return [
+        ImportedStage(stage.name, stage.identity, stage.status, created.get(stage.name))
+        for stage in imported
+    ]
 
 
 def _name_run(stage_folder: Path, run_id: str) -> None:
     record = stage_folder / IMPORT_RECORD
     about = read_json(record) if record.is_file() else {}
     write_json(record, {**(about if isinstance(about, dict) else {}), "run_id": run_id})
-
-
-def tracked_run_id(folder: StageFolder, tracker: Tracker) -> str | None:
-    """The MLflow run of a finished stage in ``tracker``'s store: for an imported stage the
-    run its import created, else the one that produced it; None when the store holds neither.
-    The run must be tagged with the stage's identity and not deleted: a manifest that names
-    some other run of the home never binds the stage to it."""
-    record = folder.final / IMPORT_RECORD
-    try:
-        about = read_json(record) if record.is_file() else folder.manifest()
-    except (OSError, ValueError):  # an import record damaged by hand: no run
-        return None
-    candidate = about.get("run_id") if isinstance(about, dict) else None
-    if not isinstance(candidate, str) or not RUN_ID.fullmatch(candidate):
-        return None
-    return candidate if tracker.run_of_stage(candidate, folder.identity) else None
 
 
 IDENTIFYING_TAGS = ("task", "method", "seed", "skill_set", "variant")
@@ -253,21 +292,23 @@ def start_imported_run(
     bundle: UnpackedBundle,
     stage: UnpackedStage,
     record: RunRecord,
+    identifying: Mapping[str, str],
+    parent_run_id: str | None = None,
 ) -> str:
     """A new MLflow run for an imported stage, left RUNNING and tagged as a pending import
-    until its stage folder is in the cache: identified by its manifest (stage name, identity,
-    task, method, seed), with the record's source tags and the bundle's provenance."""
-    assert isinstance(stage.config, TaskRunConfig)
+    until its stage folder is in the cache: identified by its name and identity and the
+    ``identifying`` tags (task, method, seed: derived from the validated stage, never read off
+    the record), with the record's source tags and the bundle's provenance."""
     tags = {
         **{k: v for k, v in record.tags.items() if k in KEPT_SOURCE_TAGS},
         STAGE_TAG: stage.name,
         HASH_TAG: stage.identity,
-        **stage.config.tags(),
+        **identifying,
         IMPORTED_FROM_TAG: record.run_id,
         IMPORT_STATE_TAG: "pending",
         **{f"{IMPORT_TAG_PREFIX}{key}": str(value) for key, value in provenance(bundle).items()},
     }
-    return tracker.start_run(experiment, stage_label(stage.name), tags)
+    return tracker.start_run(experiment, stage_label(stage.name), tags, parent_run_id)
 
 
 def fill_imported_run(tracker: Tracker, run_id: str, stage: UnpackedStage, record: RunRecord):

@@ -149,8 +149,11 @@ def run_pipeline(
     run_name: str | None = None,
     parent_run_id: str | None = None,
     watch: ProgressWatcher | None = None,
+    ray_address: str | None = None,
 ) -> PipelineResult:
-    """Run every stage of the graph that has not already finished under the same identity.
+    """Run every stage of the graph that has not already finished under the same identity:
+    in ``jobs`` local worker processes, or with ``ray_address`` as tasks on that Ray cluster
+    (``ray_executor``).
 
     The pipeline's MLflow run is named ``run_name`` (default: the experiment) and nested under
     ``parent_run_id`` when given (an Optuna trial under its study's run)."""
@@ -159,6 +162,10 @@ def run_pipeline(
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
     check_memory([(stage.name, stage.config) for stage in ordered], jobs)
+    if ray_address is not None:
+        from workbench.pipeline.ray_executor import connect
+
+        connect(ray_address)
     home.create()
     tracker = Tracker(home.tracking_uri, home.artifact_root)
     experiment_id = tracker.experiment(experiment)
@@ -180,6 +187,7 @@ def run_pipeline(
     scheduler = _Scheduler(
         ordered, identities, finished, home, tracker, experiment_id, parent, jobs, watch
     )
+    scheduler.cluster_experiment = experiment if ray_address is not None else None
     try:
         with PipelineProgress([s.name for s in ordered], console, jobs) as progress:
             outcomes = scheduler.run(progress)
@@ -253,6 +261,9 @@ class _Scheduler:
         self.outcomes: dict[str, StageOutcome] = {}
         self.run_ids: dict[str, str] = {}  # of the running stages, from their start events
         self.stopped = False
+        self.cluster_experiment: str | None = None
+        """Set: the stages run on the Ray cluster joined, imported into this experiment."""
+        self.pools: Any = None
 
     def job(self, stage: Stage) -> StageJob:
         return StageJob(
@@ -283,21 +294,32 @@ class _Scheduler:
             initializer=init_worker,
             initargs=(events, 1, os.getpid(), self.stop),
         )
-        pools = WorkerPools(self.jobs, make_pool)
+        if self.cluster_experiment is not None:
+            from workbench.pipeline.ray_executor import RayPools
+
+            local = WorkerPools(2, make_pool)  # the stages that read the home: here
+            pools: Any = RayPools(self.home, self.cluster_experiment, self.parent_run_id, local)
+            sources = [events, pools.events]
+        else:
+            pools = WorkerPools(self.jobs, make_pool)
+            sources = [events]
+        self.pools = pools
         try:
             with interrupt_stops(self.stop):
                 while waiting or pending:
                     if self.stop.is_set():  # stopped by the watcher or interrupted
                         waiting = self._skip_all(waiting, progress)
+                        if self.cluster_experiment is not None:
+                            pools.stop()  # cancels the remote tasks
                     waiting = self._dispatch(waiting, pools, pending, progress)
                     if not pending:
                         continue
                     done, _ = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                    self._drain(events, progress)
+                    self._drain(sources, progress)
                     for future in done:
                         self._finish(pending.pop(future), future, progress)
                         pools.release(future)
-                self._drain(events, progress)
+                self._drain(sources, progress)
         finally:
             pools.shutdown()
         if self.stop.is_set():
@@ -366,26 +388,40 @@ class _Scheduler:
         outcome = self.outcomes.get(name)
         return outcome is not None and outcome.status not in COMPLETED
 
-    def _drain(self, events: Any, progress: PipelineProgress) -> None:
-        while True:
-            try:
-                event = events.get_nowait()
-            except queue.Empty:
-                return
-            name = event.pop("stage")
-            kind = event.pop("event")
-            if kind == "started":
+    def _drain(self, sources: list[Any], progress: PipelineProgress) -> None:
+        for events in sources:
+            while True:
+                try:
+                    event = events.get_nowait()
+                except queue.Empty:
+                    break
+                self._event(event, progress)
+
+    def _event(self, event: dict[str, Any], progress: PipelineProgress) -> None:
+        name = event.pop("stage")
+        kind = event.pop("event")
+        if kind == "started":
+            if "run_id" in event:
                 self.run_ids[name] = event["run_id"]
-                note = "resuming from checkpoint" if event.get("resumed") else ""
-                progress.set_status(name, "running", note)
-            else:
-                progress.update(name, event)
-                if self.watch is not None and not self.stopped and not self.watch(name, event):
-                    self.stopped = True
-                    self.stop.set()
+            notes = [f"on {event['node']}"] if "node" in event else []
+            notes += ["resuming from checkpoint"] if event.get("resumed") else []
+            progress.set_status(name, "running", ", ".join(notes))
+        elif kind == "checkpoint":  # a cluster worker's: kept in the home
+            self.pools.keep_checkpoint(name, event)
+        elif kind == "lost":
+            again = event["attempt"] + 1
+            note = f"its node was lost; sent again from its last checkpoint (try {again})"
+            progress.set_status(name, "running", note)
+        else:
+            progress.update(name, event)
+            if self.watch is not None and not self.stopped and not self.watch(name, event):
+                self.stopped = True
+                self.stop.set()
 
     def _finish(self, name: str, future: Future[StageOutcome], progress: PipelineProgress) -> None:
-        if worker_died(future):
+        if self.cluster_experiment is not None:
+            outcome = self.pools.outcome(name, future)
+        elif worker_died(future):
             run_id = self.run_ids.get(name)
             if run_id is not None:  # the worker could not close the stage's run
                 self.tracker.finish(run_id, status="FAILED", error=WORKER_DIED)

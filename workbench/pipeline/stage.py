@@ -90,6 +90,7 @@ class StageContext:
     tracker: Tracker
     events: Queue[dict[str, Any]] | None = None
     stop: Event | None = None
+    on_checkpoint: Callable[[Path, str], None] | None = None
     _last_steps: dict[str, int] = field(default_factory=dict, init=False, repr=False)
 
     def log_metrics(self, metrics: Mapping[str, float], step: int) -> None:
@@ -133,6 +134,8 @@ class StageContext:
 
         with atomic_path(self.checkpoint_dir / CHECKPOINT_FILE) as temporary:
             torch.save(dict(state), temporary)
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(self.checkpoint_dir / CHECKPOINT_FILE, self.run_id)
 
     def save_arrays(self, name: str, arrays: Mapping[str, Any]) -> None:
         """Write numpy arrays as ``name`` (an .npz path under the stage's output), atomically;

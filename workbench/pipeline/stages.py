@@ -11,7 +11,7 @@ from workbench.config import stable_hash
 from workbench.methods import train
 from workbench.models.fit import fit_skill_model
 from workbench.models.skill_model import MODEL_FILE, save_skill_model
-from workbench.pipeline.artifacts import MANIFEST, read_json, write_json
+from workbench.pipeline.artifacts import MANIFEST, StageFolder, read_json, write_json
 from workbench.pipeline.stage import StageContext
 from workbench.rl.policy_file import BEST_POLICY_FILE, POLICY_FILE, load_agent, save_policy
 from workbench.rl.trainer import evaluate
@@ -142,6 +142,7 @@ def report_runs(ctx: StageContext) -> dict[str, float]:
     """The report (``ReportRun``) of exactly the task runs this stage needs, written into
     its output: figures, tables, curves (``workbench.report.build``)."""
     # imported here: matplotlib, pandas and scipy would cost every command's start-up
+    from workbench.pipeline.stage_runs import tracked_run_id
     from workbench.report.build import write_report
     from workbench.report.curves import run_curves
 
@@ -150,7 +151,10 @@ def report_runs(ctx: StageContext) -> dict[str, float]:
 
     def run_of(name: str) -> tuple[str, dict[str, str]]:
         run = TaskRunConfig.model_validate(manifests[name]["config"])
-        return manifests[name]["run_id"], run.tags()
+        folder = ctx.inputs[name]
+        # an imported stage's run is the one its import made (a cluster worker's, say)
+        run_id = tracked_run_id(StageFolder(folder.parent, folder.name), ctx.tracker)
+        return run_id or manifests[name]["run_id"], run.tags()
 
     figures = {
         name: run_curves(ctx.tracker, [run_of(stage) for stage in stages])

@@ -33,7 +33,8 @@ from workbench.pipeline.bundle import unpacked_bundle
 from workbench.pipeline.bundle_schema import RunRecord, checked
 from workbench.pipeline.by_start import OWN_STARTS, STARTS, metric_prefix, splits_starts
 from workbench.pipeline.evaluate import evaluate_policy, find_policy
-from workbench.pipeline.run_bundle import RUN_RECORD, run_bundle_index, tracked_run_id
+from workbench.pipeline.run_bundle import RUN_RECORD, run_bundle_index
+from workbench.pipeline.stage_runs import tracked_run_id
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.policy_file import POLICY_FILE
 from workbench.run_config import TaskRunConfig

@@ -9,6 +9,7 @@ import socket
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -68,7 +69,10 @@ class StageJob:
     tracking_uri: str
     artifact_root: Path | None
     experiment_id: str
-    parent_run_id: str
+    parent_run_id: str | None
+    on_checkpoint: Callable[[Path, str], None] | None = None
+    """Called with each checkpoint the stage saves and its MLflow run (a cluster worker sends
+    both to the pipeline's driver, so that a lost node costs at most one checkpoint's work)."""
 
 
 @dataclass
@@ -172,6 +176,7 @@ def _run_locked(tracker: Tracker, job: StageJob, folder: StageFolder) -> StageOu
         tracker=tracker,
         events=_events,
         stop=_stop,
+        on_checkpoint=job.on_checkpoint,
     )
     has_checkpoint = any(folder.checkpoints.iterdir())
     _emit(name, "started", resumed=resumed and has_checkpoint, run_id=run_id)
