@@ -35,6 +35,7 @@ from typing import Any
 import ray
 from ray.exceptions import RayTaskError, TaskCancelledError
 from ray.util.queue import Queue
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from workbench.errors import WorkbenchInputError, first_line
 from workbench.home import Home
@@ -236,7 +237,9 @@ class RayPools:
     def __init__(self, home: Home, experiment: str, parent_run_id: str, local: WorkerPools) -> None:
         self.home, self.experiment, self.parent_run_id = home, experiment, parent_run_id
         self.local = local  # the stages of kinds that read the home run in its process
-        self.events = Queue(actor_options={"num_cpus": 0})
+        # on the driver's own node: a worker node lost must not take the queue with it
+        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+        self.events = Queue(actor_options={"num_cpus": 0, "scheduling_strategy": here})
         self.driver = environment()
         self._threads = ThreadPoolExecutor(max_workers=256)
         self._bundles: dict[str, Any] = {}  # identity -> ObjectRef

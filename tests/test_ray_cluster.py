@@ -1,0 +1,256 @@
+"""The pipeline on a real local Ray cluster (``ray start`` on 127.0.0.1: a head without CPUs
+for the driver's queue, worker nodes of one CPU each, no shared home): the same stage
+identities and metrics as ``--jobs``, a node lost in the middle of a stage, Ctrl-C of the
+driver and a rerun, a worker whose environment differs from the driver's."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import TINY_LIBRARY, run_cli
+from workbench.pipeline.stage import CHECKPOINT_FILE
+
+pytest.importorskip("ray")
+
+pytestmark = pytest.mark.services
+RAY = str(Path(sys.executable).parent / "ray")
+TASK_RUN = ["methods=[her]", "experiments={}", "timing=null", "report=false"]
+"""The smoke profile narrowed to its one task run that needs no skill library."""
+
+
+def _free_port(low: int, high: int) -> int:
+    """A free TCP port on 127.0.0.1 in [low, high): outside Ray's worker ports (10002-19999)."""
+    for port in range(low, high):
+        with socket.socket() as probe:
+            if probe.connect_ex(("127.0.0.1", port)) != 0:
+                return port
+    raise RuntimeError("no free port")
+
+
+class LocalCluster:
+    """A Ray cluster of processes on 127.0.0.1, started and stopped with ``ray start``."""
+
+    def __init__(self, temp_dir: Path) -> None:
+        self.port = _free_port(6380, 6480)
+        self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+        self._ray(
+            "start",
+            "--head",
+            "--node-ip-address=127.0.0.1",
+            f"--port={self.port}",
+            "--num-cpus=0",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            f"--temp-dir={temp_dir}",
+        )
+        self.address = f"127.0.0.1:{self.port}"
+
+    def _ray(self, *args: str) -> None:
+        subprocess.run([RAY, *args], env=self.env, check=True, capture_output=True, timeout=120)
+
+    def add_node(self) -> int:
+        """A worker node of one CPU; returns its node manager's port (what names its raylet)."""
+        port = _free_port(7000, 7100)
+        self._ray(
+            "start",
+            f"--address={self.address}",
+            "--node-ip-address=127.0.0.1",
+            "--num-cpus=1",
+            f"--node-manager-port={port}",
+        )
+        return port
+
+    def kill_node(self, port: int) -> None:
+        """The node lost as a machine is: its raylet and its workers killed at once."""
+        subprocess.run(["pkill", "-9", "-f", f"node_manager_port={port}"], check=False)
+
+    def stop(self) -> None:
+        subprocess.run([RAY, "stop", "--force"], env=self.env, capture_output=True, timeout=120)
+
+
+@pytest.fixture
+def cluster(tmp_path_factory):
+    import ray
+
+    made = LocalCluster(tmp_path_factory.mktemp("ray"))
+    try:
+        yield made
+    finally:
+        ray.shutdown()  # a driver in this process (run_cli) joined it
+        made.stop()
+
+
+class Driver:
+    """``workbench run-pipeline smoke --ray ADDRESS`` as its own process, a user's driver,
+    its output in a file (a pipe nobody reads would stop it once full)."""
+
+    def __init__(self, home: Path, address: str, *overrides: str) -> None:
+        command = [sys.executable, "-m", "workbench", "--home", str(home), "run-pipeline"]
+        self.log = home.parent / f"{home.name}-driver-{time.monotonic_ns()}.log"
+        with open(self.log, "w") as output:
+            self.process = subprocess.Popen(
+                [*command, "smoke", *overrides, "--ray", address],
+                stdout=output,
+                stderr=subprocess.STDOUT,
+                env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0"},
+            )
+
+    def wait(self, seconds: float) -> tuple[int, str]:
+        code = self.process.wait(timeout=seconds)
+        return code, self.log.read_text()
+
+    def output(self) -> str:
+        return self.log.read_text()
+
+
+def _wait_for(condition, seconds: float, what: str, driver: Driver) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > deadline or driver.process.poll() is not None:
+            raise AssertionError(f"waited {seconds:.0f} s for {what}: {driver.output()}")
+        time.sleep(0.2)
+
+
+def _duplicate_points(home: Path) -> list:
+    """(run, key, step) logged more than once in the home's MLflow store."""
+    with sqlite3.connect(home / "mlflow.db") as connection:
+        return connection.execute(
+            "SELECT run_uuid, key, step, COUNT(*) FROM metrics GROUP BY run_uuid, key, step "
+            "HAVING COUNT(*) > 1"
+        ).fetchall()
+
+
+def _stage_runs(home: Path, identity: str) -> list[tuple[str, str]]:
+    """(run id, status) of the active MLflow runs tagged with a stage identity."""
+    with sqlite3.connect(home / "mlflow.db") as connection:
+        return connection.execute(
+            "SELECT runs.run_uuid, runs.status FROM runs JOIN tags ON tags.run_uuid = "
+            "runs.run_uuid WHERE tags.key = 'workbench.hash' AND tags.value = ? AND "
+            "runs.lifecycle_stage = 'active'",
+            (identity,),
+        ).fetchall()
+
+
+def _finished(home: Path) -> dict[str, dict]:
+    """Stage identity -> manifest of the home's finished stages."""
+    stages = home / "stages"
+    return {
+        p.name: json.loads((p / "manifest.json").read_text())
+        for p in stages.iterdir()
+        if (p / "manifest.json").is_file() and not p.name.startswith(".")
+    }
+
+
+def test_the_cluster_runs_the_stages_jobs_runs_with_the_same_identities_and_metrics(
+    cluster, tmp_path, capsys
+):
+    """The smoke profile's HERLASE run with the tiny skill library (nine skill stages, a task
+    run that needs them, the report) on two worker nodes and with --jobs 2: the same stages,
+    the same final metrics, each cluster-run stage with one MLflow run in the driver's home,
+    nested under the pipeline's run."""
+    for _ in range(2):
+        cluster.add_node()
+    narrowed = ["methods=[herlase]", "experiments={}", "timing=null", *TINY_LIBRARY]
+    local, remote = tmp_path / "local", tmp_path / "remote"
+    code, _, err = run_cli(
+        ["--home", str(local), "run-pipeline", "smoke", *narrowed, "-j", "2"], capsys
+    )
+    assert code == 0, err
+    code, out = Driver(remote, cluster.address, *narrowed).wait(900)
+    assert code == 0, out
+    assert "on " in out  # the node each stage ran on
+    here, there = _finished(local), _finished(remote)
+    assert set(here) == set(there) and len(here) == 11
+    for identity, manifest in here.items():
+        for key, value in manifest["metrics"].items():
+            assert there[identity]["metrics"][key] == pytest.approx(value, abs=1e-6), key
+        if manifest["kind"] != "report":
+            assert len(_stage_runs(remote, identity)) == 1
+    assert _duplicate_points(remote) == []
+    assert (remote / "reports" / "smoke" / "report.md").is_file()
+
+
+def test_a_node_lost_mid_stage_costs_one_checkpoint_and_logs_each_step_once(cluster, tmp_path):
+    """The task run's node is killed after its first epoch's checkpoint reached the driver:
+    the task is sent to a second node, resumes there from that checkpoint, and the pipeline
+    finishes with one run whose every (key, step) is logged once."""
+    first = cluster.add_node()
+    home = tmp_path / "home"
+    driver = Driver(home, cluster.address, *TASK_RUN, "train.epochs=6")
+    _wait_for(
+        lambda: any((home / "stages").glob(f"*.partial/checkpoint/{CHECKPOINT_FILE}")),
+        300,
+        "the first checkpoint in the driver's home",
+        driver,
+    )
+    cluster.add_node()
+    cluster.kill_node(first)
+    code, out = driver.wait(600)
+    assert code == 0, out
+    assert "its node was lost; sent again from its last checkpoint" in out, out
+    assert "resuming from checkpoint" in out, out
+    ((identity, manifest),) = _finished(home).items()
+    runs = _stage_runs(home, identity)
+    assert len(runs) == 1 and runs[0][1] == "FINISHED"
+    assert _duplicate_points(home) == []
+    with sqlite3.connect(home / "mlflow.db") as connection:
+        steps = connection.execute(
+            "SELECT step FROM metrics WHERE run_uuid = ? AND key = 'test/success_rate' "
+            "ORDER BY step",
+            (runs[0][0],),
+        ).fetchall()
+    assert [s for (s,) in steps] == [1, 2, 3, 4, 5, 6]
+    assert manifest["metrics"]["final/env_steps"] > 0
+
+
+def test_ctrl_c_of_the_driver_cancels_its_tasks_and_a_rerun_runs_each_stage_once(cluster, tmp_path):
+    cluster.add_node()
+    home = tmp_path / "home"
+    overrides = [*TASK_RUN, "train.epochs=6"]
+    driver = Driver(home, cluster.address, *overrides)
+    _wait_for(
+        lambda: any((home / "stages").glob(f"*.partial/checkpoint/{CHECKPOINT_FILE}")),
+        300,
+        "the first checkpoint in the driver's home",
+        driver,
+    )
+    driver.process.send_signal(signal.SIGINT)
+    code, out = driver.wait(300)
+    assert code == 130, out
+    assert "resumes from its last checkpoint" in out, out
+    code, out = Driver(home, cluster.address, *overrides).wait(600)
+    assert code == 0, out
+    assert "resuming from checkpoint" in out
+    ((identity, _),) = _finished(home).items()
+    assert len(_stage_runs(home, identity)) == 1
+    assert _duplicate_points(home) == []
+
+
+def test_a_worker_whose_environment_differs_is_refused_before_it_trains(
+    cluster, tmp_path, capsys, monkeypatch
+):
+    """The driver says it has torch 0.0.0: the worker's real torch differs, and the stage is
+    refused in one line naming both."""
+    import torch
+
+    from workbench.pipeline import ray_executor
+
+    cluster.add_node()
+    real = ray_executor.environment()
+    monkeypatch.setattr(ray_executor, "environment", lambda: {**real, "torch": "0.0.0"})
+    args = ["--home", str(tmp_path / "h"), "run-pipeline", "smoke", *TASK_RUN]
+    code, _, err = run_cli([*args, "--ray", cluster.address], capsys)
+    assert code == 1
+    line = next(line for line in err.splitlines() if "the driver has" in line)
+    assert f"has torch {torch.__version__}; the driver has torch 0.0.0" in line, err
+    assert not any(p.name.endswith(".partial") for p in (tmp_path / "h" / "stages").iterdir())
