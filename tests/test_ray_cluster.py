@@ -43,43 +43,40 @@ class LocalCluster:
     def __init__(self, temp_dir: Path) -> None:
         self.port = _free_port(6380, 6480)
         self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-        self._ray(
-            "start",
-            "--head",
-            "--node-ip-address=127.0.0.1",
-            f"--port={self.port}",
-            "--num-cpus=0",
-            "--include-dashboard=false",
-            "--disable-usage-stats",
-            f"--temp-dir={temp_dir}",
-        )
+        head = ["--head", "--node-ip-address=127.0.0.1", f"--port={self.port}", "--num-cpus=0"]
+        self._ray("start", *head, "--include-dashboard=false", f"--temp-dir={temp_dir}")
         self.address = f"127.0.0.1:{self.port}"
+        self.nodes: list[int] = []
+        """The node manager ports of the worker nodes alive (what names each one's raylet)."""
 
     def _ray(self, *args: str) -> None:
         subprocess.run([RAY, *args], env=self.env, check=True, capture_output=True, timeout=120)
 
     def add_node(self) -> int:
-        """A worker node of one CPU; returns its node manager's port (what names its raylet)."""
-        port = _free_port(7000, 7100)
-        self._ray(
-            "start",
-            f"--address={self.address}",
-            "--node-ip-address=127.0.0.1",
-            "--num-cpus=1",
-            f"--node-manager-port={port}",
-        )
+        """A worker node of one CPU; returns its node manager's port."""
+        port = _free_port(7000 + 10 * len(self.nodes), 7100)
+        node = ["--node-ip-address=127.0.0.1", "--num-cpus=1", f"--node-manager-port={port}"]
+        self._ray("start", f"--address={self.address}", *node)
+        self.nodes.append(port)
         return port
+
+    def at_least(self, count: int) -> None:
+        while len(self.nodes) < count:
+            self.add_node()
 
     def kill_node(self, port: int) -> None:
         """The node lost as a machine is: its raylet and its workers killed at once."""
         subprocess.run(["pkill", "-9", "-f", f"node_manager_port={port}"], check=False)
+        self.nodes.remove(port)
 
     def stop(self) -> None:
         subprocess.run([RAY, "stop", "--force"], env=self.env, capture_output=True, timeout=120)
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
+    """One cluster for the module (its start takes 10-20 s); each test adds the nodes it
+    needs."""
     import ray
 
     made = LocalCluster(tmp_path_factory.mktemp("ray"))
@@ -158,8 +155,7 @@ def test_the_cluster_runs_the_stages_jobs_runs_with_the_same_identities_and_metr
     run that needs them, the report) on two worker nodes and with --jobs 2: the same stages,
     the same final metrics, each cluster-run stage with one MLflow run in the driver's home,
     nested under the pipeline's run."""
-    for _ in range(2):
-        cluster.add_node()
+    cluster.at_least(2)
     narrowed = ["methods=[herlase]", "experiments={}", "timing=null", *TINY_LIBRARY]
     local, remote = tmp_path / "local", tmp_path / "remote"
     code, _, err = run_cli(
@@ -184,7 +180,8 @@ def test_a_node_lost_mid_stage_costs_one_checkpoint_and_logs_each_step_once(clus
     """The task run's node is killed after its first epoch's checkpoint reached the driver:
     the task is sent to a second node, resumes there from that checkpoint, and the pipeline
     finishes with one run whose every (key, step) is logged once."""
-    first = cluster.add_node()
+    cluster.at_least(1)
+    running = list(cluster.nodes)  # the task's node is among them
     home = tmp_path / "home"
     driver = Driver(home, cluster.address, *TASK_RUN, "train.epochs=6")
     _wait_for(
@@ -194,7 +191,8 @@ def test_a_node_lost_mid_stage_costs_one_checkpoint_and_logs_each_step_once(clus
         driver,
     )
     cluster.add_node()
-    cluster.kill_node(first)
+    for port in running:
+        cluster.kill_node(port)
     code, out = driver.wait(600)
     assert code == 0, out
     assert "its node was lost; sent again from its last checkpoint" in out, out
@@ -214,7 +212,7 @@ def test_a_node_lost_mid_stage_costs_one_checkpoint_and_logs_each_step_once(clus
 
 
 def test_ctrl_c_of_the_driver_cancels_its_tasks_and_a_rerun_runs_each_stage_once(cluster, tmp_path):
-    cluster.add_node()
+    cluster.at_least(1)
     home = tmp_path / "home"
     overrides = [*TASK_RUN, "train.epochs=6"]
     driver = Driver(home, cluster.address, *overrides)
@@ -245,7 +243,7 @@ def test_a_worker_whose_environment_differs_is_refused_before_it_trains(
 
     from workbench.pipeline import ray_executor
 
-    cluster.add_node()
+    cluster.at_least(1)
     real = ray_executor.environment()
     monkeypatch.setattr(ray_executor, "environment", lambda: {**real, "torch": "0.0.0"})
     args = ["--home", str(tmp_path / "h"), "run-pipeline", "smoke", *TASK_RUN]
