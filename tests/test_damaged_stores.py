@@ -202,3 +202,36 @@ def test_a_database_tracking_uri_with_a_wrong_password_is_one_line(tmp_path, cap
     code, out, err = run_cli(args, capsys)
     _one_line(code, out, err, "MLflow tracking database", "cannot be opened")
     assert "WrongPw" not in out + err
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_a_journal_damaged_at_random_is_one_line_or_recovered(home, capsys, seed):
+    """A real journal with seeded random damage (bytes flipped, a cut at any point, junk
+    appended): `study show` is one line and leaves the journal as it was, or Optuna reads
+    the journal (recovered: a cut last record set aside) and the next trial is whole."""
+    rng = random.Random(seed)
+    journal = _journal_of_three_trials(home)
+    data = bytearray(journal.read_bytes())
+    kind = rng.choice(["flip", "cut", "append"])
+    if kind == "flip":
+        for _ in range(rng.randint(1, 4)):
+            data[rng.randrange(len(data))] = rng.randrange(256)
+    elif kind == "cut":
+        del data[rng.randrange(1, len(data)) :]
+    else:
+        data += rng.randbytes(rng.randint(1, 40))
+    journal.write_bytes(bytes(data))
+    code, out, err = run_cli(["--home", str(home.root), "study", "show", "s"], capsys)
+    if code == 2 and "study journal" in err:
+        _one_line(code, out, err, "move it aside")
+        assert journal.read_bytes() == bytes(data)
+        return
+    assert "Traceback" not in out + err, err  # read: the study, or no study named 's'
+    storage = open_storage(home)
+    if "s" in [summary.study_name for summary in optuna.get_all_study_summaries(storage)]:
+        study = optuna.load_study(study_name="s", storage=storage)
+        before = len(study.trials)
+        study.optimize(lambda trial: trial.suggest_float("x", 0, 1), n_trials=1)
+        assert len(optuna.load_study(study_name="s", storage=open_storage(home)).trials) == (
+            before + 1
+        )

@@ -25,7 +25,7 @@ from optuna.storages import (
 )
 from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock
 
-from workbench.errors import WorkbenchInputError
+from workbench.errors import WorkbenchInputError, first_line
 from workbench.home import Home
 from workbench.redaction import redacted
 
@@ -50,7 +50,14 @@ def open_storage(
         home.create()
         journal = home.optuna / JOURNAL_FILE
         check_journal(journal)
-        return JournalStorage(JournalFileBackend(str(journal)))
+        try:
+            return JournalStorage(JournalFileBackend(str(journal)))
+        except Exception as error:  # records that parse but do not replay (a flipped byte)
+            raise WorkbenchInputError(
+                f"the study journal '{journal}' is damaged ({type(error).__name__}: "
+                f"{first_line(error, 80)} while Optuna replays it): move it aside (its studies "
+                "are lost to Optuna, the task runs their trials trained stay cached)"
+            ) from None
     scheme = url.partition("://")[0]
     if scheme not in RDB_SCHEMES or "://" not in url:
         raise WorkbenchInputError(
@@ -114,10 +121,12 @@ def check_journal(path: Path) -> None:
 
 
 def _journal_record(line: bytes) -> bool:
+    """Whether ``line`` is an Optuna journal record: a JSON object with an operation code."""
     try:
-        return isinstance(json.loads(line), dict)
+        record = json.loads(line)
     except (ValueError, RecursionError):  # not JSON, not UTF-8, nested past the limit
         return False
+    return isinstance(record, dict) and type(record.get("op_code")) is int
 
 
 def describe(storage: BaseStorage) -> str:
