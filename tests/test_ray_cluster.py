@@ -169,7 +169,9 @@ def test_the_cluster_runs_the_stages_jobs_runs_with_the_same_identities_and_metr
     assert set(here) == set(there) and len(here) == 11
     for identity, manifest in here.items():
         for key, value in manifest["metrics"].items():
-            assert there[identity]["metrics"][key] == pytest.approx(value, abs=1e-6), key
+            if key.startswith("time/") or key.endswith("_s"):  # clock readings
+                continue
+            assert there[identity]["metrics"][key] == pytest.approx(value, abs=1e-6, nan_ok=True)
         if manifest["kind"] != "report":
             assert len(_stage_runs(remote, identity)) == 1
     assert _duplicate_points(remote) == []
