@@ -225,3 +225,13 @@ def test_bench_explore_refuses_a_skill_set_it_does_not_know(tmp_path, capsys):
     code, _, err = run_cli(args, capsys)
     assert code == 2 and "invalid value for '--skill-set': 'K4' (allowed: K1, K2, K3)" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_bench_intervals_prints_coverage_and_the_smallest_p_per_seed_count(capsys):
+    code, out, err = run_cli(["bench", "intervals", "--trials", "2000", "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    rows = {row["seeds"]: row for row in report["rows"]}
+    assert sorted(rows) == [3, 5, 10] and "cpu" in report["machine"]
+    assert rows[3]["smallest_permutation_p"] == 0.05
+    assert 0.7 < rows[3]["coverage"] < rows[10]["coverage"] < 0.95

@@ -677,3 +677,34 @@ def test_runs_exported_from_one_home_are_reported_from_another(home, tmp_path, c
         capsys,
     )
     assert code == 2 and "is not one of task runs" in err, err
+
+
+def test_the_permutation_test_gives_the_exact_p_of_a_few_seeds_a_side():
+    """3 against 3, every seed of one line above the other's: one split of 20, p = 0.05 (0.10
+    two-sided); 10 against 10: one of 184,756; beyond the exact limit, Monte Carlo's
+    (k + 1) / (n + 1); lines that overlap get a p that says so."""
+    from workbench.report.statistics import PERMUTATION_DRAWS, permutation_p
+
+    assert permutation_p([0.8, 0.9, 0.85], [0.1, 0.2, 0.0]) == pytest.approx(1 / 20)
+    assert permutation_p([0.8, 0.9, 0.85], [0.1, 0.2, 0.0], "two-sided") == pytest.approx(0.1)
+    assert permutation_p([0.1, 0.2, 0.0], [0.8, 0.9, 0.85]) == pytest.approx(1.0)
+    assert permutation_p(np.arange(10, 20), np.arange(10)) == pytest.approx(1 / 184_756)
+    assert permutation_p(np.arange(11, 22), np.arange(11)) == pytest.approx(
+        1 / (PERMUTATION_DRAWS + 1)
+    )
+    overlapping = permutation_p([0.40, 0.70, 0.61], [0.34, 0.42, 0.51])
+    assert 0.05 < overlapping < 0.5
+
+
+def test_the_reports_interval_covers_less_than_95_percent_below_ten_seeds():
+    """The simulation `bench intervals` prints: at 3 seeds the bootstrap interval of the
+    mean is the seeds' range and covers the true mean in about 3 of 4 lines (1 - 2 / 2^3);
+    it nears 95 % only with more seeds."""
+    from workbench.report.statistics import aggregates_with_intervals, interval_coverage
+
+    three = [0.55, 0.62, 0.58]
+    interval = aggregates_with_intervals(np.array(three))
+    assert (interval["mean_low"], interval["mean_high"]) == (min(three), max(three))
+    coverage = {seeds: interval_coverage(seeds, 4_000) for seeds in (3, 5, 10)}
+    assert coverage[3] == pytest.approx(0.75, abs=0.03)
+    assert coverage[3] < coverage[5] < coverage[10] < 0.95

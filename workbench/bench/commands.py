@@ -558,3 +558,46 @@ def bench_explore_command(
     got = ", ".join(f"{name} {value:.3f}" for name, value in report["episodes_that"].items())
     console.print(f"episodes ({episodes}) that got this far: {got}", markup=False)
     console.print(report["machine"])
+
+
+@bench_app.command("intervals")
+def bench_intervals_command(
+    seeds: list[int] | None = typer.Option(
+        None, "--seeds", min=2, max=100, help="seeds per line (repeatable)", show_default="3, 5, 10"
+    ),
+    trials: int = typer.Option(
+        10_000, "--trials", min=100, max=1_000_000, help="simulated lines per seed count"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """What the report's "95 %" interval is at a few seeds: the fraction of simulated lines
+    (normal seeds) whose bootstrap interval of the mean covers the true mean; and the
+    smallest one-sided permutation p that n seeds a side can give."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    import math
+
+    from workbench.report.statistics import interval_coverage
+
+    rows = [
+        {
+            "seeds": count,
+            "coverage": interval_coverage(count, trials),
+            "smallest_permutation_p": 1 / math.comb(2 * count, count),
+        }
+        for count in seeds or [3, 5, 10]
+    ]
+    report = {"machine": machine_info(), "trials": trials, "rows": rows}
+    if as_json:
+        print(json.dumps(report))
+        return
+    table = Table(
+        "seeds a side", "coverage of the 95 % interval", "smallest one-sided p", title="intervals"
+    )
+    for row in rows:
+        table.add_row(
+            str(row["seeds"]), f"{row['coverage']:.3f}", f"{row['smallest_permutation_p']:.2g}"
+        )
+    console = Console()
+    console.print(table)
+    console.print(f"{trials:,} simulated lines per row (normal seeds, mean 0.5, sd 0.15)")
+    console.print(report["machine"])

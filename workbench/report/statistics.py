@@ -157,3 +157,67 @@ def curve_band(runs: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray,
 def seed_values(values: np.ndarray, digits: int = 2) -> str:
     """Each seed's value, for where no interval is given: ``0.82 / 0.35``."""
     return " / ".join(f"{value:.{digits}f}" for value in _finite(values))
+
+
+EXACT_SPLITS = 200_000
+"""Up to this many splits of the pooled seeds a permutation test enumerates them all (10 seeds
+a side: 184,756); beyond, it draws ``PERMUTATION_DRAWS`` of them at random."""
+PERMUTATION_DRAWS = 100_000
+
+
+def permutation_p(
+    x: np.ndarray, y: np.ndarray, alternative: str = "greater", seed: int = 0
+) -> float:
+    """The permutation test's p of the difference of means, x's minus y's: the fraction of
+    the splits of the pooled values into groups of x's and y's sizes whose difference is at
+    least as extreme as the observed one (``greater``: as large; ``two-sided``: as large in
+    size). Exact over every split up to ``EXACT_SPLITS``, else Monte Carlo, (k + 1) / (n + 1).
+    With 3 seeds a side every x above every y gives the exact one-sided p of 1/20 = 0.05, the
+    smallest such a design can give."""
+    import itertools
+    import math
+
+    if alternative not in ("greater", "two-sided"):
+        raise ValueError(f"alternative {alternative!r}: greater or two-sided")
+    x, y = _finite(x), _finite(y)
+    if not len(x) or not len(y):
+        return float("nan")
+    pooled = np.concatenate([x, y])
+    size, total = len(x), pooled.sum()
+
+    def differences(sums: np.ndarray) -> np.ndarray:
+        return sums / size - (total - sums) / len(y)
+
+    observed = float(differences(np.array([x.sum()]))[0])
+    exact = math.comb(len(pooled), size) <= EXACT_SPLITS
+    if exact:
+        chosen = np.array(list(itertools.combinations(range(len(pooled)), size)))
+    else:
+        rng = np.random.default_rng(seed)
+        chosen = np.argsort(rng.random((PERMUTATION_DRAWS, len(pooled))), axis=1)[:, :size]
+    splits = differences(pooled[chosen].sum(axis=1))
+    tolerance = 1e-12  # the observed split itself, summed in another order
+    if alternative == "greater":
+        extreme = int((splits >= observed - tolerance).sum())
+    else:
+        extreme = int((np.abs(splits) >= abs(observed) - tolerance).sum())
+    if exact:
+        return extreme / len(splits)
+    return (extreme + 1) / (len(splits) + 1)  # the observed split counted once
+
+
+def interval_coverage(
+    seeds: int, trials: int = 10_000, seed: int = 0, mean: float = 0.5, spread: float = 0.15
+) -> float:
+    """The fraction of ``trials`` simulated lines of ``seeds`` normal scores (``mean``,
+    ``spread``) whose 95 % bootstrap interval of the mean covers the true mean: what "95 %"
+    is at that many seeds. The interval is the report's: ``REPS`` resamples of the seeds with
+    replacement (rliable's stratified bootstrap of one task has one stratum) and their 2.5th
+    and 97.5th percentiles, here drawn for every trial at once."""
+    rng = np.random.default_rng(seed)
+    scores = rng.normal(mean, spread, (trials, seeds))
+    picks = rng.integers(0, seeds, (trials, REPS, seeds))
+    means = np.take_along_axis(scores[:, None, :], picks, axis=2).mean(axis=2)
+    tail = 100 * (1 - LEVEL) / 2
+    low, high = np.percentile(means, [tail, 100 - tail], axis=1)
+    return float(((low <= mean) & (mean <= high)).mean())
