@@ -15,6 +15,7 @@ where it came from (``provenance``).
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import os
@@ -126,6 +127,11 @@ def write_bundle(staged: Path, stages: Mapping[str, str], path: Path, about: Map
                 for relative in index["stages"][name]["files"]:
                     tar.add(staged / identity / relative, f"stages/{identity}/{relative}")
     except OSError as error:  # the bundle's folder, not a temporary file, is what to name
+        if error.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+            raise WorkbenchInputError(
+                f"bundle path '{path}': its folder cannot be written ({error.strerror}); "
+                "choose another"
+            ) from None
         raise OSError(error.errno, error.strerror, str(path)) from None
 
 
