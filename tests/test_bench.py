@@ -235,3 +235,14 @@ def test_bench_intervals_prints_coverage_and_the_smallest_p_per_seed_count(capsy
     assert sorted(rows) == [3, 5, 10] and "cpu" in report["machine"]
     assert rows[3]["smallest_permutation_p"] == 0.05
     assert 0.7 < rows[3]["coverage"] < rows[10]["coverage"] < 0.95
+
+
+def test_the_projected_makespan_counts_waves_of_runs():
+    """The paper's 158 runs on 50 2-core nodes: 100 slots, two waves; the executor's
+    overhead per stage is paid once a wave."""
+    from workbench.bench.cluster import projected_makespan
+
+    row = projected_makespan(158, 1100.0, 30.0, 50, 2)
+    assert (row["slots"], row["waves"]) == (100, 2)
+    assert (row["ideal_s"], row["makespan_s"]) == (2200.0, 2260.0)
+    assert projected_makespan(158, 1100.0, 0.0, 1, 2)["waves"] == 79

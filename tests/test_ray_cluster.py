@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -18,59 +17,14 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import TINY_LIBRARY, run_cli
+from workbench.bench.cluster import LocalCluster
 from workbench.pipeline.stage import CHECKPOINT_FILE
 
 pytest.importorskip("ray")
 
 pytestmark = pytest.mark.services
-RAY = str(Path(sys.executable).parent / "ray")
 TASK_RUN = ["methods=[her]", "experiments={}", "timing=null", "report=false"]
 """The smoke profile narrowed to its one task run that needs no skill library."""
-
-
-def _free_port(low: int, high: int) -> int:
-    """A free TCP port on 127.0.0.1 in [low, high): outside Ray's worker ports (10002-19999)."""
-    for port in range(low, high):
-        with socket.socket() as probe:
-            if probe.connect_ex(("127.0.0.1", port)) != 0:
-                return port
-    raise RuntimeError("no free port")
-
-
-class LocalCluster:
-    """A Ray cluster of processes on 127.0.0.1, started and stopped with ``ray start``."""
-
-    def __init__(self, temp_dir: Path) -> None:
-        self.port = _free_port(6380, 6480)
-        self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-        head = ["--head", "--node-ip-address=127.0.0.1", f"--port={self.port}", "--num-cpus=0"]
-        self._ray("start", *head, "--include-dashboard=false", f"--temp-dir={temp_dir}")
-        self.address = f"127.0.0.1:{self.port}"
-        self.nodes: list[int] = []
-        """The node manager ports of the worker nodes alive (what names each one's raylet)."""
-
-    def _ray(self, *args: str) -> None:
-        subprocess.run([RAY, *args], env=self.env, check=True, capture_output=True, timeout=120)
-
-    def add_node(self) -> int:
-        """A worker node of one CPU; returns its node manager's port."""
-        port = _free_port(7000 + 10 * len(self.nodes), 7100)
-        node = ["--node-ip-address=127.0.0.1", "--num-cpus=1", f"--node-manager-port={port}"]
-        self._ray("start", f"--address={self.address}", *node)
-        self.nodes.append(port)
-        return port
-
-    def at_least(self, count: int) -> None:
-        while len(self.nodes) < count:
-            self.add_node()
-
-    def kill_node(self, port: int) -> None:
-        """The node lost as a machine is: its raylet and its workers killed at once."""
-        subprocess.run(["pkill", "-9", "-f", f"node_manager_port={port}"], check=False)
-        self.nodes.remove(port)
-
-    def stop(self) -> None:
-        subprocess.run([RAY, "stop", "--force"], env=self.env, capture_output=True, timeout=120)
 
 
 @pytest.fixture(scope="module")

@@ -601,3 +601,60 @@ def bench_intervals_command(
     console.print(table)
     console.print(f"{trials:,} simulated lines per row (normal seeds, mean 0.5, sd 0.15)")
     console.print(report["machine"])
+
+
+@bench_app.command("cluster")
+def bench_cluster_command(
+    overrides: list[str] | None = typer.Argument(
+        None, help="dotted overrides of the profile", show_default=False
+    ),
+    profile: str = typer.Option("smoke", "--profile", help="the profile run both ways"),
+    nodes: int = typer.Option(2, "--nodes", min=1, max=16, help="one-CPU nodes, and --jobs"),
+    run_seconds: float = typer.Option(
+        1100.0, "--run-seconds", min=1.0, help="one paper run's cost, for the projection"
+    ),
+    grid_runs: int = typer.Option(158, "--grid-runs", min=1, help="the paper grid's runs"),
+    cores: int = typer.Option(2, "--cores", min=1, max=1024, help="cores per projected node"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """The Ray executor's overhead: the profile on a local cluster of one-CPU nodes against
+    --jobs on this machine, in one run; and the paper grid's makespan on 1, 10 and 50 nodes
+    projected from a run's cost and the overhead per stage measured."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.bench.cluster import bench_cluster, projected_makespan
+    from workbench.config import load_config
+    from workbench.pipeline.profile import PipelineConfig, build_stages
+
+    stages = len(build_stages(load_config(PipelineConfig, profile, overrides or [])))
+    measured = bench_cluster(profile, overrides or [], nodes)
+    per_stage = max(0.0, measured["ray_s"] - measured["jobs_s"]) * nodes / stages
+    projection = [
+        projected_makespan(grid_runs, run_seconds, per_stage, count, cores) for count in (1, 10, 50)
+    ]
+    report = {
+        "machine": machine_info(),
+        **measured,
+        "stages": stages,
+        "overhead_per_stage_s": per_stage,
+        "projection": projection,
+    }
+    if as_json:
+        print(json.dumps(report))
+        return
+    console = Console()
+    console.print(
+        f"{profile} ({stages} stages): --jobs {nodes} {measured['jobs_s']:.0f} s, --ray on "
+        f"{nodes} one-CPU nodes {measured['ray_s']:.0f} s, ratio {measured['ratio']:.2f}; "
+        f"overhead {per_stage:.1f} s per stage"
+    )
+    table = Table("nodes", "slots", "waves", "ideal", "projected", title="paper grid")
+    for row in projection:
+        table.add_row(
+            str(row["nodes"]),
+            str(row["slots"]),
+            str(row["waves"]),
+            f"{row['ideal_s'] / 60:.0f} min",
+            f"{row['makespan_s'] / 60:.0f} min",
+        )
+    console.print(table)
+    console.print(report["machine"])

@@ -1,0 +1,123 @@
+"""What the Ray executor costs and what it buys: one profile on a local cluster of N one-CPU
+nodes against ``--jobs N`` on the same machine, in one run (the overhead), and the paper grid's
+makespan on N nodes of C cores projected from a run's cost and that overhead."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+RAY_PORTS = range(6380, 6480)
+"""The head's port: outside Ray's worker ports (10002-19999)."""
+
+
+def free_port(ports: range) -> int:
+    """A TCP port of ``ports`` that nothing listens on at 127.0.0.1."""
+    for port in ports:
+        with socket.socket() as probe:
+            if probe.connect_ex(("127.0.0.1", port)) != 0:
+                return port
+    raise RuntimeError(f"no free port in {ports.start}-{ports.stop - 1}")
+
+
+class LocalCluster:
+    """A Ray cluster of processes on 127.0.0.1, started and stopped with ``ray start``: a
+    head without CPUs (the driver's queue lives there) and worker nodes of one CPU each."""
+
+    def __init__(self, temp_dir: Path) -> None:
+        self.ray = str(Path(sys.executable).parent / "ray")
+        self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+        self.port = free_port(RAY_PORTS)
+        head = ["--head", "--node-ip-address=127.0.0.1", f"--port={self.port}", "--num-cpus=0"]
+        self._ray("start", *head, "--include-dashboard=false", f"--temp-dir={temp_dir}")
+        self.address = f"127.0.0.1:{self.port}"
+        self.nodes: list[int] = []
+        """The node manager ports of the worker nodes alive (what names each one's raylet)."""
+
+    def _ray(self, *args: str) -> None:
+        subprocess.run(
+            [self.ray, *args], env=self.env, check=True, capture_output=True, timeout=120
+        )
+
+    def add_node(self) -> int:
+        """A worker node of one CPU; returns its node manager's port."""
+        port = free_port(range(7000 + 10 * len(self.nodes), 7100))
+        node = ["--node-ip-address=127.0.0.1", "--num-cpus=1", f"--node-manager-port={port}"]
+        self._ray("start", f"--address={self.address}", *node)
+        self.nodes.append(port)
+        return port
+
+    def at_least(self, count: int) -> None:
+        while len(self.nodes) < count:
+            self.add_node()
+
+    def kill_node(self, port: int) -> None:
+        """The node lost as a machine is: its raylet and its workers killed at once."""
+        subprocess.run(["pkill", "-9", "-f", f"node_manager_port={port}"], check=False)
+        self.nodes.remove(port)
+
+    def stop(self) -> None:
+        subprocess.run(
+            [self.ray, "stop", "--force"], env=self.env, capture_output=True, timeout=120
+        )
+
+
+def _timed_pipeline(home: Path, profile: str, overrides: list[str], extra: list[str]) -> float:
+    command = [sys.executable, "-m", "workbench", "--home", str(home), "run-pipeline"]
+    started = time.perf_counter()
+    done = subprocess.run(
+        [*command, profile, *overrides, *extra], capture_output=True, text=True, timeout=7200
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"run-pipeline {profile} {' '.join(extra)} failed: {done.stderr[-500:]}")
+    return time.perf_counter() - started
+
+
+def bench_cluster(profile: str, overrides: list[str], nodes: int) -> dict[str, Any]:
+    """``profile`` in two fresh homes: ``--jobs nodes`` and ``--ray`` on a local cluster of
+    ``nodes`` one-CPU nodes; wall-clock seconds of each and their ratio."""
+    with tempfile.TemporaryDirectory(prefix="workbench-bench-cluster-") as scratch:
+        root = Path(scratch)
+        jobs = _timed_pipeline(root / "jobs", profile, overrides, ["--jobs", str(nodes)])
+        cluster = LocalCluster(root / "ray")
+        try:
+            cluster.at_least(nodes)
+            on_ray = _timed_pipeline(
+                root / "ray-home", profile, overrides, ["--ray", cluster.address]
+            )
+        finally:
+            cluster.stop()
+    return {
+        "profile": profile,
+        "overrides": overrides,
+        "nodes": nodes,
+        "jobs_s": jobs,
+        "ray_s": on_ray,
+        "ratio": on_ray / jobs,
+    }
+
+
+def projected_makespan(
+    runs: int, run_s: float, overhead_s: float, nodes: int, cores: int
+) -> dict[str, float]:
+    """A grid of ``runs`` equal runs on ``nodes`` x ``cores`` slots, each run ``run_s``
+    seconds plus ``overhead_s`` of the executor's: waves of runs one after another, against
+    the ideal (the same waves without the overhead)."""
+    slots = nodes * cores
+    waves = math.ceil(runs / slots)
+    ideal = waves * run_s
+    makespan = waves * (run_s + overhead_s)
+    return {
+        "nodes": nodes,
+        "slots": slots,
+        "waves": waves,
+        "ideal_s": ideal,
+        "makespan_s": makespan,
+    }
