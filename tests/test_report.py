@@ -708,3 +708,41 @@ def test_the_reports_interval_covers_less_than_95_percent_below_ten_seeds():
     coverage = {seeds: interval_coverage(seeds, 4_000) for seeds in (3, 5, 10)}
     assert coverage[3] == pytest.approx(0.75, abs=0.03)
     assert coverage[3] < coverage[5] < coverage[10] < 0.95
+
+
+def test_a_figure_is_the_same_whatever_run_ids_its_home_gave_the_runs(tmp_path):
+    """The same curves under other MLflow run ids (every home that imports a bundle draws
+    them anew): the same band, the same PNG."""
+    import io
+
+    from workbench.report.figures import draw_curves
+
+    rng = np.random.default_rng(0)
+    rows = [
+        {
+            "task": "workbench/PickAndMove-v0",
+            "method": method,
+            "seed": seed,
+            "epoch": epoch,
+            "success": float(rng.random()),
+            "env_steps": 1000.0 * epoch,
+        }
+        for method in ("her", "herlase")
+        for seed in range(4)
+        for epoch in range(1, 6)
+    ]
+    curves = pd.DataFrame(rows)
+
+    def png(run_ids: list[str]) -> bytes:
+        named = curves.assign(
+            run_id=[
+                run_ids[(r["method"] == "herlase") * 4 + r["seed"]] for _, r in curves.iterrows()
+            ]
+        )
+        figure = draw_curves(named)
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png", dpi=60, metadata={"Software": None})
+        return buffer.getvalue()
+
+    ids = [f"{i:032x}" for i in range(8)]
+    assert png(ids) == png(ids[::-1])

@@ -125,8 +125,10 @@ def run_curves(tracker: Tracker, runs: list[tuple[str, dict[str, str]]]) -> pd.D
 def mean_band(curves: pd.DataFrame, column: str = "success") -> pd.DataFrame:
     """Per epoch of one method's curves: the mean of ``column`` over its runs (one per seed)
     and its 95 % stratified bootstrap interval, NaN under ``MIN_SEEDS`` seeds (columns epoch,
-    mean, low, high)."""
-    table = curves.pivot(index="epoch", columns="run_id", values=column)
+    mean, low, high). The runs are taken in the order of their seeds: by their MLflow run ids,
+    which every home that imports them draws anew, the bootstrap's band moved from home to
+    home."""
+    table = curves.pivot(index="epoch", columns="seed", values=column)
     mean, low, high = curve_band(table.to_numpy(dtype=float).T)
     return pd.DataFrame({"epoch": table.index.to_numpy(), "mean": mean, "low": low, "high": high})
 

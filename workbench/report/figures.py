@@ -88,7 +88,7 @@ def draw_curves(curves: pd.DataFrame, y: Axis = SUCCESS_AXIS) -> Figure:
     for axis, task in zip(axes[0], tasks, strict=True):
         panel = curves[curves["task"] == task]
         for method, group in panel.groupby("method"):
-            for _, run in group.groupby("run_id"):  # each seed thinly under the mean
+            for _, run in group.groupby("seed"):  # each seed thinly under the mean, in order
                 axis.plot(
                     run["epoch"], y.scale * run[y.column], color=colours[method], lw=0.7, alpha=0.35
                 )
