@@ -19,11 +19,15 @@ RAY_PORTS = range(6380, 6480)
 
 
 def free_port(ports: range) -> int:
-    """A TCP port of ``ports`` that nothing listens on at 127.0.0.1."""
+    """A TCP port of ``ports`` that no process holds on any address (a bind to it succeeds:
+    a raylet may listen on the machine's own address rather than 127.0.0.1)."""
     for port in ports:
         with socket.socket() as probe:
-            if probe.connect_ex(("127.0.0.1", port)) != 0:
-                return port
+            try:
+                probe.bind(("", port))
+            except OSError:
+                continue
+            return port
     raise RuntimeError(f"no free port in {ports.start}-{ports.stop - 1}")
 
 
