@@ -17,7 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from workbench.bench.commands import bench_app, env_kwarg_option
-from workbench.errors import MAX_JOBS, WorkbenchInputError, cut, first_line
+from workbench.errors import MAX_JOBS, MAX_UNPACKED_MIB, WorkbenchInputError, cut, first_line
 from workbench.home import HOME_ENV, Home
 from workbench.method_names import Method
 from workbench.study.cli import study_app, worker_command
@@ -528,7 +528,7 @@ def skills_export_command(
 
 
 MAX_UNPACKED_OPTION = typer.Option(
-    256,
+    MAX_UNPACKED_MIB,
     "--max-unpacked-mib",
     min=1,
     max=1 << 20,
@@ -745,8 +745,8 @@ def _run_stages(
     console = Console(stderr=True, soft_wrap=True)  # a line piped to a file stays one line
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
-    check_memory([(stage.name, stage.config) for stage in ordered], jobs)
     if dry_run:
+        check_memory([(stage.name, stage.config) for stage in ordered], jobs)  # run_pipeline's
         import yaml
 
         plan_console = Console(width=max(Console().width, 100))

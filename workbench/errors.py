@@ -15,6 +15,10 @@ def first_line(error: BaseException, limit: int = 300) -> str:
     return text.splitlines()[0][:limit] if text else ""
 
 
+MAX_UNPACKED_MIB = 256
+"""What one bundle may unpack to unless the importer raises it: the largest real bundle, the
+paper's skill library, unpacks to 16 MiB, a task run's to about 1 MiB."""
+
 MAX_JOBS = 64
 """The most worker processes one command starts (each a training run with its envs)."""
 

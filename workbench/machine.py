@@ -34,13 +34,16 @@ def cpu_vector_extensions() -> list[str]:
     return []
 
 
-def machine_info() -> dict[str, object]:
-    def version(package: str) -> str:
-        try:
-            return metadata.version(package)
-        except metadata.PackageNotFoundError:
-            return "not installed"
+def package_version(package: str) -> str:
+    """The installed version of ``package``, or "not installed"."""
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "not installed"
 
+
+def machine_info() -> dict[str, object]:
+    version = package_version
     return {
         "cpu": cpu_model(),
         "cpu_vector_extensions": cpu_vector_extensions(),

@@ -247,7 +247,7 @@ def holds_runs(database: Path) -> bool:
     try:
         with contextlib.closing(sqlite3.connect(database)) as connection:
             tables = {n for (n,) in connection.execute("SELECT name FROM sqlite_master")}
-            return "runs" in tables and connection.execute("SELECT 1 FROM runs").fetchone()
+            return "runs" in tables and bool(connection.execute("SELECT 1 FROM runs").fetchone())
     except sqlite3.Error:
         return True
 
@@ -343,6 +343,11 @@ def follow_moved_home(database: Path) -> None:
         record.write_text(str(root))
 
 
+def _of_dead_process(tags: Mapping[str, str], host: str) -> bool:
+    """Whether a run's process (its host and pid tags) was on ``host`` and is gone."""
+    return tags.get(HOST_TAG) == host and not pid_alive(int(tags.get(PID_TAG, "0")))
+
+
 class Tracker:
     """Runs, params, metrics, tags and artifacts in one MLflow tracking store."""
 
@@ -429,8 +434,7 @@ class Tracker:
                 chunk, filter_string=f"tags.`{key}` = '{value}'", max_results=5000
             )
             for run in runs:
-                tags = run.data.tags
-                if tags.get(HOST_TAG) == host and not pid_alive(int(tags.get(PID_TAG, "0"))):
+                if _of_dead_process(run.data.tags, host):
                     self.client.delete_run(run.info.run_id)
                     deleted.append(run.info.run_id)
         return deleted
@@ -495,8 +499,7 @@ class Tracker:
             [experiment_id], filter_string="attributes.status = 'RUNNING'", max_results=5000
         )
         for run in runs:
-            tags = run.data.tags
-            if tags.get(HOST_TAG) == host and not pid_alive(int(tags.get(PID_TAG, "0"))):
+            if _of_dead_process(run.data.tags, host):
                 self.client.set_terminated(run.info.run_id, status="KILLED")
                 closed.append(run.info.run_id)
         return closed

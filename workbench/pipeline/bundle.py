@@ -34,7 +34,7 @@ from pydantic import BaseModel
 
 from workbench import __version__
 from workbench.config import validate
-from workbench.errors import WorkbenchInputError, first_line, shown
+from workbench.errors import MAX_UNPACKED_MIB, WorkbenchInputError, first_line, shown
 from workbench.files import atomic_path, file_listing, listing_mismatch, pid_alive, sha256
 from workbench.pipeline.artifacts import MANIFEST, StageFolder, relist_outputs, write_json
 from workbench.pipeline.bundle_schema import (
@@ -52,9 +52,7 @@ IMPORT_RECORD = "imported.json"
 IMPORT_PREFIX = ".import-"
 BUNDLE_SUFFIX = ".tar.gz"
 MAX_INDEX_BYTES = 1 << 20
-MAX_UNPACKED_BYTES = 256 << 20
-"""What one bundle may unpack to unless the importer raises it: the largest real bundle, the
-paper's skill library, unpacks to 16 MiB, a task run's to about 1 MiB."""
+MAX_UNPACKED_BYTES = MAX_UNPACKED_MIB << 20
 
 FileTransform = Callable[[Path, Path], bool]
 """``(source file, target file) -> handled``: writes ``target`` itself (a smaller encoding of

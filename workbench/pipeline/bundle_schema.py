@@ -16,6 +16,7 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictInt, StrictStr
 
 from workbench.config import check_experiment_name, validate
+from workbench.errors import WorkbenchInputError
 
 IDENTITY = r"^[0-9a-f]{16}$"
 SHA256 = r"^[0-9a-f]{64}$"
@@ -125,8 +126,6 @@ class RunRecord(_Record):
 
 def checked(model: type[BaseModel], document: Any, what: str) -> Any:
     """``document`` validated against ``model``, or a one-line error naming ``what``."""
-    from workbench.errors import WorkbenchInputError
-
     if not isinstance(document, dict):
         raise WorkbenchInputError(f"{what} is not a JSON object")
     try:

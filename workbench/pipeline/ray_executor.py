@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import platform
 import socket
@@ -28,7 +29,6 @@ import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +38,9 @@ from ray.util.queue import Queue
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from workbench.errors import WorkbenchInputError, first_line
+from workbench.files import atomic_path
 from workbench.home import Home
+from workbench.machine import package_version
 from workbench.pipeline import worker
 from workbench.pipeline.artifacts import StageFolder, write_json
 from workbench.pipeline.bundle import ImportedStage, import_bundle, write_bundle
@@ -63,17 +65,10 @@ REMOTE_EXPERIMENT = "remote-stage"
 
 def environment() -> dict[str, str]:
     """What a worker must share with its driver for a stage to mean the same on both."""
-
-    def version(package: str) -> str:
-        try:
-            return metadata.version(package)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
     return {
-        "workbench": version("workbench"),
-        "torch": version("torch"),
-        "mujoco": version("mujoco"),
+        "workbench": package_version("workbench"),
+        "torch": package_version("torch"),
+        "mujoco": package_version("mujoco"),
         "python": platform.python_version(),
     }
 
@@ -247,11 +242,16 @@ class RayPools:
         self._locks: dict[Future[Any], contextlib.ExitStack] = {}
         self._jobs: dict[Future[Any], StageJob] = {}
         self._stopped = threading.Event()
+        self._slots, self._slots_read = 1, -math.inf
 
     @property
     def idle(self) -> int:
-        slots = int(ray.cluster_resources().get("CPU", 1))
-        return max(0, slots - len(self._jobs))
+        """Slots free: the cluster's CPUs (asked of Ray at most once a second: the scheduler
+        asks for every waiting stage, four times a second) less the stages in flight."""
+        if time.monotonic() - self._slots_read > 1.0:
+            self._slots = int(ray.cluster_resources().get("CPU", 1))
+            self._slots_read = time.monotonic()
+        return max(0, self._slots - len(self._jobs))
 
     def submit(self, task: Any, job: StageJob) -> Future[Any]:
         """``job`` on the cluster where its kind is portable, else ``task(job)`` here."""
@@ -293,8 +293,6 @@ class RayPools:
             return
         folder = StageFolder(self.home.stages, job.identity)
         folder.checkpoints.mkdir(parents=True, exist_ok=True)
-        from workbench.files import atomic_path
-
         with atomic_path(folder.checkpoints / CHECKPOINT_FILE) as temporary:
             temporary.write_bytes(event["data"])
         write_json(folder.partial / REMOTE_METRICS, event["metrics"])
@@ -341,9 +339,7 @@ class RayPools:
             except Exception as error:  # the node, the worker or the object store was lost
                 if attempt == MAX_ATTEMPTS or self._stopped.is_set():
                     return "failed", f"its node was lost {attempt} times ({type(error).__name__})"
-                self.events.put(
-                    {"stage": stage.name, "event": "lost", "attempt": attempt, "node": "?"}
-                )
+                self.events.put({"stage": stage.name, "event": "lost", "attempt": attempt})
                 time.sleep(1.0)  # the last checkpoint's event reaches the home first
             finally:
                 self._running.pop(stage.name, None)

@@ -202,6 +202,15 @@ def import_runs(
     )
 
 
+def read_run_record(path: Path, stage: UnpackedStage) -> RunRecord:
+    """The unpacked stage's MLflow record (``mlflow-run.json``), checked against its schema."""
+    with reading_bundle(path):
+        document = json.loads((stage.folder / RUN_RECORD).read_text(encoding="utf-8"))
+    what = f"bundle '{path}': the MLflow record of '{stage.name}'"
+    record: RunRecord = checked(RunRecord, document, what)
+    return record
+
+
 def _task_run_tags(stage: UnpackedStage) -> dict[str, str]:
     assert isinstance(stage.config, TaskRunConfig)
     return stage.config.tags()
@@ -226,12 +235,7 @@ def import_run_bundle(
     the stage (never from the record), and only then are the folders moved into the cache.
     Any failure on the way deletes the runs it made and leaves the cache as it was."""
     with unpacked_bundle(path, home.create().stages, configs, max_bytes, signer) as bundle:
-        records: dict[str, RunRecord] = {}
-        for stage in bundle.stages:
-            with reading_bundle(path):
-                document = json.loads((stage.folder / RUN_RECORD).read_text(encoding="utf-8"))
-            what = f"bundle '{path}': the MLflow record of '{stage.name}'"
-            records[stage.name] = checked(RunRecord, document, what)
+        records = {stage.name: read_run_record(path, stage) for stage in bundle.stages}
         tracker = Tracker(home.tracking_uri, home.artifact_root)
         discard_abandoned_imports(tracker)
         experiment = tracker.experiment(experiment_name)
@@ -250,9 +254,14 @@ def import_run_bundle(
                 if present:  # an earlier import's stage whose run is gone: named anew
                     _name_run(folder.final, created[stage.name])
             imported = [
-                ImportedStage(stage.name, stage.identity, "run restored")
-                if stage.name in created and stage.status == "already present"
-                else stage
+                ImportedStage(
+                    stage.name,
+                    stage.identity,
+                    "run restored"
+                    if stage.name in created and stage.status == "already present"
+                    else stage.status,
+                    created.get(stage.name),
+                )
                 for stage in publish_stages(
                     bundle,
                     home.stages,
@@ -268,10 +277,7 @@ def import_run_bundle(
         for run_id in created.values():
             tracker.set_tags(run_id, {IMPORT_STATE_TAG: "done"})
             tracker.finish(run_id)
-    return [
-        ImportedStage(stage.name, stage.identity, stage.status, created.get(stage.name))
-        for stage in imported
-    ]
+    return imported
 
 
 def _name_run(stage_folder: Path, run_id: str) -> None:
@@ -280,9 +286,6 @@ def _name_run(stage_folder: Path, run_id: str) -> None:
     write_json(record, {**(about if isinstance(about, dict) else {}), "run_id": run_id})
 
 
-IDENTIFYING_TAGS = ("task", "method", "seed", "skill_set", "variant")
-"""Tags that say which run a run is: derived from the stage's manifest on import, never
-copied from the bundle's record."""
 KEPT_SOURCE_TAGS = (MLFLOW_GIT_COMMIT, MLFLOW_USER, MLFLOW_SOURCE_NAME, MLFLOW_SOURCE_TYPE)
 
 

@@ -184,10 +184,19 @@ def run_pipeline(
         tracker.log_params(parent, config)
         tracker.log_dict(parent, dict(config), "config.yaml")
 
+    cluster_experiment = experiment if ray_address is not None else None
     scheduler = _Scheduler(
-        ordered, identities, finished, home, tracker, experiment_id, parent, jobs, watch
+        ordered,
+        identities,
+        finished,
+        home,
+        tracker,
+        experiment_id,
+        parent,
+        jobs,
+        watch,
+        cluster_experiment,
     )
-    scheduler.cluster_experiment = experiment if ray_address is not None else None
     try:
         with PipelineProgress([s.name for s in ordered], console, jobs) as progress:
             outcomes = scheduler.run(progress)
@@ -248,6 +257,7 @@ class _Scheduler:
         parent_run_id: str,
         jobs: int,
         watch: ProgressWatcher | None = None,
+        cluster_experiment: str | None = None,
     ) -> None:
         self.ordered = ordered
         self.identities = identities
@@ -261,7 +271,7 @@ class _Scheduler:
         self.outcomes: dict[str, StageOutcome] = {}
         self.run_ids: dict[str, str] = {}  # of the running stages, from their start events
         self.stopped = False
-        self.cluster_experiment: str | None = None
+        self.cluster_experiment = cluster_experiment
         """Set: the stages run on the Ray cluster joined, imported into this experiment."""
         self.pools: Any = None
 

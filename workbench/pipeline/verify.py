@@ -18,7 +18,6 @@ A claim the re-scored policy makes implausible (Fisher's exact test, two-sided p
 from __future__ import annotations
 
 import contextlib
-import json
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -30,10 +29,9 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.bundle import unpacked_bundle
-from workbench.pipeline.bundle_schema import RunRecord, checked
 from workbench.pipeline.by_start import OWN_STARTS, STARTS, metric_prefix, splits_starts
 from workbench.pipeline.evaluate import evaluate_policy, find_policy
-from workbench.pipeline.run_bundle import RUN_RECORD, run_bundle_index
+from workbench.pipeline.run_bundle import read_run_record, run_bundle_index
 from workbench.pipeline.stage_runs import tracked_run_id
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.policy_file import POLICY_FILE
@@ -99,9 +97,7 @@ def _runs_of(home: Home, target: str) -> Iterator[list[RunToVerify]]:
                 runs = []
                 for stage in bundle.stages:
                     _link_inputs(stage.folder, stage.manifest.inputs.values(), library)
-                    document = json.loads((stage.folder / RUN_RECORD).read_text())
-                    what = f"bundle '{path}': the MLflow record of '{stage.name}'"
-                    record: RunRecord = checked(RunRecord, document, what)
+                    record = read_run_record(path, stage)
                     assert isinstance(stage.config, TaskRunConfig)
                     runs.append(
                         RunToVerify(

@@ -14,6 +14,8 @@ probability of improvement is bootstrapped by resampling each side on its own (r
 from __future__ import annotations
 
 import contextlib
+import itertools
+import math
 import warnings
 from collections.abc import Iterator
 
@@ -174,9 +176,6 @@ def permutation_p(
     size). Exact over every split up to ``EXACT_SPLITS``, else Monte Carlo, (k + 1) / (n + 1).
     With 3 seeds a side every x above every y gives the exact one-sided p of 1/20 = 0.05, the
     smallest such a design can give."""
-    import itertools
-    import math
-
     if alternative not in ("greater", "two-sided"):
         raise ValueError(f"alternative {alternative!r}: greater or two-sided")
     x, y = _finite(x), _finite(y)
