@@ -11,13 +11,14 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import TINY_LIBRARY, run_cli
-from workbench.bench.cluster import LocalCluster
+from workbench.bench.cluster import LocalCluster, cluster_steps
 from workbench.pipeline.stage import CHECKPOINT_FILE
 
 pytest.importorskip("ray")
@@ -28,17 +29,18 @@ TASK_RUN = ["methods=[her]", "experiments={}", "timing=null", "report=false"]
 
 
 @pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
+def cluster():
     """One cluster for the module (its start takes 10-20 s); each test adds the nodes it
-    needs."""
+    needs. Its temp dir is short: Ray's socket paths under it take at most 107 bytes."""
     import ray
 
-    made = LocalCluster(tmp_path_factory.mktemp("ray"))
-    try:
-        yield made
-    finally:
-        ray.shutdown()  # a driver in this process (run_cli) joined it
-        made.stop()
+    with tempfile.TemporaryDirectory(prefix="ray-", dir="/tmp") as short:
+        made = LocalCluster(Path(short))
+        try:
+            yield made
+        finally:
+            ray.shutdown()  # a driver in this process (run_cli) joined it
+            made.stop()
 
 
 class Driver:
@@ -130,6 +132,19 @@ def test_the_cluster_runs_the_stages_jobs_runs_with_the_same_identities_and_metr
             assert len(_stage_runs(remote, identity)) == 1
     assert _duplicate_points(remote) == []
     assert (remote / "reports" / "smoke" / "report.md").is_file()
+    # what the cluster added around its 10 stages (the report ran beside the driver), by step
+    assert "the cluster added" in out and "over 10 stage(s)" in out
+    steps = cluster_steps(remote)
+    assert set(steps) == {
+        "check",
+        "scratch_store",
+        "inputs",
+        "result",
+        "pack_inputs",
+        "dispatch",
+        "import",
+    }
+    assert all(seconds >= 0 for seconds in steps.values())
 
 
 def test_a_node_lost_mid_stage_costs_one_checkpoint_and_logs_each_step_once(cluster, tmp_path):
@@ -208,3 +223,20 @@ def test_a_worker_whose_environment_differs_is_refused_before_it_trains(
     line = next(line for line in err.splitlines() if "the driver has" in line)
     assert f"has torch {torch.__version__}; the driver has torch 0.0.0" in line, err
     assert not any(p.name.endswith(".partial") for p in (tmp_path / "h" / "stages").iterdir())
+
+
+def test_stopping_a_local_cluster_leaves_the_other_clusters_of_the_machine_running(cluster):
+    """``bench cluster`` and these tests stop their own cluster's processes: a user's
+    cluster on the same machine (here the module's) goes on serving."""
+    with tempfile.TemporaryDirectory(prefix="ray-", dir="/tmp") as short:
+        other = LocalCluster(Path(short))
+        try:
+            other.add_node()
+        finally:
+            other.stop()
+        left = subprocess.run(["pgrep", "-f", short], capture_output=True, text=True)
+    assert left.stdout == ""
+    status = subprocess.run(
+        [cluster.ray, "status", f"--address={cluster.address}"], capture_output=True, text=True
+    )
+    assert status.returncode == 0, status.stderr

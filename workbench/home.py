@@ -22,6 +22,10 @@ HOME_ENV = "WORKBENCH_HOME"
 DEFAULT_HOME = "workbench-home"
 
 
+DATABASE_FILE = "mlflow.db"
+"""The home's own MLflow tracking database (unless MLFLOW_TRACKING_URI points elsewhere)."""
+
+
 @dataclass(frozen=True)
 class Home:
     """Paths under one workbench home directory."""
@@ -72,13 +76,13 @@ class Home:
     @property
     def tracking_uri(self) -> str:
         """``MLFLOW_TRACKING_URI`` when set (a shared server), else the home's sqlite database."""
-        database = urllib.parse.quote(str(self.root / "mlflow.db"))  # '?', '%' are the path's
+        database = urllib.parse.quote(str(self.root / DATABASE_FILE))  # '?', '%' are the path's
         return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{database}"
 
     def has_tracking_store(self) -> bool:
         """A tracking server is configured, or the home's database exists (reading must not
         create an empty one)."""
-        return bool(os.environ.get("MLFLOW_TRACKING_URI")) or (self.root / "mlflow.db").is_file()
+        return bool(os.environ.get("MLFLOW_TRACKING_URI")) or (self.root / DATABASE_FILE).is_file()
 
     def create(self) -> Home:
         """The home's folders; a new home is private (0700: it holds the tracking database

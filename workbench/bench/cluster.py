@@ -4,8 +4,10 @@ makespan on N nodes of C cores projected from a run's cost and that overhead."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -36,19 +38,23 @@ class LocalCluster:
     head without CPUs (the driver's queue lives there) and worker nodes of one CPU each."""
 
     def __init__(self, temp_dir: Path) -> None:
+        self.temp_dir = temp_dir.resolve()
         self.ray = str(Path(sys.executable).parent / "ray")
         self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
         self.port = free_port(RAY_PORTS)
         head = ["--head", "--node-ip-address=127.0.0.1", f"--port={self.port}", "--num-cpus=0"]
-        self._ray("start", *head, "--include-dashboard=false", f"--temp-dir={temp_dir}")
+        self._ray("start", *head, "--include-dashboard=false", f"--temp-dir={self.temp_dir}")
         self.address = f"127.0.0.1:{self.port}"
         self.nodes: list[int] = []
         """The node manager ports of the worker nodes alive (what names each one's raylet)."""
 
     def _ray(self, *args: str) -> None:
-        subprocess.run(
-            [self.ray, *args], env=self.env, check=True, capture_output=True, timeout=120
+        done = subprocess.run(
+            [self.ray, *args], env=self.env, capture_output=True, text=True, timeout=120
         )
+        if done.returncode != 0:
+            said = (done.stderr.strip() or done.stdout.strip()).splitlines()[-3:]
+            raise RuntimeError(f"ray {' '.join(args)} failed: {' / '.join(said)}")
 
     def add_node(self) -> int:
         """A worker node of one CPU; returns its node manager's port."""
@@ -68,9 +74,59 @@ class LocalCluster:
         self.nodes.remove(port)
 
     def stop(self) -> None:
-        subprocess.run(
-            [self.ray, "stop", "--force"], env=self.env, capture_output=True, timeout=120
-        )
+        """This cluster's processes ended, and no other's: ``ray stop`` would end every Ray
+        process of the machine, a user's own cluster too. Its daemons name its temp dir on
+        their command lines; its workers and agents are their children."""
+        daemons = [pid for pid, line in _command_lines().items() if str(self.temp_dir) in line]
+        ended = _with_descendants(daemons)
+        _signal(ended, signal.SIGTERM)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(_alive(pid) for pid in ended):
+            time.sleep(0.2)
+        _signal([pid for pid in ended if _alive(pid)], signal.SIGKILL)
+
+
+def _command_lines() -> dict[int, str]:
+    lines = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                lines[int(entry.name)] = (
+                    (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                )
+    return lines
+
+
+def _parent(pid: int) -> int | None:
+    try:
+        stat = (Path("/proc") / str(pid) / "stat").read_text()
+    except OSError:
+        return None
+    return int(stat.rpartition(")")[2].split()[1])  # the field after the state
+
+
+def _with_descendants(roots: list[int]) -> list[int]:
+    parents = {pid: _parent(pid) for pid in _command_lines()}
+    found, frontier = set(roots), list(roots)
+    while frontier:
+        parent = frontier.pop()
+        children = [pid for pid, of in parents.items() if of == parent and pid not in found]
+        found.update(children)
+        frontier.extend(children)
+    return sorted(found)
+
+
+def _alive(pid: int) -> bool:
+    state = Path("/proc") / str(pid) / "stat"
+    with contextlib.suppress(OSError):
+        return state.read_text().rpartition(")")[2].split()[0] != "Z"
+    return False
+
+
+def _signal(pids: list[int], signum: signal.Signals) -> None:
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signum)
 
 
 def _timed_pipeline(home: Path, profile: str, overrides: list[str], extra: list[str]) -> float:
@@ -98,6 +154,7 @@ def bench_cluster(profile: str, overrides: list[str], nodes: int) -> dict[str, A
             )
         finally:
             cluster.stop()
+        steps = cluster_steps(root / "ray-home")
     return {
         "profile": profile,
         "overrides": overrides,
@@ -105,6 +162,32 @@ def bench_cluster(profile: str, overrides: list[str], nodes: int) -> dict[str, A
         "jobs_s": jobs,
         "ray_s": on_ray,
         "ratio": on_ray / jobs,
+        "cluster_steps_s": steps,
+    }
+
+
+def cluster_steps(home: Path) -> dict[str, float]:
+    """Seconds a stage spent, on average, in each step the cluster adds around it: the
+    ``cluster/STEP_s`` metrics of the home's last pipeline run, over its ``cluster/stages``."""
+    from mlflow import MlflowClient
+
+    from workbench.home import Home
+    from workbench.tracking import KIND_TAG, PIPELINE_KIND
+
+    client = MlflowClient(Home(home).tracking_uri)
+    experiments = [experiment.experiment_id for experiment in client.search_experiments()]
+    (run,) = client.search_runs(
+        experiments,
+        f"tags.`{KIND_TAG}` = '{PIPELINE_KIND}'",
+        order_by=["attributes.start_time DESC"],
+        max_results=1,
+    )
+    metrics = run.data.metrics
+    stages = metrics["cluster/stages"]
+    return {
+        key.removeprefix("cluster/").removesuffix("_s"): value / stages
+        for key, value in metrics.items()
+        if key.startswith("cluster/") and key != "cluster/stages"
     }
 
 

@@ -48,7 +48,10 @@ def emit(report: dict[str, Any], as_json: bool, title: str, columns: dict[str, s
     console.print(report["machine"])
 
 
-bench_app = typer.Typer(help="Benchmarks a user can rerun; each prints the machine it ran on.")
+bench_app = typer.Typer(
+    help="Benchmarks a user can rerun; each prints the machine it ran on.",
+    rich_markup_mode="markdown",
+)
 
 
 @bench_app.command("train")
@@ -646,6 +649,11 @@ def bench_cluster_command(
         f"{profile} ({stages} stages): --jobs {nodes} {measured['jobs_s']:.0f} s, --ray on "
         f"{nodes} one-CPU nodes {measured['ray_s']:.0f} s, ratio {measured['ratio']:.2f}; "
         f"overhead {per_stage:.1f} s per stage"
+    )
+    steps = measured["cluster_steps_s"]
+    console.print(
+        f"a stage on the cluster, {sum(steps.values()):.2f} s around it: "
+        + ", ".join(f"{step.replace('_', ' ')} {seconds:.2f}" for step, seconds in steps.items())
     )
     table = Table("nodes", "slots", "waves", "ideal", "projected", title="paper grid")
     for row in projection:

@@ -17,16 +17,20 @@ remote tasks) when the same command runs again. At most one checkpoint interval 
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import functools
 import json
 import logging
 import math
 import os
 import platform
+import shutil
 import socket
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +43,7 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from workbench.errors import WorkbenchInputError, first_line
 from workbench.files import atomic_path
-from workbench.home import Home
+from workbench.home import DATABASE_FILE, Home
 from workbench.machine import package_version
 from workbench.pipeline import worker
 from workbench.pipeline.artifacts import StageFolder, write_json
@@ -51,7 +55,7 @@ from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.pipeline.worker import StageJob, StageOutcome, execute_stage
 from workbench.pipeline.worker_pools import WORKER_DIED, WorkerPools, worker_died
 from workbench.run_config import TaskRunConfig
-from workbench.tracking import HASH_TAG, STAGE_TAG, Tracker
+from workbench.tracking import HASH_TAG, ROOT_RECORD, STAGE_TAG, Tracker
 
 PORTABLE_KINDS: dict[str, Any] = {TASK_RUN_KIND: TaskRunConfig, **SKILL_STAGE_CONFIGS}
 """Stage kinds that run on the cluster; the others (the timing table, the report) read the
@@ -109,6 +113,26 @@ class RemoteResult:
     seconds: float = 0.0
     resumed: bool = False
     error: str | None = None
+    phases: dict[str, float] = field(default_factory=dict)
+    """Seconds of the steps around the stage (``Phases``): the worker's, then the driver's."""
+    wall: float = 0.0
+    """Seconds from the task's start on the worker to its return."""
+
+
+class Phases:
+    """Seconds spent in each named step, for what the cluster adds to a stage: the worker's
+    checks, scratch store, inputs and result; the driver's packing, dispatch and import."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def timed(self, name: str) -> Iterator[None]:
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - started
 
 
 class _Relay:
@@ -124,21 +148,26 @@ class _Relay:
 
 def run_remote_stage(job: RemoteJob) -> RemoteResult:
     """On a cluster worker: the stage in a scratch home, from its inputs and checkpoint."""
+    started = time.perf_counter()
     node = socket.gethostname()
-    mismatch = environment_mismatch(job.driver, environment())
+    phases = Phases()
+    with phases.timed("check"):
+        mismatch = environment_mismatch(job.driver, environment())
     if mismatch is not None:
         return RemoteResult("refused", node, error=mismatch)
     import torch
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory(prefix="workbench-stage-") as scratch:
-        home = Home(Path(scratch)).create()
-        for identity, ref in job.input_bundles.items():
-            path = Path(scratch) / f"input-{identity}.tar.gz"
-            path.write_bytes(ray.get(ref))
-            import_bundle(path, home.stages, PORTABLE_KINDS)
-        tracker = Tracker(home.tracking_uri, home.artifact_root)
-        experiment_id = tracker.experiment(REMOTE_EXPERIMENT)
+        with phases.timed("scratch store"):
+            home = scratch_home(Path(scratch))
+            tracker = Tracker(home.tracking_uri, home.artifact_root)
+            experiment_id = tracker.experiment(REMOTE_EXPERIMENT)
+        with phases.timed("inputs"):
+            for identity, ref in job.input_bundles.items():
+                path = Path(scratch) / f"input-{identity}.tar.gz"
+                path.write_bytes(ray.get(ref))
+                import_bundle(path, home.stages, PORTABLE_KINDS)
         folder = StageFolder(home.stages, job.identity)
         if job.checkpoint is not None:
             _seed_checkpoint(tracker, experiment_id, job, folder)
@@ -167,16 +196,39 @@ def run_remote_stage(job: RemoteJob) -> RemoteResult:
         outcome = execute_stage(stage_job)
         if outcome.status != "finished":
             return RemoteResult("failed", node, error=outcome.error or outcome.status)
-        path = Path(scratch) / "result.tar.gz"
-        write_run_bundle(home, {job.stage.name: job.identity}, path, REMOTE_EXPERIMENT)
+        with phases.timed("result"):
+            path = Path(scratch) / "result.tar.gz"
+            write_run_bundle(home, {job.stage.name: job.identity}, path, REMOTE_EXPERIMENT)
+            bundle = path.read_bytes()
         return RemoteResult(
             "finished",
             node,
-            path.read_bytes(),
+            bundle,
             outcome.metrics,
             outcome.seconds,
             outcome.resumed,
+            phases=phases.seconds,
+            wall=time.perf_counter() - started,
         )
+
+
+@functools.cache
+def _pristine_store() -> Path:
+    """A home whose MLflow store has its schema and the remote experiment, made once per
+    worker process: making a schema takes about a second, a copy of it milliseconds."""
+    home = Home(Path(tempfile.mkdtemp(prefix="workbench-store-"))).create()
+    atexit.register(shutil.rmtree, home.root, True)
+    Tracker(home.tracking_uri, home.artifact_root).experiment(REMOTE_EXPERIMENT)
+    return home.root
+
+
+def scratch_home(root: Path) -> Home:
+    """A new home at ``root`` with a copy of the pristine MLflow store (the copy follows its
+    new folder on first open: ``follow_moved_home``)."""
+    home = Home(root).create()
+    for name in (DATABASE_FILE, ROOT_RECORD):
+        shutil.copyfile(_pristine_store() / name, root / name)
+    return home
 
 
 def _seed_checkpoint(tracker: Tracker, experiment_id: str, job: RemoteJob, folder: StageFolder):
@@ -311,10 +363,12 @@ class RayPools:
         if folder.is_finished():  # another driver of this home finished it meanwhile
             return "reused", None
         stage = job.stage
+        phases = Phases()
         inputs = {need: path.name for need, path in job.inputs.items()}
-        bundles = {
-            identity: self._input_bundle(need, identity) for need, identity in inputs.items()
-        }
+        with phases.timed("pack inputs"):
+            bundles = {
+                identity: self._input_bundle(need, identity) for need, identity in inputs.items()
+            }
         remote = ray.remote(run_remote_stage).options(
             num_cpus=1, num_gpus=1 if wants_gpu(stage) else 0, max_retries=0
         )
@@ -328,10 +382,14 @@ class RayPools:
             spec = RemoteJob(
                 stage, job.identity, inputs, bundles, checkpoint, metrics, self.events, self.driver
             )
+            sent = time.perf_counter()
             ref = remote.remote(spec)
             self._running[stage.name] = ref
             try:
-                return "result", ray.get(ref)
+                result: RemoteResult = ray.get(ref)
+                dispatch = time.perf_counter() - sent - result.wall  # scheduling, start, transfer
+                result.phases.update({**phases.seconds, "dispatch": dispatch})
+                return "result", result
             except TaskCancelledError:
                 return "stopped", None
             except RayTaskError as error:  # the stage's own code raised
@@ -362,7 +420,9 @@ class RayPools:
         result: RemoteResult = value
         if result.status != "finished":
             return StageOutcome(name, "failed", job.identity, error=result.error)
-        imported = self._import(job, result)
+        phases = Phases()
+        with phases.timed("import"):
+            imported = self._import(job, result)
         folder = StageFolder(self.home.stages, job.identity)
         folder.remove_leftover()
         return StageOutcome(
@@ -373,6 +433,7 @@ class RayPools:
             result.metrics,
             seconds=result.seconds,
             resumed=result.resumed,
+            cluster_s={**result.phases, **phases.seconds},
         )
 
     def _import(self, job: StageJob, result: RemoteResult) -> ImportedStage:

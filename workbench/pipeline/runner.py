@@ -68,6 +68,18 @@ class PipelineResult:
     def ok(self) -> bool:
         return not self.incomplete
 
+    @property
+    def cluster_seconds(self) -> dict[str, float]:
+        """What a cluster added around the stages it ran, summed by step (``cluster/STEP_s``,
+        logged to the pipeline's run), with ``cluster/stages``; empty without a cluster."""
+        ran = [o for o in self.outcomes.values() if o.cluster_s]
+        totals: dict[str, float] = {}
+        for outcome in ran:
+            for step, seconds in outcome.cluster_s.items():
+                key = f"cluster/{step.replace(' ', '_')}_s"
+                totals[key] = totals.get(key, 0.0) + seconds
+        return {**totals, "cluster/stages": float(len(ran))} if ran else {}
+
 
 def stage_order(stages: Sequence[Stage]) -> list[Stage]:
     """Stages in dependency order; a duplicate name, an unknown need or a cycle is an input
@@ -215,6 +227,8 @@ def run_pipeline(
         tracker.set_tags(parent, {REUSED_COUNT_TAG: len(reused)})
         tracker.log_dict(parent, reused, REUSED_FILE)
     result = PipelineResult(parent, outcomes, scheduler.stopped)
+    if result.cluster_seconds:
+        tracker.log_metrics(parent, result.cluster_seconds, 0)
     if result.stopped:
         tracker.finish(parent, status="KILLED", error="stopped by its watcher")
     elif result.incomplete:

@@ -18,6 +18,7 @@ from workbench.files import remove_unfinished_writes
 from workbench.pipeline.artifacts import StageFolder
 from workbench.pipeline.identity import identity_values
 from workbench.pipeline.stage import Stage, StageContext, StageStopped
+from workbench.pipeline.stage_runs import recorded_run_id
 from workbench.pipeline.worker_pools import ignore_interrupts, interruptible
 from workbench.tracking import HASH_TAG, RUN_ID, STAGE_TAG, Tracker
 
@@ -85,6 +86,8 @@ class StageOutcome:
     error: str | None = None
     seconds: float = 0.0
     resumed: bool = False
+    cluster_s: dict[str, float] = field(default_factory=dict)
+    """A cluster stage's: seconds the cluster added around it, by step (``ray_executor``)."""
 
 
 def _emit(name: str, event: str, **fields: Any) -> None:
@@ -124,9 +127,8 @@ def execute_stage(job: StageJob) -> StageOutcome:
 def record_reuse(job: StageJob, folder: StageFolder) -> StageOutcome:
     """A reused stage adds no MLflow run: its outcome names the run that produced the cached
     result (the pipeline's parent run lists what it reused, ``reused.json``)."""
-    manifest = folder.manifest()
-    metrics = manifest.get("metrics", {})
-    return StageOutcome(job.stage.name, "reused", job.identity, manifest.get("run_id"), metrics)
+    metrics = folder.manifest().get("metrics", {})
+    return StageOutcome(job.stage.name, "reused", job.identity, recorded_run_id(folder), metrics)
 
 
 def _recorded_run(tracker: Tracker, job: StageJob, folder: StageFolder) -> str | None:
