@@ -64,8 +64,10 @@ train:
   cycles: 400               # x 40 updates: one update per env step
 lookahead:
   # the paper's "maximum skill episode length" counted in env steps since the call began,
-  # whoever acted (authors-code keeps the code's count of the skill's own steps). Measured at
-  # this budget on Pick and Move (docs/results/paper/README.md, round four): on the earlier
-  # skill library 0.275 / 0.065 from the table against 0.040 / 0.020 (seeds 0 / 1); on the
-  # shipped one no difference (0.025 / 0.010 against 0.005 / 0.045)
+  # whoever acted (authors-code keeps the code's count of the skill's own steps). Chosen at
+  # this budget on Pick and Move (docs/results/paper/README.md, round four) with two skill
+  # libraries that are no longer shipped: on the earlier one 0.275 / 0.065 from the table
+  # against 0.040 / 0.020 (seeds 0 / 1); on the seed-0 draw no difference (0.025 / 0.010
+  # against 0.005 / 0.045). Not yet measured on the shipped draw (skills.seed=1): plan P2 in
+  # docs/reproduction.md
   call_steps: since_start

@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -64,12 +65,12 @@ def test_evaluate_writes_a_video_per_episode(gl_backend, tmp_path):
     videos = tmp_path / "videos"
     done = _egl(
         [sys.executable, "-m", "workbench", "--home", str(tmp_path / "home"), "evaluate",
-         str(policy), "--episodes", "2", "--video", str(videos), "--json"]
+         str(policy), "--episodes", "3", "--video", str(videos), "--json"]
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     files = sorted(videos.glob("*.mp4"))
-    assert len(files) == 2 and result["videos"] == [str(f) for f in files]
+    assert len(files) == 3 and result["videos"] == [str(f) for f in files], "one per episode"
     import imageio.v2 as imageio
 
     frames = imageio.mimread(files[0])
@@ -110,3 +111,16 @@ def test_video_every_logs_a_video_and_changes_no_result(gl_backend):
     assert none == {} and list(videos) == ["videos/epoch0002.mp4"]
     assert videos["videos/epoch0002.mp4"] > 1000, "an MP4 with frames in it"
     assert (filmed, filmed_success) == (plain, plain_success)
+
+
+def test_the_videos_past_an_evaluations_count_are_the_last_rounds_extra_envs():
+    """Two lockstep envs play 3 episodes as two rounds of 2: the fourth, env 1's second, is
+    not counted and its video is the one left out."""
+    from workbench.rl.vec_env import surplus_videos
+
+    folder = Path("videos")
+    assert surplus_videos(folder, 7, 2, 3) == [folder / "seed8-episode-001.mp4"]
+    assert surplus_videos(folder, 7, 2, 4) == []
+    assert surplus_videos(folder, 0, 4, 1) == [
+        folder / f"seed{seed}-episode-000.mp4" for seed in (1, 2, 3)
+    ]

@@ -88,7 +88,8 @@ def test_summary_figures(home):
     summary = summary_table(success_curves(track_runs(home), "exp")).set_index("method")
     her = summary.loc["her"]
     assert her["seeds"] == 2
-    assert her["final"] == pytest.approx(0.7) and her["final_per_seed"] == "0.90 / 0.50"
+    assert her["final"] == pytest.approx(0.7)
+    assert her["final_per_seed"] == "0.90 / 0.50; range 0.50 to 0.90"
     assert her["last3"] == pytest.approx((0.2 + 0.6 + 0.9 + 0.0 + 0.4 + 0.5) / 6)
     assert her["epochs_to_0.5"] == pytest.approx(3.5)  # epochs 3 and 4
     assert her["epochs_to_0.8_reached"] == 1 and her["epochs_to_0.8"] == pytest.approx(4)
@@ -96,21 +97,23 @@ def test_summary_figures(home):
     assert summary.loc["herlase-K1", "epochs_to_0.5"] == 1
 
 
-def test_intervals_start_at_three_seeds_and_bracket_the_mean_and_the_iqm():
-    values = np.array([0.1, 0.2, 0.9, 0.4, np.nan])
+def test_intervals_start_at_five_seeds_and_bracket_the_mean_and_the_iqm():
+    values = np.array([0.1, 0.2, 0.9, 0.4, 0.5, np.nan])
     estimates = aggregates_with_intervals(values)
-    assert estimates["mean"] == pytest.approx(0.4)
-    assert estimates["iqm"] == pytest.approx(0.3)  # the middle half: 0.2 and 0.4
+    assert estimates["mean"] == pytest.approx(0.42)
+    assert estimates["iqm"] == pytest.approx((0.2 + 0.4 + 0.5) / 3)  # one cut from each end
     for name in ("mean", "iqm"):
         assert estimates[f"{name}_low"] < estimates[name] < estimates[f"{name}_high"]
-    assert np.isnan(aggregates_with_intervals(np.array([0.5, 0.5]))["mean_low"])
+    four = aggregates_with_intervals(np.array([0.1, 0.2, 0.9, 0.4]))
+    assert four["mean"] == pytest.approx(0.4) and np.isnan(four["mean_low"]), "4 seeds: none"
     assert all(np.isnan(v) for v in aggregates_with_intervals(np.array([np.nan])).values())
 
 
-def test_results_table_gives_each_start_its_iqm_interval_from_three_seeds():
-    """The zoo-style table: a line with 3 seeds gets an interval around its IQM from each
-    start, one with 2 each seed's value; the curve's figures come from the summary."""
-    seeds = {"herlase-K1": 3, "her": 2}
+def test_results_table_gives_each_start_its_iqm_interval_from_five_seeds():
+    """The zoo-style table: a line with 5 seeds gets an interval around its IQM from each
+    start, with the count; one with 2 the mean, each seed's value and their range, called a
+    range; the curve's figures come from the summary."""
+    seeds = {"herlase-K1": 5, "her": 2}
     curves = pd.DataFrame(
         {"task": "workbench/PickAndMove-v0", "method": method, "seed": seed, "epoch": epoch}
         | {"run_id": f"{method}{seed}", "success": min(1.0, 0.3 * epoch)}
@@ -132,24 +135,25 @@ def test_results_table_gives_each_start_its_iqm_interval_from_three_seeds():
     )
     table = results_table(summary_table(curves), by_start)
     on_take = table[table["task"] == "TakeAOutOfB-v0"].iloc[0]
-    assert on_take["its own starts (IQM)"] == "0.40 (0.400 / 0.400)"
-    assert on_take["from the table (IQM)"] == on_take["in hand (IQM)"] == "", "no such start"
+    assert on_take["its own starts"] == "mean 0.40 (0.400 / 0.400; range 0.400 to 0.400)"
+    assert on_take["from the table"] == on_take["in hand"] == "", "no such start"
     table = table[table["task"] == "PickAndMove-v0"].set_index("method")
-    assert table.loc["her", "its own starts (IQM)"] == ""
+    assert table.loc["her", "its own starts"] == ""
     assert list(table.columns) == [
         "task",
         "seeds",
-        "from the table (IQM)",
-        "in hand (IQM)",
-        "its own starts (IQM)",
+        "from the table",
+        "in hand",
+        "its own starts",
         "area under curve",
         "epochs to 0.5",
     ]
-    low, high = table.loc["herlase-K1", "from the table (IQM)"].split(" [")[1][:-1].split(", ")
-    assert float(low) <= 0.2 <= float(high)  # seeds' 0.3 / 0.2 / 0.1
-    assert table.loc["herlase-K1", "from the table (IQM)"].startswith("0.20 [")
-    assert table.loc["her", "in hand (IQM)"] == "0.85 (0.900 / 0.800)"
-    assert table.loc["her", "epochs to 0.5"] == "2.0 (2.00 / 2.00) (2/2)"
+    cell = table.loc["herlase-K1", "from the table"]  # seeds' 0.3 / 0.2 / 0.1 / 0.0 / -0.1
+    assert cell.startswith("IQM 0.10 [") and cell.endswith("], n = 5")
+    low, high = cell.split(" [")[1].split("]")[0].split(", ")
+    assert float(low) < 0.1 < float(high)
+    assert table.loc["her", "in hand"] == "mean 0.85 (0.900 / 0.800; range 0.800 to 0.900)"
+    assert table.loc["her", "epochs to 0.5"] == "2.0 (2.00 / 2.00; range 2.00 to 2.00) (2/2)"
 
 
 def test_results_table_scores_the_paper_s_test_and_leaves_a_policy_without_it_blank():
@@ -170,11 +174,15 @@ def test_results_table_scores_the_paper_s_test_and_leaves_a_policy_without_it_bl
         for seed in range(2)
     )
     table = results_table(summary_table(curves), by_start, "solved_once").set_index("method")
-    assert list(table.columns) == ["task", "seeds", "from the table (IQM)"], "no curve"
-    assert table.loc["herlase-K1", "from the table (IQM)"] == "0.55 (0.500 / 0.600)"
-    assert table.loc["pas", "from the table (IQM)"] == "not evaluated"
+    assert list(table.columns) == ["task", "seeds", "from the table"], "no curve"
+    assert table.loc["herlase-K1", "from the table"] == (
+        "mean 0.55 (0.500 / 0.600; range 0.500 to 0.600)"
+    )
+    assert table.loc["pas", "from the table"] == "not evaluated"
     last_step = results_table(summary_table(curves), by_start).set_index("method")
-    assert last_step.loc["pas", "from the table (IQM)"] == "0.35 (0.300 / 0.400)"
+    assert (
+        last_step.loc["pas", "from the table"] == "mean 0.35 (0.300 / 0.400; range 0.300 to 0.400)"
+    )
 
 
 def test_a_result_logged_before_a_phase_was_kept_is_evaluated_again():
@@ -190,8 +198,8 @@ def test_a_result_logged_before_a_phase_was_kept_is_evaluated_again():
 def test_intervals_repeat_whatever_numpys_global_generator_holds():
     """The same seeds give the same intervals in any report, whatever else drew from numpy's
     global generator before (rliable's bootstrap draws from it), and leave it as it was."""
-    values, other = np.array([0.1, 0.3, 0.2, 0.6, 0.5]), np.array([0.0, 0.2, 0.1])
-    curves = np.array([[0.1, 0.4], [0.2, 0.5], [0.0, 0.7], [0.3, 0.2]])
+    values, other = np.array([0.1, 0.3, 0.2, 0.6, 0.5]), np.array([0.0, 0.2, 0.1, 0.3, 0.4])
+    curves = np.array([[0.1, 0.4], [0.2, 0.5], [0.0, 0.7], [0.3, 0.2], [0.4, 0.1]])
     results = []
     for global_seed in (1, 2):
         np.random.seed(global_seed)
@@ -251,7 +259,8 @@ def test_herlase_is_put_against_every_other_line_the_other_way_round():
         ("herlase-K2", "pas"),
     ]
     assert table.loc[("herlase-K1", "pas"), "final_p_improvement"] == 1.0
-    assert table.loc[("herlase-K1", "pas"), "final_p_improvement_low"] == 1.0, "3 seeds a side"
+    assert np.isnan(table.loc[("herlase-K1", "pas"), "final_p_improvement_low"]), "3 a side"
+    assert table.loc[("herlase-K1", "pas"), "final_p_ahead"] == pytest.approx(1 / 20)
     assert table.loc[("herlase-K2", "her"), "final_p_improvement"] == pytest.approx(6 / 9)
     assert leader_table(runs[runs["method"] == "her"], ["final"]).empty
 
@@ -292,24 +301,25 @@ def test_each_skill_set_is_put_against_the_same_line_with_k1():
     ).index.tolist() == ["herlase-grip-policy-K2"]
 
 
-def test_the_ordering_is_judged_per_task_and_names_who_is_ahead_where_it_fails():
-    """Task "lead": HERLASE above both lines in final success (from the table) and area, 3
-    seeds a side: holds. Task "behind": HER with the policy's grip ahead from the table (the
-    logged last epoch says otherwise, and the table start stands for final success): does not
-    hold, and says by how much. Task "few": 2 seeds a side, not judged; task "alone": HERLASE
-    alone, not judged. Task "unrun": HERLASE ahead of HER, but the grid plans HER + ParamNoise
-    there too, and HERLASE with the policy's grip, neither run: not judged, either line."""
+def test_the_ordering_is_judged_per_task_by_permutation_p_and_names_who_is_ahead():
+    """Task "lead": HERLASE above both lines in final success (from the table) and area, 5
+    seeds a side (one-sided p 1/252): holds. Task "behind": HER with the policy's grip ahead
+    from the table, 5 seeds a side (the logged last epoch says otherwise, and the table start
+    stands for final success): does not hold, and says by how much. Task "three": every
+    HERLASE seed above every HER seed, 3 a side: p = 1/20 = 0.05, not settled. Task "alone":
+    HERLASE alone, not judged. Task "unrun": HERLASE ahead of HER, but the grid plans HER +
+    ParamNoise there too, and HERLASE with the policy's grip, neither run: not judged."""
     curves, table = [], []
     ran = {
         "lead": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1), "pas": (0.2, 0.1)},
         "behind": {"herlase-K1": (0.9, 0.6), "her-grip-policy": (0.5, 0.2)},
-        "few": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1)},
+        "three": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1)},
         "alone": {"herlase-K1": (0.9, 0.6)},
         "unrun": {"herlase-K1": (0.9, 0.6), "her": (0.1, 0.1)},
     }
     for task, lines in ran.items():
         for method, (final, auc) in lines.items():
-            for seed in range(2 if task == "few" else 3):
+            for seed in range(3 if task == "three" else 5):
                 curves.append((task, method, seed, final + 0.01 * seed, auc + 0.01 * seed))
                 from_table = 0.3 if task == "behind" and method == "herlase-K1" else final
                 table.append((task, method, seed, from_table + 0.01 * seed))
@@ -323,18 +333,20 @@ def test_the_ordering_is_judged_per_task_and_names_who_is_ahead_where_it_fails()
     assert ordering["verdict"].to_dict() == {
         ("alone", "herlase-K1"): "not judged",
         ("behind", "herlase-K1"): "does not hold",
-        ("few", "herlase-K1"): "not judged",
         ("lead", "herlase-K1"): "holds",
+        ("three", "herlase-K1"): "not settled at 3 seeds",
         ("unrun", "herlase-K1"): "not judged",
         ("unrun", "herlase-grip-policy-K1"): "not judged",
     }
     lead, behind = ordering.loc[("lead", "herlase-K1")], ordering.loc[("behind", "herlase-K1")]
     assert lead["lines"] == 2 and lead["where not"] == ""
-    assert behind["where not"] == (
-        "her-grip-policy ahead in final success from the table by 0.20 [0.19, 0.21], "
-        "P(improvement) 0.00 [0.00, 0.00]"
-    ), "the area (HERLASE ahead, 3 seeds a side) holds"
-    assert ordering.loc[("few", "herlase-K1"), "where not"] == "her (2 / 2 seeds)"
+    assert behind["where not"].startswith(
+        "her-grip-policy ahead in final success from the table by 0.20 [0.18, 0.22], "
+        "P(improvement) 0.00 [0.00, 0.00], p = 0.00397 (5 / 5 seeds)"
+    ), "the area (HERLASE ahead, 5 seeds a side) holds"
+    assert ordering.loc[("three", "herlase-K1"), "where not"] == (
+        "ahead in every pair of seeds in 2 comparison(s), where p is the least the seeds allow"
+    )
     assert ordering.loc[("unrun", "herlase-K1"), "where not"] == "her_paramnoise (no run)"
     assert ordering.loc[("alone", "herlase-K1"), "where not"] == (
         "it did not run beside another line"
@@ -368,21 +380,25 @@ def test_a_start_one_task_has_not_is_left_blank_in_its_comparison():
     assert np.isnan(table.loc["pnm", "its own starts_p_improvement"])
     assert table.loc["take", "its own starts_difference"] == pytest.approx(0.7)
     lines = markdown_comparison(table.reset_index()).splitlines()
-    assert lines[2].startswith("| pnm | herlase-K1 | her | 3 / 3 | +0.70 [+0.70, +0.70] | 1.00")
-    assert lines[2].endswith("|  |  |") and lines[3].startswith(
-        "| take | herlase-K1 | her | 3 / 3 |  |  | +0.70"
+    assert lines[2].startswith("| pnm | herlase-K1 | her | 3 / 3 | +0.70 | 1.00 | 0.05 |")
+    assert lines[2].endswith("|  |  |  |") and lines[3].startswith(
+        "| take | herlase-K1 | her | 3 / 3 |  |  |  | +0.70"
     )
 
 
 def test_probability_of_improvement_counts_ties_half_and_its_interval_spans_noise():
     assert compare(np.array([1.0, 2.0]), np.array([0.0, 2.0]))["p_improvement"] == 0.625
     assert compare(np.array([0.3]), np.array([0.3]))["p_improvement"] == 0.5
-    noisy = compare(np.array([0.2, 0.9, 0.5]), np.array([0.6, 0.1, 0.7]))
+    noisy = compare(np.array([0.2, 0.9, 0.5, 0.4, 0.3]), np.array([0.6, 0.1, 0.7, 0.5, 0.2]))
     assert noisy["difference_low"] < 0.0 < noisy["difference_high"]  # no difference resolved
     assert noisy["p_improvement_low"] < 0.5 < noisy["p_improvement_high"]
-    apart = compare(np.array([0.8, 0.9, 1.0]), np.array([0.0, 0.1, 0.2]))
+    assert noisy["p_ahead"] > 0.05 and noisy["p_behind"] > 0.05
+    apart = compare(np.array([0.8, 0.9, 1.0, 0.85, 0.95]), np.array([0.0, 0.1, 0.2, 0.05, 0.15]))
     assert apart["p_improvement"] == 1.0 and apart["p_improvement_low"] == 1.0
     assert 0.6 < apart["difference_low"] <= 0.8 <= apart["difference_high"] < 1.0
+    assert apart["p_ahead"] == pytest.approx(1 / 252) and apart["p_behind"] == 1.0
+    three = compare(np.array([0.8, 0.9, 1.0]), np.array([0.0, 0.1, 0.2]))
+    assert np.isnan(three["p_improvement_low"]) and three["p_ahead"] == pytest.approx(0.05)
 
 
 def test_the_wilson_interval_covers_its_rate_and_stays_inside_zero_and_one():
@@ -423,7 +439,14 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     assert "HERLASE against each other line on the same task" in report
     assert "| PickAndMove-v0 | herlase-K1 | her | 1 / 2 |" in report
     assert report.index("## The paper's ordering, task by task") < report.index("## Test success")
-    assert "| PickAndMove-v0 | herlase-K1 | 1 | not judged | her (1 / 2 seeds) |" in report
+    assert (
+        "| PickAndMove-v0 | herlase-K1 | 1 | not settled at 1 seed | ahead in every pair of "
+        "seeds in 2 comparison(s), where p is the least the seeds allow |"
+    ) in report
+    assert (
+        "**Too few seeds for a verdict:** the smallest one-sided p these seeds allow is 0.333"
+        in (report)
+    ), "1 seed against 2: p is at least 1/3"
     compared = pd.read_csv(folder / "comparison.csv")  # lookahead_only ran no other line
     assert compared[["figure", "table"]].values.tolist() == [
         ["main", "against_her"],
@@ -446,9 +469,7 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     overrides = ["methods=[her, herlase, pas]", "experiments={}"]
     code, _, err = run_cli(["--home", str(home.root), "report", str(profile), *overrides], capsys)
     assert code == 0, err
-    assert pd.read_csv(folder / "ordering.csv")["where not"].tolist() == [
-        "her (1 / 2 seeds); pas-K1 (no run)"
-    ]
+    assert pd.read_csv(folder / "ordering.csv")["where not"].tolist() == ["pas-K1 (no run)"]
 
 
 def test_report_keeps_to_the_profiles_grids(home, tmp_path, capsys):
@@ -698,13 +719,11 @@ def test_the_permutation_test_gives_the_exact_p_of_a_few_seeds_a_side():
 
 def test_the_reports_interval_covers_less_than_95_percent_below_ten_seeds():
     """The simulation `bench intervals` prints: at 3 seeds the bootstrap interval of the
-    mean is the seeds' range and covers the true mean in about 3 of 4 lines (1 - 2 / 2^3);
-    it nears 95 % only with more seeds."""
+    mean is the seeds' range and covers the true mean in about 3 of 4 lines (1 - 2 / 2^3),
+    so the report gives none below 5 seeds; it nears 95 % only with more seeds."""
     from workbench.report.statistics import aggregates_with_intervals, interval_coverage
 
-    three = [0.55, 0.62, 0.58]
-    interval = aggregates_with_intervals(np.array(three))
-    assert (interval["mean_low"], interval["mean_high"]) == (min(three), max(three))
+    assert np.isnan(aggregates_with_intervals(np.array([0.55, 0.62, 0.58]))["mean_low"])
     coverage = {seeds: interval_coverage(seeds, 4_000) for seeds in (3, 5, 10)}
     assert coverage[3] == pytest.approx(0.75, abs=0.03)
     assert coverage[3] < coverage[5] < coverage[10] < 0.95
@@ -746,3 +765,24 @@ def test_a_figure_is_the_same_whatever_run_ids_its_home_gave_the_runs(tmp_path):
 
     ids = [f"{i:032x}" for i in range(8)]
     assert png(ids) == png(ids[::-1])
+
+
+def test_a_report_figure_is_the_same_bytes_in_each_format_when_drawn_again(tmp_path):
+    """PNG, SVG and PDF of the same curves drawn twice: the same bytes (no creation date,
+    no random SVG ids), so a report redrawn from the same bundles diffs clean."""
+    from workbench.report.figures import curve_figure
+
+    curves = pd.DataFrame(
+        {"task": "workbench/PickAndMove-v0", "method": "her", "seed": seed, "epoch": epoch}
+        | {"run_id": f"r{seed}", "success": 0.1 * epoch + 0.05 * seed, "env_steps": 1e3 * epoch}
+        for seed in range(2)
+        for epoch in range(1, 4)
+    )
+    drawings = []
+    for folder in (tmp_path / "a", tmp_path / "b"):
+        folder.mkdir()
+        drawings.append(curve_figure(curves, folder / "f"))
+    first, second = drawings
+    assert [p.suffix for p in first] == [".png", ".svg", ".pdf"]
+    for one, other in zip(first, second, strict=True):
+        assert one.read_bytes() == other.read_bytes(), one.name

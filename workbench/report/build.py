@@ -24,7 +24,9 @@ from workbench.report.comparison import (
 )
 from workbench.report.curves import per_seed_summary, summary_table
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
+from workbench.report.statistics import MIN_SEEDS, SIGNIFICANCE
 from workbench.report.tables import (
+    SEEDS_NOTE,
     by_start_table,
     markdown_table,
     plain_markdown_table,
@@ -105,10 +107,7 @@ def write_report(
             main_summary = summary
         title = "Test success" if name == MAIN_FIGURE else f"Experiment `{name}`"
         sections.append(
-            f"## {title}\n\n![{name}]({png.name})\n\n"
-            "Mean and interquartile mean (IQM) over seeds [95 % stratified bootstrap interval, "
-            "rliable's, given from 3 seeds] or (each seed's value).\n\n"
-            f"{markdown_table(summary)}\n"
+            f"## {title}\n\n![{name}]({png.name})\n\n{SEEDS_NOTE}\n\n{markdown_table(summary)}\n"
         )
         figure_seeds = per_seed_summary(figure_curves)
         compared = comparison_table(figure_seeds)
@@ -117,7 +116,9 @@ def write_report(
                 "Each method against HER on the same task: the difference of the means and the "
                 "probability of improvement (rliable's: over every pair of a seed of each, how "
                 "often the method's figure is the higher; 0.5: no difference), each [95 % "
-                "interval, each side's seeds resampled on their own, from 3 seeds a side].\n\n"
+                f"interval, each side's seeds resampled on their own, from {MIN_SEEDS} seeds a "
+                "side], and p, the exact one-sided permutation test's of the method ahead of "
+                "HER (at 3 seeds a side at least 1/20 = 0.05).\n\n"
                 f"{markdown_comparison(compared)}\n"
             )
             comparisons.append(compared.assign(figure=name, table="against_her"))
@@ -127,8 +128,8 @@ def write_report(
         if not led.empty:
             sections.append(
                 "HERLASE against each other line on the same task (the paper's ordering: "
-                "HERLASE first; it holds on a task where the interval of each P(improvement) "
-                f"lies above 0.5), as above.\n\n{markdown_comparison(led)}\n"
+                f"HERLASE first; it holds on a task where each p is below {SIGNIFICANCE}), as "
+                f"above.\n\n{markdown_comparison(led)}\n"
             )
             comparisons.append(led.assign(figure=name, table="herlase_against"))
         by_skill_set = skill_set_table(figure_seeds)
@@ -146,7 +147,8 @@ def write_report(
             sections.append(
                 f"![{name}: model error]({png.name})\n\nThe look-ahead's model error: how far "
                 "(cm) the object ended from where T predicted, over each epoch's executed skill "
-                "calls, mean over seeds (band: 95 % stratified bootstrap, from 3 seeds).\n"
+                "calls, mean over seeds (band: 95 % stratified bootstrap, from "
+                f"{MIN_SEEDS} seeds).\n"
             )
         curves.append(figure_curves.assign(figure=name))
         summaries.append(summary.assign(figure=name))
@@ -177,10 +179,8 @@ def write_report(
             opening.append(
                 "## Results\n\n"
                 f"The final policies of the main figure's runs, each on {episodes} fresh "
-                "episodes from each start: IQM over seeds [95 % stratified bootstrap interval, "
-                "rliable's, given from 3 seeds] or (each seed's value); beside them the logged "
-                "test success curve's area and the epochs it took to reach 0.5 (the tables "
-                "below).\n\n"
+                "episodes from each start; beside them the logged test success curve's area "
+                f"and the epochs it took to reach 0.5 (the tables below). {SEEDS_NOTE}\n\n"
                 f"{plain_markdown_table(results_table(main_summary, by_start))}\n\n"
                 "The same policies and episodes under the paper's test: there an episode "
                 "ends at its first success (the paper's and its code's done on success), so "
@@ -238,12 +238,29 @@ def ordering_section(ordering: pd.DataFrame, from_starts: bool) -> str:
     return (
         "## The paper's ordering, task by task\n\n"
         "The paper's claim: HERLASE first, in final success and in area under the curve. It "
-        "holds on a task where HERLASE's probability of improvement against every other line "
-        f"the profile plans there has its 95 % interval above 0.5 in both ({final}; the "
-        "logged curve's area), from 3 seeds a side at least; a planned line with no run "
-        "leaves the task not judged; where it does not hold, who is ahead and by how much "
-        "[95 % interval] (each pair in the tables below).\n\n"
-        f"{markdown_ordering(ordering)}\n"
+        "holds on a task where, against every other line the profile plans there, the exact "
+        f"one-sided permutation p of HERLASE ahead is below {SIGNIFICANCE} in both ({final}; "
+        "the logged curve's area). At 3 seeds a side that p is at least 1/20 = 0.05 (every "
+        'HERLASE seed above every seed of the other line): such a task is "not settled at 3 '
+        'seeds". It does not hold where a line is ahead of HERLASE with p below '
+        f"{SIGNIFICANCE}; a planned line with no run leaves the task not judged. Beside each "
+        "line HERLASE is not significantly ahead of: who is ahead, by how much, "
+        "P(improvement) and p (each pair in the tables below).\n\n"
+        f"{too_few_seeds(ordering)}{markdown_ordering(ordering)}\n"
+    )
+
+
+def too_few_seeds(ordering: pd.DataFrame) -> str:
+    """A line above the verdicts where no comparison's seeds can reach significance at all
+    (the least p of a split of a and b seeds is 1 / C(a + b, a)): then "not settled" says which
+    way the lines lie, not that HERLASE failed."""
+    reachable = ordering["least p"].dropna()
+    if reachable.empty or reachable.min() < SIGNIFICANCE:
+        return ""
+    return (
+        f"**Too few seeds for a verdict:** the smallest one-sided p these seeds allow is "
+        f"{reachable.min():.3g}, not below {SIGNIFICANCE}; the rows say which way each line "
+        "lies. A verdict needs 4 seeds a side or more (`seeds=[0,1,2,3]`).\n\n"
     )
 
 

@@ -5,17 +5,21 @@ gives the probability of improvement of Agarwal et al. (2021, "Deep RL at the ed
 statistical precipice", rliable's): over every pair of one seed of the method and one of the
 baseline, how often the method's figure is the higher (ties count half; 0.5 is no
 difference). Both come with 95 % intervals where each side has ``MIN_SEEDS`` seeds, each side
-resampled on its own (``workbench.report.statistics.compare``).
+resampled on its own (``workbench.report.statistics.compare``), and with the one-sided
+permutation test's p of the difference: the exact test over every split of the pooled seeds
+(at 3 seeds a side its smallest p is 1/20 = 0.05). A claim holds only where that p is below
+``SIGNIFICANCE``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Collection, Mapping
 
 import numpy as np
 import pandas as pd
 
-from workbench.report.statistics import compare
+from workbench.report.statistics import SIGNIFICANCE, compare
 from workbench.report.tables import with_interval
 from workbench.run_config import split_method_label
 from workbench.skills.library import SKILL_SETS
@@ -27,7 +31,7 @@ LEADER = "herlase"
 every other line."""
 COMPARED = {"final": "final", "last3": "last 3 epochs", "auc": "area under curve"}
 """Per-seed figures compared (``per_seed_summary``'s columns) and their names."""
-ORDERING_COLUMNS = ["task", "method", "lines", "verdict", "where not"]
+ORDERING_COLUMNS = ["task", "method", "lines", "verdict", "where not", "least p"]
 """``ordering_table``'s columns."""
 
 
@@ -85,48 +89,76 @@ def ordering_table(
     final_led: pd.DataFrame | None = None,
     planned: Mapping[str, Collection[str]] | None = None,
 ) -> pd.DataFrame:
-    """The paper's ordering claim judged per task and HERLASE line: it holds where, against
-    every other line of the task, the 95 % interval of the probability of improvement lies
-    above 0.5 both in final success and in area under the curve. ``led``: ``leader_table``'s
-    rows of the logged curves (their ``final`` and ``auc``); ``final_led``, when given, its
-    rows of the final policies' success by start, whose first start a task has (from the
-    table, or Take A out of B's own) then stands for final success. Where it does not hold,
-    ``where not`` says which line is ahead, by how much, and with what probability. A task is
-    not judged for a HERLASE line where a pair lacks intervals (fewer seeds than
-    ``MIN_SEEDS`` a side), where a line ``planned`` there (per task, the labels the figure's
-    grid plans) has no run, or where the HERLASE line did not run beside another line."""
+    """The paper's ordering claim judged per task and HERLASE line, in final success and in
+    area under the curve against every other line of the task:
+    - **holds** where each of those one-sided permutation p (HERLASE ahead) is below
+      ``SIGNIFICANCE``;
+    - **does not hold** where a line is ahead of HERLASE with p below it;
+    - **not settled at N seeds** otherwise (at 3 seeds a side p is at least 0.05: every seed
+      of HERLASE above every seed of the other line is "not settled");
+    - **not judged** where a line ``planned`` there (per task, the labels the figure's grid
+      plans) has no run, or where the HERLASE line did not run beside another line.
+
+    ``led``: ``leader_table``'s rows of the logged curves (their ``final`` and ``auc``);
+    ``final_led``, when given, its rows of the final policies' success by start, whose first
+    start a task has (from the table, or Take A out of B's own) then stands for final
+    success. ``where not`` names each line HERLASE is not significantly ahead of: who is
+    ahead, by how much, P(improvement) and p; those where every HERLASE seed is above every
+    seed of the line (P(improvement) 1, p the least the seeds allow) are counted."""
     planned = planned or {}
     rows = []
     pairs = led.groupby(["task", "method"], sort=True) if not led.empty else []
     for (task, leader), group in pairs:
-        failed, unjudged = [], []
+        behind: list[str] = []
+        unsettled: list[str] = []
+        unjudged: list[str] = []
+        fewest, at_least = math.inf, 0  # at_least: ahead in every pair of seeds, p its least
+        least = math.nan  # the smallest p any of the task's pairs could reach
         for _, row in group.iterrows():
             final = _final_figure(final_led, task, leader, row["baseline"])
             checks = [
                 final or ("final success (logged last epoch)", row, "final"),
                 ("area under curve", row, "auc"),
             ]
+            fewest = min(fewest, row["seeds"], row["baseline_seeds"])
+            reachable = 1 / math.comb(row["seeds"] + row["baseline_seeds"], row["seeds"])
+            least = reachable if math.isnan(least) else min(least, reachable)
             for name, source, column in checks:
-                if np.isnan(source[f"{column}_p_improvement_low"]):
-                    unjudged.append(
-                        f"{row['baseline']} ({row['seeds']} / {row['baseline_seeds']} seeds)"
-                    )
-                elif source[f"{column}_p_improvement_low"] <= 0.5:
-                    failed.append(_behind(row["baseline"], name, source, column))
+                if source[f"{column}_p_ahead"] < SIGNIFICANCE:
+                    continue
+                if source[f"{column}_p_improvement"] == 1.0:
+                    at_least += 1
+                    continue
+                note = _not_ahead(row, name, source, column)
+                (behind if source[f"{column}_p_behind"] < SIGNIFICANCE else unsettled).append(note)
         ran = set(group["baseline"])
         unjudged += [
             f"{line} (no run)"
             for line in sorted(planned.get(task, ()))
             if line not in ran and not line.startswith(f"{LEADER}-")
         ]
-        verdict = "does not hold" if failed else "not judged" if unjudged else "holds"
+        if behind:
+            verdict = "does not hold"
+        elif unjudged:
+            verdict = "not judged"
+        elif unsettled or at_least:
+            verdict = f"not settled at {fewest:.0f} seed{'' if fewest == 1 else 's'}"
+            if at_least:
+                unsettled.insert(
+                    0,
+                    f"ahead in every pair of seeds in {at_least} comparison(s), where p is the "
+                    "least the seeds allow",
+                )
+        else:
+            verdict = "holds"
         rows.append(
             {
                 "task": task,
                 "method": leader,
                 "lines": len(ran),
                 "verdict": verdict,
-                "where not": "; ".join(failed or list(dict.fromkeys(unjudged))),
+                "where not": "; ".join(behind or unjudged or unsettled),
+                "least p": least,
             }
         )
     judged = {(row["task"], row["method"]) for row in rows}
@@ -139,6 +171,7 @@ def ordering_table(
                 "lines": 0,
                 "verdict": "not judged",
                 "where not": "it did not run beside another line",
+                "least p": math.nan,
             }
             for leader in leaders
             if (task, leader) not in judged
@@ -170,20 +203,21 @@ def _final_figure(
     return None
 
 
-def _behind(baseline: str, name: str, row: pd.Series, column: str) -> str:
-    """Where HERLASE is not first against ``baseline`` in a figure: who is ahead, by how
-    much [95 % interval], and HERLASE's probability of improvement [interval]."""
-    difference = row[f"{column}_difference"]
-    low, high = row[f"{column}_difference_low"], row[f"{column}_difference_high"]
+def _not_ahead(pair: pd.Series, name: str, row: pd.Series, column: str) -> str:
+    """Where HERLASE is not significantly ahead of a line in a figure: who is ahead, by how
+    much [95 % interval, from ``MIN_SEEDS`` seeds a side], HERLASE's probability of
+    improvement and the one-sided p of the line ahead, with the seeds of each side."""
+    baseline, difference = pair["baseline"], row[f"{column}_difference"]
+    seeds = f"{pair['seeds']} / {pair['baseline_seeds']} seeds"
     chance = f"P(improvement) {_figure(row, f'{column}_p_improvement')}"
     if difference < 0:
-        return (
-            f"{baseline} ahead in {name} by {-difference:.2f} [{-high:.2f}, {-low:.2f}], {chance}"
-        )
-    return (
-        f"ahead of {baseline} in {name} by {difference:.2f} [{low:+.2f}, {high:+.2f}], "
-        f"within the seeds' spread: {chance}"
-    )
+        low, high = -row[f"{column}_difference_high"], -row[f"{column}_difference_low"]
+        size = with_interval(-difference, low, high)
+        p = row[f"{column}_p_behind"]
+        return f"{baseline} ahead in {name} by {size}, {chance}, p = {p:.3g} ({seeds})"
+    size = _figure(row, f"{column}_difference")
+    p = row[f"{column}_p_ahead"]
+    return f"ahead of {baseline} in {name} by {size}, {chance}, p = {p:.3g} ({seeds})"
 
 
 def markdown_ordering(table: pd.DataFrame) -> str:
@@ -224,12 +258,13 @@ def _compared(
 
 def markdown_comparison(table: pd.DataFrame) -> str:
     """The comparison as markdown: per figure, the difference of the means and the
-    probability of improvement, each [95 % interval] where both sides have enough seeds."""
+    probability of improvement, each [95 % interval] where both sides have ``MIN_SEEDS``
+    seeds, and the one-sided permutation p of the method ahead of the line it is set against."""
     figures = [c.removesuffix("_difference") for c in table.columns if c.endswith("_difference")]
     header = ["task", "method", "against", "seeds"]
     for column in figures:
         name = COMPARED.get(column, column)
-        header += [f"{name}: difference", f"{name}: P(improvement)"]
+        header += [f"{name}: difference", f"{name}: P(improvement)", f"{name}: p"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, row in table.iterrows():
         cells = [
@@ -240,10 +275,11 @@ def markdown_comparison(table: pd.DataFrame) -> str:
         ]
         for column in figures:
             if pd.isna(row[f"{column}_difference"]):
-                cells += ["", ""]
+                cells += ["", "", ""]
                 continue
             cells.append(_figure(row, f"{column}_difference", "+"))
             cells.append(_figure(row, f"{column}_p_improvement"))
+            cells.append(f"{row[f'{column}_p_ahead']:.3g}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

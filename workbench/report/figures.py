@@ -56,12 +56,14 @@ MODEL_ERROR_AXIS = Axis("model_error_m", "executed calls' object error\nagainst 
 
 def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> list[Path]:
     """Writes ``stem``.png, ``stem``.svg (its text as text) and ``stem``.pdf; returns their
-    paths, the PNG first."""
+    paths, the PNG first. The same curves give the same bytes in each format: no creation
+    date, a fixed salt for the SVG's ids."""
     figure = draw_curves(curves, y)
-    paths = [stem.with_suffix(suffix) for suffix in (".png", ".svg", ".pdf")]
-    with plt.rc_context({"svg.fonttype": "none", "pdf.fonttype": 42}):
+    undated = {".png": {}, ".svg": {"Date": None}, ".pdf": {"CreationDate": None}}
+    paths = [stem.with_suffix(suffix) for suffix in undated]
+    with plt.rc_context({"svg.fonttype": "none", "pdf.fonttype": 42, "svg.hashsalt": "workbench"}):
         for path in paths:
-            figure.savefig(path, dpi=120)
+            figure.savefig(path, dpi=120, metadata=undated[path.suffix])
     plt.close(figure)
     return paths
 

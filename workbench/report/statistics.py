@@ -3,8 +3,13 @@
 rliable (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice") gives the
 interquartile mean (IQM) and the mean of per-seed scores with stratified bootstrap intervals,
 and the probability of improvement of one method over another. A percentile bootstrap over two
-seeds has at most three distinct resampled means and cannot cover 95 %: below ``MIN_SEEDS`` no
-interval is given (NaN), and the report shows each seed's value instead.
+seeds has at most three distinct resampled means and cannot cover 95 %; at 3 seeds the 95 %
+interval of a mean is the seeds' range and covers the true mean about 3 times in 4
+(``interval_coverage``). Below ``MIN_SEEDS`` no interval is given (NaN), and the report shows
+each seed's value, the mean and the range, called a range.
+
+A pairwise claim carries the permutation test's p (``permutation_p``): exact over every split
+of the pooled seeds up to about 10 seeds a side, Monte Carlo beyond.
 
 Two methods' seeds are independent samples of different sizes, so a difference or a
 probability of improvement is bootstrapped by resampling each side on its own (rliable's
@@ -23,8 +28,11 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
-MIN_SEEDS = 3
-"""The fewest seeds a side needs for an interval."""
+MIN_SEEDS = 5
+"""The fewest seeds a side needs for an interval (at 5 seeds the nominal 95 % interval covers
+about 85 % of the time, at 3 about 75 %: ``interval_coverage``)."""
+SIGNIFICANCE = 0.05
+"""A pairwise claim holds where its one-sided permutation p is below this."""
 LEVEL = 0.95
 REPS = 1000
 """Bootstrap resamples (rliable's default is 50,000; with a handful of seeds a 95 % bound of
@@ -117,13 +125,16 @@ def compare(x: np.ndarray, y: np.ndarray, seed: int = 0) -> dict[str, float]:
     """x against y, two independent sets of seeds: ``difference`` (of the means) and
     ``p_improvement`` (rliable's probability of improvement of x over y), each with its 95 %
     percentile interval over resamples of each side on its own (``_low``, ``_high``: NaN
-    below ``MIN_SEEDS`` on either side)."""
+    below ``MIN_SEEDS`` on either side); ``p_ahead`` and ``p_behind``, the one-sided
+    permutation p of x above y and of x below y."""
     x, y = _finite(x), _finite(y)
     result = {
         "difference": float(
             metrics.aggregate_mean(_column(x)) - metrics.aggregate_mean(_column(y))
         ),
         "p_improvement": float(metrics.probability_of_improvement(_column(x), _column(y))),
+        "p_ahead": permutation_p(x, y, seed=seed),
+        "p_behind": permutation_p(y, x, seed=seed),
     }
     nan = (float("nan"), float("nan"))
     difference_interval = improvement_interval = nan
@@ -157,8 +168,13 @@ def curve_band(runs: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray,
 
 
 def seed_values(values: np.ndarray, digits: int = 2) -> str:
-    """Each seed's value, for where no interval is given: ``0.82 / 0.35``."""
-    return " / ".join(f"{value:.{digits}f}" for value in _finite(values))
+    """Each seed's value and, from two seeds, their range, for where no interval is given:
+    ``0.82 / 0.35; range 0.35 to 0.82``."""
+    values = _finite(values)
+    each = " / ".join(f"{value:.{digits}f}" for value in values)
+    if len(values) < 2:
+        return each
+    return f"{each}; range {values.min():.{digits}f} to {values.max():.{digits}f}"
 
 
 EXACT_SPLITS = 200_000

@@ -8,7 +8,15 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from workbench.report.statistics import aggregates_with_intervals, seed_values
+from workbench.report.statistics import MIN_SEEDS, aggregates_with_intervals, seed_values
+
+SEEDS_NOTE = (
+    f"From {MIN_SEEDS} seeds a figure is the IQM or the mean over seeds [95 % stratified "
+    "bootstrap interval, rliable's], n = the seeds; below, the mean, each seed's value and "
+    "their range, which is not an interval: at 3 seeds a nominal 95 % interval covers the true "
+    'mean about 3 times in 4 (docs/reproduction.md, "How to read the numbers").'
+)
+"""What the report's seed-aggregated cells are, said above each table of them."""
 
 COLUMNS = {
     "final": "final success (mean)",
@@ -27,25 +35,32 @@ def with_interval(
     digits: int = 2,
     per_seed: str | None = None,
     sign: str = "",
+    seeds: int | None = None,
 ) -> str:
-    """``value [low, high]``; with no interval (NaN: under ``MIN_SEEDS`` seeds) ``value
-    (per_seed)``, or the value alone when ``per_seed`` is None; ``sign="+"`` signs all three."""
+    """``value [low, high]`` (``, n = seeds`` when given); with no interval (NaN: under
+    ``MIN_SEEDS`` seeds) ``value (per_seed)``, or the value alone when ``per_seed`` is None;
+    ``sign="+"`` signs all three."""
     text = f"{value:{sign}.{digits}f}"
     if not math.isnan(low):
-        return f"{text} [{low:{sign}.{digits}f}, {high:{sign}.{digits}f}]"
+        count = f", n = {seeds}" if seeds is not None else ""
+        return f"{text} [{low:{sign}.{digits}f}, {high:{sign}.{digits}f}]{count}"
     return f"{text} ({per_seed})" if per_seed is not None else text
 
 
 def _cell(row: pd.Series, column: str) -> str:
-    """A figure [its 95 % interval]; with no interval (under ``MIN_SEEDS`` seeds) each seed's
-    value instead, in parentheses."""
+    """A figure [its 95 % interval, n = seeds]; with no interval (under ``MIN_SEEDS`` seeds)
+    each seed's value and their range instead, in parentheses, and no IQM (at 3 seeds it is
+    the mean)."""
     value = row[column]
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "never"
     figure = column.removesuffix("_iqm")
+    if column != figure and row["seeds"] < MIN_SEEDS:
+        return f"n < {MIN_SEEDS}"
     digits = 1 if figure.startswith("epochs_to") else 2
     per_seed = row[f"{figure}_per_seed"] if row["seeds"] > 1 and column == figure else None
-    text = with_interval(value, row[f"{column}_low"], row[f"{column}_high"], digits, per_seed)
+    low, high = row[f"{column}_low"], row[f"{column}_high"]
+    text = with_interval(value, low, high, digits, per_seed, seeds=int(row["seeds"]))
     if figure.startswith("epochs_to"):
         text += f" ({row[f'{figure}_reached']}/{row['seeds']})"
     return text
@@ -53,8 +68,8 @@ def _cell(row: pd.Series, column: str) -> str:
 
 def markdown_table(summary: pd.DataFrame) -> str:
     """Rows (task, method); each figure's mean or IQM over seeds [95 % stratified bootstrap
-    interval, from ``MIN_SEEDS`` seeds] or (each seed's value); epochs-to-threshold over the
-    seeds that got there (count in brackets)."""
+    interval, n], from ``MIN_SEEDS`` seeds, or the mean (each seed's value; the range) and no
+    IQM below; epochs-to-threshold over the seeds that got there (count in brackets)."""
     header = ["task", "method", "seeds", *COLUMNS.values()]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, row in summary.iterrows():
@@ -127,9 +142,8 @@ def results_table(
     summary: pd.DataFrame, by_start: pd.DataFrame, figure: str = "success"
 ) -> pd.DataFrame:
     """The report's first table, as rl-baselines3-zoo gives one: per (task, method) of the main
-    figure, the final policies' success from each start (``success_by_start``'s rows; IQM over
-    seeds [95 % stratified bootstrap interval, from ``MIN_SEEDS`` seeds] or (each seed's
-    value)), beside the logged curve's area and epochs to 0.5 (``summary_table``'s).
+    figure, the final policies' success from each start (``success_by_start``'s rows,
+    ``seeds_cell``'s), beside the logged curve's area and epochs to 0.5 (``summary_table``'s).
     ``figure`` is the rows' column scored: ``success`` (at the last step) or ``solved_once``
     (the paper's test; a run with no such figure is not evaluated there). The logged curve
     is scored at the last step, so only ``success``'s table carries its columns."""
@@ -146,7 +160,7 @@ def results_table(
             values = runs[runs["start"] == start].sort_values("seed")[figure].to_numpy(float)
             values = values[~np.isnan(values)]
             # blank: a start the task has not (Take A out of B has no table or in-hand start)
-            cells[f"{start} (IQM)"] = _iqm_cell(values) if start in starts or not starts else ""
+            cells[start] = seeds_cell(values) if start in starts or not starts else ""
         if figure == "success":
             cells[COLUMNS["auc"]] = _cell(row, "auc")
             cells[COLUMNS["epochs_to_0.5"]] = _cell(row, "epochs_to_0.5")
@@ -154,9 +168,16 @@ def results_table(
     return pd.DataFrame(table)
 
 
-def _iqm_cell(values: np.ndarray) -> str:
+def seeds_cell(values: np.ndarray) -> str:
+    """A figure over seeds at the strength they give: from ``MIN_SEEDS`` seeds the IQM with
+    its 95 % stratified bootstrap interval and the count (``IQM 0.57 [0.38, 0.69], n = 5``);
+    below, the mean, each seed's value and the range (``mean 0.57 (0.700 / 0.150 / 0.860;
+    range 0.150 to 0.860)``)."""
     if len(values) == 0:
         return "not evaluated"
+    if len(values) < MIN_SEEDS:
+        per_seed = seed_values(values, 3) if len(values) > 1 else None
+        return "mean " + with_interval(float(np.mean(values)), math.nan, math.nan, 2, per_seed)
     estimates = aggregates_with_intervals(values)
-    per_seed = seed_values(values, 3) if len(values) > 1 else None
-    return with_interval(estimates["iqm"], estimates["iqm_low"], estimates["iqm_high"], 2, per_seed)
+    iqm = with_interval(estimates["iqm"], estimates["iqm_low"], estimates["iqm_high"], 2)
+    return f"IQM {iqm}, n = {len(values)}"
