@@ -31,6 +31,7 @@ from tests.conftest import run_cli
 from workbench.home import Home
 from workbench.pipeline.bundle import IMPORT_RECORD
 from workbench.pipeline.run_bundle import RUN_RECORD
+from workbench.tracking import Tracker
 
 
 def _stage_folders(home: Home) -> list[str]:
@@ -408,3 +409,19 @@ def test_a_lab_imports_only_bundles_its_members_signed(home, tmp_path, capsys):
     assert code == 0 and "imported" in out, err
     (run,) = _runs(home)
     assert run.data.tags["workbench.import.signed_by"] == "alice@lab"
+
+
+def test_a_pipeline_reusing_an_imported_stage_names_the_run_its_import_made(home, capsys):
+    """The imported HER run, reused by a pipeline of its cell: the parent run's
+    ``reused.json`` names the run the import made in this home, not the exporting home's."""
+    assert _import(home, HER, capsys)[0] == 0
+    cell = ["tasks=[workbench/PickAndMove-v0]", "methods=[her]", "seeds=[0]", "experiments={}"]
+    args = ["--home", str(home.root), "run-pipeline", "paper", *cell, "report=false"]
+    code, _, err = run_cli([*args, "timing=null"], capsys)
+    assert code == 0, err
+    (parent,) = [r for r in _runs(home) if r.data.tags.get("workbench.kind") == "pipeline"]
+    reused = Tracker(home.tracking_uri).read_dict(parent.info.run_id, "reused.json")
+    (entry,) = reused.values()
+    assert entry["run_id"] == _imported_run(home, HER_STAGE)
+    manifest = json.loads((home.stages / HER_STAGE / "manifest.json").read_text())
+    assert manifest["run_id"] != entry["run_id"], "the manifest keeps the exporter's run"

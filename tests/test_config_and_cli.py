@@ -368,6 +368,10 @@ def test_train_takes_run_pipelines_namespace_and_dry_runs(tmp_path, capsys):
     overrides = ["lookahead.search.branching_factor=3", "train.her.strategy=future"]
     code, out, err = run_cli([*args, *overrides, "her.replay_k=4", "--dry-run"], capsys)
     assert code == 0, err
+    assert "10 stage(s)" in out and "lookahead:" not in out, "the plan alone, no YAML"
+    shown = [*args, *overrides, "her.replay_k=4", "--dry-run", "--show-config"]
+    code, out, err = run_cli(shown, capsys)
+    assert code == 0, err
     resolved = yaml.safe_load(out.split("\n\n")[0])
     assert resolved["lookahead"]["search"]["branching_factor"] == 3
     assert (
@@ -429,3 +433,30 @@ def test_method_choices_are_in_the_help_and_a_wrong_one_is_refused_naming_them(c
     code, _, err = run_cli(["train", "--env", "FetchReach-v4", "--method", "hre"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "'hre' is not one of" in err and all(f"'{name}'" in err for name in get_args(Method))
+
+
+def test_runs_list_names_each_finished_task_run_as_mlflow_and_evaluate_do(tmp_path, capsys):
+    """Two tiny task runs, then ``runs list``: a row per run with its experiment, MLflow run
+    name, line, seed and final success, and the identity ``evaluate`` takes; an empty home
+    lists none."""
+    import json
+
+    home = str(tmp_path / "home")
+    tiny = ["--epochs", "1", "episodes_per_epoch=2", "cycles=1", "updates_per_cycle=1"]
+    tiny += ["eval_episodes=2"]
+    for seed in ("1", "0"):
+        args = ["--home", home, "train", "--env", "FetchReach-v4", "--seed", seed, *tiny]
+        code, _, err = run_cli(args, capsys)
+        assert code == 0, err
+    code, out, err = run_cli(["--home", home, "runs", "list", "--json"], capsys)
+    assert code == 0, err
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert [(r["method"], r["seed"]) for r in rows] == [("her", 0), ("her", 1)], "in order"
+    assert {r["task"] for r in rows} == {"FetchReach-v4"}
+    assert all(r["run"] and r["run id"] and 0.0 <= r["final success"] <= 1.0 for r in rows)
+    code, out, err = run_cli(
+        ["--home", home, "evaluate", rows[0]["identity"], "--episodes", "2"], capsys
+    )
+    assert code == 0, err
+    code, out, _ = run_cli(["--home", str(tmp_path / "empty"), "runs", "list"], capsys)
+    assert code == 0 and "0 task run(s)" in out

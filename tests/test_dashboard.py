@@ -4,7 +4,6 @@ skill, what the browser may name, and the whole app in headless Chromium."""
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 
@@ -19,7 +18,7 @@ from dashboard.records import Rollout, RunCatalog, resolve_in_home
 from dashboard.scene import SceneReplay, site_position, task_model, visible_geoms
 from dashboard.tree_view import TreeDrawing, describe_node, tree_view
 from tests.conftest import run_cli
-from tests.dashboard_browser import CHROMIUM, headless_page
+from tests.dashboard_browser import headless_page, require_chromium
 from workbench.cli import main
 from workbench.config import load_config
 from workbench.envs.robot import ObservationLayout
@@ -303,10 +302,7 @@ def _wait_for(condition: Callable[[], object], what: str, timeout: float = 90) -
 @pytest.mark.slow
 @pytest.mark.services
 def test_dashboard_in_headless_chromium(recorded, tmp_path):
-    if not CHROMIUM.is_file():
-        if os.environ.get("CI"):
-            pytest.fail(f"{CHROMIUM} is missing (apt-get install chromium)")
-        pytest.skip(f"{CHROMIUM} is missing")
+    require_chromium()
     home, run_id = recorded
     dashboard = Dashboard(home, port=0)
     try:

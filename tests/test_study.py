@@ -104,6 +104,8 @@ def test_a_study_runs_through_the_cli_into_optuna_and_mlflow(home, tmp_path, cap
     assert [row["trial"] for row in shown["trials"]] == [0, 1]
     assert shown["best"]["value"] == max(t.value for t in trials)
     assert [row["value"] for row in shown["trials"]] == [t.value for t in trials]
+    assert [row["last_epoch"] for row in shown["trials"]] == [2, 2], "epochs from 1, as run"
+    assert study.metric_names == ["test success, area under the curve (mean over seeds)"]
 
     # the budget is spent: a second invocation runs nothing; a larger budget runs the rest;
     # another definition is refused

@@ -387,13 +387,13 @@ def test_a_policy_file_acts_from_python_as_the_docs_show(tmp_path):
     assert (policy.env_id, policy.epoch) == ("FetchReach-v4", 3)
     env = gym.make(policy.env_id)
     observation, _ = env.reset(seed=0)
-    action = policy.predict(observation)
-    assert action.shape == (4,) and np.all(np.abs(action) <= 1)
+    action, state = policy.predict(observation, deterministic=True)  # SB3's shape
+    assert state is None and action.shape == (4,) and np.all(np.abs(action) <= 1)
     env.step(action)
     expected = agent.act(observation["observation"][None], observation["desired_goal"][None])[0]
     assert np.array_equal(action, expected)
     batch = {key: np.stack([observation[key]] * 3) for key in ("observation", "desired_goal")}
-    assert policy.predict(batch).shape == (3, 4)
+    assert policy.predict(batch)[0].shape == (3, 4)
     env.close()
 
 

@@ -33,21 +33,23 @@ app = typer.Typer(
     invoke_without_command=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",
 )
 
 app.add_typer(bench_app, name="bench")
 skills_app = typer.Typer(
+    rich_markup_mode="markdown",
     help="The skill library of a profile: train the skills, record their outcomes, fit their "
-    "successor and success models, report the models' held-out scores."
+    "successor and success models, report the models' held-out scores.",
 )
 app.add_typer(skills_app, name="skills")
 runs_app = typer.Typer(
+    rich_markup_mode="markdown",
     help="Finished task runs as one file: exported from the home that ran them, imported with "
-    "their MLflow runs into another, so that a campaign on several machines ends in one home."
+    "their MLflow runs into another, so that a campaign on several machines ends in one home.",
 )
 app.add_typer(runs_app, name="runs")
 app.add_typer(study_app, name="study")
-app.command("worker")(worker_command)
 
 OVERRIDES_HELP = "dotted overrides, e.g. train.epochs=5 train.ddpg.actor_lr=1e-3 seeds=[0,1]"
 
@@ -84,8 +86,9 @@ def run_pipeline_command(
     profile: str = typer.Argument(..., help="profile name (pipelines/NAME.yaml) or YAML path"),
     overrides: list[str] | None = typer.Argument(None, help=OVERRIDES_HELP, show_default=False),
     jobs: int = typer.Option(1, "--jobs", "-j", min=1, max=MAX_JOBS, help="stages run in parallel"),
-    dry_run: bool = typer.Option(
-        False, "--dry-run", help="print the resolved config and the stage plan, run nothing"
+    dry_run: bool = typer.Option(False, "--dry-run", help="print the stage plan, run nothing"),
+    show_config: bool = typer.Option(
+        False, "--show-config", help="print the resolved config (YAML) first"
     ),
     storage: str | None = typer.Option(
         None,
@@ -127,6 +130,7 @@ def run_pipeline_command(
         jobs,
         dry_run,
         ray_address,
+        show_config,
     )
 
 
@@ -181,8 +185,9 @@ def train_command(
         "(a key outside those sections is train's: her.replay_k=4)",
         show_default=False,
     ),
-    dry_run: bool = typer.Option(
-        False, "--dry-run", help="print the resolved run config and the stage plan, run nothing"
+    dry_run: bool = typer.Option(False, "--dry-run", help="print the stage plan, run nothing"),
+    show_config: bool = typer.Option(
+        False, "--show-config", help="print the resolved run config (YAML) first"
     ),
 ) -> None:
     """Train one method on one env as a pipeline stage (reused once it finished); a
@@ -216,7 +221,8 @@ def train_command(
     stages = [task_run_stage(config)]
     if stages[0].needs:
         stages = with_library(stages, load_config(PipelineConfig, skills_profile).skills)
-    _run_stages(ctx.obj, experiment, config.model_dump(mode="json"), stages, 1, dry_run)
+    dumped = config.model_dump(mode="json")
+    _run_stages(ctx.obj, experiment, dumped, stages, 1, dry_run, show_config=show_config)
 
 
 @app.command("evaluate")
@@ -344,15 +350,15 @@ def _log_videos(home: Home, policy: Path, folder: Path) -> str | None:
     """The videos as artifacts (``videos/``) of the MLflow run of the policy's stage, when the
     policy lies in a finished stage folder whose run this home's tracking store holds."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
-    from workbench.pipeline.artifacts import MANIFEST, read_json
+    from workbench.pipeline.artifacts import MANIFEST, StageFolder
+    from workbench.pipeline.stage_runs import tracked_run_id
     from workbench.tracking import Tracker
 
-    manifest = policy.parent / MANIFEST
-    if not manifest.is_file():
+    if not (policy.parent / MANIFEST).is_file():
         return None
-    run_id = read_json(manifest).get("run_id")
     tracker = Tracker(home.tracking_uri, home.artifact_root)
-    if not run_id or not tracker.run_exists(run_id):
+    run_id = tracked_run_id(StageFolder(policy.parent.parent, policy.parent.name), tracker)
+    if run_id is None:  # an imported stage's own run is the one its import made here
         return None
     tracker.log_artifacts(run_id, folder, "videos")
     return run_id
@@ -617,6 +623,30 @@ def runs_import_command(
     table_console().print(table)
 
 
+@runs_app.command("list")
+def runs_list_command(
+    ctx: typer.Context,
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object per run"),
+) -> None:
+    """The home's finished task runs: experiment, MLflow run name, task, line, seed, final
+    test success, and the stage identity and run id that evaluate, runs verify and the
+    dashboard take."""
+    # lazy imports: the CLI starts without torch, mujoco and mlflow
+    from workbench.pipeline.run_list import COLUMNS, task_run_rows
+
+    rows = task_run_rows(ctx.obj)
+    if as_json:
+        for row in rows:
+            print(json.dumps(row))
+        return
+    table = Table(*COLUMNS, title=f"{len(rows)} task run(s) in {ctx.obj.root}")
+    for column in table.columns:
+        column.overflow = "fold"
+    for row in rows:
+        table.add_row(*(cell_text(row[column]) for column in COLUMNS))
+    Console().print(table)
+
+
 @runs_app.command("verify")
 def runs_verify_command(
     ctx: typer.Context,
@@ -725,6 +755,35 @@ def budget_lines(stages: list[Stage]) -> list[str]:
     ]
 
 
+def mlflow_line(home: Home, experiment: str, parent_run_id: str) -> str:
+    """Where the runs are in MLflow's UI: the command that serves a local store, the page that
+    opens on the experiment's runs, and the pipeline's parent run."""
+    from mlflow import MlflowClient
+
+    from workbench.redaction import redacted
+    from workbench.tracking import ui_url
+
+    uri = home.tracking_uri
+    found = MlflowClient(uri).get_experiment_by_name(experiment)
+    page = ui_url(found.experiment_id if found else "", uri)
+    server = uri.startswith(("http://", "https://"))
+    serve = "" if server else f"mlflow ui --backend-store-uri {uri}, then "
+    return redacted(f"MLflow: {serve}{page}  (parent run {parent_run_id})")
+
+
+def cluster_line(totals: dict[str, float]) -> str:
+    """What the cluster added to a stage on average, and in which step."""
+    stages = totals["cluster/stages"]
+    steps = {
+        key.removeprefix("cluster/").removesuffix("_s").replace("_", " "): seconds / stages
+        for key, seconds in totals.items()
+        if key != "cluster/stages"
+    }
+    parts = ", ".join(f"{step} {seconds:.2f}" for step, seconds in steps.items())
+    added = sum(steps.values())
+    return f"the cluster added {added:.2f} s a stage ({parts}) over {stages:.0f} stage(s)"
+
+
 def _run_stages(
     home: Home,
     experiment: str,
@@ -733,6 +792,7 @@ def _run_stages(
     jobs: int,
     dry_run: bool,
     ray_address: str | None = None,
+    show_config: bool = False,
 ) -> None:
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.pipeline import run_pipeline, stage_identities, stage_order
@@ -740,17 +800,17 @@ def _run_stages(
     from workbench.pipeline.profile import REPORT_STAGE
     from workbench.pipeline.runner import COMPLETED, finished_stages, unneeded_stages
     from workbench.pipeline.stage import stage_label
-    from workbench.redaction import redacted
 
     console = Console(stderr=True, soft_wrap=True)  # a line piped to a file stays one line
     ordered = stage_order(stages)
     identities = stage_identities(ordered)
-    if dry_run:
-        check_memory([(stage.name, stage.config) for stage in ordered], jobs)  # run_pipeline's
+    plan_console = Console(width=max(Console().width, 100))
+    if show_config:
         import yaml
 
-        plan_console = Console(width=max(Console().width, 100))
         plan_console.print(yaml.safe_dump(config, sort_keys=False), markup=False)
+    if dry_run:
+        check_memory([(stage.name, stage.config) for stage in ordered], jobs)  # run_pipeline's
         finished = finished_stages(ordered, identities, home)
         unneeded = unneeded_stages(ordered, finished)
         plan = Table("stage", "identity", "cached", title=f"{len(stages)} stage(s)")
@@ -805,11 +865,13 @@ def _run_stages(
             outcome.identity,
         )
     console.print(summary)
+    if result.cluster_seconds:
+        console.print(cluster_line(result.cluster_seconds), markup=False)
     report = result.outcomes.get(REPORT_STAGE)
     if report is not None and report.status in COMPLETED:
         folder = publish_report(home, experiment, report.identity, result.run_id)
         console.print(f"report: {folder / 'report.md'}")
-    console.print(f"MLflow: {redacted(home.tracking_uri)}  parent run {result.run_id}")
+    console.print(mlflow_line(home, experiment, result.run_id), markup=False, soft_wrap=True)
     if not result.ok:
         raise typer.Exit(1)
 
@@ -827,6 +889,9 @@ def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> P
     shutil.copytree(home.stages / identity, folder, dirs_exist_ok=True)
     Tracker(home.tracking_uri, home.artifact_root).log_artifacts(run_id, folder, "report")
     return folder
+
+
+app.command("worker")(worker_command)  # last: a command of the studies' other machines
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -57,7 +57,22 @@ PIPELINE_KIND = "pipeline"
 RUN_ID = re.compile(r"[0-9a-f]{32}")
 """An MLflow run id."""
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
-EXPERIMENT_KIND = "custom_model_development"  # the UI opens on runs, not on GenAI traces
+EXPERIMENT_KIND = "custom_model_development"
+"""What the experiment holds, for MLflow's UI; MLflow 3.18's UI reads it only where its
+workflow switch is off, so ``ui_url`` asks for the view too."""
+UI_PORT = 5000
+"""``mlflow ui``'s default port."""
+
+
+def ui_url(experiment_id: str, tracking_uri: str) -> str:
+    """The MLflow UI's page of an experiment's runs. MLflow 3.18's UI opens in its GenAI view
+    (traces, a setup wizard) unless the page's URL asks for ``workflowType=machine_learning``,
+    which its links then keep; a fresh browser has no stored choice. A tracking server's own
+    address; for a local store, ``mlflow ui``'s default."""
+    server = tracking_uri.rstrip("/") if tracking_uri.startswith(("http://", "https://")) else None
+    base = server or f"http://127.0.0.1:{UI_PORT}"
+    return f"{base}/#/experiments/{experiment_id}?workflowType=machine_learning"
+
 
 # MLflow's documented per-request limits for log_batch.
 _MAX_PARAMS_PER_BATCH = 100

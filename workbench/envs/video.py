@@ -59,6 +59,11 @@ def check_rendering() -> None:
         )
 
 
+def episode_video(folder: Path, prefix: str, episode: int) -> Path:
+    """Where ``EpisodeVideos`` writes an env's ``episode``-th episode (from 0)."""
+    return folder / f"{prefix}episode-{episode:03d}.mp4"
+
+
 class EpisodeVideos(gym.Wrapper):
     """Writes ``folder/{prefix}episode-NNN.mp4`` for each episode the env runs."""
 
@@ -96,7 +101,7 @@ class EpisodeVideos(gym.Wrapper):
         import imageio.v2 as imageio
 
         self.folder.mkdir(parents=True, exist_ok=True)
-        path = self.folder / f"{self.prefix}episode-{self.episodes:03d}.mp4"
+        path = episode_video(self.folder, self.prefix, self.episodes)
         fps = self.env.metadata.get("render_fps", 10)
         writer: Any = imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=16)
         with writer:

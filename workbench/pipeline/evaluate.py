@@ -50,7 +50,7 @@ from workbench.rl.policy_file import (
     read_policy,
 )
 from workbench.rl.trainer import evaluate, start_seeds
-from workbench.rl.vec_env import LockstepGoalEnvs
+from workbench.rl.vec_env import LockstepGoalEnvs, surplus_videos
 from workbench.run_config import TaskRunConfig
 from workbench.skills.loaded import SkillLibrary
 from workbench.tracking import HASH_TAG, check_reachable
@@ -186,6 +186,9 @@ def evaluate_policy(
                 episode_table(seen).to_csv(episodes_csv, index_label="episode")
     finally:
         envs.close()
+    if video is not None:  # the last round's episodes past the count are not the evaluation's
+        for surplus in surplus_videos(video, seed, n_envs, episodes):
+            surplus.unlink(missing_ok=True)
     return {
         "policy": str(path),
         "env": env_id,

@@ -137,14 +137,23 @@ class Policy:
     env_id: str
     epoch: int
 
-    def predict(self, observation: Mapping[str, np.ndarray]) -> np.ndarray:
-        """The deterministic action for one goal-env observation (``observation`` and
-        ``desired_goal``), or for a batch of them stacked on a leading axis."""
+    def predict(
+        self,
+        observation: Mapping[str, np.ndarray],
+        state: None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """The action for one goal-env observation (``observation`` and ``desired_goal``), or
+        for a batch of them stacked on a leading axis, and no recurrent state: SB3's
+        ``predict``. The actor is deterministic (DDPG's exploration noise belongs to training,
+        as in SB3's DDPG and TD3), so ``deterministic`` changes nothing; ``state`` and
+        ``episode_start`` are SB3's recurrent arguments, unused."""
         obs = np.asarray(observation["observation"], np.float32)
         goal = np.asarray(observation["desired_goal"], np.float32)
         if obs.ndim == 1:
-            return self.agent.act(obs[None], goal[None])[0]
-        return self.agent.act(obs, goal)
+            return self.agent.act(obs[None], goal[None])[0], None
+        return self.agent.act(obs, goal), None
 
 
 def load_policy(path: str | Path) -> Policy:
@@ -155,7 +164,8 @@ def load_policy(path: str | Path) -> Policy:
         policy = workbench.load_policy("workbench-home/stages/IDENTITY/policy.pt")
         env = gym.make(policy.env_id)
         observation, _ = env.reset(seed=0)
-        observation, reward, terminated, truncated, info = env.step(policy.predict(observation))
+        action, _ = policy.predict(observation, deterministic=True)
+        observation, reward, terminated, truncated, info = env.step(action)
     """
     from workbench.envs.registry import register_envs  # so that gym.make knows its env
 

@@ -13,6 +13,7 @@ bit for bit.
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -23,10 +24,27 @@ import gymnasium as gym
 import numpy as np
 
 from workbench.envs.registry import make_env
-from workbench.envs.video import EpisodeVideos
+from workbench.envs.video import EpisodeVideos, episode_video
 from workbench.rl.config import EnvStepping
 
 StepResult = tuple[dict[str, np.ndarray], float, dict[str, Any]]
+
+
+def video_prefix(seed: int) -> str:
+    """The MP4 names of the env made with ``seed`` begin with this."""
+    return f"seed{seed}-"
+
+
+def surplus_videos(folder: Path, seed: int, n_envs: int, episodes: int) -> list[Path]:
+    """The videos of episodes that lockstep envs seeded ``seed``, ``seed + 1``, ... play beyond
+    the first ``episodes`` (whole rounds of ``n_envs`` are played, the first ``episodes``
+    counted): the last round's envs past the count."""
+    rounds = math.ceil(episodes / n_envs)
+    counted = episodes - (rounds - 1) * n_envs
+    return [
+        episode_video(folder, video_prefix(seed + index), rounds - 1)
+        for index in range(counted, n_envs)
+    ]
 
 
 @dataclass(frozen=True)
@@ -46,7 +64,7 @@ class EnvRecipe:
             rendered = make_env(
                 self.env_id, variant=self.variant, render_mode="rgb_array", **self.kwargs
             )
-            env = EpisodeVideos(rendered, Path(self.video), prefix=f"seed{seed}-")
+            env = EpisodeVideos(rendered, Path(self.video), prefix=video_prefix(seed))
         env.reset(seed=seed)  # creates the env's generator from the run's seed
         env.action_space.seed(seed)
         return env

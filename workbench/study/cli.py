@@ -15,9 +15,10 @@ from workbench.study.storage import HEARTBEAT_INTERVAL_S
 from workbench.terminal import cell_text, table_console
 
 study_app = typer.Typer(
+    rich_markup_mode="markdown",
     help="Optuna studies over task runs (studies/NAME.yaml): branching factor, skill sets, "
     "model error, tuning. Stored in the home's journal file, or in a shared database that "
-    "`workbench worker` processes on other machines join."
+    "`workbench worker` processes on other machines join.",
 )
 
 HEARTBEAT_HELP = (

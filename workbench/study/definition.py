@@ -220,6 +220,13 @@ class StudyDefinition(StrictModel):
     def build_pruner(self) -> optuna.pruners.BasePruner:
         return self.pruner.build()
 
+    @property
+    def objective_name(self) -> str:
+        """What a trial's value is, as Optuna and its dashboard name it."""
+        if self.objective.metric == "auc":
+            return "test success, area under the curve (mean over seeds)"
+        return f"test success at epoch {self.objective.epoch} (mean over seeds)"
+
     def budget(self) -> int:
         """``n_trials``, or the grid's size when that is smaller."""
         if self.sampler.name != "grid":

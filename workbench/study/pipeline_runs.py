@@ -66,6 +66,11 @@ class PipelineRuns(StrictModel):
     def build_pruner(self) -> optuna.pruners.BasePruner:
         return optuna.pruners.NopPruner()
 
+    @property
+    def objective_name(self) -> str:
+        """What a trial's value is, as Optuna and its dashboard name it."""
+        return "final test success of the task run"
+
     def budget(self) -> int:
         return len(self.task_stages())
 

@@ -14,6 +14,7 @@ import multiprocessing
 import os
 import socket
 import tempfile
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
@@ -71,6 +72,9 @@ def create_study(home: Home, sweep: Sweep, storage_url: str | None) -> optuna.St
     study = optuna.create_study(
         study_name=sweep.name, storage=storage, direction="maximize", load_if_exists=True
     )
+    with warnings.catch_warnings():  # experimental since Optuna 3.2, and stable in use
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.set_metric_names([sweep.objective_name])
     wanted = sweep.model_dump(mode="json")
     stored = study.user_attrs.get(sweep.storage_attr)
     if stored is None or _meaning(stored, sweep) == _meaning(wanted, sweep):
@@ -265,7 +269,7 @@ def study_table(study: optuna.Study) -> list[dict[str, Any]]:
                 "trial": trial.number,
                 "state": trial.state.name,
                 "value": trial.value if trial.state == TrialState.COMPLETE else None,
-                "last_epoch": trial.last_step + 1 if trial.last_step is not None else None,
+                "last_epoch": trial.last_step,  # reported steps are the epochs, from 1
                 **trial.params,
                 "seconds": duration,
             }
