@@ -31,13 +31,17 @@ TASK_RUN = ["methods=[her]", "experiments={}", "timing=null", "report=false"]
 @pytest.fixture(scope="module")
 def cluster():
     """One cluster for the module (its start takes 10-20 s); each test adds the nodes it
-    needs. Its temp dir is short: Ray's socket paths under it take at most 107 bytes."""
+    needs. Its temp dir is short: Ray's socket paths under it take at most 107 bytes. Its
+    token is in this process's environment, as a user's is, for the drivers the tests start."""
     import ray
 
     with tempfile.TemporaryDirectory(prefix="ray-", dir="/tmp") as short:
         made = LocalCluster(Path(short))
         try:
-            yield made
+            with pytest.MonkeyPatch.context() as environment:
+                for name, value in made.auth_env.items():
+                    environment.setenv(name, value)
+                yield made
         finally:
             ray.shutdown()  # a driver in this process (run_cli) joined it
             made.stop()
@@ -225,6 +229,27 @@ def test_a_worker_whose_environment_differs_is_refused_before_it_trains(
     assert not any(p.name.endswith(".partial") for p in (tmp_path / "h" / "stages").iterdir())
 
 
+def test_a_driver_without_the_clusters_token_is_refused_in_one_line(cluster, tmp_path):
+    """Another token than the cluster's: the driver stops at ``--ray``, as bad input, with one
+    line that says where the token goes, and the home holds no stage."""
+    other = tmp_path / "other_token"
+    other.write_text("0" * 64)
+    home = tmp_path / "h"
+    command = [sys.executable, "-m", "workbench", "--home", str(home), "run-pipeline", "smoke"]
+    done = subprocess.run(
+        [*command, *TASK_RUN, "--ray", cluster.address],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**cluster.env, "RAY_AUTH_TOKEN_PATH": str(other)},
+    )
+    assert done.returncode == 2, done.stderr  # bad input (Ray's own client logs a line first)
+    line = done.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"workbench: error: --ray {cluster.address}: the cluster there "
+                           "refused this driver's token"), done.stderr  # fmt: skip
+    assert not (home / "stages").exists() or not any((home / "stages").iterdir())
+
+
 def test_stopping_a_local_cluster_leaves_the_other_clusters_of_the_machine_running(cluster):
     """``bench cluster`` and these tests stop their own cluster's processes: a user's
     cluster on the same machine (here the module's) goes on serving."""
@@ -237,6 +262,9 @@ def test_stopping_a_local_cluster_leaves_the_other_clusters_of_the_machine_runni
         left = subprocess.run(["pgrep", "-f", short], capture_output=True, text=True)
     assert left.stdout == ""
     status = subprocess.run(
-        [cluster.ray, "status", f"--address={cluster.address}"], capture_output=True, text=True
+        [cluster.ray, "status", f"--address={cluster.address}"],
+        capture_output=True,
+        text=True,
+        env=cluster.env,
     )
     assert status.returncode == 0, status.stderr

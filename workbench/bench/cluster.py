@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -35,12 +36,19 @@ def free_port(ports: range) -> int:
 
 class LocalCluster:
     """A Ray cluster of processes on 127.0.0.1, started and stopped with ``ray start``: a
-    head without CPUs (the driver's queue lives there) and worker nodes of one CPU each."""
+    head without CPUs (the driver's queue lives there) and worker nodes of one CPU each.
+    Its own token authenticates every node and driver (Ray 2.61 refuses a local cluster without
+    one); a driver joins with ``auth_env`` in its environment."""
 
     def __init__(self, temp_dir: Path) -> None:
         self.temp_dir = temp_dir.resolve()
         self.ray = str(Path(sys.executable).parent / "ray")
-        self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+        self.temp_dir.mkdir(parents=True, exist_ok=True)
+        token = self.temp_dir / "auth_token"
+        token.write_text(secrets.token_hex(32))  # as `ray get-auth-token --generate` makes one
+        token.chmod(0o600)
+        self.auth_env = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(token)}
+        self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **self.auth_env}
         self.port = free_port(RAY_PORTS)
         head = ["--head", "--node-ip-address=127.0.0.1", f"--port={self.port}", "--num-cpus=0"]
         self._ray("start", *head, "--include-dashboard=false", f"--temp-dir={self.temp_dir}")
@@ -129,11 +137,17 @@ def _signal(pids: list[int], signum: signal.Signals) -> None:
             os.kill(pid, signum)
 
 
-def _timed_pipeline(home: Path, profile: str, overrides: list[str], extra: list[str]) -> float:
+def _timed_pipeline(
+    home: Path, profile: str, overrides: list[str], extra: list[str], env: dict[str, str]
+) -> float:
     command = [sys.executable, "-m", "workbench", "--home", str(home), "run-pipeline"]
     started = time.perf_counter()
     done = subprocess.run(
-        [*command, profile, *overrides, *extra], capture_output=True, text=True, timeout=7200
+        [*command, profile, *overrides, *extra],
+        capture_output=True,
+        text=True,
+        timeout=7200,
+        env=env,
     )
     if done.returncode != 0:
         raise RuntimeError(f"run-pipeline {profile} {' '.join(extra)} failed: {done.stderr[-500:]}")
@@ -145,12 +159,14 @@ def bench_cluster(profile: str, overrides: list[str], nodes: int) -> dict[str, A
     ``nodes`` one-CPU nodes; wall-clock seconds of each and their ratio."""
     with tempfile.TemporaryDirectory(prefix="workbench-bench-cluster-") as scratch:
         root = Path(scratch)
-        jobs = _timed_pipeline(root / "jobs", profile, overrides, ["--jobs", str(nodes)])
+        jobs = _timed_pipeline(
+            root / "jobs", profile, overrides, ["--jobs", str(nodes)], dict(os.environ)
+        )
         cluster = LocalCluster(root / "ray")
         try:
             cluster.at_least(nodes)
             on_ray = _timed_pipeline(
-                root / "ray-home", profile, overrides, ["--ray", cluster.address]
+                root / "ray-home", profile, overrides, ["--ray", cluster.address], cluster.env
             )
         finally:
             cluster.stop()

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import ray
-from ray.exceptions import RayTaskError, TaskCancelledError
+from ray.exceptions import AuthenticationError, RayTaskError, TaskCancelledError
 from ray.util.queue import Queue
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -269,6 +269,12 @@ def connect(address: str) -> None:
             ignore_reinit_error=True,
             **options,
         )
+    except AuthenticationError:
+        raise WorkbenchInputError(
+            f"--ray {address}: the cluster there refused this driver's token (or it has none): "
+            "copy the head's ~/.ray/auth_token here or point RAY_AUTH_TOKEN_PATH at it "
+            "(docs/cluster.md)"
+        ) from None
     except Exception as error:  # Ray's: no cluster there, a refused connection
         raise WorkbenchInputError(
             f"--ray {address}: no Ray cluster can be joined there ({type(error).__name__}: "
