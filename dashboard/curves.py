@@ -1,5 +1,6 @@
 """Success curves of one task as a uPlot chart: per method, the mean over seeds and its
-bootstrap band (``report.curves.mean_band``, as in the report's figure, with its colours)."""
+bootstrap band (``report.curves.mean_band``, as in the report's figure, with its names, colours
+and dashes: ``report.figures.line_look``)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,11 @@ import viser
 import viser.uplot
 
 from workbench.report.curves import mean_band
-from workbench.report.figures import method_colours
+from workbench.report.figures import line_look
 
 EPOCH_TICKS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)  # whole epochs on the x axis
+DASHES = {"-": [], "--": [8, 4], ":": [2, 3], "-.": [8, 3, 2, 3]}
+"""matplotlib's line styles as uPlot's dash arrays (px)."""
 
 
 def _rgba(color: str, alpha: float) -> str:
@@ -23,7 +26,6 @@ def success_chart(
     gui: viser.GuiApi, curves: pd.DataFrame, task: str
 ) -> viser.GuiUplotHandle | viser.GuiMarkdownHandle:
     """The chart of ``task``'s curves (success in %, against epoch); a note when it has none."""
-    colours = method_colours(list(curves["method"].unique()))
     of_task = curves[curves["task"] == task]
     if of_task.empty:
         return gui.add_markdown(f"no finished runs of {task}")
@@ -32,17 +34,18 @@ def success_chart(
     series: list[viser.uplot.Series] = [{"label": "epoch"}]
     bands: list[viser.uplot.Band] = []
     for method, group in of_task.groupby("method"):
-        color = colours[method]
+        look = line_look(str(method))
+        color = look.colour
         band = mean_band(group).set_index("epoch").reindex(epochs)
         runs = group["run_id"].nunique()
         first = len(data)
         for column in ("mean", "low", "high"):
             data.append(100 * band[column].to_numpy(dtype=float))
         series += [
-            {"label": f"{method} ({runs} run{'s' if runs > 1 else ''})", "stroke": color,
-             "width": 2},
-            {"label": f"{method} low", "stroke": _rgba(color, 0.3), "width": 1},
-            {"label": f"{method} high", "stroke": _rgba(color, 0.3), "width": 1},
+            {"label": f"{look.name} ({runs} run{'s' if runs > 1 else ''})", "stroke": color,
+             "width": 2, "dash": DASHES[look.dashes]},
+            {"label": f"{look.name} low", "stroke": _rgba(color, 0.3), "width": 1},
+            {"label": f"{look.name} high", "stroke": _rgba(color, 0.3), "width": 1},
         ]  # fmt: skip
         bands.append({"series": (first + 2, first + 1), "fill": _rgba(color, 0.15)})
     return gui.add_uplot(

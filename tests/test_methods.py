@@ -11,7 +11,7 @@ import torch
 from tests.conftest import tiny_library
 from workbench.methods import METHODS, SECTIONS, Method
 from workbench.pipeline.profile import PipelineConfig, build_stages
-from workbench.report.figures import method_name
+from workbench.report.figures import line_look
 from workbench.rl.config import TrainConfig
 from workbench.rl.memory_context import InMemoryContext
 from workbench.run_config import TaskRunConfig
@@ -67,7 +67,7 @@ def test_every_method_trains_one_tiny_epoch(method):
     returned = trained.agent.state_dict()["actor"]
     for key, value in checkpoint["agent"]["actor"].items():
         assert torch.equal(returned[key], value)
-    assert method_name(run.label).startswith(spec.label)
+    assert line_look(run.label).name == spec.label
 
 
 @pytest.mark.parametrize("method", [m for m, spec in METHODS.items() if spec.uses_skills])

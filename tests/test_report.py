@@ -8,6 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.colors import to_hex
 
 from tests.conftest import run_cli
 from workbench.config import load_config
@@ -24,7 +25,7 @@ from workbench.report.comparison import (
     skill_set_table,
 )
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
-from workbench.report.figures import draw_curves, method_name
+from workbench.report.figures import draw_curves
 from workbench.report.statistics import aggregates_with_intervals, compare, curve_band
 from workbench.report.tables import results_table
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
@@ -492,17 +493,7 @@ def test_report_on_an_empty_experiment_is_an_input_error(home, tmp_path, capsys)
     assert code == 2 and "experiment 'nothing' holds no finished task runs" in err
 
 
-@pytest.mark.parametrize(
-    "grid",
-    [
-        {"PutAInsideB-v0": {"her": 4, "herlase-K1": 2}, "PickAndMove-v0": {"her": 2}},
-        {"PickAndMove-v0": {m: 1 for m in ("her", "her_paramnoise", "pas-K1", "her_pas-K1")}},
-    ],
-    ids=["two panels, seeds differing", "one panel, smoke's five labels"],
-)
-def test_each_panel_gives_its_own_seeds_and_every_legend_lies_inside_the_figure(grid):
-    """A method with 4 seeds on one task and 2 on another reads n = 4 and n = 2 in their
-    panels (not 'n = 2-4'); a one-panel figure's legend is not clipped (smoke's read 'ER')."""
+def _grid_curves(grid: dict[str, dict[str, int]]) -> pd.DataFrame:
     rows = [
         {"task": f"workbench/{task}", "method": method, "seed": seed, "epoch": epoch}
         | {"run_id": f"{task}{method}{seed}", "success": 0.1 * epoch}
@@ -511,19 +502,64 @@ def test_each_panel_gives_its_own_seeds_and_every_legend_lies_inside_the_figure(
         for seed in range(seeds)
         for epoch in (1, 2, 3)
     ]
-    figure = draw_curves(pd.DataFrame(rows))
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize(
+    ("grid", "titles", "names"),
+    [
+        (
+            {"PutAInsideB-v0": {"her": 4, "herlase-K1": 2}, "PickAndMove-v0": {"her": 2}},
+            {"PickAndMove-v0\nn = 2", "PutAInsideB-v0\nn: HER 4, HERLASE 2"},
+            ["HER", "HERLASE"],
+        ),
+        (
+            {"PickAndMove-v0": {m: 1 for m in ("her_pas-K1", "pas-K1", "her_paramnoise", "her")}},
+            {"PickAndMove-v0\nn = 1"},
+            ["HER", "HER + ParamNoise", "PAS", "HER-PAS"],
+        ),
+    ],
+    ids=["two panels, seeds differing", "one panel, smoke's four labels"],
+)
+def test_a_figure_has_one_legend_inside_it_and_each_panel_gives_its_own_seeds(grid, titles, names):
+    """A method with 4 seeds on one task and 2 on another reads 4 and 2 in their panels' titles
+    (not '2-4'); the figure's one legend names each line once, in the registry's order, and is
+    not clipped (smoke's once read 'ER')."""
+    figure = draw_curves(_grid_curves(grid))
     figure.canvas.draw()
-    legends = {a.get_title(): a.get_legend() for a in figure.axes if a.get_legend() is not None}
-    for legend in legends.values():
-        box = legend.get_window_extent()
-        assert figure.bbox.x0 <= box.x0 and box.x1 <= figure.bbox.x1, box
-        assert figure.bbox.y0 <= box.y0 and box.y1 <= figure.bbox.y1, box
-    said = {title: [t.get_text() for t in legend.get_texts()] for title, legend in legends.items()}
-    assert said == {
-        task: [f"{method_name(m)}, n = {n}" for m, n in sorted(methods.items())]
-        for task, methods in grid.items()
-    }
+    assert all(axis.get_legend() is None for axis in figure.axes)
+    (legend,) = figure.legends
+    box = legend.get_window_extent()
+    assert figure.bbox.x0 <= box.x0 and box.x1 <= figure.bbox.x1, box
+    assert figure.bbox.y0 <= box.y0 and box.y1 <= figure.bbox.y1, box
+    assert [t.get_text() for t in legend.get_texts()] == names
+    assert {axis.get_title() for axis in figure.axes if axis.get_title()} == titles
     plt.close(figure)
+
+
+def test_a_line_keeps_its_colour_dashes_and_name_in_every_figure():
+    """The paper's names, and one look per line whatever else a figure holds: HERLASE is the
+    same purple beside HER alone, beside its own skill sets and beside every other line."""
+    figures = [
+        {"PickAndMove-v0": {"her": 1, "herlase-K1": 1}},
+        {"PickAndMove-v0": {"her": 1, "herlase-K1": 1, "herlase-K2": 1, "herlase-K3": 1}},
+        {"PickAndMove-v0": {m: 1 for m in ("her", "her-grip-policy", "her_paramnoise", "pas-K1",
+                                            "her_pas-K1", "herlase-K1", "herlase-grip-policy-K1")}},
+    ]  # fmt: skip
+    seen: dict[str, set[tuple[str, str]]] = {}
+    for grid in figures:
+        figure = draw_curves(_grid_curves(grid))
+        (legend,) = figure.legends
+        for handle, text in zip(legend.legend_handles, legend.get_texts(), strict=True):
+            look = (to_hex(handle.get_color()), str(handle.get_linestyle()))
+            seen.setdefault(text.get_text(), set()).add(look)
+        plt.close(figure)
+    assert all(len(looks) == 1 for looks in seen.values()), seen
+    assert set(seen) == {
+        "HER", "HER (policy's grip)", "HER + ParamNoise", "PAS", "HER-PAS", "HERLASE",
+        "HERLASE (policy's grip)", "HERLASE (K2)", "HERLASE (K3)",
+    }  # fmt: skip
+    assert len({look for looks in seen.values() for look in looks}) == len(seen)
 
 
 @pytest.mark.slow

@@ -7,36 +7,85 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")  # files only, no display
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
-from matplotlib.colors import to_hex
+from matplotlib.colors import to_hex, to_rgb
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from workbench.methods import METHODS
 from workbench.report.curves import mean_band
 from workbench.report.statistics import MIN_SEEDS
-from workbench.run_config import split_method_label
+from workbench.run_config import SKILL_SETS, split_method_label
+
+VARIANT_PHRASES = {"grip-policy": "policy's grip"}
+"""How a figure names a variant's difference from its method, where the slug says it tersely
+(``her-grip-policy`` -> ``HER (policy's grip)``); any other reads as its slug, spaced."""
+
+PALETTE = [to_hex(c) for c in plt.get_cmap("tab10").colors]
+"""The methods' colours, in the registry's order; a line without a registered method takes
+the last (grey)."""
+SKILL_SET_DASHES = ("-", ":", "-.")
+"""A skill-based method's skill sets (``SKILL_SETS``' order): the first solid, as the paper's
+lines are, the others dotted and dash-dotted, and lighter and darker."""
+SKILL_SET_SHADES = (0.0, 0.45, -0.35)
+VARIANT_DASHES = "--"
 
 
-def method_name(label: str) -> str:
-    """A figure's name of a method label (``herlase-K1`` -> ``HERLASE (K1)``); a variant's
-    label (``her-grip-policy``) is its name."""
-    base, skill_set = split_method_label(label)
-    name = METHODS[base].label if base in METHODS else base
-    return f"{name} ({skill_set})" if skill_set else name
+@dataclass(frozen=True)
+class LineLook:
+    """How a report line (``run_config.method_label``) is drawn, in every figure of every
+    report and in the dashboard: its name, its colour (its method's, from the registry) and
+    its dashes (its variant and skill set)."""
+
+    name: str
+    colour: str
+    dashes: str
+    order: tuple[int, int, str]
+    """Where it stands in a legend: its method's place in the registry, its skill set's, its
+    variant's name (none first)."""
 
 
-def method_colours(methods: list[str]) -> dict[str, str]:
-    """One colour (hex) per method, in sorted order along matplotlib's default cycle: the same
-    method keeps its colour across panels, figures and the dashboard's chart."""
-    cycle = [to_hex(c) for c in plt.rcParams["axes.prop_cycle"].by_key()["color"]]
-    return {method: cycle[i % len(cycle)] for i, method in enumerate(sorted(methods))}
+def line_look(label: str) -> LineLook:
+    """``herlase-K1`` -> HERLASE, solid purple; ``herlase-K2`` -> HERLASE (K2), dotted and
+    lighter; ``her-grip-policy`` -> HER (policy's grip), dashed blue. A variant is a line of
+    the method its name begins with (``pipelines/paper.yaml`` names them so)."""
+    name, skill_set = split_method_label(label)
+    base = name if name in METHODS else _method_prefix(name)
+    variant = name.removeprefix(f"{base}-") if base is not None and base != name else None
+    colour = PALETTE[list(METHODS).index(base)] if base is not None else PALETTE[7]
+    shown = METHODS[base].label if base is not None else name
+    if variant is not None:
+        shown = f"{shown} ({VARIANT_PHRASES.get(variant, variant.replace('-', ' '))})"
+    order = list(SKILL_SETS).index(skill_set) if skill_set in SKILL_SETS else 0
+    if order:
+        shown = f"{shown} ({skill_set})"
+    dashes = VARIANT_DASHES if variant is not None else SKILL_SET_DASHES[order % 3]
+    place = list(METHODS).index(base) if base is not None else len(METHODS)
+    return LineLook(
+        shown, _shade(colour, SKILL_SET_SHADES[order % 3]), dashes, (place, order, variant or "")
+    )
+
+
+def _method_prefix(name: str) -> str | None:
+    """The longest registered method that ``name`` extends (``herlase-grip-policy`` ->
+    ``herlase``, not ``her``)."""
+    bases = [method for method in METHODS if name.startswith(f"{method}-")]
+    return max(bases, key=len) if bases else None
+
+
+def _shade(colour: str, towards: float) -> str:
+    """``colour`` mixed towards white (``towards`` > 0) or black (< 0) by that fraction."""
+    rgb = np.array(to_rgb(colour))
+    target = 1.0 if towards > 0 else 0.0
+    return to_hex(rgb + abs(towards) * (target - rgb))
 
 
 @dataclass(frozen=True)
@@ -69,20 +118,21 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
 
 
 def draw_curves(curves: pd.DataFrame, y: Axis = SUCCESS_AXIS) -> Figure:
-    """The figure: a panel per task, its legend under it giving each method's seeds on that
-    task. Where the curves hold env steps, each panel has an env-steps axis on top (the
-    median steps per epoch of its runs). Constrained layout keeps every legend inside."""
+    """The figure: a panel per task, its title giving each line's seeds on that task, and one
+    legend under the panels. Where the curves hold env steps, each panel has an env-steps axis
+    on top (the median steps per epoch of its runs). Constrained layout keeps the legend
+    inside."""
     steps_per_epoch = (
         (curves["env_steps"] / curves["epoch"]).groupby(curves["task"]).median().dropna()
         if "env_steps" in curves
         else pd.Series(dtype=float)
     )
     tasks = sorted(curves["task"].unique())
-    colours = method_colours(sorted(curves["method"].unique()))
+    looks = {str(label): line_look(str(label)) for label in curves["method"].unique()}
     figure, axes = plt.subplots(
         1,
         len(tasks),
-        figsize=(4.2 * len(tasks), 4.2),
+        figsize=(4.2 * len(tasks), 4.6),
         squeeze=False,
         sharey=True,
         layout="constrained",
@@ -90,34 +140,39 @@ def draw_curves(curves: pd.DataFrame, y: Axis = SUCCESS_AXIS) -> Figure:
     for axis, task in zip(axes[0], tasks, strict=True):
         panel = curves[curves["task"] == task]
         for method, group in panel.groupby("method"):
+            look = looks[str(method)]
             for _, run in group.groupby("seed"):  # each seed thinly under the mean, in order
                 axis.plot(
-                    run["epoch"], y.scale * run[y.column], color=colours[method], lw=0.7, alpha=0.35
+                    run["epoch"],
+                    y.scale * run[y.column],
+                    color=look.colour,
+                    ls=look.dashes,
+                    lw=0.7,
+                    alpha=0.35,
                 )
             band = mean_band(group, y.column)
-            seeds = group["seed"].nunique()
             axis.plot(
                 band["epoch"],
                 y.scale * band["mean"],
-                color=colours[method],
-                label=f"{method_name(str(method))}, n = {seeds}",
+                color=look.colour,
+                ls=look.dashes,
+                label=look.name,
             )
             axis.fill_between(
                 band["epoch"],
                 y.scale * band["low"],
                 y.scale * band["high"],
                 alpha=0.2,
-                color=colours[method],
+                color=look.colour,
             )
-        axis.set_title(task.removeprefix("workbench/"))
+        axis.set_title(
+            f"{task.removeprefix('workbench/')}\n{panel_seeds(panel, looks)}", fontsize="medium"
+        )
         axis.set_xlabel("epoch")
         axis.xaxis.set_major_locator(MaxNLocator(integer=True))
         if y.limits is not None:
             axis.set_ylim(*y.limits)
         axis.grid(alpha=0.3)
-        axis.legend(
-            loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize="small", frameon=False
-        )
         steps = steps_per_epoch.get(task)
         if steps:
             scale = steps / 1000
@@ -126,9 +181,32 @@ def draw_curves(curves: pd.DataFrame, y: Axis = SUCCESS_AXIS) -> Figure:
             )
             top.set_xlabel("env steps (thousands)", fontsize="small")
     axes[0][0].set_ylabel(y.label)
+    handles: dict[str, Any] = {}
+    for axis in axes[0]:  # every line once, in the registry's order
+        for handle, name in zip(*axis.get_legend_handles_labels(), strict=True):
+            handles.setdefault(name, handle)
+    order = {look.name: look.order for look in looks.values()}
+    names = sorted(handles, key=order.__getitem__)
+    figure.legend(
+        [handles[n] for n in names],
+        names,
+        loc="outside lower center",
+        ncol=min(len(names), 2 * len(tasks)),
+        fontsize="small",
+        frameon=False,
+    )
     figure.suptitle(
         "mean over seeds (thin: each seed); band: 95 % stratified bootstrap over the seeds, "
         f"drawn where n >= {MIN_SEEDS}",
         fontsize="small",
     )
     return figure
+
+
+def panel_seeds(panel: pd.DataFrame, looks: dict[str, LineLook]) -> str:
+    """A panel's seeds per line: ``n = 3`` where every line has 3, else each line's."""
+    seeds = panel.groupby("method")["seed"].nunique()
+    if seeds.nunique() == 1:
+        return f"n = {seeds.iloc[0]}"
+    lines = sorted(seeds.index, key=lambda m: looks[str(m)].order)
+    return "n: " + ", ".join(f"{looks[str(m)].name} {seeds[m]}" for m in lines)
