@@ -346,6 +346,14 @@ def test_help_lists_the_commands(capsys):
     assert "run-pipeline" in out and "train" in out
 
 
+@pytest.mark.parametrize("command", [["runs", "list"], ["study", "run"], ["evaluate"]])
+def test_each_commands_help_names_the_home_it_takes_after_its_name(command, capsys):
+    """``workbench runs list --home H`` works: its help says so (the root takes the option)."""
+    code, out, _ = run_cli([*command, "--help"], capsys)
+    assert code == 0
+    assert "Every command takes --home H (before or after its name" in " ".join(out.split())
+
+
 def test_config_prints_the_resolved_profile_and_its_keys(capsys):
     import yaml
 

@@ -893,6 +893,24 @@ def publish_report(home: Home, experiment: str, identity: str, run_id: str) -> P
 
 app.command("worker")(worker_command)  # last: a command of the studies' other machines
 
+HOME_EPILOG = (
+    "Every command takes `--home H` (before or after its name; default `./workbench-home`, "
+    f"or `${HOME_ENV}`): the folder holding the MLflow store, the stage cache and the studies."
+)
+
+
+def _note_home(typer_app: typer.Typer) -> None:
+    """Each command's help ends with ``--home``, which the root takes and ``home_first``
+    moves there from anywhere on the line."""
+    for command in typer_app.registered_commands:
+        command.epilog = command.epilog or HOME_EPILOG
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            _note_home(group.typer_instance)
+
+
+_note_home(app)
+
 
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: usage and input errors become one line and exit status 2."""
