@@ -25,7 +25,7 @@ from workbench.report.comparison import (
     skill_set_table,
 )
 from workbench.report.curves import per_seed_summary, success_curves, summary_table
-from workbench.report.figures import draw_curves
+from workbench.report.figures import draw_aggregates, draw_curves, line_look
 from workbench.report.statistics import aggregates_with_intervals, compare, curve_band
 from workbench.report.tables import results_table
 from workbench.tracking import HASH_TAG, REUSED_FROM_TAG, STAGE_TAG, Tracker
@@ -424,7 +424,7 @@ def test_report_command_writes_figure_table_and_curves(home, tmp_path, capsys):
     for name in ("success.png", "success.svg", "lookahead_only.png", "summary.csv", "report.md"):
         assert (folder / name).stat().st_size > 0
     assert (folder / "success.pdf").read_bytes().startswith(b"%PDF")
-    assert "HERLASE (K1), n = 1</text>" in (folder / "success.svg").read_text(), "text as text"
+    assert ">HERLASE</text>" in (folder / "success.svg").read_text(), "text as text"
     # HERLASE's model error, a figure per grid holding a HERLASE run
     for name in ("success_model_error.png", "lookahead_only_model_error.svg"):
         assert (folder / name).stat().st_size > 0
@@ -822,3 +822,26 @@ def test_a_report_figure_is_the_same_bytes_in_each_format_when_drawn_again(tmp_p
     assert [p.suffix for p in first] == [".png", ".svg", ".pdf"]
     for one, other in zip(first, second, strict=True):
         assert one.read_bytes() == other.read_bytes(), one.name
+
+
+def test_the_aggregate_figure_sets_each_line_across_the_tasks_in_its_own_colour():
+    """rliable's aggregate view: an IQM bar per line that ran every task (a line missing one is
+    left out), in the line's own colour, a profile per line and HERLASE's P(improvement) over
+    each other line; none for one task."""
+    grid = {
+        "PickAndMove-v0": {"her": 3, "herlase-K1": 3, "pas-K1": 3},
+        "PutAInsideB-v0": {"her": 3, "herlase-K1": 3},
+    }
+    curves = _grid_curves(grid)
+    curves["success"] += 0.3 * curves["method"].eq("herlase-K1") + 0.01 * curves["seed"]
+    runs = per_seed_summary(curves)
+    figure = draw_aggregates(runs, "final", "herlase-K1")
+    iqm_axis, profile_axis, improvement_axis = figure.axes[:3]
+    assert [t.get_text() for t in iqm_axis.get_yticklabels()] == ["HERLASE", "HER"]
+    bars = [to_hex(bar.get_facecolor()[:3]) for bar in iqm_axis.patches]
+    assert bars == [line_look("herlase-K1").colour, line_look("her").colour]
+    assert [line.get_label() for line in profile_axis.get_lines()] == ["HER", "HERLASE"]
+    assert [t.get_text() for t in improvement_axis.get_yticklabels()] == ["HERLASE"]
+    plt.close(figure)
+    one_task = per_seed_summary(curves[curves["task"] == "workbench/PickAndMove-v0"])
+    assert draw_aggregates(one_task, "final", "herlase-K1") is None

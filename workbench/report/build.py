@@ -15,6 +15,7 @@ from workbench.errors import WorkbenchInputError
 from workbench.home import Home
 from workbench.report import MAIN_FIGURE
 from workbench.report.comparison import (
+    LEADER,
     comparison_table,
     leader_table,
     markdown_comparison,
@@ -23,7 +24,7 @@ from workbench.report.comparison import (
     skill_set_table,
 )
 from workbench.report.curves import per_seed_summary, summary_table
-from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure
+from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure, draw_aggregates, save_figure
 from workbench.report.statistics import MIN_SEEDS, SIGNIFICANCE
 from workbench.report.tables import (
     SEEDS_NOTE,
@@ -33,8 +34,19 @@ from workbench.report.tables import (
     results_table,
     timing_table,
 )
+from workbench.run_config import SKILL_SETS
 
 MAIN_FIGURE_FILE = "success"
+AGGREGATE_FIGURE_FILE = "aggregate"
+AGGREGATE_NOTE = (
+    "Across the tasks, rliable's way (Agarwal et al. 2021): each line's IQM of the final test "
+    "success over every seed of every task that it ran, the performance profile (the fraction "
+    "of those runs above each success) and HERLASE's probability of improvement over each "
+    "other line, averaged over the tasks; every interval and band a 95 % stratified bootstrap "
+    "with the tasks as strata. Below 5 seeds a task they cover less than 95 % (docs/"
+    "reproduction.md), and where every seed of one line beats every seed of the other on each "
+    "task the interval of P(improvement) is a single value."
+)
 """The main grid's figure (``success.png``, ``.svg``, ``.pdf``)."""
 
 
@@ -122,6 +134,13 @@ def write_report(
                 f"{markdown_comparison(compared)}\n"
             )
             comparisons.append(compared.assign(figure=name, table="against_her"))
+        if name == MAIN_FIGURE:
+            leader = f"{LEADER}-{next(iter(SKILL_SETS))}"
+            aggregates = draw_aggregates(figure_seeds, "final", leader)
+            if aggregates is not None:
+                png, *_ = save_figure(aggregates, folder / AGGREGATE_FIGURE_FILE)
+                written["figure/aggregate"] = png
+                sections.append(f"![across the tasks]({png.name})\n\n{AGGREGATE_NOTE}\n")
         led = leader_table(figure_seeds)
         if name == MAIN_FIGURE:
             main_led = led

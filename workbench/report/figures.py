@@ -107,7 +107,13 @@ def curve_figure(curves: pd.DataFrame, stem: Path, y: Axis = SUCCESS_AXIS) -> li
     """Writes ``stem``.png, ``stem``.svg (its text as text) and ``stem``.pdf; returns their
     paths, the PNG first. The same curves give the same bytes in each format: no creation
     date, a fixed salt for the SVG's ids."""
-    figure = draw_curves(curves, y)
+    return save_figure(draw_curves(curves, y), stem)
+
+
+def save_figure(figure: Figure, stem: Path) -> list[Path]:
+    """``figure`` as ``stem``.png, .svg (its text as text) and .pdf, undated (no creation
+    date, a fixed salt for the SVG's ids: the same figure gives the same bytes), then closed;
+    their paths, the PNG first."""
     undated = {".png": {}, ".svg": {"Date": None}, ".pdf": {"CreationDate": None}}
     paths = [stem.with_suffix(suffix) for suffix in undated]
     with plt.rc_context({"svg.fonttype": "none", "pdf.fonttype": 42, "svg.hashsalt": "workbench"}):
@@ -210,3 +216,101 @@ def panel_seeds(panel: pd.DataFrame, looks: dict[str, LineLook]) -> str:
         return f"n = {seeds.iloc[0]}"
     lines = sorted(seeds.index, key=lambda m: looks[str(m)].order)
     return "n: " + ", ".join(f"{looks[str(m)].name} {seeds[m]}" for m in lines)
+
+
+def score_matrices(runs: pd.DataFrame, column: str) -> dict[str, np.ndarray]:
+    """Per line of per-seed ``runs`` (task, method, seed, ``column``): its (seeds x tasks)
+    matrix over every task of ``runs``, of the seeds it ran on each (in order); a line that
+    missed a task, or has no seed common to all, is left out."""
+    tasks = sorted(runs["task"].unique())
+    matrices = {}
+    for line, group in runs.groupby("method"):
+        table = group.pivot_table(index="seed", columns="task", values=column)
+        if list(table.columns) == tasks:
+            full = table.dropna()
+            if len(full):
+                matrices[str(line)] = full.sort_index().to_numpy(dtype=float)
+    return matrices
+
+
+PROFILE_THRESHOLDS = np.linspace(0.0, 1.0, 41)
+
+
+def draw_aggregates(runs: pd.DataFrame, column: str, leader: str) -> Figure | None:
+    """rliable's aggregate view of per-seed ``runs`` over their tasks: each line's IQM over
+    every run with its 95 % stratified bootstrap interval (the tasks as strata), the
+    performance profiles (the fraction of runs above each success), and ``leader``'s
+    probability of improvement over each other line, averaged over the tasks. None with fewer
+    than two tasks or two lines that ran them all."""
+    from rliable import plot_utils
+
+    from workbench.report.statistics import across_tasks, improvement_across_tasks, run_profiles
+
+    scores = score_matrices(runs, column)
+    tasks = runs["task"].nunique()
+    if tasks < 2 or len(scores) < 2:
+        return None
+    lines = sorted(scores, key=lambda line: line_look(line).order)
+    looks = {line: line_look(line) for line in lines}
+    figure, (iqm_axis, profile_axis, improvement_axis) = plt.subplots(
+        1, 3, figsize=(15, 0.5 * len(lines) + 2.6), layout="constrained"
+    )
+    aggregates = across_tasks(scores)
+    for row, line in enumerate(reversed(lines)):
+        got = aggregates[line]
+        iqm_axis.barh(
+            row,
+            got["iqm_high"] - got["iqm_low"],
+            left=got["iqm_low"],
+            height=0.6,
+            color=looks[line].colour,
+            alpha=0.75,
+        )
+        iqm_axis.vlines(got["iqm"], row - 0.3, row + 0.3, color="k")
+    iqm_axis.set_yticks(range(len(lines)), [looks[line].name for line in reversed(lines)])
+    iqm_axis.set_xlim(0, 1)
+    iqm_axis.set_xlabel(f"IQM of {column} success (every seed of every task)")
+    iqm_axis.grid(axis="x", alpha=0.3)
+    profiles, bands = run_profiles(scores, PROFILE_THRESHOLDS)
+    plot_utils.plot_performance_profiles(
+        {looks[line].name: profiles[line] for line in lines},
+        PROFILE_THRESHOLDS,
+        performance_profile_cis={looks[line].name: bands[line] for line in lines},
+        colors={looks[line].name: looks[line].colour for line in lines},
+        linestyles={looks[line].name: looks[line].dashes for line in lines},
+        ax=profile_axis,
+        xlabel=r"success $\tau$",
+        ylabel=r"fraction of runs with success $> \tau$",
+        labelsize="medium",
+        ticklabelsize="small",
+    )
+    others = [line for line in lines if line != leader]
+    if leader in scores and others:
+        pairs = {
+            f"{looks[leader].name},{looks[o].name}": (scores[leader], scores[o]) for o in others
+        }
+        improvement = improvement_across_tasks(pairs)
+        plot_utils.plot_probability_of_improvement(
+            {pair: got["p_improvement"] for pair, got in improvement.items()},
+            {
+                pair: np.array([got["p_improvement_low"], got["p_improvement_high"]])
+                for pair, got in improvement.items()
+            },
+            ax=improvement_axis,
+            colors=[looks[o].colour for o in others],
+            xlabel="P(X > Y), averaged over the tasks",
+            left_ylabel="X",
+            right_ylabel="Y",
+            labelsize="medium",
+            ticklabelsize="small",
+        )
+    else:
+        improvement_axis.set_axis_off()
+    seeds = sorted({len(matrix) for matrix in scores.values()})
+    figure.suptitle(
+        f"across {tasks} tasks, {'/'.join(map(str, seeds))} seeds a task; intervals: 95 % "
+        "stratified bootstrap, the tasks as strata (below 5 seeds a task they cover less: "
+        "docs/reproduction.md)",
+        fontsize="small",
+    )
+    return figure

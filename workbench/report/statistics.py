@@ -236,3 +236,61 @@ def interval_coverage(
     tail = 100 * (1 - LEVEL) / 2
     low, high = np.percentile(means, [tail, 100 - tail], axis=1)
     return float(((low <= mean) & (mean <= high)).mean())
+
+
+def across_tasks(scores: dict[str, np.ndarray], seed: int = 0) -> dict[str, dict[str, float]]:
+    """Per line, from its (seeds x tasks) matrix of scores: the IQM over every run of every
+    task (``iqm``) with its 95 % stratified bootstrap interval, the tasks as strata (rliable's
+    aggregate; ``iqm_low``, ``iqm_high``)."""
+    with _seeded_bootstrap(seed) as random_state:
+        points, intervals = rly.get_interval_estimates(
+            scores,
+            lambda matrix: np.array([metrics.aggregate_iqm(matrix)]),
+            reps=REPS,
+            confidence_interval_size=LEVEL,
+            random_state=random_state,
+        )
+    return {
+        line: {
+            "iqm": float(points[line][0]),
+            "iqm_low": float(intervals[line][0, 0]),
+            "iqm_high": float(intervals[line][1, 0]),
+        }
+        for line in scores
+    }
+
+
+def run_profiles(
+    scores: dict[str, np.ndarray], thresholds: np.ndarray, seed: int = 0
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """rliable's performance profiles: per line, the fraction of its runs (every seed of every
+    task) scoring above each threshold, and its 95 % stratified bootstrap band (2 x
+    thresholds)."""
+    with _seeded_bootstrap(seed):
+        return rly.create_performance_profile(
+            scores, thresholds, reps=REPS, confidence_interval_size=LEVEL
+        )
+
+
+def improvement_across_tasks(
+    pairs: dict[str, tuple[np.ndarray, np.ndarray]], seed: int = 0
+) -> dict[str, dict[str, float]]:
+    """Per pair of (seeds x tasks) matrices, X's and Y's: rliable's probability of
+    improvement averaged over the tasks (``p_improvement``) with its 95 % stratified
+    bootstrap interval (``_low``, ``_high``), each side's seeds resampled within each task."""
+    with _seeded_bootstrap(seed) as random_state:
+        points, intervals = rly.get_interval_estimates(
+            pairs,
+            metrics.probability_of_improvement,
+            reps=REPS,
+            confidence_interval_size=LEVEL,
+            random_state=random_state,
+        )
+    return {
+        pair: {
+            "p_improvement": float(points[pair]),
+            "p_improvement_low": float(intervals[pair][0, 0]),
+            "p_improvement_high": float(intervals[pair][1, 0]),
+        }
+        for pair in pairs
+    }
