@@ -466,5 +466,13 @@ def test_runs_list_names_each_finished_task_run_as_mlflow_and_evaluate_do(tmp_pa
         ["--home", home, "evaluate", rows[0]["identity"], "--episodes", "2"], capsys
     )
     assert code == 0, err
+    assert rows[1]["run"] == "her s1 FetchReach", "the line and seed lead the name"
+    code, out, err = run_cli(
+        ["--home", home, "evaluate", rows[1]["run"], "--episodes", "2", "--json"], capsys
+    )
+    assert code == 0, err
+    assert rows[1]["identity"] in json.loads(out)["policy"], "the run of that name"
+    code, _, err = run_cli(["--home", home, "evaluate", "her s7 FetchReach"], capsys)
+    assert code == 2 and "no finished task run named 'her s7 FetchReach'" in err
     code, out, _ = run_cli(["--home", str(tmp_path / "empty"), "runs", "list"], capsys)
     assert code == 0 and "0 task run(s)" in out

@@ -18,7 +18,7 @@ from workbench.home import Home
 from workbench.tracking import Tracker, ui_url
 
 pytestmark = [pytest.mark.slow, pytest.mark.services]
-RUN_NAME = "PickAndMove her s0"
+RUN_NAME = "her s0 PickAndMove"
 
 
 def _text(page) -> str:

@@ -229,7 +229,9 @@ def train_command(
 def evaluate_command(
     ctx: typer.Context,
     policy: str = typer.Argument(
-        ..., help="a task run's stage identity, its MLflow run id, or a policy.pt path"
+        ...,
+        help="a task run's stage identity, its MLflow run id or run name ('herlase-K1 s0 "
+        "PickAndMove'), or a policy.pt path",
     ),
     episodes: int = typer.Option(40, "--episodes", min=1, help="fresh episodes"),
     seed: int = typer.Option(0, "--seed", min=0, help="seed of the episodes' envs"),

@@ -57,11 +57,42 @@ from workbench.tracking import HASH_TAG, check_reachable
 
 STAGE_IDENTITY = re.compile(r"[0-9a-f]{16}")
 MLFLOW_RUN_ID = re.compile(r"[0-9a-f]{32}")
+RUN_NAME = re.compile(r"\S+ s\d+ \S+")
+"""A task run's MLflow run name (``stage.stage_label``): line, seed, task."""
+
+
+def _identity_of_run_named(home: Home, name: str) -> str:
+    """The stage identity of the finished task runs named ``name`` in the home's MLflow store;
+    a one-line error where none is, or where runs of two identities share it (two experiments
+    or profiles: their identities are listed, and either one is taken)."""
+    from mlflow import MlflowClient
+
+    if not home.has_tracking_store():
+        raise WorkbenchInputError(f"no MLflow run named '{name}' in {home.root} (no runs yet)")
+    check_reachable(home.tracking_uri)
+    client = MlflowClient(home.tracking_uri)
+    experiments = [e.experiment_id for e in client.search_experiments()]
+    runs = client.search_runs(
+        experiments, f"attributes.run_name = '{name}' AND attributes.status = 'FINISHED'"
+    )
+    identities = sorted({r.data.tags[HASH_TAG] for r in runs if HASH_TAG in r.data.tags})
+    if not identities:
+        raise WorkbenchInputError(
+            f"no finished task run named '{name}' in {home.root}: `workbench runs list` shows "
+            "the runs, their names and identities"
+        )
+    if len(identities) > 1:
+        raise WorkbenchInputError(
+            f"runs of {len(identities)} stages are named '{name}' (identities "
+            f"{', '.join(identities)}): give the identity of the one to evaluate"
+        )
+    return identities[0]
 
 
 def find_policy(home: Home, reference: str, best: bool = False) -> Path:
     """The policy file of ``reference``: a path to it, a stage identity (``HOME/stages/ID``),
-    or the MLflow run id of a task run's stage; with ``best``, the run's ``best_policy.pt``
+    the MLflow run id of a task run's stage, or its run name (``herlase-K1 s0 PickAndMove``, as
+    MLflow and the pipeline's summary show it); with ``best``, the run's ``best_policy.pt``
     (beside a given path's file) rather than its last epoch's."""
     if MLFLOW_RUN_ID.fullmatch(reference):
         from mlflow import MlflowClient
@@ -74,6 +105,8 @@ def find_policy(home: Home, reference: str, best: bool = False) -> Path:
         except Exception:
             raise WorkbenchInputError(f"no MLflow run '{reference}' in {home.root}") from None
         reference = run.data.tags.get(HASH_TAG, reference)
+    elif RUN_NAME.fullmatch(reference) and not Path(reference).exists():
+        reference = _identity_of_run_named(home, reference)
     if STAGE_IDENTITY.fullmatch(reference):
         path = home.stages / reference / POLICY_FILE
     else:

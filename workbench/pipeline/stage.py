@@ -36,13 +36,14 @@ class StageStopped(KeyboardInterrupt):
 
 
 def stage_label(name: str) -> str:
-    """``train/workbench/PickAndMove-v0/herlase-K1/seed0`` -> ``PickAndMove herlase-K1 s0``;
-    other stage names as they are."""
+    """``train/workbench/PickAndMove-v0/herlase-K1/seed0`` -> ``herlase-K1 s0 PickAndMove``
+    (a task run's MLflow run name: what differs between the runs of one experiment first, where
+    a narrow column still shows it); other stage names as they are."""
     parts = name.split("/")
     if parts[0] != "train" or len(parts) < 4 or not parts[-1].startswith("seed"):
         return name
     env = parts[-3].removesuffix("-v0").removesuffix("-v4")
-    return f"{env} {parts[-2]} s{parts[-1].removeprefix('seed')}"
+    return f"{parts[-2]} s{parts[-1].removeprefix('seed')} {env}"
 
 
 @dataclass(frozen=True)
