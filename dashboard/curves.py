@@ -13,7 +13,7 @@ from workbench.report.curves import mean_band
 from workbench.report.figures import line_look
 
 EPOCH_TICKS = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)  # whole epochs on the x axis
-DASHES = {"-": [], "--": [8, 4], ":": [2, 3], "-.": [8, 3, 2, 3]}
+DASHES: dict[str, tuple[float, ...]] = {"-": (), "--": (8, 4), ":": (2, 3), "-.": (8, 3, 2, 3)}
 """matplotlib's line styles as uPlot's dash arrays (px)."""
 
 

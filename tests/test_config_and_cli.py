@@ -348,10 +348,12 @@ def test_help_lists_the_commands(capsys):
 
 @pytest.mark.parametrize("command", [["runs", "list"], ["study", "run"], ["evaluate"]])
 def test_each_commands_help_names_the_home_it_takes_after_its_name(command, capsys):
-    """``workbench runs list --home H`` works: its help says so (the root takes the option)."""
+    """``workbench runs list --home H`` works: its help says so (the root takes the option).
+    Its flags show no type: they take no value (typer would write ``<bool>``)."""
     code, out, _ = run_cli([*command, "--help"], capsys)
     assert code == 0
     assert "Every command takes --home H (before or after its name" in " ".join(out.split())
+    assert "--help" in out and "<bool>" not in out
 
 
 def test_config_prints_the_resolved_profile_and_its_keys(capsys):

@@ -914,11 +914,36 @@ def _note_home(typer_app: typer.Typer) -> None:
 _note_home(app)
 
 
+def click_command() -> Any:
+    """The app as (typer's vendored) click runs it, its flags shown without a type: typer 0.29
+    writes ``<bool>`` beside every ``--flag`` and ``--help``, which take no value."""
+    command = typer.main.get_command(app)
+    commands = [command]
+    while commands:
+        each = commands.pop()
+        commands.extend(getattr(each, "commands", {}).values())
+        for param in each.params:
+            if getattr(param, "is_flag", False):
+                param.metavar = ""
+        each.get_help_option = _untyped(each.get_help_option)  # type: ignore[method-assign]
+    return command
+
+
+def _untyped(make_option: Any) -> Any:
+    def help_option(ctx: Any) -> Any:
+        option = make_option(ctx)
+        if option is not None:
+            option.metavar = ""
+        return option
+
+    return help_option
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: usage and input errors become one line and exit status 2."""
     try:
         args = home_first(sys.argv[1:] if argv is None else list(argv))
-        code = app(args=args, prog_name="workbench", standalone_mode=False)
+        code = click_command().main(args=args, prog_name="workbench", standalone_mode=False)
     except typer.Abort as error:
         if isinstance(error.__cause__, EOFError):  # click takes every EOFError for Ctrl-D
             _fail(f"input ended early (EOFError: {first_line(error.__cause__)}): a file cut short?")

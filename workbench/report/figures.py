@@ -29,7 +29,7 @@ VARIANT_PHRASES = {"grip-policy": "policy's grip"}
 """How a figure names a variant's difference from its method, where the slug says it tersely
 (``her-grip-policy`` -> ``HER (policy's grip)``); any other reads as its slug, spaced."""
 
-PALETTE = [to_hex(c) for c in plt.get_cmap("tab10").colors]
+PALETTE = [to_hex(plt.get_cmap("tab10")(i)) for i in range(10)]
 """The methods' colours, in the registry's order; a line without a registered method takes
 the last (grey)."""
 SKILL_SET_DASHES = ("-", ":", "-.")
