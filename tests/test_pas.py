@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from tests.conftest import untrained_skill
+from workbench.methods import train
 from workbench.methods.pas.config import MacroConfig
 from workbench.methods.pas.trainer import (
     MacroAgent,
@@ -17,7 +18,6 @@ from workbench.methods.pas.trainer import (
     invert_gradients,
     macro_columns,
     run_macro_episode,
-    train_pas,
 )
 from workbench.models.skill_model import SkillModel, SkillModelConfig
 from workbench.rl.config import DDPGConfig, NetworkConfig, TrainConfig
@@ -186,11 +186,11 @@ def pas_run(method: str, epochs: int) -> TaskRunConfig:
 def test_pas_runs_resume_exactly(method):
     skills = library()
     whole = InMemoryContext()
-    train_pas(pas_run(method, 2), whole, skills)
+    train(pas_run(method, 2), whole, skills)
     parted = InMemoryContext()
-    train_pas(pas_run(method, 1), parted, skills)
+    train(pas_run(method, 1), parted, skills)
     buffer_after_one = len(parted.checkpoint["buffer"]["obs"])
-    train_pas(pas_run(method, 2), parted, skills)
+    train(pas_run(method, 2), parted, skills)
     for key in ("train/critic_loss", "test/success_rate", "explore/macro_steps_per_episode"):
         assert parted.metrics[2][key] == whole.metrics[2][key], key
     macro_steps = whole.metrics[1]["explore/macro_steps_per_episode"] * 4
@@ -249,7 +249,7 @@ def test_pas_learns_to_carry_a_held_object_with_oracle_skills(method):
     untrained, _ = evaluate_pas(agent, skills.select("K1")[0], envs, 20)
     envs.close()
     ctx = InMemoryContext()
-    train_pas(run, ctx, skills)
+    train(run, ctx, skills)
     learned = np.mean([ctx.metrics[epoch]["test/success_rate"] for epoch in range(9, 13)])
     print(f"{method}: untrained {untrained:.2f}, epochs 9-12 {learned:.2f}")
     assert learned >= untrained + 0.3, (untrained, learned)

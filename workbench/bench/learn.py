@@ -7,7 +7,6 @@ from collections.abc import Callable
 
 from workbench.machine import one_torch_thread
 from workbench.methods import train
-from workbench.methods.pas.trainer import train_pas
 from workbench.rl.memory_context import InMemoryContext
 from workbench.run_config import TaskRunConfig
 from workbench.skills.scripted import scripted_library
@@ -26,4 +25,4 @@ def bench_pas(
 ) -> dict[str, float]:
     """PAS or HER-PAS (``run.method``) over the oracle skills, as ``bench_learn``."""
     with one_torch_thread():
-        return train_pas(run, InMemoryContext(on_epoch), scripted_library()).summary
+        return train(run, InMemoryContext(on_epoch), scripted_library()).summary

@@ -4,10 +4,10 @@ with a trainer of their own on the epoch loop."""
 from __future__ import annotations
 
 from workbench.methods.pas.config import MacroConfig
-from workbench.methods.pas.trainer import train_pas
+from workbench.methods.pas.trainer import train_her_pas, train_pas
 from workbench.methods.spec import MethodSpec
 
 SPECS = {
-    name: MethodSpec(label, True, train_pas, sections={"macro": MacroConfig}, chooses_skills=True)
-    for name, label in (("pas", "PAS"), ("her_pas", "HER-PAS"))
+    name: MethodSpec(label, True, train, sections={"macro": MacroConfig}, chooses_skills=True)
+    for name, label, train in (("pas", "PAS", train_pas), ("her_pas", "HER-PAS", train_her_pas))
 }

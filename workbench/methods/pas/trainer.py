@@ -389,14 +389,22 @@ def hindsight_goals(
 
 
 class MacroTrainer(EpochLoop):
-    """PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``): rounds of macro episodes, the
-    meta-controller's updates at the cycles' ends as the replay ratio owes them."""
+    """PAS, or with ``hindsight`` HER-PAS (each episode's macro transitions also relabelled
+    with goals it reached): rounds of macro episodes, the meta-controller's updates at the
+    cycles' ends as the replay ratio owes them."""
 
     agent: MacroAgent
     buffer: MacroBuffer
 
-    def __init__(self, run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None) -> None:
+    def __init__(
+        self,
+        run: TaskRunConfig,
+        ctx: RunContext,
+        library: SkillLibrary | None,
+        hindsight: bool = False,
+    ) -> None:
         super().__init__(run, ctx)
+        self.hindsight = hindsight
         cfg, envs = self.cfg, self.envs
         if library is None:
             raise ValueError(f"method '{run.method}' needs a fitted skill library")
@@ -424,7 +432,7 @@ class MacroTrainer(EpochLoop):
         return self.agent.explore(obs, goal, noise.noise_std, noise.random_eps, self.rng)
 
     def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
-        run, agent, envs = self.run, self.agent, self.envs
+        agent, envs = self.agent, self.envs
         gamma, done_on_success = self.cfg.ddpg.gamma, self.cfg.ddpg.done_on_success
         episode = run_macro_episode(
             envs, self.skills, self.explore, self.step_done, self.macro.commit, record
@@ -435,7 +443,7 @@ class MacroTrainer(EpochLoop):
         self.buffer.add(**columns)
         agent.obs_norm.update(columns["obs"])
         agent.goal_norm.update(columns["goal"])
-        if run.method == "her_pas":
+        if self.hindsight:
             chosen, goals = hindsight_goals(episode, self.macro.hindsight, self.rng)
             if chosen:
                 new_goals = np.stack(goals)
@@ -476,8 +484,15 @@ class MacroTrainer(EpochLoop):
 def train_pas(
     run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None = None
 ) -> TrainedRun:
-    """Train PAS (``run.method == 'pas'``) or HER-PAS (``'her_pas'``) on one task."""
+    """Train PAS on one task."""
     return MacroTrainer(run, ctx, library).learn()
+
+
+def train_her_pas(
+    run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None = None
+) -> TrainedRun:
+    """Train HER-PAS on one task: PAS with its macro transitions relabelled in hindsight."""
+    return MacroTrainer(run, ctx, library, hindsight=True).learn()
 
 
 def evaluate_pas(
