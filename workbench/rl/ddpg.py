@@ -93,6 +93,10 @@ class DDPGAgent:
         goal = torch.as_tensor(goal, dtype=torch.float32)
         return torch.cat([self.obs_norm(obs), self.goal_norm(goal)], dim=-1)
 
+    @property
+    def action_dim(self) -> int:
+        return int(self.actor.head.out_features)
+
     @torch.inference_mode()
     def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Deterministic actions for a batch of (obs, goal)."""

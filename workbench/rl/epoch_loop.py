@@ -36,7 +36,7 @@ from workbench.rl.rollouts import rollout_name
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
-    from workbench.rl.ddpg import DDPGAgent
+    from workbench.rl.agent import Agent
     from workbench.rl.rollouts import RolloutRecorder
     from workbench.run_config import TaskRunConfig
 
@@ -86,7 +86,7 @@ class TrainedRun:
     policy file records beside the weights."""
 
     summary: dict[str, float]
-    agent: DDPGAgent
+    agent: Agent
     dims: tuple[int, int, int]
     """obs, goal and action sizes of the agent's networks"""
     history: list[float]
@@ -113,7 +113,7 @@ class EpochLoop(ABC):
     in its ``__init__`` (after this one's, which seeds torch and numpy and makes the envs) and
     implements the abstract parts."""
 
-    agent: DDPGAgent
+    agent: Agent
     buffer: Replay
 
     def __init__(self, run: TaskRunConfig, ctx: RunContext) -> None:
@@ -362,7 +362,7 @@ def progress_state(
     env_steps: int,
     wall_s: float,
     history: list[float],
-    agent: DDPGAgent,
+    agent: Agent,
     envs: LockstepGoalEnvs,
 ) -> dict[str, Any]:
     """The part of a checkpoint every run saves after ``epoch`` (``restore_progress`` reads it
@@ -377,10 +377,10 @@ def progress_state(
     }
 
 
-def network_dims(agent: DDPGAgent, envs: LockstepGoalEnvs) -> tuple[int, int, int]:
+def network_dims(agent: Agent, envs: LockstepGoalEnvs) -> tuple[int, int, int]:
     """The obs, goal and action sizes of ``agent``'s networks (a checkpoint's and a policy
     file's ``dims``)."""
-    return envs.obs_dim, envs.goal_dim, agent.actor.head.out_features
+    return envs.obs_dim, envs.goal_dim, agent.action_dim
 
 
 def close_epoch(

@@ -50,6 +50,7 @@ ActorTermsBuilder = Callable[["TaskRunConfig", HerReplayBuffer], "ActorTerms | N
 class StepTrainer(EpochLoop):
     """DDPG + HER whose rounds ``explorer``'s explorer acts in, step by step."""
 
+    agent: DDPGAgent
     buffer: HerReplayBuffer
 
     def __init__(
