@@ -28,7 +28,7 @@ from workbench.home import Home
 NONE = "(none)"
 KINDS = {"train (exploration, search trees)": "train", "test (greedy policy)": "test"}
 OUTCOME_COLOR = (220, 0, 220)
-CAMERA = {"position": (1.55, 0.1, 1.0), "look_at": (1.35, 0.65, 0.5)}  # the table, from the side
+CAMERA = {"position": (2.3, 0.0, 1.35), "look_at": (1.3, 0.75, 0.45)}  # the table and the arm, from the side
 PANEL_WIDTH = 380
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
