@@ -28,7 +28,8 @@ from workbench.home import Home
 NONE = "(none)"
 KINDS = {"train (exploration, search trees)": "train", "test (greedy policy)": "test"}
 OUTCOME_COLOR = (220, 0, 220)
-CAMERA = {"position": (2.3, 0.0, 1.35), "look_at": (1.3, 0.75, 0.45)}  # the table and the arm, from the side
+# the table, the arm and the search tree, from the side, 1.5 m off
+CAMERA = {"position": (2.3, 0.0, 1.35), "look_at": (1.3, 0.75, 0.45)}
 PANEL_WIDTH = 380
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
