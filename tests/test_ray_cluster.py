@@ -141,10 +141,10 @@ def test_the_cluster_runs_the_stages_jobs_runs_with_the_same_identities_and_metr
     steps = cluster_steps(remote)
     assert set(steps) == {
         "check",
-        "scratch_store",
+        "scratch store",
         "inputs",
         "result",
-        "pack_inputs",
+        "pack inputs",
         "dispatch",
         "import",
     }

@@ -775,12 +775,10 @@ def mlflow_line(home: Home, experiment: str, parent_run_id: str) -> str:
 
 def cluster_line(totals: dict[str, float]) -> str:
     """What the cluster added to a stage on average, and in which step."""
+    from workbench.pipeline.runner import per_stage_cluster_seconds
+
     stages = totals["cluster/stages"]
-    steps = {
-        key.removeprefix("cluster/").removesuffix("_s").replace("_", " "): seconds / stages
-        for key, seconds in totals.items()
-        if key != "cluster/stages"
-    }
+    steps = per_stage_cluster_seconds(totals)
     parts = ", ".join(f"{step} {seconds:.2f}" for step, seconds in steps.items())
     added = sum(steps.values())
     return f"the cluster added {added:.2f} s a stage ({parts}) over {stages:.0f} stage(s)"

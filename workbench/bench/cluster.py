@@ -188,6 +188,7 @@ def cluster_steps(home: Path) -> dict[str, float]:
     from mlflow import MlflowClient
 
     from workbench.home import Home
+    from workbench.pipeline.runner import per_stage_cluster_seconds
     from workbench.tracking import KIND_TAG, PIPELINE_KIND
 
     client = MlflowClient(Home(home).tracking_uri)
@@ -198,13 +199,7 @@ def cluster_steps(home: Path) -> dict[str, float]:
         order_by=["attributes.start_time DESC"],
         max_results=1,
     )
-    metrics = run.data.metrics
-    stages = metrics["cluster/stages"]
-    return {
-        key.removeprefix("cluster/").removesuffix("_s"): value / stages
-        for key, value in metrics.items()
-        if key.startswith("cluster/") and key != "cluster/stages"
-    }
+    return per_stage_cluster_seconds(run.data.metrics)
 
 
 def projected_makespan(

@@ -653,7 +653,7 @@ def bench_cluster_command(
     steps = measured["cluster_steps_s"]
     console.print(
         f"a stage on the cluster, {sum(steps.values()):.2f} s around it: "
-        + ", ".join(f"{step.replace('_', ' ')} {seconds:.2f}" for step, seconds in steps.items())
+        + ", ".join(f"{step} {seconds:.2f}" for step, seconds in steps.items())
     )
     table = Table("nodes", "slots", "waves", "ideal", "projected", title="paper grid")
     for row in projection:

@@ -81,6 +81,17 @@ class PipelineResult:
         return {**totals, "cluster/stages": float(len(ran))} if ran else {}
 
 
+def per_stage_cluster_seconds(totals: Mapping[str, float]) -> dict[str, float]:
+    """``cluster_seconds``' totals (or the pipeline run's ``cluster/*`` metrics) as the mean
+    seconds a stage spent in each step, by the step's name (``scratch store``)."""
+    stages = totals["cluster/stages"]
+    return {
+        key.removeprefix("cluster/").removesuffix("_s").replace("_", " "): seconds / stages
+        for key, seconds in totals.items()
+        if key.startswith("cluster/") and key != "cluster/stages"
+    }
+
+
 def stage_order(stages: Sequence[Stage]) -> list[Stage]:
     """Stages in dependency order; a duplicate name, an unknown need or a cycle is an input
     error, reported before anything runs."""
