@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from tests.conftest import tiny_library
-from workbench.methods import METHODS, SECTIONS, Method
+from workbench.methods import METHODS, Method, sections
 from workbench.pipeline.profile import PipelineConfig, build_stages
 from workbench.report.figures import line_look
 from workbench.rl.config import TrainConfig
@@ -32,16 +32,16 @@ def test_the_method_names_are_the_tables():
 
 def test_every_owned_section_is_a_task_run_field_and_a_profile_section_of_its_model():
     for spec in METHODS.values():
-        for section, model in spec.sections.items():
-            assert TaskRunConfig.model_fields[section].annotation == model | None
-            assert PipelineConfig.model_fields[section].annotation is model
+        for section, owned in spec.sections.items():
+            assert TaskRunConfig.model_fields[section].annotation == owned.model | None
+            assert PipelineConfig.model_fields[section].annotation is owned.model
 
 
 @pytest.mark.parametrize("method", list(METHODS))
 def test_a_profiles_section_reaches_its_methods_runs(method):
     config = PipelineConfig(experiment="e", tasks=["workbench/PickAndMove-v0"], methods=[method])
-    for section, model in METHODS[method].sections.items():
-        profiles = model()
+    for section, owned in METHODS[method].sections.items():
+        profiles = owned.model()
         object.__setattr__(config, section, profiles)
         assert getattr(config.task_run("workbench/PickAndMove-v0", method), section) is profiles
 
@@ -50,7 +50,7 @@ def test_a_profiles_section_reaches_its_methods_runs(method):
 def test_every_method_trains_one_tiny_epoch(method):
     spec = METHODS[method]
     run = TaskRunConfig(env="workbench/PickAndMove-v0", method=method, train=TINY)
-    assert {s for s in SECTIONS if getattr(run, s) is not None} == set(spec.sections)
+    assert {s for s in sections() if getattr(run, s) is not None} == set(spec.sections)
     assert (run.skill_set is not None) == spec.uses_skills
     assert run.train.network.layer_norm == spec.layer_norm
     library = tiny_library()

@@ -2,33 +2,70 @@
 
 The learner (``workbench.rl``, ``workbench.methods``) takes a ``TaskRunConfig``; the pipeline
 builds them from a profile (``workbench.pipeline.profile``), ``workbench train`` from its
-options. The sections a method owns come from ``workbench.methods.METHODS``.
+options. The sections a method owns come from ``workbench.methods.METHODS``: the schema is
+built from the registry (a plug-in's section too), so a run holds a field per section.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
-from pydantic import AfterValidator, BaseModel, Field, model_validator
+from pydantic import AfterValidator, BaseModel, Field, create_model, model_validator
 
 from workbench.config import Seed, StrictModel, with_settings
 from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
-from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
-from workbench.methods.her_paramnoise.config import ParamNoiseConfig
-from workbench.methods.herlase.config import LookaheadConfig
-from workbench.methods.pas.config import MacroConfig
+from workbench.methods import (
+    METHODS,
+    Method,
+    schema_sections,
+    section_owners,
+    sections,
+    skill_methods,
+)
 from workbench.rl.config import TrainConfig
 from workbench.skills.library import SKILL_SETS, check_skill_set
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]
 SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 
-RUN_SECTIONS = ("train", *SECTIONS, "env_kwargs")
-"""The sections of a task run that ``workbench train``'s overrides take by their names."""
+SectionT = TypeVar("SectionT", bound=StrictModel)
 
 
-class TaskRunConfig(StrictModel):
+class HoldsSections(StrictModel):
+    """A config holding the methods' sections as fields (a task run, a profile)."""
+
+    def section(self, model: type[SectionT]) -> SectionT:
+        """The section of type ``model``: a method's code reads its own section so, whatever
+        key it is registered under."""
+        for name, section in sections().items():
+            if section.model is model:
+                value = getattr(self, name)
+                if value is None:
+                    raise LookupError(
+                        f"a {getattr(self, 'method', '?')} run has no '{name}' section "
+                        f"(the section of {', '.join(section_owners(name))})"
+                    )
+                return value
+        raise LookupError(f"no registered method owns a section of type {model.__name__}")
+
+
+def section_fields(*, in_profile: bool) -> dict[str, Any]:
+    """A field per registered section: a task run's defaults to None (the run's method fills
+    its own), a profile's to the section's defaults."""
+    fields: dict[str, Any] = {}
+    for name, section in schema_sections().items():
+        owners = " and ".join(section_owners(name))
+        model = section.model
+        if in_profile:
+            fields[name] = (model, Field(model(), description=f"{section.description} ({owners})"))
+        else:
+            described = f"{section.description} ({owners} only; default: {model.__name__}())"
+            fields[name] = (model | None, Field(None, description=described))
+    return fields
+
+
+class TaskRunFields(HoldsSections):
     """One training run of one method on one task with one seed."""
 
     env: EnvId = Field(description="goal-env id of the task")
@@ -48,15 +85,6 @@ class TaskRunConfig(StrictModel):
         None, description="skills a skill-based method explores with (default K1)"
     )
     train: TrainConfig = TrainConfig()
-    lookahead: LookaheadConfig | None = Field(
-        None, description="HERLASE's planning (herlase only; default: LookaheadConfig())"
-    )
-    param_noise: ParamNoiseConfig | None = Field(
-        None, description="parameter noise (her_paramnoise only; default: ParamNoiseConfig())"
-    )
-    macro: MacroConfig | None = Field(
-        None, description="the meta-controller (pas and her_pas only; default: MacroConfig())"
-    )
 
     @model_validator(mode="before")
     @classmethod
@@ -71,9 +99,9 @@ class TaskRunConfig(StrictModel):
             return data  # the field's own check names the allowed methods
         data = dict(data)
         data["skill_set"] = (data.get("skill_set") or "K1") if spec.uses_skills else None
-        for section in SECTIONS:
+        for section in sections():
             owned = spec.sections.get(section)
-            data[section] = (data.get(section) or owned()) if owned is not None else None
+            data[section] = (data.get(section) or owned.model()) if owned is not None else None
         if spec.layer_norm:
             train = data.get("train", {})
             if isinstance(train, BaseModel):  # a copy, not a dump: that keeps env_stepping
@@ -84,7 +112,7 @@ class TaskRunConfig(StrictModel):
         return data
 
     @model_validator(mode="after")
-    def _skills_fit_the_task(self) -> TaskRunConfig:
+    def _skills_fit_the_task(self) -> TaskRunFields:
         check_skills_fit(self.method, self.env)
         check_env_kwargs(self.env, self.env_kwargs)
         return self
@@ -106,6 +134,21 @@ class TaskRunConfig(StrictModel):
         return tags
 
 
+if TYPE_CHECKING:
+    TaskRunConfig = TaskRunFields
+else:
+    TaskRunConfig = create_model(
+        "TaskRunConfig",
+        __base__=TaskRunFields,
+        __module__=__name__,
+        __doc__=TaskRunFields.__doc__,
+        **section_fields(in_profile=False),
+    )
+
+RUN_SECTIONS = ("train", *sections(), "env_kwargs")
+"""The sections of a task run that ``workbench train``'s overrides take by their names."""
+
+
 def method_label(tags: Mapping[str, str | None]) -> str:
     """How runs are grouped into a line: the method, or the profile's variant of it, with
     the skill set of a skill-based one."""
@@ -125,7 +168,7 @@ def split_method_label(label: str) -> tuple[str, str | None]:
 
 def check_skills_fit(method: str, env: str) -> None:
     """ValueError unless ``method`` can run on ``env`` (a skill-based one needs a paper task)."""
-    if method in SKILL_METHODS and env not in TASK_ENVS:
+    if method in skill_methods() and env not in TASK_ENVS:
         raise ValueError(
             f"method '{method}' explores with the skills, which need one of the paper's tasks, "
             f"not '{env}'; allowed: {', '.join(TASK_ENVS)}"

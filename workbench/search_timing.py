@@ -74,10 +74,11 @@ def _branching_row(
     dims = noise_envs.obs_dim, noise_envs.goal_dim, noise_envs.action_dim
     agent = DDPGAgent(*dims, train.network, train.ddpg)
     rng = np.random.default_rng(seed)
-    lookahead = LookaheadConfig(eps_start=1.0, eps_end=1.0, search=search)
+    # the sections are the registry's fields, so they go in by name
+    sections = {"lookahead": LookaheadConfig(eps_start=1.0, eps_end=1.0, search=search)}
     noise, planner = (
         _explorer_of(method)(
-            TaskRunConfig(env=env_id, method=method, seed=seed, train=train, lookahead=lookahead),
+            TaskRunConfig(env=env_id, method=method, seed=seed, train=train, **sections),
             envs,
             agent,
             rng,

@@ -347,6 +347,7 @@ def bench_search_command(
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from workbench.config import load_config
     from workbench.envs.registry import TASK_ENVS
+    from workbench.methods.herlase.config import LookaheadConfig
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.skill_report import load_library
     from workbench.search.config import check_device
@@ -361,7 +362,7 @@ def bench_search_command(
         raise WorkbenchInputError(f"invalid value for '--branching': {min(factors)} (must be >= 1)")
     check_option(check_device, device, "--device")
     config = load_config(PipelineConfig, profile, [f"lookahead.search.device={device}"])
-    search = config.lookahead.search
+    search = config.section(LookaheadConfig).search
     if height is not None:
         search = search.model_copy(update={"max_height": height})
     library = load_library(ctx.obj, config.skills)

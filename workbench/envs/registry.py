@@ -1,34 +1,75 @@
 """Which goal-env ids the workbench trains on, and making them.
 
 The workbench's own scenes are registered as ``workbench/<Name>-v0``; gymnasium-robotics'
-sparse Fetch envs are supported as they are. A task's *test variant* (the start distribution the
-paper evaluates on) is the same id made with ``TEST_VARIANTS[id]`` as keyword arguments.
+sparse Fetch envs are supported as they are; a plug-in's tasks are added by ``register_task``
+(``workbench.plugins``). A task's *test variant* (the start distribution the paper evaluates
+on) is the same id made with ``TEST_VARIANTS[id]`` as keyword arguments.
 """
 
 from __future__ import annotations
 
+import re
 from functools import cache
 from typing import Any
 
 import gymnasium as gym
 
-from workbench.envs.tasks import TASKS, make_task
+from workbench.envs.tasks import TASKS, Task, make_task
 from workbench.errors import WorkbenchInputError
+from workbench.plugins import load_plugins
 
 # gymnasium-robotics' sparse-reward Fetch envs on the maintained MuJoCo bindings (the v1 ids
 # need mujoco-py; the Dense ones break the [-1/(1-gamma), 0] target clipping of HER).
 STOCK_GOAL_ENVS = ("FetchReach-v4", "FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4")
 
-# id -> (task name, episode steps), from each task class's own registration
-WORKBENCH_ENVS = {task.env_id: (name, task.episode_steps) for name, task in TASKS.items()}
+# The tables below grow as ``register_task`` adds a task, so they are read where they are used.
+WORKBENCH_ENVS: dict[str, tuple[str, int]] = {}
+"""id -> (task name, episode steps), from each task class's own registration."""
+SKILL_SCENES: list[str] = []
+TASK_ENVS: list[str] = []
+"""The tasks: the envs a skill-based method can explore (their state is the skills')."""
+TEST_VARIANTS: dict[str, dict[str, object]] = {}
+"""Training starts half of the episodes with the object in hand (the authors' code); the test
+variant of a task whose class says so does not."""
+ENV_ID = re.compile(r"[A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+-v[0-9]+")
 
-SKILL_SCENES = tuple(task.env_id for task in TASKS.values() if task.skill_scene)
-TASK_ENVS = tuple(env for env in WORKBENCH_ENVS if env not in SKILL_SCENES)
-"""The paper's tasks: the envs a skill-based method can explore (their state is the skills')."""
 
-# Training starts half of the episodes with the object in hand (the authors' code); the test
-# variant of a task whose class says so does not.
-TEST_VARIANTS = {task.env_id: task.test_variant for task in TASKS.values() if task.test_variant}
+def register_task(task: type[Task], name: str | None = None) -> None:
+    """Add a task class under its ``env_id`` (``<namespace>/<Name>-v<N>``, gymnasium's form)
+    and ``name`` (default: the class name), as a scene the skills were trained on or as a task
+    a skill-based method explores: its start and goal settings are its class's fields, its test
+    variant ``test_variant``, and every skill set runs on it (docs/extending.md)."""
+    name = name or task.__name__
+    env_id = getattr(task, "env_id", None)
+    if not isinstance(env_id, str) or not ENV_ID.fullmatch(env_id):
+        raise WorkbenchInputError(
+            f"task {task.__name__}: env_id {env_id!r} must be '<namespace>/<Name>-v<N>'"
+        )
+    known = TASKS.get(name)
+    if (known is not None and known is not task) or (
+        env_id in WORKBENCH_ENVS and WORKBENCH_ENVS[env_id][0] != name
+    ):
+        raise WorkbenchInputError(f"task '{name}' ({env_id}) is registered already")
+    TASKS[name] = task
+    WORKBENCH_ENVS[env_id] = (name, task.episode_steps)
+    table = SKILL_SCENES if task.skill_scene else TASK_ENVS
+    if env_id not in table:
+        table.append(env_id)
+    if task.test_variant:
+        TEST_VARIANTS[env_id] = dict(task.test_variant)
+    if register_envs.cache_info().currsize:  # gymnasium holds the others already
+        _register_with_gymnasium(env_id)
+
+
+def _register_with_gymnasium(env_id: str) -> None:
+    if env_id not in gym.registry:
+        task, steps = WORKBENCH_ENVS[env_id]
+        gym.register(
+            env_id,
+            entry_point="workbench.envs.goal_env:TaskEnv",
+            max_episode_steps=steps,
+            kwargs={"task": task},
+        )
 
 
 @cache
@@ -37,14 +78,18 @@ def register_envs() -> None:
     import gymnasium_robotics  # imported quietly by workbench.envs
 
     gym.register_envs(gymnasium_robotics)
-    for env_id, (task, steps) in WORKBENCH_ENVS.items():
-        if env_id not in gym.registry:
-            gym.register(
-                env_id,
-                entry_point="workbench.envs.goal_env:TaskEnv",
-                max_episode_steps=steps,
-                kwargs={"task": task},
-            )
+    for env_id in WORKBENCH_ENVS:
+        _register_with_gymnasium(env_id)
+
+
+def _register_tasks() -> None:
+    """The workbench's own tasks, then the plug-ins'."""
+    for name, task in list(TASKS.items()):
+        register_task(task, name)
+    load_plugins("task", WORKBENCH_ENVS.__contains__)
+
+
+_register_tasks()
 
 
 def episode_steps(env_id: str) -> int:

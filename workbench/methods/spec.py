@@ -15,6 +15,16 @@ if TYPE_CHECKING:
     from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
 
+
+@dataclass(frozen=True)
+class Section:
+    """A config section a method owns: the model whose defaults fill it, and what it is for
+    (``config --keys`` and the schema's description say it)."""
+
+    model: type[StrictModel]
+    description: str
+
+
 Trainer = Callable[["TaskRunConfig", "RunContext", "SkillLibrary | None"], "TrainedRun"]
 """``(run, ctx, skills) -> TrainedRun``: trains one run of a method."""
 
@@ -29,9 +39,9 @@ class MethodSpec:
     train: Trainer
     explorer: ExplorerBuilder | None = None
     """How the step trainer explores, for a method built on it (None: a trainer of its own)."""
-    sections: Mapping[str, type[StrictModel]] = field(default_factory=dict)
-    """Config sections of a task run the method owns (dropped from other methods' runs), each
-    with the model whose defaults fill it."""
+    sections: Mapping[str, Section] = field(default_factory=dict)
+    """Config sections of a task run the method owns (dropped from other methods' runs), by
+    their key in the run and in a profile."""
     layer_norm: bool = False
     """It trains LayerNorm networks whatever ``train.network`` says."""
     chooses_skills: bool = False
@@ -44,7 +54,7 @@ def step_method(
     explorer: ExplorerBuilder,
     *,
     uses_skills: bool = False,
-    sections: Mapping[str, type[StrictModel]] | None = None,
+    sections: Mapping[str, Section] | None = None,
     layer_norm: bool = False,
     actor_terms: ActorTermsBuilder | None = None,
 ) -> MethodSpec:

@@ -38,6 +38,7 @@ from workbench.home import Home
 from workbench.machine import one_torch_thread
 from workbench.methods import METHODS
 from workbench.methods.her.explorer import ActionNoiseExplorer
+from workbench.methods.pas.config import MacroConfig
 from workbench.methods.pas.trainer import MacroAgent, evaluate_pas
 from workbench.pipeline.artifacts import MANIFEST, read_json
 from workbench.pipeline.stages import TASK_RUN_KIND
@@ -351,8 +352,9 @@ def _evaluate_meta_controller(
     inputs = {
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
     }
-    assert run.skill_set is not None and run.macro is not None, "a PAS run's sections"
+    assert run.skill_set is not None, "a PAS run's skill set"
+    macro = run.section(MacroConfig)
     skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
-    agent = agent_from_payload(payload, MacroAgent, macro=run.macro)
+    agent = agent_from_payload(payload, MacroAgent, macro=macro)
     assert isinstance(agent, MacroAgent)
-    return agent, evaluate_pas(agent, skills, envs, episodes, run.macro.commit, seen, starts)[0]
+    return agent, evaluate_pas(agent, skills, envs, episodes, macro.commit, seen, starts)[0]

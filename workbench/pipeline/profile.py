@@ -4,23 +4,29 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator, Mapping
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-from pydantic import AfterValidator, Field, model_validator
+from pydantic import AfterValidator, Field, create_model, model_validator
 
 from workbench.config import ExperimentName, Seed, StrictModel, parse_override, with_settings
 from workbench.envs.registry import check_env_kwargs, episode_steps
 from workbench.errors import WorkbenchInputError
-from workbench.methods import METHODS, SECTIONS, SKILL_METHODS, Method
-from workbench.methods.her_paramnoise.config import ParamNoiseConfig
+from workbench.methods import METHODS, Method, sections, skill_methods
 from workbench.methods.herlase.config import LookaheadConfig
-from workbench.methods.pas.config import MacroConfig
 from workbench.pipeline.skill_stages import skill_stage_name, skill_stages
 from workbench.pipeline.stage import Stage
 from workbench.pipeline.stages import TASK_RUN_KIND, report_runs, time_search, train_task
 from workbench.report import MAIN_FIGURE
 from workbench.rl.config import TrainConfig
-from workbench.run_config import EnvId, SkillSet, TaskRunConfig, check_skills_fit, method_label
+from workbench.run_config import (
+    EnvId,
+    HoldsSections,
+    SkillSet,
+    TaskRunConfig,
+    check_skills_fit,
+    method_label,
+    section_fields,
+)
 from workbench.search.config import MAX_BRANCHING, SearchConfig
 from workbench.skills.config import SkillLibraryConfig
 from workbench.skills.library import SKILLS
@@ -76,7 +82,7 @@ class RunGrid(StrictModel):
         for task in self.tasks:
             for name in self.methods:
                 method = variants[name].method if name in variants else name
-                for skill_set in self.skill_sets if method in SKILL_METHODS else [None]:
+                for skill_set in self.skill_sets if method in skill_methods() else [None]:
                     for seed in self.seeds or []:
                         yield task, name, skill_set, seed
 
@@ -105,7 +111,7 @@ class TimingConfig(StrictModel):
         return self
 
 
-class PipelineConfig(StrictModel):
+class ProfileFields(HoldsSections):
     """A profile: which tasks, methods and seeds, at which budgets."""
 
     experiment: ExperimentName = Field(description="MLflow experiment holding the runs")
@@ -135,20 +141,17 @@ class PipelineConfig(StrictModel):
         "those of a task no grid trains on are checked and unused",
     )
     train: TrainConfig = TrainConfig()
-    lookahead: LookaheadConfig = LookaheadConfig()
-    param_noise: ParamNoiseConfig = ParamNoiseConfig()
-    macro: MacroConfig = MacroConfig()
     skills: SkillLibraryConfig = SkillLibraryConfig()
 
     @model_validator(mode="after")
-    def _methods_on_tasks(self) -> PipelineConfig:
+    def _methods_on_tasks(self) -> ProfileFields:
         for name in self.variants:
             if not VARIANT_NAME.fullmatch(name) or name in METHODS:
                 raise ValueError(
                     f"variant name '{name}' must be lower-case letters, digits, '-' and '_', "
                     f"and no method's ({', '.join(METHODS)})"
                 )
-        grids: dict[str, PipelineConfig | RunGrid] = {
+        grids: dict[str, ProfileFields | RunGrid] = {
             "": self,
             **{f"experiments.{k}.": g for k, g in self.experiments.items()},
         }
@@ -193,7 +196,7 @@ class PipelineConfig(StrictModel):
             skill_set=skill_set,
             train=train or self.train,
             # every method's section (the run keeps its own method's)
-            **{section: getattr(self, section) for section in SECTIONS},
+            **{section: getattr(self, section) for section in sections()},
         )
         if variant is None:
             return run
@@ -212,6 +215,18 @@ class PipelineConfig(StrictModel):
         }
 
 
+if TYPE_CHECKING:
+    PipelineConfig = ProfileFields
+else:  # with a field per method's section, a plug-in's too
+    PipelineConfig = create_model(
+        "PipelineConfig",
+        __base__=ProfileFields,
+        __module__=__name__,
+        __doc__=ProfileFields.__doc__,
+        **section_fields(in_profile=True),
+    )
+
+
 LIBRARY_OUTPUTS = tuple(skill_stage_name(s, step) for s in SKILLS for step in ("train", "fit"))
 
 
@@ -222,7 +237,7 @@ def task_run_stage(run: TaskRunConfig) -> Stage:
         kind=TASK_RUN_KIND,
         run=train_task,
         config=run,
-        needs=LIBRARY_OUTPUTS if run.method in SKILL_METHODS else (),
+        needs=LIBRARY_OUTPUTS if run.method in skill_methods() else (),
         tags=run.tags(),
     )
 
@@ -256,7 +271,7 @@ def build_stages(config: PipelineConfig) -> list[Stage]:
             figures[name].append(stage.name)
     stages = list(runs.values())
     if config.timing is not None:
-        stages.append(timing_stage(config.timing, config.lookahead.search))
+        stages.append(timing_stage(config.timing, config.section(LookaheadConfig).search))
     if config.report:
         stages.append(report_stage(config.experiment, figures, config.timing is not None))
     return with_library(stages, config.skills)

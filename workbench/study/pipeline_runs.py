@@ -21,6 +21,7 @@ from optuna.trial import TrialState
 from pydantic import Field
 
 from workbench.config import StrictModel, check_speed_settings, with_settings
+from workbench.methods.herlase.config import LookaheadConfig
 from workbench.pipeline import run_pipeline
 from workbench.pipeline.profile import PipelineConfig, build_stages, timing_stage, with_library
 from workbench.pipeline.report import build_report
@@ -165,7 +166,7 @@ def finish_here(home: Home, runs: PipelineRuns, study_run_id: str) -> None:
     written under the home and attached to the study's run."""
     config = runs.config
     if config.timing is not None:
-        timing = timing_stage(config.timing, config.lookahead.search)
+        timing = timing_stage(config.timing, config.section(LookaheadConfig).search)
         run_pipeline(
             with_library([timing], config.skills),
             home=home,

@@ -117,6 +117,5 @@ def explorer_for_run(
     skills: object = None,
 ) -> ParamNoiseExplorer:
     """HER + ParamNoise's explorer of a task run (``METHODS["her_paramnoise"]``)."""
-    assert run.param_noise is not None, "a her_paramnoise run carries its section"
     generator = torch.Generator().manual_seed(run.seed)
-    return ParamNoiseExplorer(agent, run.param_noise, envs.action_dim, rng, generator)
+    return ParamNoiseExplorer(agent, run.section(ParamNoiseConfig), envs.action_dim, rng, generator)

@@ -6,14 +6,14 @@ from __future__ import annotations
 from workbench.methods.herlase.cloning import cloning_for_run
 from workbench.methods.herlase.config import LookaheadConfig
 from workbench.methods.herlase.explorer import explorer_for_run
-from workbench.methods.spec import step_method
+from workbench.methods.spec import Section, step_method
 
 SPECS = {
     "herlase": step_method(
         "HERLASE",
         explorer_for_run,
         uses_skills=True,
-        sections={"lookahead": LookaheadConfig},
+        sections={"lookahead": Section(LookaheadConfig, "HERLASE's planning")},
         actor_terms=cloning_for_run,
     )
 }

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from workbench.methods.herlase.config import ImitationConfig
+from workbench.methods.herlase.config import ImitationConfig, LookaheadConfig
 from workbench.rl.ddpg import ActorTerm, DDPGAgent
 from workbench.rl.her_buffer import Batch, HerReplayBuffer
 
@@ -56,5 +56,5 @@ def cloning_loss(agent: DDPGAgent, demos: Batch, q_filter: bool) -> tuple[torch.
 
 def cloning_for_run(run: TaskRunConfig, buffer: HerReplayBuffer) -> SkillStepCloning | None:
     """The run's cloning term, if its ``lookahead.imitation`` asks for one."""
-    imitation = run.lookahead.imitation if run.lookahead is not None else None
+    imitation = run.section(LookaheadConfig).imitation
     return None if imitation is None else SkillStepCloning(imitation, buffer)

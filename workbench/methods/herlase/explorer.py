@@ -295,8 +295,8 @@ def explorer_for_run(
     run's skill set of ``skills``, HER's action noise between the skills' calls."""
     if skills is None:
         raise ValueError(f"method '{run.method}' needs a fitted skill library")
-    lookahead, skill_set = run.lookahead, run.skill_set
-    assert lookahead is not None and skill_set is not None, "a herlase run carries both"
+    lookahead, skill_set = run.section(LookaheadConfig), run.skill_set
+    assert skill_set is not None, "a herlase run's skill set"
     chosen, models = skills.select(skill_set)
     reached = task_success_test(envs.compute_reward, envs.info_keys)
     search = LookaheadSearch(

@@ -5,9 +5,15 @@ from __future__ import annotations
 
 from workbench.methods.pas.config import MacroConfig
 from workbench.methods.pas.trainer import train_her_pas, train_pas
-from workbench.methods.spec import MethodSpec
+from workbench.methods.spec import MethodSpec, Section
 
 SPECS = {
-    name: MethodSpec(label, True, train, sections={"macro": MacroConfig}, chooses_skills=True)
+    name: MethodSpec(
+        label,
+        True,
+        train,
+        sections={"macro": Section(MacroConfig, "the meta-controller")},
+        chooses_skills=True,
+    )
     for name, label, train in (("pas", "PAS", train_pas), ("her_pas", "HER-PAS", train_her_pas))
 }

@@ -408,8 +408,8 @@ class MacroTrainer(EpochLoop):
         cfg, envs = self.cfg, self.envs
         if library is None:
             raise ValueError(f"method '{run.method}' needs a fitted skill library")
-        assert run.macro is not None and run.skill_set is not None, "a PAS run carries both"
-        self.macro = run.macro
+        assert run.skill_set is not None, "a PAS run's skill set"
+        self.macro = run.section(MacroConfig)
         self.skills, _ = library.select(run.skill_set)
         action_dim = len(self.skills) * (1 + PARAMS_PER_SKILL)
         self.agent = MacroAgent(
