@@ -3,9 +3,9 @@
 The learner and what it stands on (rl, methods, search, models, skills, envs, the run schema)
 import nothing from the layers above (pipeline, study, bench, report, cli), not even for type
 checking. Among themselves they import one way, in ``LOWER_ORDER``: a package imports only the
-packages before it, so they form no cycle. The one exception is a type-only import
-(``if TYPE_CHECKING:``, which never runs) of what a learner's function takes as an argument: the
-run schema, the skill library, a search tree. No lower module names code above it by a
+packages before it, so they form no cycle, type-only imports (``if TYPE_CHECKING:``) counted:
+the learner takes a ``RunSpec`` and a method's code a ``MethodRun``, not the run schema above
+them. No lower module names code above it by a
 ``"module:attribute"`` string that an import check could not see. The pipeline imports nothing
 of the benchmarks (which run profiles through it).
 """
@@ -23,28 +23,17 @@ UPPER = ("workbench.pipeline", "workbench.study", "workbench.bench", "workbench.
 UPPER_MODULES = ("workbench.cli",)
 LOWER_ORDER = ("envs", "models", "rl", "skills", "search", "methods", "run_config")
 """The lower packages (and the run schema's module), each importing only those before it."""
-TYPE_ONLY_ALLOWED = ("workbench.run_config", "workbench.skills.loaded", "workbench.search.tree")
 ENTRY_POINT = re.compile(r"^workbench(\.\w+)+:\w+$")
 
 
-def _imports(path: Path) -> list[tuple[str, bool]]:
-    """(module, type-only) of each import of the project's own modules in ``path``."""
-    tree = ast.parse(path.read_text())
-    type_only = {
-        id(inner)
-        for node in ast.walk(tree)
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
-        for inner in ast.walk(node)
-    }
+def _imports(path: Path) -> list[str]:
+    """Each import of a module in ``path``, type-only ones (``if TYPE_CHECKING:``) included."""
     found = []
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and node.module:
-            modules = [node.module]
+            found.append(node.module)
         elif isinstance(node, ast.Import):
-            modules = [alias.name for alias in node.names]
-        else:
-            continue
-        found += [(module, id(node) in type_only) for module in modules]
+            found += [alias.name for alias in node.names]
     return found
 
 
@@ -57,7 +46,7 @@ def upward_imports() -> set[tuple[str, str]]:
     found = set()
     for package in LOWER:
         for path in _files(package):
-            for module, _ in _imports(path):
+            for module in _imports(path):
                 if module.startswith(UPPER) or module in UPPER_MODULES:
                     found.add((path.relative_to(PACKAGE).as_posix(), module))
     return found
@@ -65,16 +54,14 @@ def upward_imports() -> set[tuple[str, str]]:
 
 def imports_against_the_order() -> set[tuple[str, str]]:
     """(file, module) of each import by a lower package of itself's peers at or after it in
-    ``LOWER_ORDER`` (type-only imports of ``TYPE_ONLY_ALLOWED`` aside)."""
+    ``LOWER_ORDER``, type-only ones included."""
     found = set()
     for rank, unit in enumerate(LOWER_ORDER):
         later = LOWER_ORDER[rank + 1 :]
         for path in _files(unit):
-            for module, type_only in _imports(path):
+            for module in _imports(path):
                 parts = module.split(".")
                 if parts[0] != "workbench" or len(parts) < 2 or parts[1] not in later:
-                    continue
-                if type_only and module in TYPE_ONLY_ALLOWED:
                     continue
                 found.add((path.relative_to(PACKAGE).as_posix(), module))
     return found
@@ -108,7 +95,7 @@ def pipeline_imports_of_bench() -> set[tuple[str, str]]:
     return {
         (path.relative_to(PACKAGE).as_posix(), module)
         for path in _files("pipeline")
-        for module, _ in _imports(path)
+        for module in _imports(path)
         if module.startswith("workbench.bench")
     }
 
@@ -146,6 +133,7 @@ def test_the_checks_see_what_they_look_for(tmp_path, monkeypatch):
     assert upward_imports() == {("rl/reaching.py", "workbench.pipeline.profile")}
     assert imports_against_the_order() == {
         ("skills/cycle.py", "workbench.methods.her"),
+        ("skills/cycle.py", "workbench.run_config"),
         ("skills/cycle.py", "workbench.methods.spec"),
     }
     assert upward_entry_points() == {("search/named.py", "workbench.methods.pas:train_pas")}

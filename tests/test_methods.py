@@ -55,7 +55,7 @@ def test_every_method_trains_one_tiny_epoch(method):
     assert run.train.network.layer_norm == spec.layer_norm
     library = tiny_library()
     ctx = InMemoryContext()
-    trained = spec.train(run, ctx, library if spec.uses_skills else None)
+    trained = spec.train(run.method_run(library if spec.uses_skills else None), ctx)
     assert 0.0 <= trained.summary["final/test_success_rate"] <= 1.0
     assert list(ctx.metrics) == [1] and "test/success_rate" in ctx.metrics[1]
     checkpoint = ctx.load_checkpoint()

@@ -89,7 +89,7 @@ def trained(video_every):
                         eval_episodes=2, video_every=video_every)
     run = TaskRunConfig(env="workbench/PickAndMove-v0", method="her", train=train, seed=1)
     ctx = InMemoryContext()
-    METHODS["her"].train(run, ctx, None)
+    METHODS["her"].train(run.method_run(), ctx)
     actor = ctx.checkpoint["agent"]["actor"]
     digest = hashlib.sha256(b"".join(v.numpy().tobytes() for v in actor.values())).hexdigest()
     success = [ctx.metrics[e]["test/success_rate"] for e in sorted(ctx.metrics)]

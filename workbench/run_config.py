@@ -18,13 +18,18 @@ from workbench.envs.registry import TASK_ENVS, check_env_id, check_env_kwargs
 from workbench.methods import (
     METHODS,
     Method,
+    MethodRun,
     schema_sections,
     section_owners,
     sections,
     skill_methods,
 )
 from workbench.rl.config import TrainConfig
+from workbench.rl.run_spec import RunSpec
 from workbench.skills.library import SKILL_SETS, check_skill_set
+
+if TYPE_CHECKING:
+    from workbench.skills.loaded import SkillLibrary
 
 EnvId = Annotated[str, AfterValidator(check_env_id)]
 SkillSet = Annotated[str, AfterValidator(check_skill_set)]
@@ -122,6 +127,13 @@ class TaskRunFields(HoldsSections):
         """The method (or its variant) as runs are grouped: with its skill set where it uses
         skills."""
         return method_label(self.tags())
+
+    def method_run(self, skills: SkillLibrary | None = None) -> MethodRun:
+        """The run as its method's code takes it: the learner's spec, the method's own
+        sections, its skill set and ``skills``."""
+        spec = RunSpec(self.env, self.seed, self.train, self.env_kwargs)
+        owned = {name: getattr(self, name) for name in METHODS[self.method].sections}
+        return MethodRun(self.method, spec, owned, self.skill_set, skills)
 
     def tags(self) -> dict[str, str]:
         """The MLflow tags of the run's stage: task, method, seed, and the skill set of a

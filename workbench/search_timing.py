@@ -20,10 +20,10 @@ import torch
 from workbench.machine import one_torch_thread
 from workbench.methods import METHODS
 from workbench.methods.herlase.config import LookaheadConfig
+from workbench.methods.spec import ExplorerBuilder
 from workbench.rl.config import TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.explorer import Explorer
-from workbench.rl.trainer import ExplorerBuilder
 from workbench.rl.vec_env import LockstepGoalEnvs
 from workbench.run_config import TaskRunConfig
 from workbench.search.config import SearchConfig
@@ -78,11 +78,12 @@ def _branching_row(
     sections = {"lookahead": LookaheadConfig(eps_start=1.0, eps_end=1.0, search=search)}
     noise, planner = (
         _explorer_of(method)(
-            TaskRunConfig(env=env_id, method=method, seed=seed, train=train, **sections),
+            TaskRunConfig(env=env_id, method=method, seed=seed, train=train, **sections).method_run(
+                library
+            ),
             envs,
             agent,
             rng,
-            library,
         )
         for method, envs in (("her", noise_envs), ("herlase", search_envs))
     )

@@ -38,11 +38,10 @@ def explore_from_starts(
         train = run.train.model_copy(update={"n_envs": 1, "episodes_per_epoch": episodes})
         agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, train.network, train.ddpg)
         explorer = explorer_for_run(
-            run.model_copy(update={"train": train}),
+            run.model_copy(update={"train": train}).method_run(library),
             envs,
             agent,
             np.random.default_rng(run.seed),
-            library,
         )
         observations, solved = [], []
         for episode in range(episodes):

@@ -11,16 +11,15 @@ of one's own (docs/extending.md).
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from workbench.errors import WorkbenchInputError
 from workbench.method_names import Method
-from workbench.methods.spec import MethodSpec, Section
+from workbench.methods.spec import MethodRun, MethodSpec, Section
 from workbench.plugins import load_plugins
 
 if TYPE_CHECKING:
     from workbench.rl.epoch_loop import RunContext, TrainedRun
-    from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
 
 METHODS: dict[str, MethodSpec] = {}
@@ -79,9 +78,17 @@ def schema_sections() -> dict[str, Section]:
     return found
 
 
-def train(run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None) -> TrainedRun:
+class TaskRun(Protocol):
+    """A task run as ``train`` takes it (``workbench.run_config.TaskRunConfig``)."""
+
+    method: str
+
+    def method_run(self, skills: SkillLibrary | None = None) -> MethodRun: ...
+
+
+def train(run: TaskRun, ctx: RunContext, skills: SkillLibrary | None = None) -> TrainedRun:
     """Train ``run`` with its method; the skill-based methods explore or act with ``skills``."""
-    return METHODS[run.method].train(run, ctx, skills)
+    return METHODS[run.method].train(run.method_run(skills), ctx)
 
 
 def _register_builtins() -> None:
@@ -98,6 +105,7 @@ load_plugins("method", METHODS.__contains__)
 __all__ = [
     "METHODS",
     "Method",
+    "MethodRun",
     "MethodSpec",
     "Section",
     "register_method",

@@ -1,19 +1,29 @@
 """What a method registers: its ``MethodSpec``; ``step_method`` makes the spec of a method that
-is DDPG + HER driven by an explorer of its own."""
+is DDPG + HER driven by an explorer of its own. A method's code gets a ``MethodRun``: the
+learner's spec of the run and the method's own parts, not the run schema above it."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from functools import partial
+from typing import TYPE_CHECKING, TypeVar
+
+import numpy as np
 
 from workbench.config import StrictModel
-from workbench.rl.trainer import ActorTermsBuilder, ExplorerBuilder, StepTrainer
+from workbench.rl.ddpg import DDPGAgent
+from workbench.rl.explorer import Explorer
+from workbench.rl.her_buffer import HerReplayBuffer
+from workbench.rl.run_spec import RunSpec
+from workbench.rl.trainer import ActorTerms, StepTrainer
+from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
     from workbench.rl.epoch_loop import RunContext, TrainedRun
-    from workbench.run_config import TaskRunConfig
     from workbench.skills.loaded import SkillLibrary
+
+SectionT = TypeVar("SectionT", bound=StrictModel)
 
 
 @dataclass(frozen=True)
@@ -25,8 +35,40 @@ class Section:
     description: str
 
 
-Trainer = Callable[["TaskRunConfig", "RunContext", "SkillLibrary | None"], "TrainedRun"]
-"""``(run, ctx, skills) -> TrainedRun``: trains one run of a method."""
+@dataclass(frozen=True)
+class MethodRun:
+    """One task run as its method's code sees it (``TaskRunConfig.method_run`` makes it)."""
+
+    method: str
+    spec: RunSpec
+    """what the learner's frame trains: env, seed, the train section"""
+    sections: Mapping[str, StrictModel] = field(default_factory=dict)
+    """the method's own config sections, by key"""
+    skill_set: str | None = None
+    skills: SkillLibrary | None = None
+    """the fitted library a skill-based method explores or acts with"""
+
+    def section(self, model: type[SectionT]) -> SectionT:
+        """The method's section of type ``model``, whatever key it is registered under."""
+        for value in self.sections.values():
+            if type(value) is model:
+                return value
+        raise LookupError(f"a {self.method} run has no section of type {model.__name__}")
+
+    def skill_library(self) -> tuple[SkillLibrary, str]:
+        """The library and the skill set of a skill-based method's run; a one-line error
+        where the run has no fitted library."""
+        if self.skills is None or self.skill_set is None:
+            raise ValueError(f"method '{self.method}' needs a fitted skill library")
+        return self.skills, self.skill_set
+
+
+ExplorerBuilder = Callable[[MethodRun, LockstepGoalEnvs, DDPGAgent, np.random.Generator], Explorer]
+"""``(run, envs, agent, rng) -> Explorer``: a method's explorer of a run."""
+ActorTermsBuilder = Callable[[MethodRun, HerReplayBuffer], ActorTerms | None]
+"""``(run, buffer) -> ActorTerms | None``: a method's actor terms for a run, if it adds any."""
+Trainer = Callable[[MethodRun, "RunContext"], "TrainedRun"]
+"""``(run, ctx) -> TrainedRun``: trains one run of a method."""
 
 
 @dataclass(frozen=True)
@@ -61,9 +103,8 @@ def step_method(
     """The spec of a method that is DDPG + HER (``StepTrainer``) explored by ``explorer``,
     its actor's loss holding ``actor_terms``' term where the method adds one."""
 
-    def train(
-        run: TaskRunConfig, ctx: RunContext, skills: SkillLibrary | None = None
-    ) -> TrainedRun:
-        return StepTrainer(run, ctx, explorer, skills, actor_terms).learn()
+    def train(run: MethodRun, ctx: RunContext) -> TrainedRun:
+        terms = None if actor_terms is None else partial(actor_terms, run)
+        return StepTrainer(run.spec, ctx, partial(explorer, run), terms).learn()
 
     return MethodSpec(label, uses_skills, train, explorer, dict(sections or {}), layer_norm)

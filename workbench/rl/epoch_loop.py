@@ -38,7 +38,7 @@ from workbench.rl.vec_env import LockstepGoalEnvs
 if TYPE_CHECKING:
     from workbench.rl.agent import Agent
     from workbench.rl.rollouts import RolloutRecorder
-    from workbench.run_config import TaskRunConfig
+    from workbench.rl.run_spec import RunSpec
 
 EVAL_SEED_OFFSET = 100_000
 VIDEO_SEED_OFFSET = 200_000
@@ -116,11 +116,11 @@ class EpochLoop(ABC):
     agent: Agent
     buffer: Replay
 
-    def __init__(self, run: TaskRunConfig, ctx: RunContext) -> None:
-        self.run, self.ctx, self.cfg = run, ctx, run.train
-        torch.manual_seed(run.seed)
-        self.rng = np.random.default_rng(run.seed)
-        self.envs, self.eval_envs = run_envs(run, ctx)
+    def __init__(self, spec: RunSpec, ctx: RunContext) -> None:
+        self.spec, self.ctx, self.cfg = spec, ctx, spec.train
+        torch.manual_seed(spec.seed)
+        self.rng = np.random.default_rng(spec.seed)
+        self.envs, self.eval_envs = run_envs(spec, ctx)
         self.clock = PartClock(inside=PARTS_INSIDE)
         self.rounds, self.steps_per_env, self.cycle_ends = cycle_schedule(
             self.cfg, self.envs.horizon
@@ -161,16 +161,16 @@ class EpochLoop(ABC):
     def record_video(self, epoch: int) -> None:
         """One test episode on an env of its own (seeded by the epoch, apart from the test
         envs: the run's results do not change), rendered to ``videos/epochNNNN.mp4``."""
-        run = self.run
-        seed = run.seed * 1000 + VIDEO_SEED_OFFSET + epoch
+        spec = self.spec
+        seed = spec.seed * 1000 + VIDEO_SEED_OFFSET + epoch
         with tempfile.TemporaryDirectory() as folder:
             envs = LockstepGoalEnvs(
-                run.env,
+                spec.env,
                 1,
                 seed,
                 self.cfg.episode_length,
                 variant="test",
-                env_kwargs=run.env_kwargs,
+                env_kwargs=spec.env_kwargs,
                 video=Path(folder),
             )
             try:
@@ -288,30 +288,30 @@ class EpochLoop(ABC):
 
 
 def run_envs(
-    run: TaskRunConfig, ctx: RunContext | None = None
+    spec: RunSpec, ctx: RunContext | None = None
 ) -> tuple[LockstepGoalEnvs, LockstepGoalEnvs]:
     """A run's training envs and its evaluation envs (the test variant, seeded apart); the
     env arguments in effect in each, read back from the envs, are logged to ``ctx`` as the
     params ``env_kwargs_in_effect.train`` and ``.test``."""
-    cfg = run.train
+    cfg = spec.train
 
     def envs(seed: int, variant: str) -> LockstepGoalEnvs:
         return LockstepGoalEnvs(
-            run.env,
+            spec.env,
             cfg.n_envs,
             seed,
             cfg.episode_length,
             variant,
-            run.env_kwargs,
+            spec.env_kwargs,
             cfg.env_stepping,
         )
 
-    made = envs(run.seed * 1000, "train"), envs(run.seed * 1000 + EVAL_SEED_OFFSET, "test")
+    made = envs(spec.seed * 1000, "train"), envs(spec.seed * 1000 + EVAL_SEED_OFFSET, "test")
     if ctx is not None:
         ctx.log_params(
             {
                 f"env_kwargs_in_effect.{variant}": env_arguments_in_effect(
-                    vector.reference, run.env_kwargs
+                    vector.reference, spec.env_kwargs
                 )
                 for variant, vector in zip(("train", "test"), made, strict=True)
             }

@@ -11,8 +11,8 @@ registers.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -21,11 +21,15 @@ from workbench.rl.rollouts import POLICY
 
 RANDOM_RATE = "explore/random_rate"  # the fraction of executed actions drawn uniformly
 
-if TYPE_CHECKING:
-    from workbench.search.tree import SearchTree
-
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Deterministic policy: (observations [n, obs_dim], goals [n, goal_dim]) -> actions in [-1, 1]."""
+
+
+class PlannedTree(Protocol):
+    """A search tree an explorer planned (``workbench.search.tree.SearchTree``), as the
+    rollout record stores it."""
+
+    def to_arrays(self) -> dict[str, np.ndarray]: ...
 
 
 class Explorer:
@@ -61,8 +65,8 @@ class Explorer:
         """What chose each env's last action: ``"policy"`` or the name of a skill."""
         return [POLICY] * self.last_batch
 
-    def take_trees(self) -> list[tuple[int, SearchTree]]:
-        """(env, SearchTree) of the searches run since the last call (none for most)."""
+    def take_trees(self) -> Sequence[tuple[int, PlannedTree]]:
+        """(env, tree) of the searches run since the last call (none for most)."""
         return []
 
     def state_dict(self) -> dict[str, Any]:

@@ -25,15 +25,12 @@ from workbench.rl.rollouts import POLICY, RolloutRecorder
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
-    from workbench.run_config import TaskRunConfig
-    from workbench.skills.loaded import SkillLibrary
+    from workbench.rl.run_spec import RunSpec
 
 
-ExplorerBuilder = Callable[
-    ["TaskRunConfig", LockstepGoalEnvs, DDPGAgent, np.random.Generator, "SkillLibrary | None"],
-    Explorer,
-]
-"""``(run, envs, agent, rng, skills) -> Explorer``: a method's explorer of a run."""
+MakeExplorer = Callable[[LockstepGoalEnvs, DDPGAgent, np.random.Generator], Explorer]
+"""``(envs, agent, rng) -> Explorer``: the run's explorer, made once its envs and agent are
+(the method's builder, given the run's own parts: ``methods.spec.step_method``)."""
 
 
 class ActorTerms(Protocol):
@@ -43,34 +40,33 @@ class ActorTerms(Protocol):
     def draw(self, rng: np.random.Generator) -> ActorTerm | None: ...
 
 
-ActorTermsBuilder = Callable[["TaskRunConfig", HerReplayBuffer], "ActorTerms | None"]
-"""``(run, buffer) -> ActorTerms | None``: a method's actor terms for a run, if it adds any."""
+MakeActorTerms = Callable[[HerReplayBuffer], "ActorTerms | None"]
+"""``(buffer) -> ActorTerms | None``: the run's further actor terms, if its method adds any."""
 
 
 class StepTrainer(EpochLoop):
-    """DDPG + HER whose rounds ``explorer``'s explorer acts in, step by step."""
+    """DDPG + HER whose rounds the explorer ``make_explorer`` makes acts in, step by step."""
 
     agent: DDPGAgent
     buffer: HerReplayBuffer
 
     def __init__(
         self,
-        run: TaskRunConfig,
+        spec: RunSpec,
         ctx: RunContext,
-        explorer: ExplorerBuilder,
-        skills: SkillLibrary | None = None,
-        actor_terms: ActorTermsBuilder | None = None,
+        make_explorer: MakeExplorer,
+        make_actor_terms: MakeActorTerms | None = None,
     ) -> None:
-        super().__init__(run, ctx)
+        super().__init__(spec, ctx)
         cfg, envs = self.cfg, self.envs
         self.agent = DDPGAgent(envs.obs_dim, envs.goal_dim, envs.action_dim, cfg.network, cfg.ddpg)
         self.buffer = HerReplayBuffer.for_envs(
             max(1, cfg.ddpg.buffer_size // envs.horizon), envs, cfg.her
         )
-        self.explorer = explorer(run, envs, self.agent, self.rng, skills)
+        self.explorer = make_explorer(envs, self.agent, self.rng)
         self.explorer.clock = self.clock
         self.policy = self.clock.timed("act/policy", self.agent.act)
-        self.actor_terms = None if actor_terms is None else actor_terms(run, self.buffer)
+        self.actor_terms = None if make_actor_terms is None else make_actor_terms(self.buffer)
 
     def collect_round(self, record: bool) -> tuple[np.ndarray, RolloutRecorder | None]:
         envs, explorer, clock = self.envs, self.explorer, self.clock
@@ -254,4 +250,4 @@ def _store(
     agent.goal_norm.update(samples.goal)
 
 
-__all__ = ["ExplorerBuilder", "StepTrainer", "evaluate", "start_seeds"]
+__all__ = ["MakeExplorer", "StepTrainer", "evaluate", "start_seeds"]

@@ -10,7 +10,7 @@ from pydantic import Field
 
 from workbench import register_method
 from workbench.config import StrictModel
-from workbench.methods.spec import Section, step_method
+from workbench.methods.spec import MethodRun, Section, step_method
 from workbench.rl.explorer import RANDOM_RATE, Explorer, Policy
 
 
@@ -49,7 +49,7 @@ class UniformRandomExplorer(Explorer):
 
 
 def explorer_for_run(
-    run: Any, envs: Any, agent: Any, rng: np.random.Generator, skills: Any = None
+    run: MethodRun, envs: Any, agent: Any, rng: np.random.Generator
 ) -> UniformRandomExplorer:
     """The explorer of one task run, from the run's own section."""
     probability = run.section(RandomExplorationConfig).probability

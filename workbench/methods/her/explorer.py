@@ -12,9 +12,9 @@ from workbench.rl.config import NoiseConfig
 from workbench.rl.explorer import RANDOM_RATE, Explorer, Policy
 
 if TYPE_CHECKING:
+    from workbench.methods.spec import MethodRun
     from workbench.rl.ddpg import DDPGAgent
     from workbench.rl.vec_env import LockstepGoalEnvs
-    from workbench.run_config import TaskRunConfig
 
 
 class ActionNoiseExplorer(Explorer):
@@ -56,11 +56,7 @@ class ActionNoiseExplorer(Explorer):
 
 
 def explorer_for_run(
-    run: TaskRunConfig,
-    envs: LockstepGoalEnvs,
-    agent: DDPGAgent,
-    rng: np.random.Generator,
-    skills: object = None,
+    run: MethodRun, envs: LockstepGoalEnvs, agent: DDPGAgent, rng: np.random.Generator
 ) -> ActionNoiseExplorer:
     """HER's explorer of a task run (``METHODS["her"]``)."""
-    return ActionNoiseExplorer(run.train.noise, envs.action_dim, rng)
+    return ActionNoiseExplorer(run.spec.train.noise, envs.action_dim, rng)

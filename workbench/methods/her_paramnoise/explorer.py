@@ -22,8 +22,8 @@ from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.explorer import RANDOM_RATE, Explorer, Policy
 
 if TYPE_CHECKING:
+    from workbench.methods.spec import MethodRun
     from workbench.rl.vec_env import LockstepGoalEnvs
-    from workbench.run_config import TaskRunConfig
 
 
 class ParamNoiseExplorer(Explorer):
@@ -110,12 +110,8 @@ class ParamNoiseExplorer(Explorer):
 
 
 def explorer_for_run(
-    run: TaskRunConfig,
-    envs: LockstepGoalEnvs,
-    agent: DDPGAgent,
-    rng: np.random.Generator,
-    skills: object = None,
+    run: MethodRun, envs: LockstepGoalEnvs, agent: DDPGAgent, rng: np.random.Generator
 ) -> ParamNoiseExplorer:
     """HER + ParamNoise's explorer of a task run (``METHODS["her_paramnoise"]``)."""
-    generator = torch.Generator().manual_seed(run.seed)
+    generator = torch.Generator().manual_seed(run.spec.seed)
     return ParamNoiseExplorer(agent, run.section(ParamNoiseConfig), envs.action_dim, rng, generator)

@@ -15,7 +15,7 @@ from workbench.rl.ddpg import ActorTerm, DDPGAgent
 from workbench.rl.her_buffer import Batch, HerReplayBuffer
 
 if TYPE_CHECKING:
-    from workbench.run_config import TaskRunConfig
+    from workbench.methods.spec import MethodRun
 
 
 class SkillStepCloning:
@@ -54,7 +54,7 @@ def cloning_loss(agent: DDPGAgent, demos: Batch, q_filter: bool) -> tuple[torch.
     return (keep * error).mean(), keep.mean().item()
 
 
-def cloning_for_run(run: TaskRunConfig, buffer: HerReplayBuffer) -> SkillStepCloning | None:
+def cloning_for_run(run: MethodRun, buffer: HerReplayBuffer) -> SkillStepCloning | None:
     """The run's cloning term, if its ``lookahead.imitation`` asks for one."""
     imitation = run.section(LookaheadConfig).imitation
     return None if imitation is None else SkillStepCloning(imitation, buffer)

@@ -35,10 +35,9 @@ from workbench.search.tree import SearchTree
 from workbench.skills.skill import Skill
 
 if TYPE_CHECKING:
+    from workbench.methods.spec import MethodRun
     from workbench.rl.ddpg import DDPGAgent
     from workbench.rl.vec_env import LockstepGoalEnvs
-    from workbench.run_config import TaskRunConfig
-    from workbench.skills.loaded import SkillLibrary
 
 TaskSuccess = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CALL_FIELDS = ("start", "subgoal", "final", "success")  # the fields refine_skill_model reads
@@ -285,28 +284,22 @@ def task_success_test(compute_reward, info_keys: tuple[str, ...]) -> TaskSuccess
 
 
 def explorer_for_run(
-    run: TaskRunConfig,
-    envs: LockstepGoalEnvs,
-    agent: DDPGAgent,
-    rng: np.random.Generator,
-    skills: SkillLibrary | None = None,
+    run: MethodRun, envs: LockstepGoalEnvs, agent: DDPGAgent, rng: np.random.Generator
 ) -> LookaheadExplorer:
     """HERLASE's explorer of a task run (``METHODS["herlase"]``): look-ahead search over the
-    run's skill set of ``skills``, HER's action noise between the skills' calls."""
-    if skills is None:
-        raise ValueError(f"method '{run.method}' needs a fitted skill library")
-    lookahead, skill_set = run.section(LookaheadConfig), run.skill_set
-    assert skill_set is not None, "a herlase run's skill set"
+    run's skill set of its library, HER's action noise between the skills' calls."""
+    skills, skill_set = run.skill_library()
+    lookahead, train = run.section(LookaheadConfig), run.spec.train
     chosen, models = skills.select(skill_set)
     reached = task_success_test(envs.compute_reward, envs.info_keys)
     search = LookaheadSearch(
-        chosen, models, lookahead.search, torch.Generator().manual_seed(run.seed), reached
+        chosen, models, lookahead.search, torch.Generator().manual_seed(run.spec.seed), reached
     )
     return LookaheadExplorer(
         search,
         lookahead,
-        ActionNoiseExplorer(run.train.noise, envs.action_dim, rng),
+        ActionNoiseExplorer(train.noise, envs.action_dim, rng),
         reached,
         rng,
-        run.train.episodes_per_epoch,
+        train.episodes_per_epoch,
     )

@@ -45,8 +45,7 @@ from workbench.rl.trainer import episodes_seen, round_starts
 from workbench.rl.vec_env import LockstepGoalEnvs
 
 if TYPE_CHECKING:
-    from workbench.run_config import TaskRunConfig
-    from workbench.skills.loaded import SkillLibrary
+    from workbench.methods.spec import MethodRun
     from workbench.skills.skill import Skill
 
 PARAMS_PER_SKILL = 3
@@ -398,19 +397,16 @@ class MacroTrainer(EpochLoop):
 
     def __init__(
         self,
-        run: TaskRunConfig,
+        run: MethodRun,
         ctx: RunContext,
-        library: SkillLibrary | None,
         hindsight: bool = False,
     ) -> None:
-        super().__init__(run, ctx)
+        super().__init__(run.spec, ctx)
         self.hindsight = hindsight
         cfg, envs = self.cfg, self.envs
-        if library is None:
-            raise ValueError(f"method '{run.method}' needs a fitted skill library")
-        assert run.skill_set is not None, "a PAS run's skill set"
+        library, skill_set = run.skill_library()
         self.macro = run.section(MacroConfig)
-        self.skills, _ = library.select(run.skill_set)
+        self.skills, _ = library.select(skill_set)
         action_dim = len(self.skills) * (1 + PARAMS_PER_SKILL)
         self.agent = MacroAgent(
             envs.obs_dim, envs.goal_dim, action_dim, cfg.network, cfg.ddpg, macro=self.macro
@@ -481,18 +477,14 @@ class MacroTrainer(EpochLoop):
         self.owed_updates = float(state["owed_updates"])
 
 
-def train_pas(
-    run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None = None
-) -> TrainedRun:
+def train_pas(run: MethodRun, ctx: RunContext) -> TrainedRun:
     """Train PAS on one task."""
-    return MacroTrainer(run, ctx, library).learn()
+    return MacroTrainer(run, ctx).learn()
 
 
-def train_her_pas(
-    run: TaskRunConfig, ctx: RunContext, library: SkillLibrary | None = None
-) -> TrainedRun:
+def train_her_pas(run: MethodRun, ctx: RunContext) -> TrainedRun:
     """Train HER-PAS on one task: PAS with its macro transitions relabelled in hindsight."""
-    return MacroTrainer(run, ctx, library, hindsight=True).learn()
+    return MacroTrainer(run, ctx, hindsight=True).learn()
 
 
 def evaluate_pas(
