@@ -3,6 +3,8 @@ SIGKILLed task run of every method resuming exactly: tests/test_random_kills.py)
 
 from __future__ import annotations
 
+from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -11,10 +13,12 @@ import pytest
 import torch
 
 from workbench.methods import train
-from workbench.methods.her.explorer import ActionNoiseExplorer
+from workbench.methods.her.explorer import ActionNoiseExplorer, explorer_for_run
+from workbench.rl.callbacks import Callback
 from workbench.rl.config import NoiseConfig, TrainConfig
 from workbench.rl.ddpg import DDPGAgent
 from workbench.rl.memory_context import InMemoryContext
+from workbench.rl.trainer import StepTrainer
 from workbench.run_config import TaskRunConfig
 
 
@@ -447,3 +451,39 @@ def test_a_checkpoint_claiming_progress_the_run_cannot_have_made_is_refused(epoc
         ctx.checkpoint["history"] = history
     with pytest.raises(ValueError, match=f"claims epoch {epoch} of this 2-epoch run"):
         train(reach(2), ctx)
+
+
+class EpochCounter(Callback):
+    """A user's callback: counts the epochs it saw, in the checkpoint across a resume."""
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[int, float]] = []
+        self.before = 0
+
+    def on_epoch_logged(self, loop, end) -> None:
+        self.seen.append((end.epoch + 1, end.metrics["test/success_rate"]))
+
+    def state_dict(self) -> dict:
+        return {"counted": self.before + len(self.seen)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.before = state["counted"]
+
+
+def test_a_users_callback_sees_each_logged_epoch_and_resumes_from_the_checkpoint():
+    run = TaskRunConfig(
+        env="FetchReach-v4",
+        train=TrainConfig(epochs=2, episodes_per_epoch=2, cycles=2, eval_episodes=2),
+    ).method_run()
+    ctx = InMemoryContext()
+    counter = EpochCounter()
+    StepTrainer(run.spec, ctx, partial(explorer_for_run, run)).learn([counter])
+    assert counter.seen == [(step, ctx.metrics[step]["test/success_rate"]) for step in (1, 2)]
+    assert ctx.checkpoint is not None and ctx.checkpoint["counted"] == 2
+    longer = replace(
+        run, spec=replace(run.spec, train=run.spec.train.model_copy(update={"epochs": 3}))
+    )
+    resumed = EpochCounter()
+    StepTrainer(longer.spec, ctx, partial(explorer_for_run, longer)).learn([resumed])
+    assert resumed.before == 2 and [epoch for epoch, _ in resumed.seen] == [3]
+    assert ctx.checkpoint["counted"] == 3 and sorted(ctx.metrics) == [1, 2, 3]

@@ -8,10 +8,11 @@ and one polyak update of the targets). After each epoch the deterministic policy
 ``eval_episodes`` fresh episodes (20) and a checkpoint is saved, from which an interrupted run
 continues exactly.
 
-The loop owns seeding, the envs, the checkpoint (restore and save, the replay buffer in it as
-``train.save_buffer`` says), the cycle schedule, the time breakdown, evaluation, the metrics,
-the summary, and the replay records every method writes (env 0's first training and first
-test episode of each epoch, ``rollouts/epoch<NNNN>_{train,test}.npz``). A method subclasses it
+The loop owns seeding, the envs, the resume from a checkpoint, the cycle schedule, the time
+breakdown, the metrics, the summary, and the replay record of env 0's first training episode
+of each epoch (``rollouts/epoch<NNNN>_train.npz``). What each epoch's end does is callbacks
+(``workbench.rl.callbacks``): the test and its record, a video, the best policy, the log and
+the checkpoint (the replay buffer in it as ``train.save_buffer`` says). A method subclasses it
 and supplies its parts: its agent and buffer, how a round of episodes is collected (calling
 ``step_done`` after each env step), what one update cycle does, how its policy is tested,
 and what its checkpoint adds.
@@ -19,10 +20,9 @@ and what its checkpoint adds.
 
 from __future__ import annotations
 
-import copy
-import tempfile
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -31,6 +31,16 @@ import numpy as np
 import torch
 
 from workbench.envs.registry import env_arguments_in_effect
+from workbench.rl.callbacks import (
+    BestPolicy,
+    Callback,
+    EpochCheckpoint,
+    EpochEnd,
+    Evaluation,
+    Progress,
+    VideoRecorder,
+    network_dims,
+)
 from workbench.rl.part_clock import PartClock
 from workbench.rl.rollouts import rollout_name
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -41,7 +51,6 @@ if TYPE_CHECKING:
     from workbench.rl.run_spec import RunSpec
 
 EVAL_SEED_OFFSET = 100_000
-VIDEO_SEED_OFFSET = 200_000
 
 # parts of the breakdown timed inside others (``PartClock``): the explorer's own time is what
 # its ``act`` spends outside the policy, the search and the skills; an env step's Python is
@@ -158,30 +167,6 @@ class EpochLoop(ABC):
 
     # -- the frame ----------------------------------------------------------------------------
 
-    def record_video(self, epoch: int) -> None:
-        """One test episode on an env of its own (seeded by the epoch, apart from the test
-        envs: the run's results do not change), rendered to ``videos/epochNNNN.mp4``."""
-        spec = self.spec
-        seed = spec.seed * 1000 + VIDEO_SEED_OFFSET + epoch
-        with tempfile.TemporaryDirectory() as folder:
-            envs = LockstepGoalEnvs(
-                spec.env,
-                1,
-                seed,
-                self.cfg.episode_length,
-                variant="test",
-                env_kwargs=spec.env_kwargs,
-                video=Path(folder),
-            )
-            try:
-                self.evaluate(envs, 1)
-            finally:
-                envs.close()  # writes the episode's file
-            (written,) = Path(folder).glob("*.mp4")
-            self.ctx.log_artifact(
-                written.rename(written.with_name(f"epoch{epoch + 1:04d}.mp4")), "videos"
-            )
-
     def progress(self) -> float:
         """How far the run is through its epochs, in [0, 1] (explorers' schedules read it)."""
         return (self.epoch + self.step_in_epoch / self.steps_per_env) / self.cfg.epochs
@@ -193,98 +178,99 @@ class EpochLoop(ABC):
         if self.step_in_epoch in self.cycle_ends:
             self.losses += self.update_cycle()
 
-    def learn(self) -> TrainedRun:
-        """Trains the epochs the checkpoint (if any) has not; logs each epoch and saves its
-        checkpoint."""
-        cfg, ctx, clock, envs = self.cfg, self.ctx, self.clock, self.envs
-        start_epoch, env_steps, wall_s = 0, 0, 0.0
-        history: list[float] = []
-        state = ctx.load_checkpoint()
-        best: dict[str, Any] | None = None
-        if state is not None:
-            best = state.get("best")  # absent from checkpoints made before it was kept
-            self.agent.load_state_dict(state["agent"])
-            if "buffer" in state:
-                self.buffer.load_state_dict(state["buffer"])
-            self.load_state_dict(state)
-            start_epoch, env_steps, wall_s, history = restore_progress(
-                state, self.rng, envs, self.eval_envs
-            )
-            check_progress(start_epoch, cfg.epochs, history)
-        epoch_steps = self.steps_per_env * len(envs)
+    def learn(self, callbacks: Sequence[Callback] = ()) -> TrainedRun:
+        """Trains the epochs the checkpoint (if any) has not. After each epoch's rounds the
+        callbacks run: the test, a video every ``train.video_every`` epochs, the best policy,
+        ``callbacks`` (a user's, SB3's way), then the epoch's log and checkpoint."""
+        best = BestPolicy()
+        video = [VideoRecorder(self.cfg.video_every)] if self.cfg.video_every else []
+        kept = [best, *callbacks]
+        ends = [Evaluation(), *video, *kept, EpochCheckpoint(kept)]
+        progress = self.resume(kept)
+        first = progress.epoch
         # a run resumed after its last epoch trains none: its summary reads these
-        metrics: dict[str, float] = {"env_steps": float(env_steps), "time/wall_s": wall_s}
+        metrics = {"env_steps": float(progress.env_steps), "time/wall_s": progress.wall_s}
         started = time.perf_counter()
-        for epoch in range(start_epoch, cfg.epochs):
-            self.epoch, self.step_in_epoch, self.losses = epoch, 0, []
-            physics_before = envs.physics_seconds()
-            train_success = []
-            for round_index in range(self.rounds):
-                success, recorder = self.collect_round(record=round_index == 0)
-                train_success.append(success)
-                if recorder is not None:
-                    with clock.part("checkpoint_logging"):
-                        ctx.save_arrays(
-                            f"rollouts/{rollout_name(epoch + 1, 'train')}", recorder.arrays()
-                        )
-            env_steps += epoch_steps
-            clock.add("env/physics", envs.physics_seconds() - physics_before)
-            train_s = time.perf_counter() - started
-
-            with clock.part("evaluation"):
-                test_success, test_rollout = self.evaluate(self.eval_envs, cfg.eval_episodes)
-            if cfg.video_every is not None and (epoch + 1) % cfg.video_every == 0:
-                with clock.part("evaluation"):
-                    self.record_video(epoch)
-            with clock.part("checkpoint_logging"):
-                ctx.save_arrays(
-                    f"rollouts/{rollout_name(epoch + 1, 'test')}", test_rollout.arrays()
-                )
-            if best is None or test_success > max(best["history"]):
-                best = {
-                    "agent": copy.deepcopy(self.agent.state_dict()),
-                    "history": [*history, test_success],
-                    "epoch": epoch + 1,
-                    "env_steps": env_steps,
-                }
-            history.append(test_success)
+        for epoch in range(first, self.cfg.epochs):
+            train_success, train_s = self.train_epoch(epoch, progress, started)
+            end = EpochEnd(epoch, progress)
+            for callback in ends:
+                callback.on_epoch_end(self, end)
             epoch_s = time.perf_counter() - started
-            wall_s += epoch_s
-            metrics = epoch_metrics(
-                test_success,
-                float(np.mean(np.concatenate(train_success))),
-                self.explored(),
-                self.losses,
-                env_steps,
-                epoch_steps,
-                (train_s, epoch_s, wall_s),
-            )
-            metrics.update(clock.take(epoch_steps, epoch_s))
-            if epoch == start_epoch:  # before the epochs this process trains, outside their time
+            progress.epoch, progress.wall_s = epoch + 1, progress.wall_s + epoch_s
+            metrics = end.metrics = self.epoch_log(end, train_success, (train_s, epoch_s))
+            if epoch == first:  # before the epochs this process trains, outside their time
                 metrics["time/update_compile_s"] = self.agent.compile_seconds
             # the next epoch's time starts here: its breakdown holds this epoch's checkpoint
             started = time.perf_counter()
-            with clock.part("checkpoint_logging"):
-                checkpoint = {
-                    **progress_state(epoch, env_steps, wall_s, history, self.agent, envs),
-                    **self.state_dict(),
-                    "rng": rng_states(self.rng, envs, self.eval_envs),
-                    "best": best,
-                }
-                if cfg.save_buffer:
-                    checkpoint["buffer"] = self.buffer.state_dict()
-                close_epoch(ctx, epoch, cfg.epochs, metrics, checkpoint)
-        envs.close()
+            for callback in ends:
+                callback.on_epoch_logged(self, end)
+        self.envs.close()
         self.eval_envs.close()
+        history = progress.history
+        dims = network_dims(self.agent, self.envs)
         return TrainedRun(
             summarize(history, metrics),
             self.agent,
-            network_dims(self.agent, envs),
+            dims,
             history,
-            cfg.epochs,
-            env_steps,
-            best,
+            self.cfg.epochs,
+            progress.env_steps,
+            best.best,
         )
+
+    def resume(self, callbacks: Sequence[Callback]) -> Progress:
+        """The progress of the run's checkpoint, its agent, buffer, method state, callbacks'
+        states and generators restored; a fresh start without one."""
+        state = self.ctx.load_checkpoint()
+        if state is None:
+            return Progress()
+        self.agent.load_state_dict(state["agent"])
+        if "buffer" in state:
+            self.buffer.load_state_dict(state["buffer"])
+        self.load_state_dict(state)
+        for callback in callbacks:
+            callback.load_state_dict(state)
+        progress = restore_progress(state, self.rng, self.envs, self.eval_envs)
+        check_progress(progress.epoch, self.cfg.epochs, progress.history)
+        return progress
+
+    def train_epoch(
+        self, epoch: int, progress: Progress, started: float
+    ) -> tuple[list[np.ndarray], float]:
+        """The epoch's rounds (env 0's first recorded, ``rollouts/epoch<NNNN>_train.npz``):
+        each round's success and the seconds since ``started``."""
+        self.epoch, self.step_in_epoch, self.losses = epoch, 0, []
+        physics_before = self.envs.physics_seconds()
+        train_success = []
+        for round_index in range(self.rounds):
+            success, recorder = self.collect_round(record=round_index == 0)
+            train_success.append(success)
+            if recorder is not None:
+                with self.clock.part("checkpoint_logging"):
+                    name = f"rollouts/{rollout_name(epoch + 1, 'train')}"
+                    self.ctx.save_arrays(name, recorder.arrays())
+        progress.env_steps += self.steps_per_env * len(self.envs)
+        self.clock.add("env/physics", self.envs.physics_seconds() - physics_before)
+        return train_success, time.perf_counter() - started
+
+    def epoch_log(
+        self, end: EpochEnd, train_success: list[np.ndarray], seconds: tuple[float, float]
+    ) -> dict[str, float]:
+        """The epoch's metrics (``epoch_metrics``) with its time breakdown."""
+        train_s, epoch_s = seconds
+        epoch_steps = self.steps_per_env * len(self.envs)
+        metrics = epoch_metrics(
+            end.test_success,
+            float(np.mean(np.concatenate(train_success))),
+            self.explored(),
+            self.losses,
+            end.progress.env_steps,
+            epoch_steps,
+            (train_s, epoch_s, end.progress.wall_s),
+        )
+        metrics.update(self.clock.take(epoch_steps, epoch_s))
+        return metrics
 
 
 def run_envs(
@@ -357,71 +343,19 @@ def epoch_metrics(
     }
 
 
-def progress_state(
-    epoch: int,
-    env_steps: int,
-    wall_s: float,
-    history: list[float],
-    agent: Agent,
-    envs: LockstepGoalEnvs,
-) -> dict[str, Any]:
-    """The part of a checkpoint every run saves after ``epoch`` (``restore_progress`` reads it
-    back)."""
-    return {
-        "dims": list(network_dims(agent, envs)),
-        "epoch": epoch + 1,
-        "env_steps": env_steps,
-        "wall_s": wall_s,
-        "history": history,
-        "agent": agent.state_dict(),
-    }
-
-
-def network_dims(agent: Agent, envs: LockstepGoalEnvs) -> tuple[int, int, int]:
-    """The obs, goal and action sizes of ``agent``'s networks (a checkpoint's and a policy
-    file's ``dims``)."""
-    return envs.obs_dim, envs.goal_dim, agent.action_dim
-
-
-def close_epoch(
-    ctx: RunContext, epoch: int, epochs: int, metrics: dict[str, float], checkpoint: dict
-) -> None:
-    """Logs the epoch's metrics, shows its progress, then saves its checkpoint (a kill between
-    the two repeats the epoch, whose metrics the context logs once per step)."""
-    ctx.log_metrics(metrics, step=epoch + 1)  # epochs count from 1 everywhere
-    ctx.progress(epoch=epoch + 1, epochs=epochs, success=metrics["test/success_rate"])
-    ctx.save_checkpoint(checkpoint)
-
-
-def rng_states(
-    rng: np.random.Generator, envs: LockstepGoalEnvs, eval_envs: LockstepGoalEnvs
-) -> dict[str, Any]:
-    """Every generator a run draws from, for its checkpoint."""
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": rng.bit_generator.state,
-        "envs": envs.rng_states(),
-        "eval_envs": eval_envs.rng_states(),
-    }
-
-
 def restore_progress(
     state: dict[str, Any],
     rng: np.random.Generator,
     envs: LockstepGoalEnvs,
     eval_envs: LockstepGoalEnvs,
-) -> tuple[int, int, float, list[float]]:
-    """Restores the generators of a checkpoint; returns its epoch, env steps, wall time and
-    test-success history."""
+) -> Progress:
+    """Restores the generators of a checkpoint; returns its progress."""
     torch.set_rng_state(state["rng"]["torch"])
     rng.bit_generator.state = state["rng"]["numpy"]
     envs.set_rng_states(state["rng"]["envs"])
     eval_envs.set_rng_states(state["rng"]["eval_envs"])
-    return (
-        int(state["epoch"]),
-        int(state["env_steps"]),
-        float(state["wall_s"]),
-        list(state["history"]),
+    return Progress(
+        int(state["epoch"]), int(state["env_steps"]), float(state["wall_s"]), list(state["history"])
     )
 
 
