@@ -69,6 +69,20 @@ ActorTermsBuilder = Callable[[MethodRun, HerReplayBuffer], ActorTerms | None]
 """``(run, buffer) -> ActorTerms | None``: a method's actor terms for a run, if it adds any."""
 Trainer = Callable[[MethodRun, "RunContext"], "TrainedRun"]
 """``(run, ctx) -> TrainedRun``: trains one run of a method."""
+PolicyEvaluator = Callable[
+    [
+        MethodRun,
+        dict,
+        LockstepGoalEnvs,
+        int,
+        "list[dict[str, np.ndarray]] | None",
+        "np.ndarray | None",
+    ],
+    tuple[DDPGAgent, float],
+]
+"""``(run, policy file payload, envs, episodes, seen, starts) -> (agent, success)``: how
+``workbench evaluate`` plays a method's policy whose actions are not the env's (``seen`` and
+``starts`` as ``rl.trainer.evaluate`` takes them)."""
 
 
 @dataclass(frozen=True)
@@ -86,9 +100,9 @@ class MethodSpec:
     their key in the run and in a profile."""
     layer_norm: bool = False
     """It trains LayerNorm networks whatever ``train.network`` says."""
-    chooses_skills: bool = False
-    """Its policy's actions are choices of skill and sub-goal, not the env's (PAS): ``evaluate``
-    plays it through the skills."""
+    evaluate: PolicyEvaluator | None = None
+    """How ``workbench evaluate`` plays its policy, where the policy's actions are not the
+    env's (PAS chooses skills and sub-goals); None: as a plain action policy."""
 
 
 def step_method(

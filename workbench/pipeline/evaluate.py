@@ -38,8 +38,6 @@ from workbench.home import Home
 from workbench.machine import one_torch_thread
 from workbench.methods import METHODS
 from workbench.methods.her.explorer import ActionNoiseExplorer
-from workbench.methods.pas.config import MacroConfig
-from workbench.methods.pas.trainer import MacroAgent, evaluate_pas
 from workbench.pipeline.artifacts import MANIFEST, read_json
 from workbench.pipeline.stages import TASK_RUN_KIND
 from workbench.rl.config import NoiseConfig
@@ -164,8 +162,8 @@ def evaluate_policy(
     except ValueError as error:
         raise WorkbenchInputError(str(error)) from None
     run = stage_run(path)
-    # a PAS or HER-PAS run: its policy chooses skills
-    skills_run = run if run is not None and METHODS[run.method].chooses_skills else None
+    # a PAS or HER-PAS run: its policy chooses skills, its method says how it is played
+    skills_run = run if run is not None and METHODS[run.method].evaluate is not None else None
     if episodes_csv is not None and env_id not in TASK_ENVS:
         raise WorkbenchInputError(
             f"--episodes-csv needs a task policy; '{path}' is of {env_id}, a skill"
@@ -344,17 +342,15 @@ def _evaluate_meta_controller(
     run: TaskRunConfig,
     seen: list[dict[str, np.ndarray]] | None,
     starts: np.ndarray | None,
-) -> tuple[MacroAgent, float]:
-    """A PAS policy and its success (``seen`` and ``starts`` as ``evaluate_pas`` takes them):
-    its ``run`` (``stage_run``) and skill library come from the manifest of the stage folder
-    it lies in (the library's stages looked up beside it, by identity)."""
+) -> tuple[DDPGAgent, float]:
+    """A policy that chooses skills (PAS) and its success, played by its method's
+    ``evaluate``: its ``run`` (``stage_run``) and skill library come from the manifest of the
+    stage folder it lies in (the library's stages looked up beside it, by identity)."""
     stage = read_json(path.parent / MANIFEST)
     inputs = {
         name: path.parent.parent / Path(folder).name for name, folder in stage["inputs"].items()
     }
-    assert run.skill_set is not None, "a PAS run's skill set"
-    macro = run.section(MacroConfig)
-    skills, _ = SkillLibrary.from_stage_outputs(inputs).select(run.skill_set)
-    agent = agent_from_payload(payload, MacroAgent, macro=macro)
-    assert isinstance(agent, MacroAgent)
-    return agent, evaluate_pas(agent, skills, envs, episodes, macro.commit, seen, starts)[0]
+    play = METHODS[run.method].evaluate
+    assert play is not None, "a method that plays its own policy"
+    library = SkillLibrary.from_stage_outputs(inputs)
+    return play(run.method_run(library), payload, envs, episodes, seen, starts)

@@ -40,6 +40,7 @@ import torch
 from workbench.methods.pas.config import MacroConfig
 from workbench.rl.ddpg import DDPGAgent, Transitions
 from workbench.rl.epoch_loop import EpochLoop, RunContext, TrainedRun
+from workbench.rl.policy_file import agent_from_payload
 from workbench.rl.rollouts import RolloutRecorder
 from workbench.rl.trainer import episodes_seen, round_starts
 from workbench.rl.vec_env import LockstepGoalEnvs
@@ -517,3 +518,21 @@ def evaluate_pas(
     record = played[0].record
     assert record is not None, "the first episode is recorded"
     return float(success.mean()), record
+
+
+def evaluate_policy(
+    run: MethodRun,
+    payload: dict[str, Any],
+    envs: LockstepGoalEnvs,
+    episodes: int,
+    seen: list[dict[str, np.ndarray]] | None = None,
+    starts: np.ndarray | None = None,
+) -> tuple[MacroAgent, float]:
+    """A PAS policy file's meta-controller and its success (``MethodSpec.evaluate``), played
+    through the run's skill set of its library."""
+    library, skill_set = run.skill_library()
+    macro = run.section(MacroConfig)
+    skills, _ = library.select(skill_set)
+    agent = agent_from_payload(payload, MacroAgent, macro=macro)
+    assert isinstance(agent, MacroAgent)
+    return agent, evaluate_pas(agent, skills, envs, episodes, macro.commit, seen, starts)[0]
