@@ -9,7 +9,7 @@ built from the registry (a plug-in's section too), so a run holds a field per se
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, Field, create_model, model_validator
 
@@ -34,26 +34,6 @@ if TYPE_CHECKING:
 EnvId = Annotated[str, AfterValidator(check_env_id)]
 SkillSet = Annotated[str, AfterValidator(check_skill_set)]
 
-SectionT = TypeVar("SectionT", bound=StrictModel)
-
-
-class HoldsSections(StrictModel):
-    """A config holding the methods' sections as fields (a task run, a profile)."""
-
-    def section(self, model: type[SectionT]) -> SectionT:
-        """The section of type ``model``: a method's code reads its own section so, whatever
-        key it is registered under."""
-        for name, section in sections().items():
-            if section.model is model:
-                value = getattr(self, name)
-                if value is None:
-                    raise LookupError(
-                        f"a {getattr(self, 'method', '?')} run has no '{name}' section "
-                        f"(the section of {', '.join(section_owners(name))})"
-                    )
-                return value
-        raise LookupError(f"no registered method owns a section of type {model.__name__}")
-
 
 def section_fields(*, in_profile: bool) -> dict[str, Any]:
     """A field per registered section: a task run's defaults to None (the run's method fills
@@ -70,7 +50,7 @@ def section_fields(*, in_profile: bool) -> dict[str, Any]:
     return fields
 
 
-class TaskRunFields(HoldsSections):
+class TaskRunFields(StrictModel):
     """One training run of one method on one task with one seed."""
 
     env: EnvId = Field(description="goal-env id of the task")

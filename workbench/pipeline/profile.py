@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator, Mapping
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 from pydantic import AfterValidator, Field, create_model, model_validator
 
@@ -20,7 +20,6 @@ from workbench.report import MAIN_FIGURE
 from workbench.rl.config import TrainConfig
 from workbench.run_config import (
     EnvId,
-    HoldsSections,
     SkillSet,
     TaskRunConfig,
     check_skills_fit,
@@ -111,7 +110,10 @@ class TimingConfig(StrictModel):
         return self
 
 
-class ProfileFields(HoldsSections):
+SectionT = TypeVar("SectionT", bound=StrictModel)
+
+
+class ProfileFields(StrictModel):
     """A profile: which tasks, methods and seeds, at which budgets."""
 
     experiment: ExperimentName = Field(description="MLflow experiment holding the runs")
@@ -142,6 +144,12 @@ class ProfileFields(HoldsSections):
     )
     train: TrainConfig = TrainConfig()
     skills: SkillLibraryConfig = SkillLibraryConfig()
+
+    def section(self, model: type[SectionT]) -> SectionT:
+        """The methods' section of type ``model`` (a profile holds every one), whatever key
+        it is registered under: its fields are the registry's, which no type checker sees."""
+        (key,) = [name for name, section in sections().items() if section.model is model]
+        return getattr(self, key)
 
     @model_validator(mode="after")
     def _methods_on_tasks(self) -> ProfileFields:

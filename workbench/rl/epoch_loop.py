@@ -134,6 +134,8 @@ class EpochLoop(ABC):
         self.rounds, self.steps_per_env, self.cycle_ends = cycle_schedule(
             self.cfg, self.envs.horizon
         )
+        self.epoch_steps = self.steps_per_env * len(self.envs)
+        """env steps an epoch takes, over every env"""
         self.epoch = 0
         self.step_in_epoch = 0
         self.losses: list[dict[str, float]] = []
@@ -250,7 +252,7 @@ class EpochLoop(ABC):
                 with self.clock.part("checkpoint_logging"):
                     name = f"rollouts/{rollout_name(epoch + 1, 'train')}"
                     self.ctx.save_arrays(name, recorder.arrays())
-        progress.env_steps += self.steps_per_env * len(self.envs)
+        progress.env_steps += self.epoch_steps
         self.clock.add("env/physics", self.envs.physics_seconds() - physics_before)
         return train_success, time.perf_counter() - started
 
@@ -259,17 +261,16 @@ class EpochLoop(ABC):
     ) -> dict[str, float]:
         """The epoch's metrics (``epoch_metrics``) with its time breakdown."""
         train_s, epoch_s = seconds
-        epoch_steps = self.steps_per_env * len(self.envs)
         metrics = epoch_metrics(
             end.test_success,
             float(np.mean(np.concatenate(train_success))),
             self.explored(),
             self.losses,
             end.progress.env_steps,
-            epoch_steps,
+            self.epoch_steps,
             (train_s, epoch_s, end.progress.wall_s),
         )
-        metrics.update(self.clock.take(epoch_steps, epoch_s))
+        metrics.update(self.clock.take(self.epoch_steps, epoch_s))
         return metrics
 
 

@@ -1,6 +1,6 @@
-"""What the learner's frame reads of a run: its env, seed and train section (epochs among its
-keys). ``workbench.rl`` takes this, not the run schema above it (``TaskRunConfig.method_run``
-makes one), so the learner names no method and no method's config."""
+"""What the learner's frame reads of a run: its env, seed and train section. ``workbench.rl``
+takes this, not the run schema above it (``TaskRunConfig.method_run`` makes one), so the
+learner names no method and no method's config."""
 
 from __future__ import annotations
 
@@ -21,7 +21,3 @@ class RunSpec:
     train: TrainConfig
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """keyword arguments of gym.make for the task (the test variant's apply over them)"""
-
-    @property
-    def epochs(self) -> int:
-        return self.train.epochs

@@ -417,9 +417,7 @@ class MacroTrainer(EpochLoop):
         )
         # the replay ratio of the other methods (updates per transition collected), applied to
         # macro transitions: a macro decision earns updates_per_cycle / (steps per cycle) updates
-        self.updates_per_decision = (
-            cfg.updates_per_cycle * cfg.cycles / (self.steps_per_env * len(envs))
-        )
+        self.updates_per_decision = cfg.updates_per_cycle * cfg.cycles / self.epoch_steps
         self.owed_updates = 0.0
         self.macro_steps = 0
 
