@@ -385,10 +385,19 @@ def report_command(
         min=0,
         help="with --by-start: the seed of the list of starts every policy of a task meets",
     ),
+    draws: str = typer.Option(
+        "",
+        "--draws",
+        help="with --by-start: other draws of the skill library (skills.seed values, e.g. "
+        "2,3) whose runs of the same grids this home holds, reported beside the profile's "
+        "own: the library as a random factor",
+        show_default=False,
+    ),
 ) -> None:
     """Success curves (PNG, SVG, PDF, CSV), summary tables, each method against HER and the
     timing table of a profile's runs, from MLflow alone (every finished run of its experiment
-    that fits its grids); with --by-start, test success split by start."""
+    that fits its grids); with --by-start, test success split by start, and with --draws
+    over several skill libraries."""
     # lazy imports: the CLI starts without torch, mujoco and mlflow
     from rich.markdown import Markdown
 
@@ -396,17 +405,27 @@ def report_command(
     from workbench.pipeline.profile import PipelineConfig
     from workbench.pipeline.report import build_report
 
+    library_draws = _library_draws(draws)
     config = load_config(PipelineConfig, profile, overrides or [])
     progress = Console(stderr=True)
-    written = build_report(
-        ctx.obj, config, by_start, starts_seed=starts_seed, progress=progress.print
-    )
+    written = build_report(ctx.obj, config, by_start, starts_seed, progress.print, library_draws)
     console, text = Console(), written["report"].read_text()
     if console.is_terminal:  # rendered: headings, tables, the figures by name
         console.print(Markdown(text))
     else:  # piped: the Markdown itself, each table row one line
         print(text)
     console.print(f"written to {written['report'].parent}", soft_wrap=True)
+
+
+def _library_draws(text: str) -> list[int]:
+    """``--draws``' comma list of skill-library seeds."""
+    items = [item.strip() for item in text.split(",")] if text.strip() else []
+    if not all(item.isdigit() for item in items):
+        raise WorkbenchInputError(
+            f"--draws '{text}': give skills.seed values, whole numbers of 0 or more separated "
+            "by commas (e.g. 2,3)"
+        )
+    return [int(item) for item in items]
 
 
 @app.command("dashboard")

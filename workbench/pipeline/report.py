@@ -3,7 +3,7 @@ rather than from one pipeline run's stages (the ``report`` stage)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -25,6 +25,7 @@ from workbench.redaction import redacted
 from workbench.report import MAIN_FIGURE
 from workbench.report.build import report_folder, write_report
 from workbench.report.curves import report_runs, run_curves
+from workbench.report.draws import uses_library
 from workbench.tracking import STAGE_TAG, Tracker
 
 
@@ -70,17 +71,58 @@ def cached_task_runs(
     return runs
 
 
+def with_library_draw(config: PipelineConfig, draw: int) -> PipelineConfig:
+    """``config`` with the skill library of another draw (``skills.seed``)."""
+    skills = config.skills.model_copy(update={"seed": draw})
+    return config.model_copy(update={"skills": skills})
+
+
+def draws_by_start(
+    home: Home,
+    tracker: Tracker,
+    config: PipelineConfig,
+    draws: Collection[int],
+    by_start: pd.DataFrame,
+    episodes: int,
+    starts_seed: int = 0,
+    progress: Callable[[str], None] = lambda line: None,
+) -> tuple[pd.DataFrame, set[str]]:
+    """The profile's skill-based task runs on each of ``draws`` of the skill library that
+    this home holds finished, evaluated from each start (``success_by_start``) with a
+    ``draw`` column, after the profile's ``by_start`` rows of the lines without a library
+    (their runs are the same on every draw; ``draw`` NaN); second, the stage identities of
+    the other draws' runs, which the report does not count as left out."""
+    frames = [by_start[~by_start["method"].map(uses_library)].assign(draw=float("nan"))]
+    identities: set[str] = set()
+    for draw in draws:
+        stages = task_stages(with_library_draw(config, draw))
+        drawn = {i: tags for i, tags in stages.items() if "skill_set" in tags}
+        identities |= set(drawn)
+        cached = cached_task_runs(home, drawn, tracker)
+        rows = success_by_start(home, tracker, cached, episodes, starts_seed, progress=progress)
+        frames.append(rows.assign(draw=float(draw)))
+    return pd.concat(frames, ignore_index=True), identities
+
+
 def build_report(
     home: Home,
     config: PipelineConfig,
     by_start_episodes: int = 0,
     starts_seed: int = 0,
     progress: Callable[[str], None] = lambda line: None,
+    draws: Sequence[int] = (),
 ) -> dict[str, Path]:
     """``reports/<experiment>/`` under the home, from MLflow alone, for a ``PipelineConfig``:
     every finished task run of its experiment that belongs to one of its grids, and the
     latest finished timing stage's figures. With ``by_start_episodes`` each of those runs'
-    final policies is also evaluated from each start (``success_by_start``)."""
+    final policies is also evaluated from each start (``success_by_start``); with ``draws``
+    too, so are the skill-based runs of the same grids on each of those draws of the skill
+    library (``draws_by_start``; the report's section on the library as a random factor)."""
+    if draws and not by_start_episodes:
+        raise WorkbenchInputError(
+            "--draws compares final policies from their starts: give --by-start N too "
+            "(the paper's: 200)"
+        )
     if not home.has_tracking_store():
         raise WorkbenchInputError(
             f"experiment '{config.experiment}' holds no finished task runs: {home.root} "
@@ -110,8 +152,18 @@ def build_report(
         if by_start_episodes
         else None
     )
+    by_draw = None
+    if by_start is not None and draws:
+        every = sorted({*draws, config.skills.seed})  # the profile's own draw among them
+        rows, drawn = draws_by_start(
+            home, tracker, config, every, by_start, by_start_episodes, starts_seed, progress
+        )
+        left_out = left_out[~left_out["identity"].isin(drawn)]
+        by_draw = (rows, config.skills.seed)
     folder = report_folder(home, config.experiment)
     grids = config.grids()
     figures = grid_curves(curves, grids, config.variants)
     planned = grids[MAIN_FIGURE].lines(config.variants)
-    return write_report(folder, config.experiment, figures, timing, by_start, left_out, planned)
+    return write_report(
+        folder, config.experiment, figures, timing, by_start, left_out, planned, by_draw
+    )

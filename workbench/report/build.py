@@ -24,6 +24,7 @@ from workbench.report.comparison import (
     skill_set_table,
 )
 from workbench.report.curves import per_seed_summary, summary_table
+from workbench.report.draws import markdown_draws
 from workbench.report.figures import MODEL_ERROR_AXIS, curve_figure, draw_aggregates, save_figure
 from workbench.report.statistics import MIN_SEEDS, SIGNIFICANCE
 from workbench.report.tables import (
@@ -64,6 +65,7 @@ REPORT_FILES = {
     "by_start": "by-start.csv",
     "left_out": "left-out.csv",
     "ordering": "ordering.csv",
+    "draws": "draws.csv",
 }
 """The files a report writes into its folder, by their key in ``write_report``'s result,
 beside its figures (``FIGURE_SUFFIXES``)."""
@@ -83,6 +85,7 @@ def write_report(
     by_start: pd.DataFrame | None = None,
     left_out: pd.DataFrame | None = None,
     planned: Mapping[str, Collection[str]] | None = None,
+    draws: tuple[pd.DataFrame, int] | None = None,
 ) -> dict[str, Path]:
     """Writes ``curves.csv``, ``summary.csv``, ``comparison.csv`` (each method against HER,
     HERLASE against each other method, where a task ran both, and each line of another skill
@@ -94,9 +97,11 @@ def write_report(
     default the lines that ran, final success from the table where evaluated by start),
     ``left-out.csv`` and a paragraph after the title naming the cells of
     ``left_out`` (the experiment's runs of another config: ``report_runs``' second) when there
-    are any, and ``report.md`` into ``folder``; what an earlier report wrote there goes first,
-    so that no file of another selection of runs (a comparison, a figure) stays beside this
-    one."""
+    are any, ``draws.csv`` and its section after the results when ``draws`` is given (by-start
+    rows of several skill-library draws with a ``draw`` column, and the profile's own draw:
+    ``workbench.report.draws``), and ``report.md`` into ``folder``; what an earlier report
+    wrote there goes first, so that no file of another selection of runs (a comparison, a
+    figure) stays beside this one."""
     folder.mkdir(parents=True, exist_ok=True)
     for earlier in folder.iterdir():  # the report's own files; any other file stays
         if earlier.name in REPORT_FILES.values() or earlier.suffix in FIGURE_SUFFIXES:
@@ -238,6 +243,10 @@ def write_report(
         written["ordering"] = folder / REPORT_FILES["ordering"]
         ordering.to_csv(written["ordering"], index=False)
         opening.append(ordering_section(ordering, final_led is not None))
+    if draws is not None and not draws[0].empty:
+        written["draws"] = folder / REPORT_FILES["draws"]
+        draws[0].to_csv(written["draws"], index=False)
+        opening.append(markdown_draws(*draws))
     if left_out is not None and not left_out.empty:
         written["left_out"] = folder / REPORT_FILES["left_out"]
         left_out.to_csv(written["left_out"], index=False)

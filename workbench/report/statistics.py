@@ -22,11 +22,12 @@ import contextlib
 import itertools
 import math
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from rliable import library as rly
 from rliable import metrics
+from scipy import stats
 
 MIN_SEEDS = 5
 """The fewest seeds a side needs for an interval (at 5 seeds the nominal 95 % interval covers
@@ -219,6 +220,44 @@ def permutation_p(
     if exact:
         return extreme / len(splits)
     return (extreme + 1) / (len(splits) + 1)  # the observed split counted once
+
+
+def random_effects(groups: Sequence[np.ndarray]) -> dict[str, float]:
+    """The one-way random-effects analysis of variance of ``groups`` (a factor's levels, such
+    as skill-library draws, each with its seeds' scores): the mean squares between and within
+    the levels, the seed's variance (``within``, the mean square within), the factor's
+    (``between``: max(0, (MS between - MS within) / n0), n0 the levels' effective size, their
+    size when all are equal), the factor's ``share`` of the two variances, and F with its p
+    on (levels - 1, runs - levels) degrees of freedom (``p`` below ``SIGNIFICANCE``: the
+    factor is significant). NaN where the levels or their seeds are too few (two levels of
+    two seeds at least), or where no score varies at all."""
+    groups = [_finite(group) for group in groups]
+    groups = [group for group in groups if len(group)]
+    sizes = np.array([len(group) for group in groups])
+    runs, levels = int(sizes.sum()), len(groups)
+    result = {"levels": float(levels), "runs": float(runs)}
+    keys = ("ms_between", "ms_within", "between", "within", "share", "f", "p")
+    if levels < 2 or runs <= levels:
+        return result | {key: float("nan") for key in keys}
+    grand = np.concatenate(groups).mean()
+    means = np.array([group.mean() for group in groups])
+    ms_between = float((sizes * (means - grand) ** 2).sum() / (levels - 1))
+    ms_within = float(sum(((g - g.mean()) ** 2).sum() for g in groups) / (runs - levels))
+    effective = float((runs - (sizes**2).sum() / runs) / (levels - 1))
+    between = max(0.0, (ms_between - ms_within) / effective)
+    total = between + ms_within
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = float(np.divide(ms_between, ms_within))
+    p = float(stats.f.sf(f, levels - 1, runs - levels)) if not math.isnan(f) else math.nan
+    return result | {
+        "ms_between": ms_between,
+        "ms_within": ms_within,
+        "between": between,
+        "within": ms_within,
+        "share": between / total if total > 0 else math.nan,
+        "f": f,
+        "p": p,
+    }
 
 
 def interval_coverage(
