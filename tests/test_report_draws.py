@@ -104,7 +104,7 @@ def test_report_sets_each_library_draws_runs_beside_the_profiles(home, tmp_path,
     profile = tmp_path / "draws.yaml"
     profile.write_text(
         "extends: smoke\nexperiment: draws\nmethods: [her, herlase]\ntiming: null\n"
-        "report: false\n"
+        "report: false\nskills: {collect: {records: 16}}\n"
         "train: {epochs: 1, episodes_per_epoch: 2, cycles: 1, updates_per_cycle: 2, "
         "eval_episodes: 2}\n"
     )
