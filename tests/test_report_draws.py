@@ -10,7 +10,12 @@ import pandas as pd
 import pytest
 
 from tests.conftest import run_cli
-from workbench.report.draws import draw_table, draws_against_table, library_table
+from workbench.report.draws import (
+    draw_table,
+    draws_against_table,
+    library_table,
+    markdown_draws,
+)
 from workbench.report.statistics import random_effects
 
 TABLE = "from the table"
@@ -85,12 +90,14 @@ def test_a_draw_below_the_midpoint_of_her_and_the_profiles_draw_is_named():
 
 def test_draws_that_agree_leave_the_spread_to_the_seeds():
     """Draws whose seeds overlap: the library's share 0, F's p large; one draw alone is no
-    factor (NaN shares, blank in the report)."""
+    factor (NaN shares, blank in the report); with no skill-based run the section says so."""
     rows = _rows({1: [0.2, 0.8, 0.5], 2: [0.3, 0.7, 0.55], 3: [0.25, 0.75, 0.5]}, [0.1, 0.2, 0.3])
     (library,) = library_table(rows, profile_draw=1).to_dict("records")
     assert library["library_share"] == 0.0 and library["p"] > 0.5
     one = library_table(_rows({1: [0.2, 0.8]}, [0.1]), profile_draw=1)
     assert math.isnan(one.loc[0, "library_share"]) and math.isnan(one.loc[0, "unchosen_share"])
+    her_alone = _rows({}, [0.1, 0.2])
+    assert "No skill-based line of the profile has a finished run" in markdown_draws(her_alone, 1)
 
 
 @pytest.mark.slow

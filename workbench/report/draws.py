@@ -139,10 +139,13 @@ def _verdict(compared: dict[str, float], runs: int, seeds: int) -> str:
 def markdown_draws(rows: pd.DataFrame, profile_draw: int) -> str:
     """The report's section on the library draws: the three tables above as markdown."""
     draws = draw_table(rows, profile_draw)
+    heading = "## The skill library as a random factor\n\n"
+    if draws.empty:
+        return f"{heading}No skill-based line of the profile has a finished run in this home.\n"
     library = library_table(rows, profile_draw)
     against = draws_against_table(rows, profile_draw)
     lines = [
-        "## The skill library as a random factor",
+        heading.rstrip("\n"),
         "",
         "Each skill-based line's final policies on each draw of the skill library "
         f"(`skills.seed`; the profile's own is draw {profile_draw}), per start, each seed's "
