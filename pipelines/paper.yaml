@@ -68,6 +68,8 @@ lookahead:
   # this budget on Pick and Move (docs/results/paper/README.md, round four) with two skill
   # libraries that are no longer shipped: on the earlier one 0.275 / 0.065 from the table
   # against 0.040 / 0.020 (seeds 0 / 1); on the seed-0 draw no difference (0.025 / 0.010
-  # against 0.005 / 0.045). Not yet measured on the shipped draw (skills.seed=1): plan P2 in
-  # docs/reproduction.md
+  # against 0.005 / 0.045). On the shipped draw (skills.seed=1), plan P2 in
+  # docs/reproduction.md, 3 seeds each: no difference, 0.568 from the table with either
+  # (since_start 0.400 / 0.695 / 0.610, skill_acted 0.650 / 0.545 / 0.510; two-sided p = 1.0;
+  # docs/results/paper/diagnosis/p2/). Kept, since the 102 bundles' identities hold it
   call_steps: since_start
