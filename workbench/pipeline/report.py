@@ -87,14 +87,17 @@ def draws_by_start(
     starts_seed: int = 0,
     progress: Callable[[str], None] = lambda line: None,
 ) -> tuple[pd.DataFrame, set[str]]:
-    """The profile's skill-based task runs on each of ``draws`` of the skill library that
-    this home holds finished, evaluated from each start (``success_by_start``) with a
-    ``draw`` column, after the profile's ``by_start`` rows of the lines without a library
-    (their runs are the same on every draw; ``draw`` NaN); second, the stage identities of
-    the other draws' runs, which the report does not count as left out."""
-    frames = [by_start[~by_start["method"].map(uses_library)].assign(draw=float("nan"))]
+    """The profile's ``by_start`` rows, its skill-based runs' under its own draw of the skill
+    library (``skills.seed``) and the others' with ``draw`` NaN (their runs are the same on
+    every draw), then the skill-based task runs of the same grids on each other of ``draws``
+    that this home holds finished, evaluated from each start (``success_by_start``); second,
+    the stage identities of those other draws' runs, which the report does not count as left
+    out."""
+    own = config.skills.seed
+    drawn_lines = by_start["method"].map(uses_library)
+    frames = [by_start.assign(draw=drawn_lines.map({True: float(own), False: float("nan")}))]
     identities: set[str] = set()
-    for draw in draws:
+    for draw in sorted(set(draws) - {own}):
         stages = task_stages(with_library_draw(config, draw))
         drawn = {i: tags for i, tags in stages.items() if "skill_set" in tags}
         identities |= set(drawn)
@@ -154,9 +157,8 @@ def build_report(
     )
     by_draw = None
     if by_start is not None and draws:
-        every = sorted({*draws, config.skills.seed})  # the profile's own draw among them
         rows, drawn = draws_by_start(
-            home, tracker, config, every, by_start, by_start_episodes, starts_seed, progress
+            home, tracker, config, draws, by_start, by_start_episodes, starts_seed, progress
         )
         left_out = left_out[~left_out["identity"].isin(drawn)]
         by_draw = (rows, config.skills.seed)

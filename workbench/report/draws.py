@@ -80,7 +80,7 @@ def library_table(rows: pd.DataFrame, profile_draw: int) -> pd.DataFrame:
                 "draws": ", ".join(str(d) for d in by_draw),
                 "runs": int(every["runs"]),
                 "mean": float(np.concatenate(list(by_draw.values())).mean()),
-                "seed_sd": math.sqrt(every["within"]),
+                "seed_sd": math.sqrt(every["ms_within"]),
                 "library_sd": math.sqrt(every["between"]),
                 "library_share": every["share"],
                 "f": every["f"],
@@ -175,9 +175,10 @@ def markdown_draws(rows: pd.DataFrame, profile_draw: int) -> str:
     for _, row in library.iterrows():
         lines.append(
             f"| {_task(row)} | {row['start']} | {row['method']} | {row['draws']} | "
-            f"{row['runs']} | {row['mean']:.3f} | {_sd(row['seed_sd'])} | "
-            f"{_sd(row['library_sd'])} | {_share(row['library_share'])} | {_p(row['p'])} | "
-            f"{_share(row['unchosen_share'])} | {_p(row['unchosen_p'])} |"
+            f"{row['runs']} | {row['mean']:.3f} | {_blank(row['seed_sd'], '.3f')} | "
+            f"{_blank(row['library_sd'], '.3f')} | {_blank(row['library_share'], '.0%')} | "
+            f"{_blank(row['p'], '.3g')} | {_blank(row['unchosen_share'], '.0%')} | "
+            f"{_blank(row['unchosen_p'], '.3g')} |"
         )
     if not against.empty:
         lines += [
@@ -213,13 +214,6 @@ def _task(row: pd.Series) -> str:
     return str(row["task"]).removeprefix("workbench/")
 
 
-def _share(value: float) -> str:
-    return "" if math.isnan(value) else f"{value:.0%}"
-
-
-def _sd(value: float) -> str:
-    return "" if math.isnan(value) else f"{value:.3f}"
-
-
-def _p(value: float) -> str:
-    return "" if math.isnan(value) else f"{value:.3g}"
+def _blank(value: float, spec: str) -> str:
+    """``value`` in ``spec``, or blank where it is NaN (too few draws or seeds)."""
+    return "" if math.isnan(value) else f"{value:{spec}}"

@@ -225,9 +225,9 @@ def permutation_p(
 def random_effects(groups: Sequence[np.ndarray]) -> dict[str, float]:
     """The one-way random-effects analysis of variance of ``groups`` (a factor's levels, such
     as skill-library draws, each with its seeds' scores): the mean squares between and within
-    the levels, the seed's variance (``within``, the mean square within), the factor's
-    (``between``: max(0, (MS between - MS within) / n0), n0 the levels' effective size, their
-    size when all are equal), the factor's ``share`` of the two variances, and F with its p
+    the levels (``ms_within`` is the seed's variance), the factor's variance (``between``:
+    max(0, (MS between - MS within) / n0), n0 the levels' effective size, their size when all
+    are equal), the factor's ``share`` of the two variances, and F with its p
     on (levels - 1, runs - levels) degrees of freedom (``p`` below ``SIGNIFICANCE``: the
     factor is significant). NaN where the levels or their seeds are too few (two levels of
     two seeds at least), or where no score varies at all."""
@@ -236,7 +236,7 @@ def random_effects(groups: Sequence[np.ndarray]) -> dict[str, float]:
     sizes = np.array([len(group) for group in groups])
     runs, levels = int(sizes.sum()), len(groups)
     result = {"levels": float(levels), "runs": float(runs)}
-    keys = ("ms_between", "ms_within", "between", "within", "share", "f", "p")
+    keys = ("ms_between", "ms_within", "between", "share", "f", "p")
     if levels < 2 or runs <= levels:
         return result | {key: float("nan") for key in keys}
     grand = np.concatenate(groups).mean()
@@ -253,7 +253,6 @@ def random_effects(groups: Sequence[np.ndarray]) -> dict[str, float]:
         "ms_between": ms_between,
         "ms_within": ms_within,
         "between": between,
-        "within": ms_within,
         "share": between / total if total > 0 else math.nan,
         "f": f,
         "p": p,

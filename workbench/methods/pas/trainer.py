@@ -518,7 +518,7 @@ def evaluate_pas(
     return float(success.mean()), record
 
 
-def evaluate_policy(
+def evaluate_macro_policy(
     run: MethodRun,
     payload: dict[str, Any],
     envs: LockstepGoalEnvs,
